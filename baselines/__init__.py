@@ -1,0 +1,1 @@
+"""Baselines of the thesis's comparisons (ALVINN-style MLP, ROBIN-style RBF network, ELVIS)."""

@@ -1,0 +1,79 @@
+"""Gymnasium envs, robot backends and the teacher.
+
+Importing this package registers ``ShoslifSim/Eb3Loop-v0``, ``ShoslifSim/Eb2Corner-v0``,
+``ShoslifSim/SquareRoad-v0`` (the shipped worlds) and ``ShoslifSim/Corridor-v0`` (any world,
+given as ``gym.make("ShoslifSim/Corridor-v0", world="random:7")``).  Each shipped world's time
+limit is three times the time a lap takes at the nominal 0.40 m/s.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+
+from .config import ConfigError, EnvConfig
+from .corridor_env import CorridorEnv
+from .teacher import Driver, Label, Teacher
+
+ENTRY = "envs.corridor_env:CorridorEnv"
+SHIPPED_IDS = {"eb3_loop": "ShoslifSim/Eb3Loop-v0", "eb2_corner": "ShoslifSim/Eb2Corner-v0",
+               "square_road": "ShoslifSim/SquareRoad-v0"}
+CORRIDOR_ID = "ShoslifSim/Corridor-v0"
+CORRIDOR_MAX_STEPS = 30_000
+
+__all__ = ["CorridorEnv", "EnvConfig", "ConfigError", "Teacher", "Driver", "Label",
+           "SHIPPED_IDS", "CORRIDOR_ID", "register_envs", "env_ids", "time_limit_steps",
+           "make_vector_env"]
+
+
+def time_limit_steps(world: str, laps: int = 1) -> int:
+    """Three times the nominal lap (or route) time, in control steps."""
+    from worlds import load_layout
+    cfg = EnvConfig()
+    lay = load_layout(world)
+    return int(math.ceil(3 * laps * lay.length_m / cfg.robot.nominal_speed_mps
+                         * cfg.physics.control_hz))
+
+
+def register_envs() -> None:
+    for world, env_id in SHIPPED_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(env_id, entry_point=ENTRY, kwargs={"world": world},
+                         max_episode_steps=time_limit_steps(world))
+    if CORRIDOR_ID not in gym.registry:
+        gym.register(CORRIDOR_ID, entry_point=ENTRY, max_episode_steps=CORRIDOR_MAX_STEPS)
+
+
+def env_ids() -> list[str]:
+    return [*SHIPPED_IDS.values(), CORRIDOR_ID]
+
+
+register_envs()
+
+
+def _pinned_factory(cpu: int | None, kwargs: dict):
+    def make():
+        import multiprocessing
+        import os
+        # AsyncVectorEnv also calls this once in the parent, for the spaces: pin workers only
+        worker = multiprocessing.parent_process() is not None
+        if worker and cpu is not None and hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(0, {cpu})
+        return CorridorEnv(**kwargs)
+    return make
+
+
+def make_vector_env(world: str = "eb3_loop", num_envs: int = 2, pin_cpus: bool = True,
+                    **kwargs):
+    """An ``AsyncVectorEnv`` of ``num_envs`` CorridorEnvs, one process each.
+
+    With ``pin_cpus`` each worker is pinned to its own CPU (round robin over the CPUs this
+    process may use): on a small machine the scheduler otherwise moves the workers between
+    CPUs at every wake-up, which was measured here to cost a tenth of the throughput.
+    """
+    import os
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    fns = [_pinned_factory(cpus[i % len(cpus)] if (pin_cpus and cpus) else None,
+                           {"world": world, **kwargs}) for i in range(num_envs)]
+    return gym.vector.AsyncVectorEnv(fns)

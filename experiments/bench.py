@@ -1,0 +1,161 @@
+"""Benchmarks: every figure is measured against a baseline in the same run (a ratio).
+
+``bench_env``: steps per second of ``CorridorEnv`` against a bare PyBullet loop that does the
+same physics steps and one camera render per step on the same world (``ratio`` = env / raw),
+and of a two-worker ``AsyncVectorEnv`` (``vector_speedup`` = vector / one env).  Blocks of the
+two loops alternate and the median block rate is reported, so that the shared machine's noise
+hits both alike.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import pybullet as p
+
+from envs import CorridorEnv, make_vector_env
+from envs.backends.camera import CameraModel
+from envs.backends.pybullet_backend import AXLE_HEIGHT_M, urdf_path
+from envs.config import EnvConfig
+from worlds import load_layout
+from worlds.builder import build, hide_collision_geometry
+
+ACTION = np.array([0.3, 0.4], np.float32)
+
+
+class RawLoop:
+    """The bare loop: the same world and robot, wheel motors, physics steps, one render."""
+
+    def __init__(self, world: str, cfg: EnvConfig):
+        self.cfg = cfg
+        self.lay = load_layout(world)
+        self.cid = p.connect(p.DIRECT)
+        cid = self.cid
+        p.setTimeStep(1.0 / cfg.physics.physics_hz, physicsClientId=cid)
+        p.setGravity(0, 0, -9.81, physicsClientId=cid)
+        p.setPhysicsEngineParameter(numSolverIterations=cfg.physics.solver_iterations,
+                                    physicsClientId=cid)
+        build(self.lay, cid)
+        st = self.lay.start
+        self.robot = p.loadURDF(urdf_path(), [st.x_m, st.y_m, AXLE_HEIGHT_M],
+                                p.getQuaternionFromEuler([0, 0, st.yaw_rad]),
+                                flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+        joints = range(p.getNumJoints(self.robot, physicsClientId=cid))
+        self.wheels = [j for j in joints
+                       if p.getJointInfo(self.robot, j, physicsClientId=cid)[2] == p.JOINT_REVOLUTE]
+        for j in range(p.getNumJoints(self.robot, physicsClientId=cid)):
+            hide_collision_geometry(self.robot, cid, j)
+        self.substeps = int(round(cfg.physics.physics_hz / cfg.physics.control_hz))
+        self.camera = CameraModel(cfg.camera)      # the same lens, so the same render
+        v = ACTION[1] / cfg.robot.wheel_radius_m
+        self.targets = [v, v]
+
+    def reset(self) -> None:
+        st = self.lay.start
+        p.resetBasePositionAndOrientation(self.robot, [st.x_m, st.y_m, AXLE_HEIGHT_M],
+                                          p.getQuaternionFromEuler([0, 0, st.yaw_rad]),
+                                          physicsClientId=self.cid)
+
+    def step(self) -> np.ndarray:
+        cid = self.cid
+        p.setJointMotorControlArray(self.robot, self.wheels, p.VELOCITY_CONTROL,
+                                    targetVelocities=self.targets, forces=[40.0, 40.0],
+                                    physicsClientId=cid)
+        for _ in range(self.substeps):
+            p.stepSimulation(physicsClientId=cid)
+        pos, q = p.getBasePositionAndOrientation(self.robot, physicsClientId=cid)
+        view = self.camera.view(pos, p.getMatrixFromQuaternion(q))
+        return p.getCameraImage(self.camera.render_w, self.camera.render_h, view,
+                                self.camera.proj, renderer=p.ER_TINY_RENDERER,
+                                flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=cid)[2]
+
+    def close(self) -> None:
+        p.disconnect(physicsClientId=self.cid)
+
+
+def _raw_worker(world: str, cpu: int | None, steps: int, go, out) -> None:
+    import os
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {cpu})
+    raw = RawLoop(world, EnvConfig())
+    raw.reset()
+    go.wait()
+    out.put(_rate(raw.step, steps))
+    raw.close()
+
+
+def raw_processes(world: str, n_proc: int, steps: int) -> float:
+    """Total steps per second of ``n_proc`` bare loops running at once, one per CPU: what the
+    machine itself gives in parallel, the ceiling of any vector env."""
+    import multiprocessing as mp
+    import os
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [None]
+    go, out = mp.Event(), mp.Queue()
+    procs = [mp.Process(target=_raw_worker, args=(world, cpus[i % len(cpus)], steps, go, out))
+             for i in range(n_proc)]
+    for pr in procs:
+        pr.start()
+    time.sleep(0.5)
+    go.set()
+    rates = [out.get(timeout=600) for _ in procs]
+    for pr in procs:
+        pr.join()
+    return float(sum(rates))
+
+
+def _rate(fn, n: int) -> float:
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return n / (time.perf_counter() - t)
+
+
+def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, workers: int = 2,
+              seed: int = 0) -> dict[str, Any]:
+    cfg = EnvConfig()
+    env = CorridorEnv(world)
+    raw = RawLoop(world, cfg)
+    env_rates, raw_rates = [], []
+
+    def env_step():
+        _, _, term, trunc, _ = env.step(ACTION)
+        if term or trunc:
+            env.reset(seed=seed)
+
+    for b in range(blocks):          # alternate, so that the machine's noise hits both
+        env.reset(seed=seed + b)
+        raw.reset()
+        if b % 2:
+            raw_rates.append(_rate(raw.step, steps))
+            env_rates.append(_rate(env_step, steps))
+        else:
+            env_rates.append(_rate(env_step, steps))
+            raw_rates.append(_rate(raw.step, steps))
+    shape = list(env.observation_space.shape)
+    env.close()
+    raw.close()
+    vec_rates = []
+    if workers > 1:
+        venv = make_vector_env(world, workers, pin_cpus=True)
+        venv.reset(seed=seed)
+        actions = np.repeat(ACTION[None], workers, axis=0)
+        for b in range(blocks):
+            vec_rates.append(_rate(lambda: venv.step(actions), steps) * workers)
+        venv.close()
+    env_sps = float(np.median(env_rates))
+    raw_sps = float(np.median(raw_rates))
+    ratio = float(np.median(np.array(env_rates) / np.array(raw_rates)))   # pairwise
+    out = {"world": world, "env_steps_per_s": round(env_sps, 1),
+           "raw_steps_per_s": round(raw_sps, 1), "ratio": round(ratio, 3),
+           "image_shape": shape, "control_hz": cfg.physics.control_hz,
+           "physics_hz": cfg.physics.physics_hz, "steps_per_block": steps, "blocks": blocks}
+    if vec_rates:
+        vec = float(np.median(vec_rates))
+        par = raw_processes(world, workers, steps * blocks)
+        out.update(vector_steps_per_s=round(vec, 1), workers=workers,
+                   vector_speedup=round(vec / env_sps, 3),
+                   raw_parallel_steps_per_s=round(par, 1),
+                   raw_parallel_speedup=round(par / raw_sps, 3))
+    return out

@@ -1,0 +1,159 @@
+"""The ``shoslif-sim`` command line (DESIGN.md, CLI contract).
+
+Every command takes ``--seed``, shows a progress bar on long work (on standard error), and with
+``--json`` prints one JSON object as the last line of standard output: the figures, the paths
+written, the versions and the seed.  Errors in what the user gave (a bad world file, a bad
+config key, an existing output) end with a one-line message and exit status 2.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+from functools import wraps
+from typing import Any
+
+import click
+
+EXIT_USAGE = 2
+
+
+def versions() -> dict[str, str]:
+    import gymnasium
+    import numpy
+    import pybullet  # noqa: F401
+    from importlib.metadata import PackageNotFoundError, version
+
+    def v(name):
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return "?"
+    return {"shoslif-sim": v("shoslif-sim"), "python": platform.python_version(),
+            "numpy": numpy.__version__, "pybullet": v("pybullet"),
+            "gymnasium": gymnasium.__version__}
+
+
+def emit(result: dict[str, Any], as_json: bool, seed: int | None) -> None:
+    """Human-readable lines, or one JSON object as the last line of standard output."""
+    if as_json:
+        payload = {**result, "seed": seed, "versions": versions()}
+        click.echo(json.dumps(payload, sort_keys=False, default=_jsonable))
+    else:
+        for k, val in result.items():
+            click.echo(f"{k}: {val if not isinstance(val, (dict, list)) else json.dumps(val)}")
+
+
+def _jsonable(o):
+    import numpy as np
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def common(fn):
+    """--seed and --json on every command, and user errors as clean messages."""
+    @click.option("--seed", type=int, default=0, show_default=True, help="random seed")
+    @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
+    @wraps(fn)
+    def wrapper(*args, **kwargs):
+        from envs.config import ConfigError
+        from worlds.spec import WorldSpecError
+        from .datasets import DatasetError
+        try:
+            return fn(*args, **kwargs)
+        except (WorldSpecError, ConfigError, DatasetError, FileExistsError, ValueError) as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(EXIT_USAGE)
+    return wrapper
+
+
+def parse_sets(items: tuple[str, ...]) -> dict[str, Any]:
+    """``--set key=value`` pairs (values parsed as YAML scalars) as a flat override dict."""
+    from envs.config import parse_value
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise click.BadParameter(f"expected key=value; got {item!r}", param_hint="--set")
+        k, v = item.split("=", 1)
+        out[k.strip()] = parse_value(v)
+    return out
+
+
+RANDOMIZE = ("lighting", "textures", "passers-by")
+
+
+def parse_randomize(text: str | None) -> dict[str, bool]:
+    if not text:
+        return {}
+    parts = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in parts if t not in RANDOMIZE]
+    if bad:
+        raise click.BadParameter(f"unknown {bad}; expected a comma list of {', '.join(RANDOMIZE)}",
+                                 param_hint="--randomize")
+    return {f"randomize.{t.replace('-', '_')}": True for t in parts}
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+def main():
+    """shoslif-sim: learning-based vision navigation (SHOSLIF-N and baselines) in simulation."""
+
+
+@main.command()
+@click.option("--world", required=True, help="eb3_loop, eb2_corner, square_road, random:SEED or a .yaml")
+@click.option("--laps", type=int, default=1, show_default=True)
+@click.option("--protocol", type=click.Choice(["continuous", "fan"]), default="continuous",
+              show_default=True)
+@click.option("--out", required=True, help="dataset directory to write")
+@click.option("--overwrite", is_flag=True, help="replace an existing dataset at --out")
+@click.option("--spacing-m", type=float, default=None,
+              help="record a frame every so many metres (default: every frame; fan: 0.4 at turns)")
+@click.option("--include-untrained", is_flag=True, help="also record the route's untrained part")
+@click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
+@click.option("--set", "sets", multiple=True, help="env config override key=value")
+@common
+def collect(world, laps, protocol, out, overwrite, spacing_m, include_untrained, randomize,
+            sets, seed, as_json):
+    """Drive teacher laps and record them as a dataset."""
+    from .collect import collect as run
+    cfg = {**parse_sets(sets), **parse_randomize(randomize)}
+    res = run(world, laps, protocol, out, seed=seed, overwrite=overwrite, spacing_m=spacing_m,
+              include_untrained=include_untrained, env_config=cfg, progress=True)
+    emit({"world": world, "protocol": protocol, **res.as_dict()}, as_json, seed)
+
+
+@main.command()
+@click.option("--world", required=True)
+@click.option("--out", required=True, help="FILE.png (plan and views) or FILE.gif (a drive)")
+@click.option("--steps", type=int, default=240, show_default=True, help="frames of a .gif")
+@click.option("--set", "sets", multiple=True, help="env config override key=value")
+@common
+def view(world, out, steps, sets, seed, as_json):
+    """Draw the floor plan with the route and camera views along it."""
+    from .view import view_world
+    emit(view_world(world, out, seed=seed, env_config=parse_sets(sets), gif_steps=steps),
+         as_json, seed)
+
+
+@main.command()
+@click.argument("what", type=click.Choice(["env", "all"]))
+@click.option("--world", default="eb3_loop", show_default=True)
+@click.option("--steps", type=int, default=150, show_default=True, help="steps per block")
+@click.option("--blocks", type=int, default=10, show_default=True)
+@click.option("--workers", type=int, default=2, show_default=True)
+@common
+def bench(what, world, steps, blocks, workers, seed, as_json):
+    """Speed figures as JSON, each against a baseline measured in the same run."""
+    from .bench import bench_env
+    result: dict[str, Any] = {}
+    if what in ("env", "all"):
+        env = bench_env(world, steps=steps, blocks=blocks, workers=workers, seed=seed)
+        result = env if what == "env" else {"env": env}
+    emit(result, as_json, seed)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,232 @@
+"""Datasets on disk: one compressed chunk per episode and a JSON manifest, no pickle.
+
+Layout of a dataset directory::
+
+    manifest.json          schema, fields (dtype and shape), counts, world, seed, protocol,
+                           and one entry per finished episode (file, rows, sha256)
+    episode-000000.npz     that episode's arrays (numpy.savez_compressed)
+
+Every chunk is written to a temporary file and renamed into place, then the manifest is
+rewritten the same way; so a collection that is killed keeps every episode it finished, and a
+reader never sees half a chunk.  Loading checks the schema version, the fields, the row counts
+and each chunk's checksum, and refuses a mismatch with a message that names the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import time
+import zipfile
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shoslif_sim.data import FIELD_DTYPES, SampleBatch
+
+SCHEMA = "shoslif-sim/dataset-1"
+MANIFEST = "manifest.json"
+
+
+class DatasetError(ValueError):
+    """A dataset that cannot be read as it claims to be."""
+
+
+def _file_mode() -> int:
+    """The mode a plain open() would give a new file (mkstemp's 0600 honours no umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, _file_mode())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _field_spec(batch: SampleBatch) -> dict[str, dict[str, Any]]:
+    return {name: {"dtype": str(arr.dtype) if name != "world" else "str",
+                   "shape": list(arr.shape[1:])}
+            for name, arr in batch.as_dict().items()}
+
+
+class DatasetWriter:
+    """Writes episodes one by one; ``close()`` marks the dataset complete."""
+
+    def __init__(self, path: str | Path, meta: dict[str, Any], overwrite: bool = False):
+        self.path = Path(path)
+        if self.path.exists() and any(self.path.iterdir()):
+            if not overwrite:
+                raise FileExistsError(f"{self.path} exists and is not empty; choose another "
+                                      "--out or pass --overwrite")
+            ours = [c for c in self.path.iterdir() if c.is_file() and (
+                c.name == MANIFEST or c.suffix == ".npz" or c.name.startswith("."))]
+            foreign = sorted(set(self.path.iterdir()) - set(ours))
+            if foreign:       # check everything before deleting anything
+                raise FileExistsError(f"{self.path} holds {foreign[0].name}, which is not part "
+                                      "of a dataset; refusing to overwrite it")
+            for child in ours:
+                child.unlink()
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.manifest: dict[str, Any] = {
+            "schema": SCHEMA, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "complete": False,
+            **meta, "fields": None, "counts": {"samples": 0, "episodes": 0,
+                                               "states": {str(i): 0 for i in range(6)}},
+            "episodes": []}
+        self._write_manifest()
+
+    def _write_manifest(self) -> None:
+        _atomic_write(self.path / MANIFEST,
+                      json.dumps(self.manifest, indent=1, sort_keys=False).encode())
+
+    def add_episode(self, batch: SampleBatch, **extra: Any) -> None:
+        """Write one finished episode (an empty one is recorded with no chunk)."""
+        m = self.manifest
+        index = len(m["episodes"])
+        entry: dict[str, Any] = {"index": index, "samples": len(batch), **extra}
+        if len(batch):
+            spec = _field_spec(batch)
+            if m["fields"] is None:
+                m["fields"] = spec
+            elif m["fields"] != spec:
+                raise DatasetError(f"episode {index} has fields {spec}, the dataset has "
+                                   f"{m['fields']}")
+            name = f"episode-{index:06d}.npz"
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", dir=self.path)
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    np.savez_compressed(f, **batch.as_dict())
+                    f.flush()
+                    os.fsync(f.fileno())
+                os.chmod(tmp, _file_mode())
+                os.replace(tmp, self.path / name)
+            except BaseException:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+                raise
+            entry.update(file=name, sha256=_sha256(self.path / name))
+        m["episodes"].append(entry)
+        c = m["counts"]
+        c["samples"] += len(batch)
+        c["episodes"] += 1
+        for k, v in batch.state_counts().items():
+            c["states"][k] += v
+        self._write_manifest()
+
+    def close(self, **final: Any) -> dict[str, Any]:
+        self.manifest.update(final)
+        self.manifest["complete"] = True
+        self._write_manifest()
+        return self.manifest
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        return False
+
+
+class Dataset:
+    """A dataset directory, checked on opening; ``load()`` gives a :class:`SampleBatch`."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        mpath = self.path / MANIFEST
+        if not mpath.is_file():
+            raise DatasetError(f"{self.path}: no {MANIFEST}; not a shoslif-sim dataset")
+        try:
+            self.manifest = json.loads(mpath.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise DatasetError(f"{mpath}: unreadable manifest ({exc})") from None
+        if not isinstance(self.manifest, dict) or self.manifest.get("schema") != SCHEMA:
+            got = self.manifest.get("schema") if isinstance(self.manifest, dict) else None
+            raise DatasetError(f"{mpath}: schema {got!r}; this version reads {SCHEMA!r}")
+        for key in ("episodes", "counts", "fields"):
+            if key not in self.manifest:
+                raise DatasetError(f"{mpath}: manifest lacks {key!r}")
+        flds = self.manifest["fields"]
+        if flds is not None and set(flds) != set(FIELD_DTYPES):
+            raise DatasetError(f"{mpath}: fields {sorted(flds)}; expected {sorted(FIELD_DTYPES)}")
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.manifest.get("complete"))
+
+    @property
+    def episodes(self) -> list[dict[str, Any]]:
+        return list(self.manifest["episodes"])
+
+    def __len__(self) -> int:
+        return int(self.manifest["counts"]["samples"])
+
+    def load_episode(self, entry: dict[str, Any]) -> SampleBatch:
+        if not entry.get("file"):
+            return SampleBatch.empty(tuple(self.manifest["fields"]["image"]["shape"])
+                                     if self.manifest["fields"] else (60, 80))
+        path = self.path / entry["file"]
+        if not path.is_file():
+            raise DatasetError(f"{path}: chunk listed in the manifest is missing")
+        if _sha256(path) != entry.get("sha256"):
+            raise DatasetError(f"{path}: corrupted chunk (checksum does not match the manifest)")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+            raise DatasetError(f"{path}: unreadable chunk ({exc})") from None
+        missing = set(FIELD_DTYPES) - set(arrays)
+        if missing:
+            raise DatasetError(f"{path}: chunk lacks fields {sorted(missing)}")
+        spec = self.manifest["fields"]
+        for name, arr in arrays.items():
+            if name in spec and list(arr.shape[1:]) != spec[name]["shape"]:
+                raise DatasetError(f"{path}: field {name} has shape {arr.shape[1:]}, the "
+                                   f"manifest says {spec[name]['shape']}")
+        try:
+            batch = SampleBatch(**{f.name: arrays[f.name] for f in fields(SampleBatch)})
+        except ValueError as exc:
+            raise DatasetError(f"{path}: {exc}") from None
+        if len(batch) != entry["samples"]:
+            raise DatasetError(f"{path}: {len(batch)} rows, the manifest says {entry['samples']}")
+        return batch
+
+    def load(self, episodes: list[int] | None = None) -> SampleBatch:
+        entries = self.episodes if episodes is None else [self.episodes[i] for i in episodes]
+        batches = [self.load_episode(e) for e in entries]
+        batches = [b for b in batches if len(b)]
+        if not batches:
+            shape = tuple(self.manifest["fields"]["image"]["shape"]) if self.manifest["fields"] \
+                else (60, 80)
+            return SampleBatch.empty(shape)
+        return SampleBatch.concatenate(batches)
+
+
+def open_dataset(path: str | Path) -> Dataset:
+    return Dataset(path)
+
+
+def load_samples(path: str | Path) -> SampleBatch:
+    return Dataset(path).load()

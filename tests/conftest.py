@@ -1,0 +1,64 @@
+"""Shared fixtures: a private texture cache, a tiny world, and small env helpers."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+TINY_WORLD = {
+    "schema": "shoslif-sim/world-1",
+    "name": "tiny",
+    "seed": 5,
+    "start": {"x_m": 0.0, "y_m": 0.0, "yaw_deg": 0},
+    "route": {"closed": False, "segments": [
+        {"corridor": {"length_m": 8.0, "width_m": 2.4}},
+        {"junction": {"type": "L"}},
+        {"corridor": {"length_m": 6.0, "width_m": 2.4}},
+    ]},
+}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def private_texture_cache(tmp_path_factory):
+    """Atlases are built afresh for the test session, so a stale cache cannot hide a bug."""
+    path = tmp_path_factory.mktemp("texture-cache")
+    old = os.environ.get("SHOSLIF_SIM_CACHE")
+    os.environ["SHOSLIF_SIM_CACHE"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("SHOSLIF_SIM_CACHE", None)
+    else:
+        os.environ["SHOSLIF_SIM_CACHE"] = old
+
+
+@pytest.fixture(scope="session")
+def tiny_world_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("worlds") / "tiny.yaml"
+    path.write_text(yaml.safe_dump(TINY_WORLD, sort_keys=False))
+    return path
+
+
+def write_world(tmp_path: Path, data: dict, name: str = "w.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def teacher_drive(env, seed: int = 0, max_steps: int = 50_000, wander: bool = True):
+    """Drive the env with the teacher (plus the human wobble); returns the infos."""
+    from envs import Driver
+    obs, info = env.reset(seed=seed)
+    drv = Driver(env.teacher, np.random.default_rng(seed), 1.0 / env.config.physics.control_hz)
+    infos = [info]
+    for _ in range(max_steps):
+        a = drv.command(info["teacher_correction_deg"], info["teacher_speed_mps"]) if wander \
+            else (info["teacher_correction_deg"], info["teacher_speed_mps"])
+        obs, r, term, trunc, info = env.step(np.array(a, np.float32))
+        infos.append(info)
+        if term or trunc:
+            break
+    return infos

@@ -1,0 +1,145 @@
+"""The PyBullet backend: rates, drive kinematics and limits, collisions, camera, client isolation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from envs.backends.base import Command, RobotBackend, as_command
+from envs.backends.camera import view_matrix
+from envs.backends.pybullet_backend import PyBulletBackend
+from envs.config import CameraConfig, ConfigError, EnvConfig, PhysicsConfig, RobotConfig
+from worlds import Pose2D
+
+
+@pytest.fixture(scope="module")
+def backend(tiny_world_file):
+    b = PyBulletBackend(str(tiny_world_file))
+    yield b
+    b.close()
+
+
+def test_physics_rate_must_divide_the_control_rate(tiny_world_file):
+    with pytest.raises(ValueError, match="whole multiple"):
+        PhysicsConfig(control_hz=7.0, physics_hz=120.0)
+    with pytest.raises(ConfigError, match="whole multiple"):
+        EnvConfig.from_overrides({"physics.control_hz": 7})
+    # a divisible pair is accepted and gives that many substeps
+    b = PyBulletBackend(str(tiny_world_file), physics=PhysicsConfig(control_hz=5, physics_hz=100))
+    try:
+        assert b.substeps == 20 and b.control_hz == 5
+    finally:
+        b.close()
+
+
+def test_satisfies_the_protocol_and_uses_direct_mode(backend):
+    assert isinstance(backend, RobotBackend)
+    info = p.getConnectionInfo(physicsClientId=backend.client)
+    assert info["isConnected"] == 1 and info["connectionMethod"] == p.DIRECT
+
+
+def test_command_to_wheel_speeds_is_the_differential_drive_of_design_md(backend):
+    rc = backend.robot_cfg
+    v, omega, left, right = backend.wheel_targets(Command(3.0, 0.4))
+    assert omega == pytest.approx(math.radians(3.0) * backend.control_hz)
+    assert left == pytest.approx((0.4 - omega * rc.wheel_base_m / 2) / rc.wheel_radius_m)
+    assert right == pytest.approx((0.4 + omega * rc.wheel_base_m / 2) / rc.wheel_radius_m)
+    _, omega, _, _ = backend.wheel_targets(Command(90.0, 0.4))      # clipped to the limit
+    assert omega == pytest.approx(math.radians(rc.max_yaw_rate_dps))
+    v, _, _, _ = backend.wheel_targets(Command(0.0, 5.0))
+    assert v == rc.max_speed_mps
+
+
+def test_the_robot_drives_at_the_commanded_speed_and_turn_rate(backend):
+    backend.reset(Pose2D(0.5, 0.0, 0.0))
+    for _ in range(12):                              # 2 s at 0.4 m/s
+        r = backend.apply(Command(0.0, 0.4))
+    speed, yaw_rate = backend.base_speed()
+    assert speed == pytest.approx(0.4, abs=0.02)
+    assert abs(r.pose.y_m) < 0.05 and abs(r.pose.yaw_rad) < math.radians(2)
+    assert r.pose.x_m == pytest.approx(0.5 + 0.4 * 2.0, abs=0.12)
+    assert r.t_s == pytest.approx(2.0)
+    # turning on the spot at the yaw-rate limit for 1 s
+    backend.reset(Pose2D(0.5, 0.0, 0.0))
+    for _ in range(6):
+        r = backend.apply(Command(60.0, 0.0))
+    lim = math.radians(backend.robot_cfg.max_yaw_rate_dps)
+    assert r.pose.yaw_rad == pytest.approx(lim * 1.0, rel=0.15)
+    assert math.hypot(r.pose.x_m - 0.5, r.pose.y_m) < 0.05
+
+
+def test_driving_into_a_wall_is_reported_as_a_collision(backend):
+    r = backend.reset(Pose2D(4.0, 0.0, math.pi / 2))    # facing the side wall, 1.2 m away
+    assert not r.collided
+    hit = False
+    for _ in range(30):
+        r = backend.apply(Command(0.0, 0.4))
+        if r.collided:
+            hit = True
+            break
+    assert hit
+    # the body's edge is at the wall when the contact is first reported
+    assert r.pose.y_m == pytest.approx(1.2 - 0.38, abs=0.08)
+
+
+def test_camera_images(backend, tiny_world_file):
+    r = backend.reset()
+    assert r.image.shape == (60, 80) and r.image.dtype == np.uint8
+    assert 20 < r.image.mean() < 235 and r.image.std() > 5       # a scene, not a blank
+    colour = PyBulletBackend(str(tiny_world_file), camera=CameraConfig(color=True, noise_std=0))
+    fish = PyBulletBackend(str(tiny_world_file),
+                           camera=CameraConfig(fisheye=True, fov_deg=120, noise_std=0))
+    plain = PyBulletBackend(str(tiny_world_file), camera=CameraConfig(noise_std=0))
+    try:
+        c = colour.reset().image
+        assert c.shape == (60, 80, 3)
+        assert np.abs(c[..., 0].astype(int) - c[..., 2]).mean() > 1     # really colour
+        f, g = fish.reset().image, plain.reset().image
+        assert f.shape == g.shape == (60, 80)
+        assert np.abs(f.astype(int) - g).mean() > 5                     # a different lens
+        # noise-free rendering is deterministic
+        assert np.array_equal(plain.reset().image, g)
+    finally:
+        for b in (colour, fish, plain):
+            b.close()
+
+
+def test_view_matrix_matches_pybullet():
+    eye, fwd, up = (1.0, 2.0, 1.2), (0.9, 0.1, -0.2), (0.2, 0.0, 1.0)
+    ours = view_matrix(eye, fwd, up)
+    target = [e + f for e, f in zip(eye, fwd)]
+    # pybullet orthogonalises 'up' the same way
+    theirs = p.computeViewMatrix(eye, target, up)
+    assert np.allclose(ours, theirs, atol=1e-5)
+
+
+def test_two_backends_do_not_share_a_client(tiny_world_file):
+    a = PyBulletBackend(str(tiny_world_file))
+    b = PyBulletBackend(str(tiny_world_file))
+    try:
+        assert a.client != b.client
+        a.reset(Pose2D(1.0, 0.0, 0.0))
+        b.reset(Pose2D(1.0, 0.0, 0.0))
+        for _ in range(6):
+            a.apply(Command(0.0, 0.4))
+        assert a.pose().x_m > 1.3 and b.pose().x_m == pytest.approx(1.0, abs=0.01)
+    finally:
+        a.close()
+        b.close()
+    a.close()                                   # idempotent
+    assert a.client == -1
+
+
+@pytest.mark.parametrize("bad", [[float("nan"), 0.4], [0.0, float("inf")], [1.0], "left",
+                                 [[1.0, 2.0]], None])
+def test_bad_commands_are_refused(bad):
+    with pytest.raises(ValueError):
+        as_command(bad)
+
+
+def test_robot_limits_are_validated():
+    with pytest.raises(ValueError):
+        RobotConfig(nominal_speed_mps=0.9, max_speed_mps=0.6)

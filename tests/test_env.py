@@ -1,0 +1,177 @@
+"""CorridorEnv: Gymnasium's checker, determinism, refused actions, rewards, termination."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import envs
+from envs import CorridorEnv, ConfigError, time_limit_steps
+from worlds import Pose2D
+
+# The one warning check_env gives, by design: the action is the Command of DESIGN.md in
+# physical units (degrees, m/s), not a normalised [-1, 1] box.
+ALLOWED_WARNINGS = ("symmetric and normalized space",)
+
+
+@pytest.mark.parametrize("env_id", envs.env_ids())
+def test_every_registered_id_passes_check_env(env_id):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gym.make(env_id)
+        try:
+            check_env(env.unwrapped)
+        finally:
+            env.close()
+    unexpected = [str(w.message) for w in caught
+                  if not any(a in str(w.message) for a in ALLOWED_WARNINGS)]
+    assert unexpected == []
+
+
+def test_time_limits_come_from_registration():
+    for world, env_id in envs.SHIPPED_IDS.items():
+        assert gym.spec(env_id).max_episode_steps == time_limit_steps(world)
+    assert time_limit_steps("eb3_loop") > 3 * 440 / 0.4 * 6 * 0.9
+
+
+def _rollout(env, seed, n=200):
+    obs, info = env.reset(seed=seed)
+    out_obs, rewards, infos = [obs.copy()], [], [info]
+    for i in range(n):
+        a = np.array([info["teacher_correction_deg"] + 3 * math.sin(i / 9),
+                      info["teacher_speed_mps"]], np.float32)
+        obs, r, term, trunc, info = env.step(a)
+        out_obs.append(obs.copy())
+        rewards.append(r)
+        infos.append(info)
+        if term or trunc:
+            break
+    return np.array(out_obs), np.array(rewards), infos
+
+
+RANDOM = {"randomize": {"lighting": True, "textures": True, "passers_by": True,
+                        "texture_variants": 3}}
+
+
+def test_same_seed_same_rollout_bit_for_bit_and_different_seeds_differ():
+    e1 = CorridorEnv("eb3_loop", RANDOM)
+    e2 = CorridorEnv("eb3_loop", RANDOM)
+    try:
+        a = _rollout(e1, 11)
+        b = _rollout(e1, 11)          # same env again
+        c = _rollout(e2, 11)          # another instance (another physics client)
+        d = _rollout(e2, 12)
+        assert len(a[0]) == 201
+        for x in (b, c):
+            assert np.array_equal(a[0], x[0]) and np.array_equal(a[1], x[1]) and a[2] == x[2]
+        assert not np.array_equal(a[0], d[0])
+        assert a[2][0]["x_m"] != d[2][0]["x_m"]
+    finally:
+        e1.close()
+        e2.close()
+
+
+def test_randomisation_changes_the_view():
+    env = CorridorEnv("eb2_corner", RANDOM)
+    plain = CorridorEnv("eb2_corner", {"camera": {"noise_std": 0}})
+    try:
+        views = [env.reset(seed=s, options={"pose": (5.0, 0.0, 0.0)})[0] for s in range(4)]
+        diffs = [np.abs(views[0].astype(int) - v).mean() for v in views[1:]]
+        assert min(diffs) > 3                              # lighting/textures really vary
+        base = [plain.reset(seed=s, options={"pose": (5.0, 0.0, 0.0)})[0] for s in range(2)]
+        assert np.array_equal(base[0], base[1])            # off: the same view
+    finally:
+        env.close()
+        plain.close()
+
+
+@pytest.mark.parametrize("bad", [[float("nan"), 0.3], [0.0, float("-inf")], [1.0, 2.0, 3.0],
+                                 "fast", [[0.0, 0.3]]])
+def test_bad_actions_never_reach_the_physics(bad):
+    env = CorridorEnv("eb2_corner")
+    try:
+        env.reset(seed=0)
+        before = env.backend.pose()
+        t_before = env._reading.t_s
+        with pytest.raises(ValueError):
+            env.step(bad)
+        assert env.backend.pose() == before and env._reading.t_s == t_before
+        env.step(np.array([0.0, 0.3], np.float32))         # still usable afterwards
+    finally:
+        env.close()
+
+
+def test_out_of_range_actions_are_clipped_and_commands_accepted():
+    env = CorridorEnv("eb2_corner")
+    try:
+        env.reset(seed=0)
+        _, _, _, _, info = env.step(np.array([500.0, 9.0], np.float32))
+        speed, _ = env.backend.base_speed()
+        assert speed <= env.config.robot.max_speed_mps + 0.05
+        env.step(envs.backends.Command(0.0, 0.3))
+    finally:
+        env.close()
+
+
+def test_rewards_are_progress_minus_collision_and_collision_terminates():
+    env = CorridorEnv("eb2_corner")
+    try:
+        _, info = env.reset(seed=0, options={"pose": Pose2D(3.0, 0.0, 0.0)})
+        s0 = info["s_m"]
+        total = 0.0
+        for _ in range(12):
+            _, r, term, trunc, info = env.step(np.array([0.0, 0.4], np.float32))
+            assert r == pytest.approx(sum(info["rewards"].values()))
+            total += info["rewards"]["progress"]
+        assert total == pytest.approx(info["s_m"] - s0, abs=1e-6) and total > 0.5
+        env.reset(seed=0, options={"pose": Pose2D(5.0, 0.0, math.pi / 2)})
+        for _ in range(40):
+            _, r, term, trunc, info = env.step(np.array([0.0, 0.4], np.float32))
+            if term:
+                break
+        assert term and info["collided"] and not trunc
+        assert info["rewards"]["collision"] == -env.config.reward.collision_penalty
+    finally:
+        env.close()
+
+
+def test_info_and_render():
+    env = CorridorEnv("eb3_loop", render_mode="rgb_array")
+    try:
+        obs, info = env.reset(seed=0)
+        for key in ("x_m", "y_m", "yaw_rad", "s_m", "lateral_m", "heading_error_deg",
+                    "teacher_correction_deg", "teacher_speed_mps", "state", "prev_state",
+                    "junction", "junction_type", "corner", "distance_to_junction_m",
+                    "lap", "lap_progress", "route_progress_m", "rewards", "t_s"):
+            assert key in info
+        assert info["junction_type"] == "T" and info["corner"] == 1
+        frame = env.render()
+        assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+        assert frame.shape[0] == 240 and frame.shape[1] > 240 + 300
+    finally:
+        env.close()
+
+
+def test_bad_config_key_is_a_clear_error():
+    with pytest.raises(ConfigError, match="did you mean 'camera.fov_deg'"):
+        CorridorEnv("eb2_corner", {"camera": {"fovv_deg": 70}})
+    with pytest.raises(ConfigError, match="camera.width_px"):
+        CorridorEnv("eb2_corner", {"camera.width_px": -3})
+    with pytest.raises(ValueError, match="render_mode"):
+        CorridorEnv("eb2_corner", render_mode="human")
+
+
+def test_vector_env_runs_two_workers():
+    venv = envs.make_vector_env("eb2_corner", 2)
+    try:
+        obs, info = venv.reset(seed=0)
+        assert obs.shape == (2, 60, 80)
+        obs, r, term, trunc, info = venv.step(np.array([[0.0, 0.4], [0.0, 0.4]], np.float32))
+        assert r.shape == (2,) and info["x_m"].shape == (2,)
+    finally:
+        venv.close()

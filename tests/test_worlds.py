@@ -1,0 +1,197 @@
+"""World descriptions: validation errors, layout geometry, the shipped and generated worlds."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+
+from tests.conftest import TINY_WORLD, write_world
+from worlds import SHIPPED, WorldSpecError, load_layout, load_world
+from worlds.layout import A, L, LZ, RZ, S, STATE_NAMES, layout
+from worlds.spec import load_world_file, parse_world
+
+
+def _err(tmp_path, data) -> WorldSpecError:
+    path = write_world(tmp_path, data)
+    with pytest.raises(WorldSpecError) as exc:
+        layout(load_world_file(path), str(path))
+    return exc.value
+
+
+def _tiny():
+    return copy.deepcopy(TINY_WORLD)
+
+
+# ------------------------------------------------------------------ malformed descriptions
+def test_unknown_junction_type_names_file_field_and_choices(tmp_path):
+    d = _tiny()
+    d["route"]["segments"][1]["junction"]["type"] = "Q"
+    e = _err(tmp_path, d)
+    assert str(e).startswith(str(tmp_path / "w.yaml"))
+    assert e.field == "route.segments[1].junction.type"
+    assert "'S'" in str(e) and "'RZ'" in str(e) and "'Q'" in str(e)
+    assert e.line is not None and e.line > 1
+
+
+def test_negative_width_is_refused(tmp_path):
+    d = _tiny()
+    d["route"]["segments"][0]["corridor"]["width_m"] = -2.0
+    e = _err(tmp_path, d)
+    assert e.field == "route.segments[0].corridor.width_m"
+    assert "greater than 0" in str(e)
+
+
+def test_route_that_does_not_close_is_refused(tmp_path):
+    d = _tiny()
+    d["route"]["closed"] = True
+    e = _err(tmp_path, d)
+    assert e.field == "route.segments"
+    assert "must end where it starts" in str(e)
+
+
+def test_missing_texture_file_is_refused(tmp_path):
+    d = _tiny()
+    d["appearance"] = {"wall": {"style": "file", "file": "no_such_texture.png"}}
+    e = _err(tmp_path, d)
+    assert e.field == "appearance.wall.file"
+    assert "texture file not found" in str(e) and "no_such_texture.png" in str(e)
+
+
+def test_unknown_key_gets_a_suggestion(tmp_path):
+    d = _tiny()
+    d["route"]["segments"][0]["corridor"]["lenght_m"] = 3.0
+    e = _err(tmp_path, d)
+    assert "unknown key 'lenght_m'" in str(e) and "did you mean 'length_m'" in str(e)
+
+
+def test_t_junction_without_turn_and_overlap_and_bad_segment(tmp_path):
+    d = _tiny()
+    d["route"]["segments"][1]["junction"] = {"type": "T"}
+    assert "needs 'turn'" in str(_err(tmp_path, d))
+    d = _tiny()
+    d["route"]["segments"] += [{"junction": {"type": "L"}}, {"corridor": {"length_m": 6.0}},
+                               {"junction": {"type": "L"}}, {"corridor": {"length_m": 12.0}}]
+    e = _err(tmp_path, d)
+    assert "overlaps" in str(e)
+    d = _tiny()
+    d["route"]["segments"][0] = {"hallway": {"length_m": 3}}
+    assert "exactly one key, 'corridor' or 'junction'" in str(_err(tmp_path, d))
+
+
+def test_yaml_syntax_error_and_unknown_world(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("route: [unclosed\n")
+    with pytest.raises(WorldSpecError) as exc:
+        load_world_file(bad)
+    assert "not valid YAML" in str(exc.value) and exc.value.line is not None
+    with pytest.raises(WorldSpecError, match="unknown world"):
+        load_world("eb4_nowhere")
+
+
+def test_narrow_corridor_is_refused(tmp_path):
+    d = _tiny()
+    d["route"]["segments"][0]["corridor"]["width_m"] = 1.0
+    assert "the robot needs" in str(_err(tmp_path, d))
+
+
+# ------------------------------------------------------------------ the shipped worlds
+def test_eb3_loop_matches_the_thesis_test_loop():
+    lay = load_layout("eb3_loop")
+    assert lay.closed and 400 <= lay.length_m <= 500
+    corners = [z for z in lay.zones if z.turns]
+    assert [z.type for z in corners] == ["T", "L", "LZ", "RZ", "T", "T"]
+    assert [z.corner for z in corners] == [1, 2, 3, 4, 5, 6]
+    assert corners[3].type == "RZ"
+    widths = {round(c.rect.y1 - c.rect.y0 if c.axis % 2 == 0 else c.rect.x1 - c.rect.x0, 2)
+              for c in lay.cells if c.kind == "corridor"}
+    assert len(widths) >= 4
+    x0, y0, x1, y1 = lay.bounds
+    assert 100 < x1 - x0 < 160 and 80 < y1 - y0 < 130
+
+
+def test_eb2_corner_has_an_untrained_corridor():
+    lay = load_layout("eb2_corner")
+    assert not lay.closed
+    assert [z.type for z in lay.zones] == ["L", "L"]
+    assert lay.train_at(5.0) and lay.train_at(lay.zones[0].s_exit + 5.0)
+    assert not lay.train_at(lay.length_m - 5.0)
+    assert not lay.zones[1].train
+
+
+def test_square_road_is_a_road_world():
+    lay = load_layout("square_road")
+    assert lay.spec.surface == "road" and lay.closed and len(lay.zones) == 4
+
+
+@pytest.mark.parametrize("name", SHIPPED + ("random:3",))
+def test_walls_bound_the_floor(name):
+    """Just inside every wall is floor, just outside is not (an independent boundary check)."""
+    lay = load_layout(name)
+    for w in lay.walls:
+        if w.z0_m > 0:
+            continue
+        mx, my = (w.p0[0] + w.p1[0]) / 2, (w.p0[1] + w.p1[1]) / 2
+        nx, ny = w.normal
+        assert lay.on_floor(mx + 0.01 * nx, my + 0.01 * ny)
+        assert not lay.on_floor(mx - 0.01 * nx, my - 0.01 * ny)
+        # the winding is counter-clockwise seen from the inside: normal = left of p0 -> p1
+        dx, dy = w.p1[0] - w.p0[0], w.p1[1] - w.p0[1]
+        assert dx * ny - dy * nx < 0
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_centre_line_is_smooth_and_projects_back(name):
+    c = load_layout(name).centre
+    steps = np.diff(c.xy, axis=0)
+    gaps = np.hypot(steps[:, 0], steps[:, 1])
+    assert np.allclose(gaps, c.ds_m, atol=1e-6)            # continuous, arc-length sampled
+    rng = np.random.default_rng(0)
+    for s in rng.uniform(0, c.length_m, 50):
+        x, y, yaw = c.at(s)
+        proj = c.project(x + 1e-3, y, s_hint=s)
+        assert abs(proj.s_m - s) < 2e-3 or abs(abs(proj.s_m - s) - c.length_m) < 2e-3
+        # tangent = derivative of position
+        x2, y2, _ = c.at(s + 1e-4)
+        assert abs(math.atan2(y2 - y, x2 - x) - yaw) < 1e-2 or \
+            abs(abs(math.atan2(y2 - y, x2 - x) - yaw) - 2 * math.pi) < 1e-2
+
+
+def test_state_zones_run_s_a_turn_s():
+    lay = load_layout("eb3_loop")
+    seq = []
+    for s in np.arange(0, lay.length_m, 0.05):
+        st = lay.state_at(s)
+        if not seq or seq[-1] != st:
+            seq.append(st)
+    names = [STATE_NAMES[s] for s in seq]
+    assert names == ["S", "A", "L", "S", "A", "L", "S", "A", "LZ", "S", "A", "RZ", "S",
+                     "A", "L", "S", "A", "L", "S"]
+    z = lay.zones[2]
+    assert lay.state_at(z.s_enter - 0.1) == A and lay.state_at(z.s_enter + 0.1) == LZ
+    assert lay.state_at(lay.zones[3].s_exit) == RZ and lay.state_at(lay.zones[3].s_clear) == S
+    assert lay.state_at(lay.zones[0].s_enter + 0.1) == L
+
+
+def test_random_worlds_are_valid_and_reproducible():
+    for seed in range(20):
+        a = load_world(f"random:{seed}")
+        b = load_world(f"random:{seed}")
+        assert a.to_dict() == b.to_dict()
+        lay = layout(a, a.name)
+        assert lay.closed and lay.length_m > 50
+        types = {z.type for z in lay.zones}
+        assert types <= {"S", "L", "R", "LZ", "RZ", "T", "X"}
+    kinds = set()
+    for seed in range(20):
+        kinds |= {z.type for z in load_layout(f"random:{seed}").zones}
+    assert {"L", "R", "LZ", "RZ", "T", "X"} <= kinds
+    assert load_world("random:1").to_dict() != load_world("random:2").to_dict()
+
+
+def test_parse_world_accepts_a_dict():
+    spec = parse_world(TINY_WORLD, "dict")
+    lay = layout(spec, "dict")
+    assert abs(lay.length_m - (8 + 6 + 2.4 / 2 * 2 - 2 * 1.2 + math.pi / 2 * 1.2)) < 1e-6

@@ -1,0 +1,61 @@
+"""World descriptions (YAML) and the one builder that turns them into PyBullet bodies.
+
+``load_world("eb3_loop")``, ``load_world("random:7")`` or ``load_world("path/to/floor.yaml")``
+returns a validated :class:`~worlds.spec.WorldSpec`; :func:`worlds.layout.layout` gives its
+geometry and :func:`worlds.builder.build` its bodies.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+from .geometry import Pose2D
+from .layout import STATE_NAMES, Layout, layout
+from .spec import WorldSpec, WorldSpecError, load_world_file, parse_world
+
+SHIPPED = ("eb3_loop", "eb2_corner", "square_road")
+
+__all__ = ["Pose2D", "Layout", "WorldSpec", "WorldSpecError", "SHIPPED", "STATE_NAMES",
+           "load_world", "load_layout", "layout", "parse_world", "world_path"]
+
+
+def world_path(name: str) -> Path:
+    """Path of a shipped world's YAML file."""
+    return Path(str(resources.files("worlds") / "data" / f"{name}.yaml"))
+
+
+def load_world(name_or_file: str | Path) -> WorldSpec:
+    """A shipped world by name, a generated one as ``random:SEED``, or a YAML file."""
+    key = str(name_or_file)
+    if key.startswith("random:"):
+        from .generator import random_world
+        try:
+            seed = int(key.split(":", 1)[1])
+        except ValueError:
+            raise WorldSpecError(key, "(name)", "expected random:SEED with an integer SEED") \
+                from None
+        return random_world(seed)
+    if key in SHIPPED:
+        return load_world_file(world_path(key))
+    path = Path(key)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        return load_world_file(path)
+    raise WorldSpecError(key, "(name)", f"unknown world; expected one of {', '.join(SHIPPED)}, "
+                                        "random:SEED or a .yaml file")
+
+
+@lru_cache(maxsize=16)
+def _cached_layout(key: str) -> Layout:
+    return layout(load_world(key), key)
+
+
+def load_layout(name_or_file: str | Path | WorldSpec) -> Layout:
+    """Layout of a world (cached by name for shipped and generated worlds)."""
+    if isinstance(name_or_file, WorldSpec):
+        return layout(name_or_file, name_or_file.name)
+    key = str(name_or_file)
+    if key in SHIPPED or key.startswith("random:"):
+        return _cached_layout(key)
+    return layout(load_world(key), key)

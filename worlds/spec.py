@@ -1,0 +1,421 @@
+"""Declarative, validated description of a floor (thesis Figs. 4.3 and 4.6).
+
+A world is written as a *route*: a start pose and a list of segments, each either a
+corridor (a straight piece of given length and width) or a junction of one of the thesis's
+corridor types (S, L, R, LZ, RZ, T, X; Fig. 4.3) with the turn the route takes there.
+Junction geometry, branch stubs, walls, the centre line and the junction zones are derived
+from it by :mod:`worlds.layout`.  Every error names the file, the field and what was
+expected, e.g. ``eb3.yaml:14: route.segments[3].junction.type: expected one of ...``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Optional, Union
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+SCHEMA = "shoslif-sim/world-1"
+JUNCTION_TYPES = ("S", "L", "R", "LZ", "RZ", "T", "X")
+TURNS = ("L", "R", "S")
+
+RGB = tuple[Annotated[int, Field(ge=0, le=255)], Annotated[int, Field(ge=0, le=255)],
+            Annotated[int, Field(ge=0, le=255)]]
+
+
+class WorldSpecError(ValueError):
+    """A world description that cannot be used; the message names file, field and expectation."""
+
+    def __init__(self, source: str, field: str, message: str, line: int | None = None):
+        self.source, self.field, self.line = source, field, line
+        where = f"{source}:{line}" if line else source
+        super().__init__(f"{where}: {field}: {message}")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _check_texture_file(value: Optional[str], info: ValidationInfo) -> Optional[str]:
+    """Resolve a texture file relative to the world file; refuse a missing one."""
+    if value is None:
+        return None
+    base = (info.context or {}).get("base_dir")
+    path = Path(value)
+    if not path.is_absolute() and base is not None:
+        path = Path(base) / path
+    if not path.is_file():
+        raise ValueError(f"texture file not found: {str(path)!r} (expected an image file "
+                         "relative to the world file)")
+    return str(path.resolve())
+
+
+class WallAppearance(_Model):
+    """Generated wall texture: paint, baseboard, doors, posters and notice boards."""
+
+    style: Literal["painted", "panels", "brick", "file"] = "painted"
+    color: RGB = (196, 192, 180)
+    file: Optional[str] = None
+    baseboard_m: float = Field(0.12, ge=0.0, le=0.5)
+    baseboard_color: RGB = (60, 56, 52)
+    doors_per_10m: float = Field(1.0, ge=0.0, le=5.0)
+    door_color: RGB = (120, 84, 52)
+    posters_per_10m: float = Field(0.8, ge=0.0, le=5.0)
+    notice_boards_per_10m: float = Field(0.3, ge=0.0, le=5.0)
+
+    _file = field_validator("file")(_check_texture_file)
+
+    @model_validator(mode="after")
+    def _file_needed(self):
+        if self.style == "file" and self.file is None:
+            raise ValueError("style 'file' needs a 'file' with the texture image")
+        return self
+
+
+class FloorAppearance(_Model):
+    """Floor: tiles (a corridor floor) or a painted road on dark ground (chapter 2's set 3)."""
+
+    style: Literal["tiles", "carpet", "road", "file"] = "tiles"
+    tile_m: float = Field(0.3, gt=0.05, le=2.0)
+    colors: tuple[RGB, RGB] = ((150, 148, 140), (118, 116, 110))
+    road_color: RGB = (235, 235, 235)
+    ground_color: RGB = (40, 40, 40)
+    file: Optional[str] = None
+
+    _file = field_validator("file")(_check_texture_file)
+
+    @model_validator(mode="after")
+    def _file_needed(self):
+        if self.style == "file" and self.file is None:
+            raise ValueError("style 'file' needs a 'file' with the texture image")
+        return self
+
+
+class CeilingAppearance(_Model):
+    """Ceiling: acoustic tiles with fluorescent light panels every ``light_spacing_m``."""
+
+    style: Literal["acoustic", "plain", "file", "none"] = "acoustic"
+    color: RGB = (215, 215, 210)
+    light_spacing_m: float = Field(4.0, gt=0.5, le=50.0)
+    file: Optional[str] = None
+
+    _file = field_validator("file")(_check_texture_file)
+
+    @model_validator(mode="after")
+    def _file_needed(self):
+        if self.style == "file" and self.file is None:
+            raise ValueError("style 'file' needs a 'file' with the texture image")
+        return self
+
+
+class Appearance(_Model):
+    wall: WallAppearance = WallAppearance()
+    floor: FloorAppearance = FloorAppearance()
+    ceiling: CeilingAppearance = CeilingAppearance()
+
+
+class AppearanceOverride(_Model):
+    """Per-segment changes to the world's appearance (only the keys given are changed)."""
+
+    wall: Optional[dict[str, Any]] = None
+    floor: Optional[dict[str, Any]] = None
+    ceiling: Optional[dict[str, Any]] = None
+
+
+class Lighting(_Model):
+    """Lighting: baked ceiling-light pools plus TinyRenderer's one directional light."""
+
+    ambient: float = Field(0.65, ge=0.0, le=1.0)
+    diffuse: float = Field(0.35, ge=0.0, le=1.0)
+    specular: float = Field(0.02, ge=0.0, le=1.0)
+    direction: tuple[float, float, float] = (0.3, 0.2, 1.0)
+    ceiling_lights: bool = True
+    light_strength: float = Field(0.45, ge=0.0, le=2.0)
+
+    @field_validator("direction")
+    @classmethod
+    def _nonzero(cls, v):
+        if math.hypot(*v) < 1e-9:
+            raise ValueError("light direction must be a non-zero vector")
+        return v
+
+
+class PassersBy(_Model):
+    """People walking the corridors: visual distractors that keep out of the robot's way."""
+
+    count: int = Field(0, ge=0, le=200)
+    speed_mps: tuple[float, float] = (1.0, 1.4)
+    height_m: tuple[float, float] = (1.55, 1.90)
+
+    @field_validator("speed_mps", "height_m")
+    @classmethod
+    def _range(cls, v):
+        if not (0 < v[0] <= v[1]):
+            raise ValueError("expected a range [low, high] with 0 < low <= high")
+        return v
+
+
+class Pose(_Model):
+    x_m: float = 0.0
+    y_m: float = 0.0
+    yaw_deg: float = 0.0
+
+    @field_validator("yaw_deg")
+    @classmethod
+    def _axis(cls, v):
+        if abs(v / 90.0 - round(v / 90.0)) > 1e-9:
+            raise ValueError("floors are rectilinear: expected a multiple of 90 degrees")
+        return v
+
+
+class Defaults(_Model):
+    width_m: float = Field(2.4, gt=0)
+    wall_height_m: float = Field(2.7, gt=0)
+    branch_length_m: float = Field(6.0, gt=0)
+
+
+class Corridor(_Model):
+    """A straight corridor piece; ``length_m: auto`` lets the layout close a loop."""
+
+    length_m: Union[Annotated[float, Field(gt=0)], Literal["auto"]]
+    width_m: Optional[Annotated[float, Field(gt=0)]] = None
+    wall_height_m: Optional[Annotated[float, Field(gt=0)]] = None
+    appearance: Optional[AppearanceOverride] = None
+    train: bool = True
+
+
+class Junction(_Model):
+    """A junction of one of the thesis's corridor types (Fig. 4.3).
+
+    ``turn`` is the way the route leaves (L, R or S).  L and R corners turn that way; a T
+    has two exits, the one taken (``turn``) and the other (``branch``); an X has all three;
+    LZ/RZ shift the corridor sideways by ``offset_m`` (left then right, or right then left).
+    """
+
+    type: Literal["S", "L", "R", "LZ", "RZ", "T", "X"]
+    turn: Optional[Literal["L", "R", "S"]] = None
+    branch: Optional[Literal["L", "R", "S"]] = None
+    branch_length_m: Optional[Annotated[float, Field(gt=0)]] = None
+    branch_width_m: Optional[Annotated[float, Field(gt=0)]] = None
+    offset_m: Optional[Annotated[float, Field(gt=0)]] = None
+    jog_width_m: Optional[Annotated[float, Field(gt=0)]] = None
+    appearance: Optional[AppearanceOverride] = None
+    train: bool = True
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        t = self.type
+        turn, branch = self.turn, self.branch
+        if t in ("L", "R"):
+            if turn not in (None, t):
+                raise ValueError(f"an {t} corner turns {t}; got turn {turn!r}")
+            if branch is not None:
+                raise ValueError(f"an {t} corner has no branch; remove 'branch'")
+        elif t == "T":
+            if turn is None:
+                raise ValueError("a T junction needs 'turn': one of L, R, S")
+            if branch is None:
+                branch = {"L": "R", "R": "L"}.get(turn)
+                if branch is None:
+                    raise ValueError("a T passed straight through needs 'branch': L or R "
+                                     "(the side of the stem)")
+            if branch == turn:
+                raise ValueError("'branch' must be the exit the route does not take")
+        elif t == "X":
+            if branch is not None:
+                raise ValueError("an X has all three exits; remove 'branch'")
+        elif t in ("LZ", "RZ"):
+            if self.offset_m is None:
+                raise ValueError(f"an {t} junction needs 'offset_m', the sideways shift")
+            if turn is not None or branch is not None:
+                raise ValueError(f"an {t} junction takes no 'turn' or 'branch'")
+        elif t == "S":
+            if turn not in (None, "S") or branch is not None:
+                raise ValueError("an S junction is a straight join: no turn, no branch")
+        if t not in ("LZ", "RZ") and (self.offset_m is not None or self.jog_width_m is not None):
+            raise ValueError("'offset_m' and 'jog_width_m' belong to LZ/RZ junctions")
+        object.__setattr__(self, "branch", branch)
+        if turn is None:
+            object.__setattr__(self, "turn", {"L": "L", "R": "R", "S": "S", "X": "S"}.get(t))
+        return self
+
+
+class CorridorItem(_Model):
+    corridor: Corridor
+
+
+class JunctionItem(_Model):
+    junction: Junction
+
+
+def _segment_kind(v: Any) -> Optional[str]:
+    if isinstance(v, dict):
+        keys = set(v)
+        if keys == {"corridor"}:
+            return "corridor"
+        if keys == {"junction"}:
+            return "junction"
+        return None
+    if isinstance(v, CorridorItem):
+        return "corridor"
+    if isinstance(v, JunctionItem):
+        return "junction"
+    return None
+
+
+Segment = Annotated[
+    Union[Annotated[CorridorItem, Tag("corridor")], Annotated[JunctionItem, Tag("junction")]],
+    Discriminator(_segment_kind, custom_error_type="segment_kind",
+                  custom_error_message="expected a mapping with exactly one key, "
+                                       "'corridor' or 'junction'"),
+]
+
+
+class Route(_Model):
+    closed: bool = True
+    approach_m: float = Field(3.0, gt=0, le=30)
+    exit_m: float = Field(1.0, ge=0, le=30)
+    segments: list[Segment] = Field(min_length=1)
+
+
+class WorldSpec(_Model):
+    """A whole floor: geometry (route), appearance, lighting and passers-by."""
+
+    schema_: Literal["shoslif-sim/world-1"] = Field(SCHEMA, alias="schema")
+    name: str = Field(min_length=1)
+    description: str = ""
+    seed: int = Field(0, ge=0, description="seed of the generated appearance")
+    surface: Literal["walls", "road"] = "walls"
+    start: Pose = Pose()
+    defaults: Defaults = Defaults()
+    appearance: Appearance = Appearance()
+    lighting: Lighting = Lighting()
+    passers_by: PassersBy = PassersBy()
+    route: Route
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    def to_dict(self) -> dict:
+        return self.model_dump(mode="json", by_alias=True, exclude_none=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# loading and error reporting
+
+def _loc_to_field(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _line_of(node: yaml.Node | None, loc: tuple) -> int | None:
+    """Line (1-based) of the YAML node at ``loc``, or of its deepest existing parent."""
+    line = node.start_mark.line + 1 if node is not None else None
+    for part in loc:
+        if node is None:
+            break
+        nxt = None
+        if isinstance(node, yaml.MappingNode) and isinstance(part, str):
+            for k, v in node.value:
+                if getattr(k, "value", None) == part:
+                    nxt = v
+                    line = k.start_mark.line + 1
+                    break
+        elif isinstance(node, yaml.SequenceNode) and isinstance(part, int):
+            if 0 <= part < len(node.value):
+                nxt = node.value[part]
+                line = nxt.start_mark.line + 1
+        node = nxt
+    return line
+
+
+def _explain(err: dict, fields: list[str]) -> str:
+    """One pydantic error in plain words, with 'did you mean' for unknown keys."""
+    kind = err.get("type", "")
+    if kind == "extra_forbidden":
+        key = str(err["loc"][-1])
+        close = difflib.get_close_matches(key, fields, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        return f"unknown key {key!r}{hint}"
+    if kind == "missing":
+        return "required field is missing"
+    if kind in ("literal_error", "enum"):
+        return f"expected {err.get('ctx', {}).get('expected', 'one of the allowed values')}; " \
+               f"got {err.get('input')!r}"
+    msg = err.get("msg", "invalid value")
+    msg = msg.removeprefix("Value error, ")
+    return f"{msg}; got {err.get('input')!r}" if kind not in ("value_error", "segment_kind") \
+        else msg
+
+
+def _model_fields() -> list[str]:
+    names: set[str] = set()
+    for model in (WorldSpec, Route, Corridor, Junction, WallAppearance, FloorAppearance,
+                  CeilingAppearance, Lighting, PassersBy, Pose, Defaults, Appearance):
+        names.update(model.model_fields)
+    names.add("schema")
+    return sorted(names)
+
+
+def parse_world(data: Any, source: str = "<world>", node: yaml.Node | None = None,
+                base_dir: str | Path | None = None) -> WorldSpec:
+    """Validate a parsed YAML mapping into a :class:`WorldSpec` (errors name field and line)."""
+    if not isinstance(data, dict):
+        raise WorldSpecError(source, "(top level)",
+                             f"expected a mapping of world fields; got {type(data).__name__}")
+    try:
+        return WorldSpec.model_validate(data, context={"base_dir": base_dir})
+    except ValidationError as exc:
+        errs = exc.errors()
+        # a union's first branch error is the informative one; keep the deepest location
+        err = max(errs, key=lambda e: len(e["loc"]))
+        loc = _strip_tags(err["loc"])
+        field = _loc_to_field(loc)
+        raise WorldSpecError(source, field, _explain(err, _model_fields()),
+                             _line_of(node, loc)) from None
+
+
+def _strip_tags(loc: tuple) -> tuple:
+    """Drop the discriminator tags pydantic inserts ('corridor' tag before 'corridor' key)."""
+    out: list = []
+    for i, part in enumerate(loc):
+        if part in ("corridor", "junction") and i + 1 < len(loc) and loc[i + 1] == part:
+            continue
+        out.append(part)
+    return tuple(out)
+
+
+def load_world_file(path: str | Path) -> WorldSpec:
+    """Read and validate a world YAML file."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise WorldSpecError(source, "(file)", f"cannot read world file: {exc.strerror}") from None
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = mark.line + 1 if mark is not None else None
+        raise WorldSpecError(source, "(syntax)", f"not valid YAML: {getattr(exc, 'problem', exc)}",
+                             line) from None
+    return parse_world(data, source, node, base_dir=path.parent)
