@@ -62,10 +62,12 @@ def common(fn):
     def wrapper(*args, **kwargs):
         from envs.config import ConfigError
         from worlds.spec import WorldSpecError
+        from shoslif_sim.io import ModelFormatError
         from .datasets import DatasetError
         try:
             return fn(*args, **kwargs)
-        except (WorldSpecError, ConfigError, DatasetError, FileExistsError, ValueError) as exc:
+        except (WorldSpecError, ConfigError, DatasetError, ModelFormatError, FileExistsError,
+                ValueError) as exc:
             click.echo(f"error: {exc}", err=True)
             sys.exit(EXIT_USAGE)
     return wrapper
@@ -126,6 +128,51 @@ def collect(world, laps, protocol, out, overwrite, spacing_m, include_untrained,
 
 
 @main.command()
+@click.option("--agent", "agent_name", required=True,
+              help="shoslif-mef, shoslif-mdf (more to come: see DESIGN.md)")
+@click.option("--data", "data", required=True, multiple=True, help="dataset directory (repeatable)")
+@click.option("--out", required=True, help="model file to write")
+@click.option("--set", "sets", multiple=True, help="agent parameter key=value")
+@common
+def train(agent_name, data, out, sets, seed, as_json):
+    """Train an agent on recorded teacher drives."""
+    import time
+    from shoslif_sim.data import SampleBatch
+    from .agents import make_agent
+    from .datasets import open_dataset
+    params = parse_sets(sets)
+    params.setdefault("random_state", seed)
+    agent = make_agent(agent_name, params)
+    batch = SampleBatch.concatenate(open_dataset(d).load() for d in data)
+    t0 = time.perf_counter()
+    agent.fit(batch)
+    fit_s = time.perf_counter() - t0
+    agent.save(out)
+    result = {"agent": agent_name, "samples": len(batch), "data": list(data), "path": out,
+              "fit_s": round(fit_s, 3), "params": agent.get_params()}
+    if hasattr(agent, "tree_"):
+        result["tree"] = {k: v for k, v in agent.tree_.tree_.stats().items()}
+    emit(result, as_json, seed)
+
+
+@main.command()
+@click.argument("artefacts", nargs=-1)
+@click.option("--quick", is_flag=True, help="smaller sets, for a smoke test")
+@click.option("--out", default="results/reproduce", show_default=True)
+@common
+def reproduce(artefacts, quick, out, seed, as_json):
+    """Regenerate the thesis's tables and figures, ours beside the thesis's numbers."""
+    from .chapter2 import ARTEFACTS, reproduce_chapter2
+    wanted = list(artefacts) or list(ARTEFACTS)
+    unknown = [a for a in wanted if a not in ARTEFACTS]
+    if unknown:
+        raise click.BadParameter(f"unknown artefact(s) {unknown}; available: "
+                                 f"{', '.join(ARTEFACTS)}", param_hint="ARTEFACT")
+    res = reproduce_chapter2(f"{out}/chapter2", wanted, seed=seed, quick=quick)
+    emit({"out": f"{out}/chapter2", "artefacts": wanted, "results": res}, as_json, seed)
+
+
+@main.command()
 @click.option("--world", required=True)
 @click.option("--out", required=True, help="FILE.png (plan and views) or FILE.gif (a drive)")
 @click.option("--steps", type=int, default=240, show_default=True, help="frames of a .gif")
@@ -139,20 +186,25 @@ def view(world, out, steps, sets, seed, as_json):
 
 
 @main.command()
-@click.argument("what", type=click.Choice(["env", "all"]))
+@click.argument("what", type=click.Choice(["env", "retrieval", "all"]))
 @click.option("--world", default="eb3_loop", show_default=True)
 @click.option("--steps", type=int, default=150, show_default=True, help="steps per block")
 @click.option("--blocks", type=int, default=10, show_default=True)
 @click.option("--workers", type=int, default=2, show_default=True)
+@click.option("--sizes", default="300,2850,100000", show_default=True,
+              help="retrieval: training set sizes")
+@click.option("--queries", type=int, default=1000, show_default=True, help="retrieval: queries")
 @common
-def bench(what, world, steps, blocks, workers, seed, as_json):
+def bench(what, world, steps, blocks, workers, sizes, queries, seed, as_json):
     """Speed figures as JSON, each against a baseline measured in the same run."""
-    from .bench import bench_env
-    result: dict[str, Any] = {}
+    from .bench import bench_env, bench_retrieval
+    parts: dict[str, Any] = {}
     if what in ("env", "all"):
-        env = bench_env(world, steps=steps, blocks=blocks, workers=workers, seed=seed)
-        result = env if what == "env" else {"env": env}
-    emit(result, as_json, seed)
+        parts["env"] = bench_env(world, steps=steps, blocks=blocks, workers=workers, seed=seed)
+    if what in ("retrieval", "all"):
+        ns = [int(s) for s in sizes.split(",") if s.strip()]
+        parts["retrieval"] = bench_retrieval(ns, n_queries=queries, seed=seed, progress=True)
+    emit(parts[what] if what != "all" else parts, as_json, seed)
 
 
 if __name__ == "__main__":

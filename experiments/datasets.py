@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 import time
 import zipfile
 from dataclasses import fields
@@ -27,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from shoslif_sim.data import FIELD_DTYPES, SampleBatch
+from shoslif_sim.io import atomic_file
 
 SCHEMA = "shoslif-sim/dataset-1"
 MANIFEST = "manifest.json"
@@ -36,26 +35,9 @@ class DatasetError(ValueError):
     """A dataset that cannot be read as it claims to be."""
 
 
-def _file_mode() -> int:
-    """The mode a plain open() would give a new file (mkstemp's 0600 honours no umask)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
 def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_file(path) as f:
+        f.write(data)
 
 
 def _sha256(path: Path) -> str:
@@ -114,18 +96,8 @@ class DatasetWriter:
                 raise DatasetError(f"episode {index} has fields {spec}, the dataset has "
                                    f"{m['fields']}")
             name = f"episode-{index:06d}.npz"
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", dir=self.path)
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    np.savez_compressed(f, **batch.as_dict())
-                    f.flush()
-                    os.fsync(f.fileno())
-                os.chmod(tmp, _file_mode())
-                os.replace(tmp, self.path / name)
-            except BaseException:
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
-                raise
+            with atomic_file(self.path / name) as f:
+                np.savez_compressed(f, **batch.as_dict())
             entry.update(file=name, sha256=_sha256(self.path / name))
         m["episodes"].append(entry)
         c = m["counts"]

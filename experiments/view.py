@@ -21,6 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from envs import CorridorEnv, Driver  # noqa: E402
+from experiments.report import save_figure  # noqa: E402
 from worlds import STATE_NAMES, Layout  # noqa: E402
 
 KIND_COLORS = {"corridor": "#e4e4e0", "junction": "#f6cf9a", "connector": "#bcd8f0",
@@ -98,28 +99,13 @@ def view_world(world: str, out: str | Path, seed: int = 0, env_config: dict | No
             a.set_title(f"s={s:.0f} m, {STATE_NAMES[info['state']]}", fontsize=8)
             a.axis("off")
         fig.tight_layout()
-        _save_fig(fig, out)
+        save_figure(fig, out)
         return {"path": str(out), "views": len(views), "world": lay.spec.name,
                 "route_length_m": round(lay.length_m, 2), "corners": [
                     {"corner": z.corner, "type": z.type, "turn": z.turn,
                      "s_enter_m": round(z.s_enter, 2)} for z in lay.zones if z.turns]}
     finally:
         env.close()
-
-
-def _save_fig(fig, out: Path) -> None:
-    fd, tmp = tempfile.mkstemp(suffix=out.suffix, dir=out.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=100)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, out)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def _gif(env: CorridorEnv, out: Path, seed: int, steps: int) -> dict[str, Any]:

@@ -67,3 +67,35 @@ def test_user_errors_exit_2_with_a_message(tmp_path):
     proc = run("collect", "--world", "eb2_corner", "--out", str(tmp_path / "o2"), "--set",
                "camera.fovv_deg=3", ok=False)
     assert proc.returncode == 2 and "did you mean 'camera.fov_deg'" in proc.stderr
+
+
+def test_train_then_reproduce_quick(tmp_path, tiny_world_file):
+    data = tmp_path / "ds"
+    run("collect", "--world", str(tiny_world_file), "--out", str(data), "--laps", "2")
+    res = last_json(run("train", "--agent", "shoslif-mdf", "--data", str(data), "--out",
+                        str(tmp_path / "m.shoslif"), "--set", "k=4", "--json"))
+    assert res["samples"] > 100 and res["params"]["k"] == 4 and res["tree"]["leaves"] >= 2
+    assert (tmp_path / "m.shoslif").stat().st_size > 1000
+    proc = run("train", "--agent", "nope", "--data", str(data), "--out", str(tmp_path / "x"),
+               ok=False)
+    assert proc.returncode == 2 and "unknown agent" in proc.stderr
+    out = tmp_path / "rep"
+    res = last_json(run("reproduce", "--quick", "table-2.1", "fig-2.14", "--out", str(out),
+                        "--json"))
+    t21 = res["results"]["table-2.1"]["ours"]
+    assert t21["mef"]["leaves"] == res["results"]["table-2.1"]["learning_images"]
+    assert t21["mdf"]["nodes"] < t21["mef"]["nodes"]
+    assert (out / "chapter2" / "table_2_1.md").exists() and (out / "chapter2" / "fig_2_14.png").exists()
+    assert "MDF tree (thesis)" in (out / "chapter2" / "table_2_1.md").read_text()
+
+
+def test_bench_retrieval_tiny():
+    res = last_json(run("bench", "retrieval", "--sizes", "50,200", "--queries", "40", "--json"))
+    rows = res["results"]
+    assert [r["n"] for r in rows] == [50, 200]
+    for r in rows:
+        for key in ("n", "tree_us", "tree_k4_us", "flat_image_us", "flat_mef_us",
+                    "speedup_vs_flat_image", "speedup_vs_flat_mef", "recall_at_1",
+                    "heading_err_deg_tree", "heading_err_deg_exact"):
+            assert key in r
+        assert 0 <= r["recall_at_1"] <= 1 and r["d"] == 1200

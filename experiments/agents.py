@@ -1,0 +1,33 @@
+"""The agents by name (DESIGN.md, CLI contract), and loading any saved agent."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from shoslif_sim.agent import SHOSLIFAgent
+from shoslif_sim.io import read_header
+
+AGENTS = {
+    "shoslif-mef": lambda **p: SHOSLIFAgent("shoslif-mef", **p),
+    "shoslif-mdf": lambda **p: SHOSLIFAgent("shoslif-mdf", **p),
+}
+LOADERS = {"agent/shoslif-mef": SHOSLIFAgent, "agent/shoslif-mdf": SHOSLIFAgent}
+
+
+def make_agent(name: str, params: dict[str, Any] | None = None):
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENTS)}")
+    agent = AGENTS[name]()
+    if params:
+        agent.set_params(**params)
+    return agent
+
+
+def load_agent(path):
+    """Any saved agent, by the kind in its model header."""
+    header = read_header(path)
+    cls = LOADERS.get(header["kind"])
+    if cls is None:
+        raise ValueError(f"{path}: a {header['kind']!r} model is not an agent this version "
+                         f"can load (known: {', '.join(LOADERS)})")
+    return cls.load(path)

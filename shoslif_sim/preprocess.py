@@ -1,0 +1,152 @@
+"""Image preprocessing: downsampling, normalisation, the global view and the attention windows.
+
+* Downsampling (thesis section 2.6.6: images "rescaled ... with smoothing to reduce the effect
+  of input noise"): block averaging over ``factor x factor`` pixels, optionally after a
+  Gaussian pre-smoothing; the global view of section 4.4 is the raw 60 x 80 image averaged
+  over 2 x 2 blocks to 30 x 40.
+* Normalisation: zero mean and unit variance (section 3.5, "to take into account lighting
+  changes between daytime and night time"), or zero mean and unit l2 norm (section 4.5,
+  Fig. 4.5), or none.
+* Attention windows (section 4.4): 30 x 40 sub-images of the raw image centred at (15, 22)
+  (left) and (15, 55) (right).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+GLOBAL_SHAPE = (30, 40)
+WINDOW_SHAPE = (30, 40)
+LEFT_CENTRE = (15, 22)
+RIGHT_CENTRE = (15, 55)
+NORMALISATIONS = ("zscore", "l2", "none")
+
+
+def _as_stack(images) -> np.ndarray:
+    a = np.asarray(images)
+    if a.ndim == 2:
+        a = a[None]
+    if a.ndim == 4:                      # colour: ITU-R 601 grey, as the frame grabber
+        a = a[..., 0] * 0.299 + a[..., 1] * 0.587 + a[..., 2] * 0.114
+    if a.ndim != 3:
+        raise ValueError(f"expected images of shape (rows, cols) or (n, rows, cols[, 3]); "
+                         f"got {np.shape(images)}")
+    return a.astype(np.float32, copy=False)
+
+
+def gaussian_smooth(images: np.ndarray, sigma: float) -> np.ndarray:
+    """Separable Gaussian smoothing of a stack (n, rows, cols), edges replicated."""
+    if sigma <= 0:
+        return images
+    r = max(1, int(np.ceil(3 * sigma)))
+    x = np.arange(-r, r + 1, dtype=np.float32)
+    k = np.exp(-0.5 * (x / sigma) ** 2)
+    k /= k.sum()
+    out = np.pad(images, ((0, 0), (r, r), (0, 0)), mode="edge")
+    out = sum(k[i] * out[:, i:i + images.shape[1]] for i in range(2 * r + 1))
+    out = np.pad(out, ((0, 0), (0, 0), (r, r)), mode="edge")
+    out = sum(k[i] * out[:, :, i:i + images.shape[2]] for i in range(2 * r + 1))
+    return out.astype(np.float32)
+
+
+def block_average(images, factor: int = 2) -> np.ndarray:
+    """Average over ``factor x factor`` blocks: (n, r, c) -> (n, r // f, c // f)."""
+    a = _as_stack(images)
+    n, r, c = a.shape
+    r2, c2 = r // factor, c // factor
+    a = a[:, :r2 * factor, :c2 * factor]
+    return a.reshape(n, r2, factor, c2, factor).mean(axis=(2, 4), dtype=np.float32)
+
+
+def downsample(images, factor: int = 2, smooth_sigma: float = 0.0) -> np.ndarray:
+    """Smoothing (optional Gaussian of ``smooth_sigma`` pixels) then block averaging."""
+    a = _as_stack(images)
+    if smooth_sigma > 0:
+        a = gaussian_smooth(a, smooth_sigma)
+    return block_average(a, factor)
+
+
+def global_view(images) -> np.ndarray:
+    """The global view of section 4.4: 2 x 2 averaging of the raw 60 x 80 image to 30 x 40."""
+    return block_average(images, 2)
+
+
+def window(images, centre: tuple[int, int], shape: tuple[int, int] = WINDOW_SHAPE) -> np.ndarray:
+    """A ``shape`` sub-image of each raw image, centred at ``centre`` = (row, col)."""
+    a = _as_stack(images)
+    h, w = shape
+    r0, c0 = centre[0] - h // 2, centre[1] - w // 2
+    if r0 < 0 or c0 < 0 or r0 + h > a.shape[1] or c0 + w > a.shape[2]:
+        raise ValueError(f"window {shape} at {centre} does not fit in images of shape "
+                         f"{a.shape[1:]}")
+    return a[:, r0:r0 + h, c0:c0 + w]
+
+
+def attention_windows(images) -> tuple[np.ndarray, np.ndarray]:
+    """The left and right attention windows of section 4.4 (30 x 40 each)."""
+    return window(images, LEFT_CENTRE), window(images, RIGHT_CENTRE)
+
+
+def normalise(vectors: np.ndarray, how: str = "zscore") -> np.ndarray:
+    """Per-row normalisation of (n, d) vectors: zscore, l2 (zero mean, unit norm) or none."""
+    if how not in NORMALISATIONS:
+        raise ValueError(f"normalisation {how!r}; expected one of {NORMALISATIONS}")
+    v = np.asarray(vectors, dtype=np.float32)
+    if how == "none":
+        return v
+    v = v - v.mean(axis=1, keepdims=True)
+    if how == "zscore":
+        scale = v.std(axis=1, keepdims=True)
+    else:
+        scale = np.linalg.norm(v, axis=1, keepdims=True)
+    return v / np.maximum(scale, 1e-8)
+
+
+class Preprocessor:
+    """Camera images to feature vectors (a stateless scikit-learn-style transformer).
+
+    ``view``: ``global`` (2 x 2 averaging to 30 x 40), ``downsample`` (smoothing then
+    ``factor x factor`` averaging), ``left`` / ``right`` (an attention window), ``attention``
+    (both windows side by side) or ``raw``.
+    """
+
+    VIEWS = ("global", "downsample", "left", "right", "attention", "raw")
+
+    def __init__(self, view: str = "global", normalize: str = "zscore", factor: int = 2,
+                 smooth_sigma: float = 0.0):
+        self.view = view
+        self.normalize = normalize
+        self.factor = factor
+        self.smooth_sigma = smooth_sigma
+
+    def get_params(self, deep: bool = True) -> dict:
+        return {"view": self.view, "normalize": self.normalize, "factor": self.factor,
+                "smooth_sigma": self.smooth_sigma}
+
+    def images(self, images) -> np.ndarray:
+        """The view as images (n, rows, cols), before normalisation."""
+        if self.view not in self.VIEWS:
+            raise ValueError(f"view {self.view!r}; expected one of {self.VIEWS}")
+        if self.view == "global":
+            return global_view(images) if self.smooth_sigma <= 0 else \
+                downsample(images, 2, self.smooth_sigma)
+        if self.view == "downsample":
+            return downsample(images, self.factor, self.smooth_sigma)
+        if self.view == "left":
+            return window(images, LEFT_CENTRE)
+        if self.view == "right":
+            return window(images, RIGHT_CENTRE)
+        if self.view == "attention":
+            left, right = attention_windows(images)
+            return np.concatenate([left, right], axis=2)
+        return _as_stack(images)
+
+    def transform(self, images) -> np.ndarray:
+        v = self.images(images)
+        return normalise(v.reshape(len(v), -1), self.normalize)
+
+    def fit(self, images=None, y=None) -> "Preprocessor":
+        return self
+
+    def fit_transform(self, images, y=None) -> np.ndarray:
+        return self.transform(images)
