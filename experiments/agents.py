@@ -4,14 +4,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from shoslif_sim.agent import SHOSLIFAgent
+from shoslif_sim.agent import IncrementalAgent, SHOSLIFAgent
 from shoslif_sim.io import read_header
 
 AGENTS = {
     "shoslif-mef": lambda **p: SHOSLIFAgent("shoslif-mef", **p),
     "shoslif-mdf": lambda **p: SHOSLIFAgent("shoslif-mdf", **p),
+    "shoslif-incremental": lambda **p: IncrementalAgent(**p),
 }
-LOADERS = {"agent/shoslif-mef": SHOSLIFAgent, "agent/shoslif-mdf": SHOSLIFAgent}
+LOADERS = {"agent/shoslif-mef": SHOSLIFAgent, "agent/shoslif-mdf": SHOSLIFAgent,
+           "agent/shoslif-incremental": IncrementalAgent}
 
 
 def make_agent(name: str, params: dict[str, Any] | None = None):

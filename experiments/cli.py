@@ -155,6 +155,12 @@ def train(agent_name, data, out, sets, seed, as_json):
     emit(result, as_json, seed)
 
 
+def _chapters():
+    from . import chapter2, chapter3
+    return {"chapter2": (chapter2.ARTEFACTS, chapter2.reproduce_chapter2),
+            "chapter3": (chapter3.ARTEFACTS, chapter3.reproduce_chapter3)}
+
+
 @main.command()
 @click.argument("artefacts", nargs=-1)
 @click.option("--quick", is_flag=True, help="smaller sets, for a smoke test")
@@ -162,14 +168,63 @@ def train(agent_name, data, out, sets, seed, as_json):
 @common
 def reproduce(artefacts, quick, out, seed, as_json):
     """Regenerate the thesis's tables and figures, ours beside the thesis's numbers."""
-    from .chapter2 import ARTEFACTS, reproduce_chapter2
-    wanted = list(artefacts) or list(ARTEFACTS)
-    unknown = [a for a in wanted if a not in ARTEFACTS]
+    chapters = _chapters()
+    known = [a for arts, _ in chapters.values() for a in arts]
+    wanted = list(artefacts) or known
+    unknown = [a for a in wanted if a not in known]
     if unknown:
         raise click.BadParameter(f"unknown artefact(s) {unknown}; available: "
-                                 f"{', '.join(ARTEFACTS)}", param_hint="ARTEFACT")
-    res = reproduce_chapter2(f"{out}/chapter2", wanted, seed=seed, quick=quick)
-    emit({"out": f"{out}/chapter2", "artefacts": wanted, "results": res}, as_json, seed)
+                                 f"{', '.join(known)}", param_hint="ARTEFACT")
+    results = {}
+    for chapter, (arts, run) in chapters.items():
+        mine = [a for a in wanted if a in arts]
+        if mine:
+            results[chapter] = run(f"{out}/{chapter}", mine, seed=seed, quick=quick)
+    emit({"out": out, "artefacts": wanted, "results": results}, as_json, seed)
+
+
+@main.command()
+@click.option("--model", required=True, help="a model file written by train or teach")
+@click.option("--world", required=True)
+@click.option("--laps", type=int, default=1, show_default=True)
+@click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
+@click.option("--backend", type=click.Choice(["sim"]), default="sim", show_default=True,
+              help="the serial robot backend is not part of this release")
+@click.option("--trajectory", default=None, help="write the trajectory over the plan (PNG)")
+@click.option("--set", "sets", multiple=True, help="env config override key=value")
+@common
+def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_json):
+    """Drive laps with a trained agent; failures by lap, corner and pose."""
+    from .agents import load_agent
+    from .drive import drive as run
+    agent = load_agent(model)
+    cfg = {**parse_sets(sets), **parse_randomize(randomize)}
+    res = run(agent, world, laps, seed=seed, env_config=cfg, trajectory_png=trajectory,
+              progress=True)
+    emit({"model": model, **res}, as_json, seed)
+
+
+@main.command()
+@click.option("--agent", "agent_name", default="shoslif-incremental", show_default=True)
+@click.option("--world", required=True)
+@click.option("--out", required=True, help="model file to write")
+@click.option("--rounds", type=int, default=8, show_default=True,
+              help="learner rounds after the teacher's")
+@click.option("--set", "sets", multiple=True, help="agent parameter key=value")
+@common
+def teach(agent_name, world, out, rounds, sets, seed, as_json):
+    """On-line incremental learning while the teacher, then the learner, drives."""
+    from .agents import make_agent
+    from .teach import teach as run
+    if agent_name != "shoslif-incremental":
+        raise click.BadParameter("teach learns on-line: only shoslif-incremental",
+                                 param_hint="--agent")
+    params = parse_sets(sets)
+    params.setdefault("random_state", seed)
+    agent = make_agent(agent_name, params)
+    res = run(agent, world, rounds=rounds, seed=seed, progress=not as_json)
+    agent.save(out)
+    emit({"agent": agent_name, "path": out, **res}, as_json, seed)
 
 
 @main.command()
@@ -186,7 +241,7 @@ def view(world, out, steps, sets, seed, as_json):
 
 
 @main.command()
-@click.argument("what", type=click.Choice(["env", "retrieval", "all"]))
+@click.argument("what", type=click.Choice(["env", "retrieval", "incremental", "all"]))
 @click.option("--world", default="eb3_loop", show_default=True)
 @click.option("--steps", type=int, default=150, show_default=True, help="steps per block")
 @click.option("--blocks", type=int, default=10, show_default=True)
@@ -194,8 +249,15 @@ def view(world, out, steps, sets, seed, as_json):
 @click.option("--sizes", default="300,2850,100000", show_default=True,
               help="retrieval: training set sizes")
 @click.option("--queries", type=int, default=1000, show_default=True, help="retrieval: queries")
+@click.option("--incr-n", type=int, default=400, show_default=True,
+              help="incremental: always-accepted samples per variant")
+@click.option("--incr-large", type=int, default=10_000, show_default=True,
+              help="incremental: samples of the large ILA2 run")
+@click.option("--figures", default="results/bench", show_default=True,
+              help="where benchmark figures go")
 @common
-def bench(what, world, steps, blocks, workers, sizes, queries, seed, as_json):
+def bench(what, world, steps, blocks, workers, sizes, queries, incr_n, incr_large, figures,
+          seed, as_json):
     """Speed figures as JSON, each against a baseline measured in the same run."""
     from .bench import bench_env, bench_retrieval
     parts: dict[str, Any] = {}
@@ -204,6 +266,11 @@ def bench(what, world, steps, blocks, workers, sizes, queries, seed, as_json):
     if what in ("retrieval", "all"):
         ns = [int(s) for s in sizes.split(",") if s.strip()]
         parts["retrieval"] = bench_retrieval(ns, n_queries=queries, seed=seed, progress=True)
+    if what in ("incremental", "all"):
+        from .chapter3 import bench_incremental
+        parts["incremental"] = bench_incremental(
+            n=incr_n, n_large=incr_large, repeats=3, seed=seed,
+            figure=f"{figures}/incremental_times.png", progress=True)
     emit(parts[what] if what != "all" else parts, as_json, seed)
 
 

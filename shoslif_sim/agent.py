@@ -56,14 +56,41 @@ def drive_labels(samples: SampleBatch, bin_width: float = 5.0) -> np.ndarray:
     return np.stack([(state != S).astype(np.int64), fine], axis=1)
 
 
-class SHOSLIFAgent:
+class ImageAgent:
+    """What the image agents share: scikit-learn-style parameters and the preprocessing."""
+
+    KIND_PREFIX = "agent/"
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
+        return {n: getattr(self, n) for n in names}
+
+    def set_params(self, **params) -> "ImageAgent":
+        valid = self.get_params()
+        for k, v in params.items():
+            if k not in valid:
+                raise ValueError(f"unknown parameter {k!r} for {self.name}; valid: "
+                                 f"{sorted(valid)}")
+            setattr(self, k, v)
+        return self
+
+    @property
+    def preprocessor(self) -> Preprocessor:
+        return Preprocessor(view=self.view, normalize=self.normalize)
+
+    def features(self, image: np.ndarray) -> np.ndarray:
+        return self.preprocessor.transform(np.asarray(image)[None])[0]
+
+    def reset_state(self) -> None:
+        """Stateless: nothing to reset at the start of a drive."""
+
+
+class SHOSLIFAgent(ImageAgent):
     """Stateless SHOSLIF-N: image -> tree retrieval -> heading and speed.
 
     ``name`` is ``shoslif-mef`` (an MEF tree with an MDF root, as Table 2.1) or
     ``shoslif-mdf`` (an MDF tree).
     """
-
-    KIND_PREFIX = "agent/"
 
     def __init__(self, name: str = "shoslif-mdf", feature: str | None = None,
                  root_feature: str | None = "default", view: str = "global",
@@ -84,20 +111,6 @@ class SHOSLIFAgent:
         self.threshold = threshold
         self.random_state = random_state
 
-    # ------------------------------------------------------------------ configuration
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
-        return {n: getattr(self, n) for n in names}
-
-    def set_params(self, **params) -> "SHOSLIFAgent":
-        valid = self.get_params()
-        for k, v in params.items():
-            if k not in valid:
-                raise ValueError(f"unknown parameter {k!r} for {self.name}; valid: "
-                                 f"{sorted(valid)}")
-            setattr(self, k, v)
-        return self
-
     def _tree_params(self) -> dict[str, Any]:
         feature = self.feature or ("mef" if self.name == "shoslif-mef" else "mdf")
         root = self.root_feature
@@ -107,10 +120,6 @@ class SHOSLIFAgent:
                     interpolation=self.interpolation, kndb_alpha=self.kndb_alpha,
                     bin_width=self.bin_width, threshold=self.threshold,
                     random_state=self.random_state)
-
-    @property
-    def preprocessor(self) -> Preprocessor:
-        return Preprocessor(view=self.view, normalize=self.normalize)
 
     # ------------------------------------------------------------------ learning
     def _data(self, samples: SampleBatch):
@@ -137,12 +146,6 @@ class SHOSLIFAgent:
             y = np.concatenate([self.tree_.y_, y])
             labels = np.concatenate([self.labels_, labels])
         return self._fit_arrays(X, y, labels)
-
-    def reset_state(self) -> None:
-        """Stateless: nothing to reset at the start of a drive."""
-
-    def features(self, image: np.ndarray) -> np.ndarray:
-        return self.preprocessor.transform(np.asarray(image)[None])[0]
 
     def act(self, image: np.ndarray) -> Command:
         if not hasattr(self, "tree_"):
@@ -173,4 +176,79 @@ class SHOSLIFAgent:
         agent.tree_ = RPTRegressor.from_state(header["meta"]["tree_params"], tree_arrays,
                                               header["meta"])
         agent.labels_ = arrays["labels"]
+        return agent
+
+
+class IncrementalAgent(ImageAgent):
+    """SHOSLIF-N learning on-line (chapter 3): every frame is learned or rejected on the fly.
+
+    A frame is rejected when the retrieved heading is within ``tolerance_deg`` of the
+    teacher's (the speed counts ``speed_weight`` degrees per m/s).  ``k`` is the number P of
+    competitive paths used when driving.
+    """
+
+    name = "shoslif-incremental"
+
+    def __init__(self, P1: int = 50, P2: int = 10, variant: str = "ila2",
+                 tolerance_deg: float = 2.0, speed_weight: float = 10.0, k: int = 1,
+                 view: str = "global", normalize: str = "zscore", random_state: int = 0):
+        self.P1 = P1
+        self.P2 = P2
+        self.variant = variant
+        self.tolerance_deg = tolerance_deg
+        self.speed_weight = speed_weight
+        self.k = k
+        self.view = view
+        self.normalize = normalize
+        self.random_state = random_state
+
+    def _new_tree(self):
+        from .ila import IncrementalRPT
+        return IncrementalRPT(P1=self.P1, P2=self.P2, variant=self.variant,
+                              tolerance=self.tolerance_deg,
+                              tolerance_weights=[1.0, self.speed_weight], k=1,
+                              random_state=self.random_state)
+
+    def learn(self, image: np.ndarray, heading_correction_deg: float, speed_mps: float) -> bool:
+        """Learn or reject one frame; True when it was learned."""
+        if not hasattr(self, "tree_"):
+            self.tree_ = self._new_tree()
+            self.tree_._init(self.features(image).shape[0], 2)
+            self.tree_.single_output_ = False
+        return self.tree_.learn_one(self.features(image),
+                                    np.array([heading_correction_deg, speed_mps]))
+
+    def partial_fit(self, samples: SampleBatch) -> "IncrementalAgent":
+        for img, h, v in zip(samples.image, samples.heading_correction_deg, samples.speed_mps):
+            self.learn(img, float(h), float(v))
+        return self
+
+    def fit(self, samples: SampleBatch) -> "IncrementalAgent":
+        if len(samples) == 0:
+            raise ValueError("cannot fit an agent on an empty set of samples")
+        self.__dict__.pop("tree_", None)
+        return self.partial_fit(samples)
+
+    def act(self, image: np.ndarray) -> Command:
+        if not hasattr(self, "tree_"):
+            raise not_fitted(f"{self.name} agent has learned nothing yet")
+        x = self.features(image)
+        out = self.tree_._output(*self.tree_.retrieve(x, k=self.k))
+        return Command(float(out[0]), float(max(out[1], 0.0)))
+
+    def save(self, path) -> None:
+        if not hasattr(self, "tree_"):
+            raise not_fitted(f"{self.name} agent has learned nothing; nothing to save")
+        t = self.tree_
+        save_model(path, self.KIND_PREFIX + self.name, self.get_params(), t.state_arrays(),
+                   {"tree_params": t.json_params(), "seen": int(t.n_seen_),
+                    "single_output": False})
+
+    @classmethod
+    def load(cls, path) -> "IncrementalAgent":
+        from .ila import IncrementalRPT
+        header, arrays = load_model(path, cls.KIND_PREFIX + cls.name)
+        agent = cls(**header["params"])
+        agent.tree_ = IncrementalRPT.from_state(header["meta"]["tree_params"], arrays,
+                                                header["meta"])
         return agent

@@ -82,8 +82,8 @@ def test_train_then_reproduce_quick(tmp_path, tiny_world_file):
     out = tmp_path / "rep"
     res = last_json(run("reproduce", "--quick", "table-2.1", "fig-2.14", "--out", str(out),
                         "--json"))
-    t21 = res["results"]["table-2.1"]["ours"]
-    assert t21["mef"]["leaves"] == res["results"]["table-2.1"]["learning_images"]
+    t21 = res["results"]["chapter2"]["table-2.1"]["ours"]
+    assert t21["mef"]["leaves"] == res["results"]["chapter2"]["table-2.1"]["learning_images"]
     assert t21["mdf"]["nodes"] < t21["mef"]["nodes"]
     assert (out / "chapter2" / "table_2_1.md").exists() and (out / "chapter2" / "fig_2_14.png").exists()
     assert "MDF tree (thesis)" in (out / "chapter2" / "table_2_1.md").read_text()
@@ -99,3 +99,34 @@ def test_bench_retrieval_tiny():
                     "heading_err_deg_tree", "heading_err_deg_exact"):
             assert key in r
         assert 0 <= r["recall_at_1"] <= 1 and r["d"] == 1200
+
+
+def test_teach_then_drive(tmp_path, tiny_world_file):
+    model = tmp_path / "inc.shoslif"
+    res = last_json(run("teach", "--world", str(tiny_world_file), "--out", str(model),
+                        "--rounds", "1", "--set", "tolerance_deg=3", "--json"))
+    assert res["rounds"][0]["driver"] == "teacher" and res["rounds"][1]["driver"] == "learner"
+    assert 0 < res["rounds"][0]["accepted"] <= res["rounds"][0]["frames"]
+    assert res["accepted_samples"] == sum(r["accepted"] for r in res["rounds"])
+    out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file),
+                        "--laps", "2", "--trajectory", str(tmp_path / "t.png"), "--json"))
+    for key in ("laps", "laps_completed", "collisions", "route_completion",
+                "mean_abs_lateral_m", "max_abs_lateral_m", "mean_abs_heading_err_deg",
+                "novelty_stops", "failures"):
+        assert key in out
+    assert out["laps"] == 2 and out["laps_completed"] + len(out["failures"]) == 2
+    assert 0 < out["route_completion"] <= 1 and (tmp_path / "t.png").exists()
+
+
+def test_bench_incremental_and_chapter3_quick(tmp_path):
+    res = last_json(run("bench", "incremental", "--incr-n", "120", "--incr-large", "300",
+                        "--figures", str(tmp_path), "--json"))
+    for key in ("n", "P1", "P2", "ila0_max_ms", "ila1_max_ms", "ila2_max_ms", "ila0_median_ms",
+                "ila1_median_ms", "ila2_median_ms", "n_large", "ila2_median_ms_large"):
+        assert key in res
+    assert res["n"] == 120 and res["n_large"] == 300 and (tmp_path / "incremental_times.png").exists()
+    out = tmp_path / "rep"
+    res = last_json(run("reproduce", "--quick", "table-3.1", "--out", str(out), "--json"))
+    t = res["results"]["chapter3"]["table-3.1"]["ours"]
+    assert t["accepted"] == 90 and t["macro"] >= 1 and t["nodes"] == t["macro"] + t["micro"]
+    assert (out / "chapter3" / "table_3_1.md").exists()
