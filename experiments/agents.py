@@ -4,16 +4,21 @@ from __future__ import annotations
 
 from typing import Any
 
+import baselines
 from shoslif_sim.agent import IncrementalAgent, SHOSLIFAgent
+from shoslif_sim.state_agent import StateAgent
 from shoslif_sim.io import read_header
 
 AGENTS = {
     "shoslif-mef": lambda **p: SHOSLIFAgent("shoslif-mef", **p),
     "shoslif-mdf": lambda **p: SHOSLIFAgent("shoslif-mdf", **p),
     "shoslif-incremental": lambda **p: IncrementalAgent(**p),
+    "shoslif-state": lambda **p: StateAgent(**p),
+    **baselines.AGENTS,
 }
 LOADERS = {"agent/shoslif-mef": SHOSLIFAgent, "agent/shoslif-mdf": SHOSLIFAgent,
-           "agent/shoslif-incremental": IncrementalAgent}
+           "agent/shoslif-incremental": IncrementalAgent, "agent/shoslif-state": StateAgent,
+           **baselines.LOADERS}
 
 
 def make_agent(name: str, params: dict[str, Any] | None = None):

@@ -129,7 +129,8 @@ def collect(world, laps, protocol, out, overwrite, spacing_m, include_untrained,
 
 @main.command()
 @click.option("--agent", "agent_name", required=True,
-              help="shoslif-mef, shoslif-mdf (more to come: see DESIGN.md)")
+              help="shoslif-mef, shoslif-mdf, shoslif-incremental, shoslif-state, alvinn, "
+                   "robin, elvis")
 @click.option("--data", "data", required=True, multiple=True, help="dataset directory (repeatable)")
 @click.option("--out", required=True, help="model file to write")
 @click.option("--set", "sets", multiple=True, help="agent parameter key=value")
@@ -156,9 +157,10 @@ def train(agent_name, data, out, sets, seed, as_json):
 
 
 def _chapters():
-    from . import chapter2, chapter3
+    from . import baselines_exp, chapter2, chapter3
     return {"chapter2": (chapter2.ARTEFACTS, chapter2.reproduce_chapter2),
-            "chapter3": (chapter3.ARTEFACTS, chapter3.reproduce_chapter3)}
+            "chapter3": (chapter3.ARTEFACTS, chapter3.reproduce_chapter3),
+            "baselines": (baselines_exp.ARTEFACTS, baselines_exp.reproduce_baselines)}
 
 
 @main.command()
@@ -216,8 +218,8 @@ def teach(agent_name, world, out, rounds, sets, seed, as_json):
     """On-line incremental learning while the teacher, then the learner, drives."""
     from .agents import make_agent
     from .teach import teach as run
-    if agent_name != "shoslif-incremental":
-        raise click.BadParameter("teach learns on-line: only shoslif-incremental",
+    if agent_name not in ("shoslif-incremental", "shoslif-state"):
+        raise click.BadParameter("teach learns on-line: shoslif-incremental or shoslif-state",
                                  param_hint="--agent")
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
@@ -241,7 +243,8 @@ def view(world, out, steps, sets, seed, as_json):
 
 
 @main.command()
-@click.argument("what", type=click.Choice(["env", "retrieval", "incremental", "all"]))
+@click.argument("what", type=click.Choice(["env", "retrieval", "incremental", "baselines",
+                                           "all"]))
 @click.option("--world", default="eb3_loop", show_default=True)
 @click.option("--steps", type=int, default=150, show_default=True, help="steps per block")
 @click.option("--blocks", type=int, default=10, show_default=True)
@@ -255,9 +258,10 @@ def view(world, out, steps, sets, seed, as_json):
               help="incremental: samples of the large ILA2 run")
 @click.option("--figures", default="results/bench", show_default=True,
               help="where benchmark figures go")
+@click.option("--quick", is_flag=True, help="baselines: tiny budgets, for a smoke test")
 @common
 def bench(what, world, steps, blocks, workers, sizes, queries, incr_n, incr_large, figures,
-          seed, as_json):
+          quick, seed, as_json):
     """Speed figures as JSON, each against a baseline measured in the same run."""
     from .bench import bench_env, bench_retrieval
     parts: dict[str, Any] = {}
@@ -266,6 +270,9 @@ def bench(what, world, steps, blocks, workers, sizes, queries, incr_n, incr_larg
     if what in ("retrieval", "all"):
         ns = [int(s) for s in sizes.split(",") if s.strip()]
         parts["retrieval"] = bench_retrieval(ns, n_queries=queries, seed=seed, progress=True)
+    if what in ("baselines", "all"):
+        from .baselines_exp import bench_baselines
+        parts["baselines"] = bench_baselines(seed=seed, quick=quick)
     if what in ("incremental", "all"):
         from .chapter3 import bench_incremental
         parts["incremental"] = bench_incremental(
