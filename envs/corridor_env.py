@@ -104,15 +104,25 @@ class CorridorEnv(gym.Env):
         return Pose2D(x - math.sin(yaw) * lat, y + math.cos(yaw) * lat, yaw + dyaw)
 
     def _lighting(self) -> Lighting | None:
+        """An indoor lighting change: the lights brighter or dimmer (ambient and diffuse
+        scaled together), the overall light direction tilted by up to 20 degrees from the
+        world's, and the camera's exposure (gain, offset, gamma) drifting as an auto-iris
+        would, between daytime and night-time conditions (thesis section 3.5)."""
         if not self.config.randomize.lighting:
             return None
         rng = self.np_random
-        d = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(0.3, 1.0)])
-        return Lighting(tuple(float(v) for v in d / np.linalg.norm(d)),
-                        float(rng.uniform(0.45, 0.8)), float(rng.uniform(0.15, 0.5)),
-                        float(rng.uniform(0.0, 0.1)),
-                        Exposure(float(rng.uniform(0.75, 1.25)), float(rng.uniform(-12, 12)),
-                                 float(rng.uniform(0.85, 1.2))))
+        lit = self.layout.spec.lighting
+        base = np.array(lit.direction, dtype=np.float64)
+        base /= np.linalg.norm(base)
+        tilt = np.radians(rng.uniform(0.0, 20.0))
+        axis = np.cross(base, rng.normal(size=3))
+        axis /= max(np.linalg.norm(axis), 1e-12)
+        d = base * np.cos(tilt) + np.cross(axis, base) * np.sin(tilt)   # base tilted by tilt
+        scale = float(rng.uniform(0.65, 1.25))
+        return Lighting(tuple(float(v) for v in d), min(lit.ambient * scale, 1.0),
+                        min(lit.diffuse * scale, 1.0), lit.specular,
+                        Exposure(float(rng.uniform(0.85, 1.15)), float(rng.uniform(-10, 10)),
+                                 float(rng.uniform(0.9, 1.1))))
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

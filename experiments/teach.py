@@ -23,14 +23,52 @@ from envs import CorridorEnv, Driver
 from .drive import drive
 
 
+def _learn(agent, obs, prev_state: int, info: dict, teacher_drives: bool) -> int:
+    """Present one frame with the teacher's labels to the learner (learned or rejected)."""
+    if agent.name == "shoslif-state":
+        if teacher_drives:
+            return agent.learn_drive_frame(obs, prev_state, info["state"],
+                                           info["teacher_correction_deg"])
+        return int(agent.learn(obs, prev_state, info["state"], info["teacher_correction_deg"]))
+    return int(agent.learn(obs, info["teacher_correction_deg"], info["teacher_speed_mps"]))
+
+
+def _fan_shots(env, agent, info, prev_state: int, offsets_deg) -> int:
+    """Section 2.6.1's fan: views of the current position at heading offsets, each with the
+    teacher's corrected heading, presented to the learner; then back to driving."""
+    from worlds import Pose2D
+    here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
+    proj = env.layout.centre.project(here.x_m, here.y_m, s_hint=info["s_m"])
+    n = 0
+    for off in offsets_deg:
+        pose = Pose2D(here.x_m, here.y_m, proj.path_yaw_rad + np.radians(off))
+        reading = env.backend.teleport(pose)
+        lab = env.teacher.label(pose, s_hint=info["s_m"])
+        shot = dict(info, state=lab.state, teacher_correction_deg=lab.heading_correction_deg,
+                    teacher_speed_mps=lab.speed_mps)
+        n += _learn(agent, reading.image, prev_state, shot, False)
+    env.backend.teleport(here)
+    return n
+
+
 def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | None = None,
-          progress: bool = False) -> dict[str, Any]:
+          progress: bool = False, check_env_config: dict | None = None,
+          fan_every_m: float | None = None, fan_offsets_deg=(-10.0, -5.0, 5.0, 10.0)
+          ) -> dict[str, Any]:
+    """Teach ``agent`` (``shoslif-incremental`` or ``shoslif-state``) on ``world``; after each
+    round the learner drives alone under ``check_env_config`` (default: ``env_config``).
+
+    ``fan_every_m``: during the teacher's drive, every so many metres, also show the views at
+    ``fan_offsets_deg`` from the corridor direction (the fan protocol of section 2.6.1)."""
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
     dt = 1.0 / env.config.physics.control_hz
     L = env.layout.length_m
     max_steps = int(3 * L / env.config.robot.nominal_speed_mps * env.config.physics.control_hz)
     tol = float(agent.tolerance_deg)
-    w_speed = float(agent.speed_weight)
+    w_speed = float(getattr(agent, "speed_weight", 0.0))
+    novelty = getattr(agent, "novelty_stop", None)
+    if novelty is not None:
+        agent.novelty_stop = False               # no stops while the teacher is watching
     ss = np.random.SeedSequence(seed)
     history = []
     t0 = time.perf_counter()
@@ -40,27 +78,45 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
             driver = Driver(env.teacher, np.random.default_rng(child.spawn(1)[0]), dt)
             frames = accepted = interventions = 0
             outcome = "time_limit"
+            agent.reset_state()
+            teacher_prev = info["state"]
+            next_fan = 0.0
             for _ in range(max_steps):
                 c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
                 frames += 1
                 if rnd == 0 or not hasattr(agent, "tree_"):
-                    accepted += agent.learn(obs, *c_t)
+                    # the teacher drives; the previous state is the teacher's
+                    accepted += _learn(agent, obs, teacher_prev, info, True)
+                    if fan_every_m and info["route_progress_m"] >= next_fan:
+                        accepted += _fan_shots(env, agent, info, teacher_prev, fan_offsets_deg)
+                        next_fan = info["route_progress_m"] + float(fan_every_m)
                     action = driver.command(*c_t)
                 else:
+                    # the learner drives; the previous state is the learner's own
+                    prev = getattr(agent, "state", teacher_prev)
                     c_l = agent.act(obs)
                     gap = np.hypot(c_l.heading_correction_deg - c_t[0],
                                    w_speed * (c_l.speed_mps - c_t[1]))
-                    if gap > tol:
-                        accepted += agent.learn(obs, *c_t)
+                    accepted += _learn(agent, obs, prev, info, False)
+                    if gap > tol:                 # the teacher takes the joystick
                         interventions += 1
                         action = c_t
                     else:
                         action = (c_l.heading_correction_deg, c_l.speed_mps)
+                teacher_prev = info["state"]
                 obs, _, term, trunc, info = env.step(np.array(action, np.float32))
                 if term:
                     outcome = "collision" if info["collided"] else "goal"
                     break
-            check = drive(agent, world, 1, seed=seed + 100 + rnd, env_config=env_config)
+            if hasattr(agent, "end_drive"):
+                agent.end_drive()
+            if novelty is not None:
+                agent.novelty_stop = novelty
+            check = drive(agent, world, 1, seed=seed + 100 + rnd,
+                          env_config=check_env_config if check_env_config is not None
+                          else env_config)
+            if novelty is not None:
+                agent.novelty_stop = False
             history.append({"round": rnd, "driver": "teacher" if rnd == 0 else "learner",
                             "frames": frames, "accepted": int(accepted),
                             "interventions": interventions,
@@ -77,9 +133,12 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                 break
     finally:
         env.close()
+        if novelty is not None:
+            agent.novelty_stop = novelty
     final = history[-1]
     return {"world": env.layout.spec.name, "rounds": history,
             "accepted_samples": int(agent.tree_.n_), "seen_samples": int(agent.tree_.n_seen_),
             "learner_completed": final["learner_completed"],
             "converged": final["accepted"] == 0 and final["round"] > 0,
-            "tree": agent.tree_.stats(), "seconds": round(time.perf_counter() - t0, 2)}
+            "tree": agent.tree_.stats(), "seconds": round(time.perf_counter() - t0, 2),
+            "laps_taught": len(history)}

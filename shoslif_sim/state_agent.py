@@ -1,0 +1,233 @@
+"""State-based SHOSLIF-N (thesis chapter 4): states, attention and the stochastic tree.
+
+The observation-driven Markov model (4.3): from the current image I_t and the previous state
+s_{t-1}, one tree (an SRPT) retrieves the nearest learned (I, s_{t-1}) and answers with that
+sample's current state s_t and control signal, and the attention signal a_{t+1} = 1 exactly
+when s_t = A (4.6).
+
+Input vector (Fig. 4.5), ``2 x 30 x 40 + 6`` long:
+
+* the image part: in state A (attention on) the left and right 30 x 40 attention windows of the
+  raw image, side by side; otherwise the 30 x 40 global view followed by zeros; each window
+  normalised (zero mean, unit variance);
+* the previous state as six binary fields times ``state_weight``: two samples with different
+  previous states are ``state_weight * sqrt(2)`` apart on top of their image distance (with
+  the default 20, about the image distance of views some metres apart), so that retrieval keeps
+  to samples of the same previous state.
+
+Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
+transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
+correction exceeds 10 degrees or the state is not S; and when the input is farther from every
+learned sample than the novelty threshold the robot stops and says so (``novel`` is True).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from .agent import Command, ImageAgent
+from .base import not_fitted
+from .data import A, S, STATE_NAMES, SampleBatch
+from .io import load_model, save_model
+from .preprocess import global_view, normalise, attention_windows
+from .srpt import SRPTRegressor
+
+N_STATES = len(STATE_NAMES)
+
+
+def vote(history, confirmed: int, min_votes: int = 3) -> int:
+    """The confirmed state after a new prediction: the most voted of the recent predictions
+    replaces it only with at least ``min_votes`` votes (the thesis: "more than two")."""
+    counts = np.bincount(np.asarray(history, dtype=np.int64), minlength=N_STATES)
+    best = int(np.argmax(counts))
+    if best != confirmed and counts[best] >= min_votes:
+        return best
+    return confirmed
+
+
+class StateAgent(ImageAgent):
+    """``shoslif-state``: the navigator that drives the whole eb3_loop."""
+
+    name = "shoslif-state"
+
+    def __init__(self, state_weight: float = 20.0, tolerance_deg: float = 3.0,
+                 leaf_size: int = 8, update: str = "oja", k: int = 1,
+                 vote_window: int = 5, vote_min: int = 3, nominal_speed_mps: float = 0.40,
+                 slow_speed_mps: float = 0.25, slow_correction_deg: float = 10.0,
+                 novelty_factor: float = 2.5, novelty_stop: bool = True,
+                 transition_lag: int = 30, normalize: str = "zscore", random_state: int = 0):
+        self.state_weight = state_weight
+        self.tolerance_deg = tolerance_deg
+        self.leaf_size = leaf_size
+        self.update = update
+        self.k = k
+        self.vote_window = vote_window
+        self.vote_min = vote_min
+        self.nominal_speed_mps = nominal_speed_mps
+        self.slow_speed_mps = slow_speed_mps
+        self.slow_correction_deg = slow_correction_deg
+        self.novelty_factor = novelty_factor
+        self.novelty_stop = novelty_stop
+        self.transition_lag = transition_lag
+        self.normalize = normalize
+        self.random_state = random_state
+        self.view = "global"
+        self.reset_state()
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
+        return {n: getattr(self, n) for n in names}
+
+    # ------------------------------------------------------------------ the input vector
+    def input_vector(self, image: np.ndarray, prev_state: int) -> np.ndarray:
+        """Fig. 4.5: the view chosen by the attention signal, then the previous-state fields."""
+        img = np.asarray(image)
+        if int(prev_state) == A:                       # a = 1: the two attention windows
+            left, right = attention_windows(img)
+            part = np.concatenate([normalise(left.reshape(1, -1), self.normalize)[0],
+                                   normalise(right.reshape(1, -1), self.normalize)[0]])
+        else:                                          # the global view, then zeros
+            g = normalise(global_view(img).reshape(1, -1), self.normalize)[0]
+            part = np.concatenate([g, np.zeros_like(g)])
+        fields = np.zeros(N_STATES)
+        fields[int(prev_state)] = float(self.state_weight)
+        return np.concatenate([part.astype(np.float64), fields])
+
+    def _tree(self) -> SRPTRegressor:
+        # outputs: [state, heading]; learn-or-reject is decided by learn() (same state and a
+        # heading within tolerance), so the tree learns what it is given
+        return SRPTRegressor(leaf_size=self.leaf_size, update=self.update, k=1,
+                             random_state=self.random_state)
+
+    # ------------------------------------------------------------------ learning
+    def learn(self, image, prev_state: int, state: int, heading_correction_deg: float) -> bool:
+        """Section 4.5: discard the sample when the retrieved one has the same current state
+        and a heading within tolerance; otherwise learn it."""
+        x = self.input_vector(image, prev_state)
+        c = np.array([float(state), float(heading_correction_deg)])
+        if not hasattr(self, "tree_"):
+            self.tree_ = self._tree()
+            self.tree_._init(len(x), 2)
+            self.tree_.single_output_ = False
+            self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
+        t = self.tree_
+        t.n_seen_ += 1
+        if t.n_ > 0:
+            idx, _ = t.retrieve(x)
+            r_state, r_head = t.y_[idx[0]]
+            if int(r_state) == int(state) and abs(r_head - heading_correction_deg) <= \
+                    float(self.tolerance_deg):
+                return False
+        t.n_seen_ -= 1                                  # learn_one counts it again
+        t.learn_one(x, c, force=True)
+        self.transitions_[int(prev_state), int(state)] += 1
+        self.__dict__.pop("threshold_", None)
+        return True
+
+    def learn_drive_frame(self, image, prev_state: int, state: int,
+                          heading_correction_deg: float) -> int:
+        """Learn a frame of a teacher drive, in driving order; returns how many were learned.
+
+        Besides (I_t, s_{t-1}, s_t, c_t), for ``transition_lag`` frames after each of the
+        teacher's state transitions the frame is also presented with the state before the
+        transition as the previous state: a driving agent confirms a transition only after
+        the voting's delay, so it must know where to go when it still is in the old state.
+        """
+        n = int(self.learn(image, prev_state, state, heading_correction_deg))
+        trace = getattr(self, "_trace", None)
+        if int(prev_state) != int(state):
+            trace = self._trace = [int(prev_state), int(state), 0]
+        if trace is not None:
+            old, new, age = trace
+            if int(state) == new and age < int(self.transition_lag):
+                if age > 0:
+                    n += int(self.learn(image, old, state, heading_correction_deg))
+                trace[2] += 1
+            else:
+                self._trace = None
+        return n
+
+    def end_drive(self) -> None:
+        """The end of a teacher drive (no transition carries over to the next)."""
+        self._trace = None
+
+    def partial_fit(self, samples: SampleBatch) -> "StateAgent":
+        last = None
+        for img, ps, st, h, ep, step in zip(samples.image, samples.prev_state, samples.state,
+                                            samples.heading_correction_deg, samples.episode,
+                                            samples.step):
+            if last is not None and (ep != last[0] or step != last[1] + 1):
+                self.end_drive()
+            self.learn_drive_frame(img, int(ps), int(st), float(h))
+            last = (ep, step)
+        self.end_drive()
+        return self
+
+    def fit(self, samples: SampleBatch) -> "StateAgent":
+        if len(samples) == 0:
+            raise ValueError("cannot fit an agent on an empty set of samples")
+        for a in ("tree_", "transitions_", "threshold_"):
+            self.__dict__.pop(a, None)
+        return self.partial_fit(samples)
+
+    @property
+    def novelty_threshold(self) -> float:
+        """``novelty_factor`` times the largest distance of a learned sample to its nearest
+        other learned sample (leave-one-out)."""
+        if "threshold_" not in self.__dict__:
+            X = self.tree_.X_[:self.tree_.n_]
+            sq = (X ** 2).sum(1)
+            d2 = sq[:, None] + sq[None, :] - 2 * X @ X.T
+            np.fill_diagonal(d2, np.inf)
+            nn = np.sqrt(np.maximum(d2.min(1), 0.0))
+            self.threshold_ = float(self.novelty_factor * nn.max()) if len(X) > 1 else np.inf
+        return self.threshold_
+
+    # ------------------------------------------------------------------ driving
+    def reset_state(self) -> None:
+        self.state = S
+        self.history = deque(maxlen=int(self.vote_window))
+        self.novel = False
+        self.last = None
+
+    def act(self, image: np.ndarray) -> Command:
+        if not hasattr(self, "tree_"):
+            raise not_fitted(f"{self.name} agent has learned nothing yet")
+        x = self.input_vector(image, self.state)
+        idx, dist = self.tree_.retrieve(x, k=self.k)
+        predicted, heading = self.tree_.y_[idx[0]]
+        if self.k > 1:
+            heading = float(self.tree_.output(idx, dist)[1])
+        self.novel = bool(self.novelty_stop) and bool(dist[0] > self.novelty_threshold)
+        self.history.append(int(predicted))
+        self.state = vote(self.history, self.state, int(self.vote_min))
+        self.last = {"predicted_state": int(predicted), "state": int(self.state),
+                     "distance": float(dist[0]), "attention": int(self.state == A)}
+        if self.novel:
+            return Command(0.0, 0.0)
+        slow = self.state != S or abs(heading) > float(self.slow_correction_deg)
+        speed = self.slow_speed_mps if slow else self.nominal_speed_mps
+        return Command(float(heading), float(speed))
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path) -> None:
+        if not hasattr(self, "tree_"):
+            raise not_fitted(f"{self.name} agent has learned nothing; nothing to save")
+        arrays = self.tree_.state_arrays()
+        arrays["transitions"] = self.transitions_
+        save_model(path, self.KIND_PREFIX + self.name, self.get_params(), arrays,
+                   {"tree_params": self.tree_.json_params(), "seen": int(self.tree_.n_seen_),
+                    "single_output": False})
+
+    @classmethod
+    def load(cls, path) -> "StateAgent":
+        header, arrays = load_model(path, cls.KIND_PREFIX + cls.name)
+        agent = cls(**header["params"])
+        agent.tree_ = SRPTRegressor.from_state(header["meta"]["tree_params"], arrays,
+                                               header["meta"])
+        agent.transitions_ = arrays["transitions"]
+        return agent
