@@ -6,10 +6,11 @@ corridor images from the simulator, with the recall of the exact nearest neighbo
 heading errors of both.
 
 ``bench_env``: steps per second of ``CorridorEnv`` against a bare PyBullet loop that does the
-same physics steps and one camera render per step on the same world (``ratio`` = env / raw),
-and of a two-worker ``AsyncVectorEnv`` (``vector_speedup`` = vector / one env).  Blocks of the
-two loops alternate and the median block rate is reported, so that the shared machine's noise
-hits both alike.
+same physics steps and one camera render per step on the same world (``ratio`` = env / raw,
+the median of alternating blocks, so that the shared machine's noise hits both alike); of a
+two-worker vector env (``HybridVectorEnv``: one env in this process, one in a worker;
+``vector_speedup`` = vector / one env) and of Gymnasium's ``AsyncVectorEnv``; and of the bare
+loop in two processes at once, the machine's own parallel ceiling.
 """
 
 from __future__ import annotations
@@ -141,13 +142,19 @@ def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, worke
     shape = list(env.observation_space.shape)
     env.close()
     raw.close()
-    vec_rates = []
+    vec_rates, async_rates = [], []
     if workers > 1:
+        import functools
+        from envs.vector import HybridVectorEnv
+        actions = np.repeat(ACTION[None], workers, axis=0)
+        hyb = HybridVectorEnv([functools.partial(CorridorEnv, world) for _ in range(workers)])
+        hyb.reset(seed=seed)
         venv = make_vector_env(world, workers, pin_cpus=True)
         venv.reset(seed=seed)
-        actions = np.repeat(ACTION[None], workers, axis=0)
         for b in range(blocks):
-            vec_rates.append(_rate(lambda: venv.step(actions), steps) * workers)
+            vec_rates.append(_rate(lambda: hyb.step(actions), steps) * workers)
+            async_rates.append(_rate(lambda: venv.step(actions), steps) * workers)
+        hyb.close()
         venv.close()
     env_sps = float(np.median(env_rates))
     raw_sps = float(np.median(raw_rates))
@@ -158,9 +165,12 @@ def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, worke
            "physics_hz": cfg.physics.physics_hz, "steps_per_block": steps, "blocks": blocks}
     if vec_rates:
         vec = float(np.median(vec_rates))
+        asy = float(np.median(async_rates))
         par = raw_processes(world, workers, steps * blocks)
         out.update(vector_steps_per_s=round(vec, 1), workers=workers,
-                   vector_speedup=round(vec / env_sps, 3),
+                   vector_speedup=round(vec / env_sps, 3), vector_env="HybridVectorEnv",
+                   async_vector_steps_per_s=round(asy, 1),
+                   async_vector_speedup=round(asy / env_sps, 3),
                    raw_parallel_steps_per_s=round(par, 1),
                    raw_parallel_speedup=round(par / raw_sps, 3))
     return out

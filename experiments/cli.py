@@ -157,9 +157,10 @@ def train(agent_name, data, out, sets, seed, as_json):
 
 
 def _chapters():
-    from . import baselines_exp, chapter2, chapter3
+    from . import baselines_exp, chapter2, chapter3, chapter4
     return {"chapter2": (chapter2.ARTEFACTS, chapter2.reproduce_chapter2),
             "chapter3": (chapter3.ARTEFACTS, chapter3.reproduce_chapter3),
+            "chapter4": (chapter4.ARTEFACTS, chapter4.reproduce_chapter4),
             "baselines": (baselines_exp.ARTEFACTS, baselines_exp.reproduce_baselines)}
 
 

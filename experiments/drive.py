@@ -22,46 +22,80 @@ from .report import save_figure
 
 def drive(agent, world: str, laps: int = 1, seed: int = 0, env_config: dict | None = None,
           trajectory_png: str | Path | None = None, max_lap_factor: float = 3.0,
-          progress: bool = False) -> dict[str, Any]:
-    """Drive ``laps`` laps with ``agent``; returns the figures of the closed-loop command."""
+          progress: bool = False, trace: bool = False) -> dict[str, Any]:
+    """Drive ``laps`` laps with ``agent``; returns the figures of the closed-loop command.
+
+    With ``trace``, also ``result["trace"]``: per step the time, pose, arc length, the
+    command, the teacher's state and correction, the agent's state (if it has one) and the
+    corner being approached, as arrays."""
     if laps < 1:
         raise ValueError(f"laps must be at least 1; got {laps}")
-    env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
+    base_cfg = dict(env_config or {})
+    env = CorridorEnv(world, {**base_cfg, "laps": 1})
     lay = env.layout
     L = lay.length_m
-    max_steps = int(max_lap_factor * L / env.config.robot.nominal_speed_mps
+    lap_steps = int(max_lap_factor * L / env.config.robot.nominal_speed_mps
                     * env.config.physics.control_hz)
     rng = np.random.SeedSequence(seed)
     lateral, heading_err, progress_m = [], [], 0.0
     failures, traj, completed, novelty, collisions = [], [], 0, 0, 0
+    corrs: list[float] = []
+    rows: list[tuple] = []
+    t_offset = 0.0
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=laps, unit="lap", desc=f"drive {world}", leave=False)
     t0 = time.perf_counter()
     try:
-        for lap, child in enumerate(rng.spawn(laps)):
+        lap = 0
+        for child in rng.spawn(laps):
+            if lap >= laps:
+                break
+            # on a loop the laps are consecutive: one episode goes round until a failure
+            todo = laps - lap if lay.closed else 1
+            if env.config.laps != todo:
+                env.close()
+                env = CorridorEnv(world, {**base_cfg, "laps": todo})
             obs, info = env.reset(seed=int(child.generate_state(1)[0]))
             agent.reset_state()
             lap_traj = [(info["x_m"], info["y_m"])]
-            outcome = "time_limit"
-            for _ in range(max_steps):
+            outcome, done_before = "time_limit", 0
+            for _ in range(lap_steps * todo):
                 cmd = agent.act(obs)
                 if getattr(agent, "novel", False):
                     outcome = "novelty_stop"
                     break
                 obs, _, term, trunc, info = env.step(np.array(cmd, np.float32))
                 lateral.append(abs(info["lateral_m"]))
+                if getattr(agent, "last", None) and "correlation" in agent.last:
+                    corrs.append(agent.last["correlation"])
                 heading_err.append(abs(info["heading_error_deg"]))
                 lap_traj.append((info["x_m"], info["y_m"]))
+                if trace:
+                    rows.append((t_offset + info["t_s"], info["x_m"], info["y_m"],
+                                 info["yaw_rad"], info["s_m"], cmd[0], cmd[1], info["state"],
+                                 info["teacher_correction_deg"],
+                                 getattr(agent, "state", -1), info["corner"]))
+                if lay.closed and info["lap"] > done_before:     # a lap completed
+                    done_before = info["lap"]
+                    if bar is not None:
+                        bar.update(1)
                 if term:
                     outcome = "collision" if info["collided"] else "goal"
                     break
-            progress_m += L if outcome == "goal" else min(max(info["route_progress_m"], 0.0), L)
-            traj.append((np.array(lap_traj), outcome))
             if outcome == "goal":
-                completed += 1
+                n_done = todo
             else:
+                n_done = int(info["lap"]) if lay.closed else 0
+            completed += n_done
+            partial = 0.0 if outcome == "goal" else \
+                min(max(info["route_progress_m"] - n_done * L, 0.0), L)
+            progress_m += n_done * L + partial
+            traj.append((np.array(lap_traj), outcome))
+            t_offset += float(info["t_s"]) + 1.0
+            lap += n_done
+            if outcome != "goal":
                 collisions += outcome == "collision"
                 novelty += outcome == "novelty_stop"
                 failures.append({"lap": lap, "kind": outcome, "corner": int(info["corner"]),
@@ -71,7 +105,10 @@ def drive(agent, world: str, laps: int = 1, seed: int = 0, env_config: dict | No
                                  "pose": [round(float(info["x_m"]), 3),
                                           round(float(info["y_m"]), 3),
                                           round(float(info["yaw_rad"]), 4)]})
-            if bar is not None:
+                lap += 1
+                if bar is not None:
+                    bar.update(1)
+            elif not lay.closed and bar is not None:
                 bar.update(1)
     finally:
         if bar is not None:
@@ -85,7 +122,13 @@ def drive(agent, world: str, laps: int = 1, seed: int = 0, env_config: dict | No
               "mean_abs_heading_err_deg": round(float(np.mean(heading_err)), 3)
               if heading_err else None,
               "failures": failures, "steps": len(lateral),
+              "min_correlation": round(float(min(corrs)), 3) if corrs else None,
               "seconds": round(time.perf_counter() - t0, 2)}
+    if trace:
+        cols = ("t_s", "x_m", "y_m", "yaw_rad", "s_m", "heading_cmd_deg", "speed_cmd_mps",
+                "teacher_state", "teacher_correction_deg", "agent_state", "corner")
+        arr = np.array(rows, dtype=np.float64).reshape(-1, len(cols))
+        result["trace"] = {c: arr[:, i] for i, c in enumerate(cols)}
     if trajectory_png:
         result["trajectory_png"] = plot_trajectories(lay, traj, trajectory_png,
                                                      f"{getattr(agent, 'name', 'agent')} on "

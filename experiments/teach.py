@@ -33,7 +33,14 @@ def _learn(agent, obs, prev_state: int, info: dict, teacher_drives: bool) -> int
     return int(agent.learn(obs, info["teacher_correction_deg"], info["teacher_speed_mps"]))
 
 
-def _fan_shots(env, agent, info, prev_state: int, offsets_deg) -> int:
+def _record(record, image, prev_state: int, info: dict) -> None:
+    if record is not None:
+        record.append((np.array(image, copy=True), int(prev_state), int(info["state"]),
+                       float(info["teacher_correction_deg"]), float(info["teacher_speed_mps"]),
+                       (float(info["x_m"]), float(info["y_m"]), float(info["yaw_rad"]))))
+
+
+def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None) -> int:
     """Section 2.6.1's fan: views of the current position at heading offsets, each with the
     teacher's corrected heading, presented to the learner; then back to driving."""
     from worlds import Pose2D
@@ -45,21 +52,28 @@ def _fan_shots(env, agent, info, prev_state: int, offsets_deg) -> int:
         reading = env.backend.teleport(pose)
         lab = env.teacher.label(pose, s_hint=info["s_m"])
         shot = dict(info, state=lab.state, teacher_correction_deg=lab.heading_correction_deg,
-                    teacher_speed_mps=lab.speed_mps)
+                    teacher_speed_mps=lab.speed_mps, yaw_rad=pose.yaw_rad)
         n += _learn(agent, reading.image, prev_state, shot, False)
+        _record(record, reading.image, prev_state, shot)
     env.backend.teleport(here)
     return n
 
 
 def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | None = None,
           progress: bool = False, check_env_config: dict | None = None,
-          fan_every_m: float | None = None, fan_offsets_deg=(-10.0, -5.0, 5.0, 10.0)
+          fan_every_m: float | None = None, fan_offsets_deg=(-10.0, -5.0, 5.0, 10.0),
+          fan_turn_every_m: float | None = None,
+          fan_turn_offsets_deg=(-20.0, -10.0, 10.0, 20.0), record: list | None = None
           ) -> dict[str, Any]:
     """Teach ``agent`` (``shoslif-incremental`` or ``shoslif-state``) on ``world``; after each
     round the learner drives alone under ``check_env_config`` (default: ``env_config``).
 
     ``fan_every_m``: during the teacher's drive, every so many metres, also show the views at
-    ``fan_offsets_deg`` from the corridor direction (the fan protocol of section 2.6.1)."""
+    ``fan_offsets_deg`` from the corridor direction (the fan protocol of section 2.6.1);
+    ``fan_turn_every_m`` and ``fan_turn_offsets_deg`` do the same where the state is not S.
+    ``record``: a list that receives every frame the teacher's drive presented (image,
+    previous state, state, heading, speed, pose), e.g. to train another agent on the same
+    drive."""
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
     dt = 1.0 / env.config.physics.control_hz
     L = env.layout.length_m
@@ -87,9 +101,15 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                 if rnd == 0 or not hasattr(agent, "tree_"):
                     # the teacher drives; the previous state is the teacher's
                     accepted += _learn(agent, obs, teacher_prev, info, True)
-                    if fan_every_m and info["route_progress_m"] >= next_fan:
-                        accepted += _fan_shots(env, agent, info, teacher_prev, fan_offsets_deg)
-                        next_fan = info["route_progress_m"] + float(fan_every_m)
+                    _record(record, obs, teacher_prev, info)
+                    turning = info["state"] != 0
+                    every = fan_turn_every_m if turning and fan_turn_every_m else fan_every_m
+                    if every and info["route_progress_m"] >= next_fan:
+                        offsets = fan_turn_offsets_deg if turning and fan_turn_every_m \
+                            else fan_offsets_deg
+                        accepted += _fan_shots(env, agent, info, teacher_prev, offsets,
+                                               record)
+                        next_fan = info["route_progress_m"] + float(every)
                     action = driver.command(*c_t)
                 else:
                     # the learner drives; the previous state is the learner's own

@@ -233,7 +233,7 @@ class IncrementalAgent(ImageAgent):
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         x = self.features(image)
-        out = self.tree_._output(*self.tree_.retrieve(x, k=self.k))
+        out = self.tree_.output(*self.tree_.retrieve(x, k=self.k))
         return Command(float(out[0]), float(max(out[1], 0.0)))
 
     def save(self, path) -> None:

@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Estimator, check_random_state, check_X, check_y, not_fitted
+from .base import check_random_state
 from .eigen import power_method, rqcg, warm_start
+from .online import OnlineTree
 from .rpt import kndb_weights
 
 VARIANTS = ("ila0", "ila1", "ila2")
@@ -63,7 +64,7 @@ class Node:
         return float(np.dot(self.H, u)) - self.offset < 0.0
 
 
-class IncrementalRPT(Estimator):
+class IncrementalRPT(OnlineTree):
     """The incremental recursive partition tree, as a scikit-learn regressor with partial_fit.
 
     Parameters
@@ -325,7 +326,7 @@ class IncrementalRPT(Estimator):
             return node.mean
         return self.X_[:self.n_].mean(axis=0)
 
-    def _output(self, idx: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    def output(self, idx: np.ndarray, dist: np.ndarray) -> np.ndarray:
         if self.interpolation == "nearest" or len(idx) == 1:
             return self.y_[idx[0]]
         w = kndb_weights(dist, float(self.kndb_alpha), float(self.eps))
@@ -340,7 +341,7 @@ class IncrementalRPT(Estimator):
         if self.n_ > 0:
             linear = bool(self.linear_check) and self.n_ < int(self.P1)
             idx, dist = self.retrieve(u, linear=linear)
-            c_r = self._output(idx, dist)
+            c_r = self.output(idx, dist)
             if np.linalg.norm((c - c_r) * self.tw_) <= float(self.tolerance):
                 return False
         t0 = time.perf_counter()
@@ -355,49 +356,7 @@ class IncrementalRPT(Estimator):
         self.accepted_.append(self.n_seen_ - 1)
         return True
 
-    def partial_fit(self, X, y):
-        X = check_X(X, estimator=self, dtype=np.float64)
-        y = check_y(y, len(X))
-        y2 = y[:, None] if y.ndim == 1 else y
-        if not hasattr(self, "root_"):
-            self._init(X.shape[1], y2.shape[1])
-            self.single_output_ = y.ndim == 1
-        elif X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
-        elif y2.shape[1] != self.n_outputs_:
-            raise ValueError(f"y has {y2.shape[1]} outputs; the model learned "
-                             f"{self.n_outputs_}")
-        for u, c in zip(X, y2):
-            self.learn_one(u, c)
-        return self
-
-    def fit(self, X, y):
-        """Learn the samples in order from an empty tree (each learned or rejected)."""
-        for attr in ("root_", "n_features_in_"):
-            if hasattr(self, attr):
-                delattr(self, attr)
-        return self.partial_fit(X, y)
-
-    def predict(self, X) -> np.ndarray:
-        self._check_fitted()
-        X = check_X(X, estimator=self, dtype=np.float64)
-        if X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
-        out = np.array([self._output(*self.retrieve(x)) for x in X])
-        return out[:, 0] if self.single_output_ else out
-
     # ------------------------------------------------------------------ inspection
-    def nodes(self):
-        """Every node with its parent link, depth-first."""
-        stack = [self.root_]
-        while stack:
-            n = stack.pop()
-            yield n
-            if not n.is_leaf:
-                stack.extend([n.right, n.left])
-
     def stats(self) -> dict:
         """Macro and micro nodes per level (Table 3.1)."""
         self._check_fitted("root_")
@@ -448,14 +407,6 @@ class IncrementalRPT(Estimator):
                "accepted": np.array(self.accepted_, np.int64),
                "times_ms": np.array(self.times_ms_)}
         return out
-
-    def json_params(self) -> dict:
-        p = self.get_params(deep=False)
-        if p["tolerance_weights"] is not None:
-            p["tolerance_weights"] = [float(v) for v in p["tolerance_weights"]]
-        if not (p["random_state"] is None or isinstance(p["random_state"], (int, np.integer))):
-            p["random_state"] = None
-        return p
 
     @classmethod
     def from_state(cls, params: dict, a: dict[str, np.ndarray], meta: dict):

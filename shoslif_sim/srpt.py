@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Estimator, check_random_state, check_X, check_y
+from .base import check_random_state
 from .eigen import power_method
+from .online import OnlineTree
 from .rpt import kndb_weights
 
 UPDATES = ("oja", "ccipca")
@@ -57,7 +58,7 @@ class SNode:
         return self.sum / max(self.k, 1)
 
 
-class SRPTRegressor(Estimator):
+class SRPTRegressor(OnlineTree):
     """Nearest-neighbour regression with the stochastic RPT (learns on-line, ``partial_fit``).
 
     ``tolerance`` (if not None): a new sample is rejected when the retrieved output is within
@@ -266,45 +267,7 @@ class SRPTRegressor(Estimator):
         self.times_ms_.append((time.perf_counter() - t0) * 1e3)
         return True
 
-    def partial_fit(self, X, y):
-        X = check_X(X, estimator=self, dtype=np.float64)
-        y = check_y(y, len(X))
-        y2 = y[:, None] if y.ndim == 1 else y
-        if not hasattr(self, "root_"):
-            self._init(X.shape[1], y2.shape[1])
-            self.single_output_ = y.ndim == 1
-        elif X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
-        elif y2.shape[1] != self.n_outputs_:
-            raise ValueError(f"y has {y2.shape[1]} outputs; the model learned {self.n_outputs_}")
-        for x, c in zip(X, y2):
-            self.learn_one(x, c)
-        return self
-
-    def fit(self, X, y):
-        for attr in ("root_", "n_features_in_"):
-            self.__dict__.pop(attr, None)
-        return self.partial_fit(X, y)
-
-    def predict(self, X) -> np.ndarray:
-        self._check_fitted()
-        X = check_X(X, estimator=self, dtype=np.float64)
-        if X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
-        out = np.array([self.output(*self.retrieve(x)) for x in X])
-        return out[:, 0] if self.single_output_ else out
-
     # ------------------------------------------------------------------ inspection, persistence
-    def nodes(self):
-        stack = [self.root_]
-        while stack:
-            n = stack.pop()
-            yield n
-            if not n.is_leaf:
-                stack.extend([n.right, n.left])
-
     def stats(self) -> dict:
         self._check_fitted("root_")
         depth = {}
@@ -336,14 +299,6 @@ class SRPTRegressor(Estimator):
                 "count": np.array([n.k for n in nodes], np.int64),
                 "samples": np.array([s for n in nodes for s in n.samples], np.int64),
                 "times_ms": np.array(self.times_ms_)}
-
-    def json_params(self) -> dict:
-        p = self.get_params(deep=False)
-        if p["tolerance_weights"] is not None:
-            p["tolerance_weights"] = [float(v) for v in p["tolerance_weights"]]
-        if not (p["random_state"] is None or isinstance(p["random_state"], (int, np.integer))):
-            p["random_state"] = None
-        return p
 
     @classmethod
     def from_state(cls, params: dict, a: dict[str, np.ndarray], meta: dict):

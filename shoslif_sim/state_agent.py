@@ -18,7 +18,8 @@ Input vector (Fig. 4.5), ``2 x 30 x 40 + 6`` long:
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
-learned sample than the novelty threshold the robot stops and says so (``novel`` is True).
+learned sample (its image part correlates less than ``novelty_correlation`` with the nearest
+sample's) the robot stops and says so (``novel`` is True).
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ class StateAgent(ImageAgent):
                  leaf_size: int = 8, update: str = "oja", k: int = 1,
                  vote_window: int = 5, vote_min: int = 3, nominal_speed_mps: float = 0.40,
                  slow_speed_mps: float = 0.25, slow_correction_deg: float = 10.0,
-                 novelty_factor: float = 2.5, novelty_stop: bool = True,
+                 novelty_correlation: float = 0.15, novelty_stop: bool = True,
                  transition_lag: int = 30, normalize: str = "zscore", random_state: int = 0):
         self.state_weight = state_weight
         self.tolerance_deg = tolerance_deg
@@ -70,7 +71,7 @@ class StateAgent(ImageAgent):
         self.nominal_speed_mps = nominal_speed_mps
         self.slow_speed_mps = slow_speed_mps
         self.slow_correction_deg = slow_correction_deg
-        self.novelty_factor = novelty_factor
+        self.novelty_correlation = novelty_correlation
         self.novelty_stop = novelty_stop
         self.transition_lag = transition_lag
         self.normalize = normalize
@@ -125,7 +126,6 @@ class StateAgent(ImageAgent):
         t.n_seen_ -= 1                                  # learn_one counts it again
         t.learn_one(x, c, force=True)
         self.transitions_[int(prev_state), int(state)] += 1
-        self.__dict__.pop("threshold_", None)
         return True
 
     def learn_drive_frame(self, image, prev_state: int, state: int,
@@ -170,22 +170,17 @@ class StateAgent(ImageAgent):
     def fit(self, samples: SampleBatch) -> "StateAgent":
         if len(samples) == 0:
             raise ValueError("cannot fit an agent on an empty set of samples")
-        for a in ("tree_", "transitions_", "threshold_"):
+        for a in ("tree_", "transitions_"):
             self.__dict__.pop(a, None)
         return self.partial_fit(samples)
 
-    @property
-    def novelty_threshold(self) -> float:
-        """``novelty_factor`` times the largest distance of a learned sample to its nearest
-        other learned sample (leave-one-out)."""
-        if "threshold_" not in self.__dict__:
-            X = self.tree_.X_[:self.tree_.n_]
-            sq = (X ** 2).sum(1)
-            d2 = sq[:, None] + sq[None, :] - 2 * X @ X.T
-            np.fill_diagonal(d2, np.inf)
-            nn = np.sqrt(np.maximum(d2.min(1), 0.0))
-            self.threshold_ = float(self.novelty_factor * nn.max()) if len(X) > 1 else np.inf
-        return self.threshold_
+    def correlation(self, x: np.ndarray, idx: int) -> float:
+        """Correlation of the image parts of an input and a learned sample: with normalised
+        windows, 1 - d^2 / (|x|^2 + |y|^2) over the image part (0 for unrelated images)."""
+        n = len(x) - N_STATES
+        a, b = x[:n], self.tree_.X_[idx][:n]
+        den = float(a @ a + b @ b)
+        return 1.0 - float(((a - b) ** 2).sum()) / den if den > 0 else 0.0
 
     # ------------------------------------------------------------------ driving
     def reset_state(self) -> None:
@@ -202,11 +197,13 @@ class StateAgent(ImageAgent):
         predicted, heading = self.tree_.y_[idx[0]]
         if self.k > 1:
             heading = float(self.tree_.output(idx, dist)[1])
-        self.novel = bool(self.novelty_stop) and bool(dist[0] > self.novelty_threshold)
+        corr = self.correlation(x, int(idx[0]))
+        self.novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
         self.history.append(int(predicted))
         self.state = vote(self.history, self.state, int(self.vote_min))
         self.last = {"predicted_state": int(predicted), "state": int(self.state),
-                     "distance": float(dist[0]), "attention": int(self.state == A)}
+                     "distance": float(dist[0]), "correlation": corr,
+                     "attention": int(self.state == A)}
         if self.novel:
             return Command(0.0, 0.0)
         slow = self.state != S or abs(heading) > float(self.slow_correction_deg)

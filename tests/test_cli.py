@@ -7,7 +7,7 @@ import os
 import subprocess
 import sys
 
-import pytest
+import numpy as np
 
 
 def run(*args, ok=True):
@@ -130,3 +130,19 @@ def test_bench_incremental_and_chapter3_quick(tmp_path):
     t = res["results"]["chapter3"]["table-3.1"]["ours"]
     assert t["accepted"] == 90 and t["macro"] >= 1 and t["nodes"] == t["macro"] + t["micro"]
     assert (out / "chapter3" / "table_3_1.md").exists()
+
+
+def test_reproduce_chapter4_quick(tmp_path):
+    out = tmp_path / "rep"
+    res = last_json(run("reproduce", "--quick", "closed-loop", "table-b.1", "fig-4.8",
+                        "fig-4.13", "--out", str(out), "--json"))
+    ch4 = res["results"]["chapter4"]
+    cl = ch4["closed-loop"]
+    for agent in ("state_based", "stateless"):
+        assert cl[agent]["laps"] == 1 and 0 < cl[agent]["route_completion"] <= 1
+    assert cl["laps_taught"] == 2 and cl["learned_samples"] == ch4["table-b.1"]["learned"]
+    tr = np.array(ch4["table-b.1"]["transitions"])
+    assert tr[0, 1] > 0 and tr[1, 2] > 0                   # S -> A -> L on eb2_corner
+    assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
+    for f in ("closed_loop.md", "table_b_1.md", "fig_4_8.png", "fig_4_13.png"):
+        assert (out / "chapter4" / f).exists()

@@ -175,3 +175,33 @@ def test_vector_env_runs_two_workers():
         assert r.shape == (2,) and info["x_m"].shape == (2,)
     finally:
         venv.close()
+
+
+def _tiny_env(path):
+    return CorridorEnv(str(path))
+
+
+def test_hybrid_vector_env_matches_sync_vector_env(tiny_world_file):
+    import functools
+    from envs.vector import HybridVectorEnv
+    fns = [functools.partial(_tiny_env, tiny_world_file) for _ in range(2)]
+    hyb, ref = HybridVectorEnv(fns), gym.vector.SyncVectorEnv(fns)
+    try:
+        o1, i1 = hyb.reset(seed=3)
+        o2, i2 = ref.reset(seed=3)
+        assert np.array_equal(o1, o2) and np.array_equal(i1["x_m"], i2["x_m"])
+        rng = np.random.default_rng(0)
+        dones = 0
+        for _ in range(160):                 # long enough for episodes to end and autoreset
+            a = np.stack([[rng.uniform(-8, 8), 0.5], [rng.uniform(-8, 8), 0.5]]).astype(
+                np.float32)
+            r1, r2 = hyb.step(a), ref.step(a)
+            assert np.array_equal(r1[0], r2[0])
+            for k in (1, 2, 3):
+                assert np.array_equal(r1[k], r2[k])
+            assert np.array_equal(r1[4]["s_m"], r2[4]["s_m"])
+            dones += int(r1[2].sum() + r1[3].sum())
+        assert dones >= 1
+    finally:
+        hyb.close()
+        ref.close()

@@ -199,7 +199,6 @@ def test_exact_search_is_the_brute_force_nearest_neighbours(corridor):
 
 def test_competitive_paths_find_more_true_neighbours_than_one_path(corridor):
     b, X = corridor
-    rng = np.random.default_rng(7)
     tree = RPTRegressor(feature="mef").fit(X[::2], b.heading_correction_deg[::2])
     Q = X[1::2]
     exact = FlatSearch(X[::2]).batch(Q)

@@ -1,0 +1,129 @@
+"""State-based SHOSLIF-N (chapter 4): voting, attention, the stochastic tree, the agent."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shoslif_sim.data import A, L, LZ, R, RZ, S
+from shoslif_sim.state_agent import StateAgent, vote
+from shoslif_sim.srpt import SNode, SRPTRegressor
+
+
+# ------------------------------------------------------------------ voting
+def _run(preds, start=S):
+    from collections import deque
+    hist, state, out = deque(maxlen=5), start, []
+    for p in preds:
+        hist.append(p)
+        state = vote(hist, state)
+        out.append(state)
+    return out
+
+
+def test_voting_confirms_a_transition_only_with_more_than_two_votes():
+    # a single spurious A does not change the state
+    assert _run([S, S, A, S, S, S]) == [S] * 6
+    # two isolated A's within five steps: still not enough
+    assert _run([S, A, S, A, S, S]) == [S] * 6
+    # the third vote within the window confirms
+    assert _run([S, A, A, A, S]) == [S, S, S, A, A]
+    assert _run([A, S, A, S, A]) == [S, S, S, S, A]
+    # back from A to a turn state needs three votes too, then holds
+    seq = _run([A, A, A, L, L, A, L, S, S, S, S, S], start=S)
+    assert seq[:3] == [S, S, A] and seq[5] == A and seq[6] == L
+    assert seq[-1] == S and seq[8] == L                       # S needs three votes again
+    # with the votes split among others nothing changes
+    assert _run([LZ, RZ, R, LZ, RZ], start=A) == [A] * 5
+
+
+# ------------------------------------------------------------------ attention and the input
+def test_the_input_uses_the_attention_windows_in_state_a():
+    ag = StateAgent(state_weight=20.0, normalize="none")
+    img = (np.arange(60 * 80) % 251).reshape(60, 80).astype(np.uint8)
+    x_a = ag.input_vector(img, A)
+    x_s = ag.input_vector(img, S)
+    assert x_a.shape == x_s.shape == (2 * 1200 + 6,)
+    assert np.array_equal(x_a[:1200], img[0:30, 2:42].ravel())       # left window, (15, 22)
+    assert np.array_equal(x_a[1200:2400], img[0:30, 35:75].ravel())  # right window, (15, 55)
+    g = img.reshape(30, 2, 40, 2).mean(axis=(1, 3))                   # 2 x 2 averaging
+    assert np.allclose(x_s[:1200], g.ravel()) and np.all(x_s[1200:2400] == 0)
+    assert x_a[2400 + A] == 20.0 and x_a[2400:].sum() == 20.0
+    assert x_s[2400 + S] == 20.0 and x_s[2400:].sum() == 20.0
+
+
+# ------------------------------------------------------------------ Oja and the SRPT
+@pytest.mark.parametrize("update", ["oja", "ccipca"])
+def test_stochastic_updates_converge_to_eighs_dominant_eigenvector(update):
+    rng = np.random.default_rng(0)
+    d = 20
+    q, _ = np.linalg.qr(rng.normal(size=(d, d)))
+    spectrum = np.array([9.0, 3.0] + [1.0] * (d - 2))          # a known spectrum
+    C = q @ np.diag(spectrum) @ q.T
+    X = rng.multivariate_normal(np.zeros(d), C, size=20000)
+    t = SRPTRegressor(update=update, lr_c=2.0, lr_k0=10.0)
+    t._init(d, 1)
+    node = SNode(depth=0, sum=np.zeros(d))
+    node.u = rng.normal(size=d)
+    node.u /= np.linalg.norm(node.u)
+    node.v = node.u.copy()
+    for i in range(len(X)):
+        node.sum = node.sum + X[i]
+        node.samples.append(i)
+        t._step(node, X[i], +1.0)
+    e1 = np.linalg.eigh(C)[1][:, -1]
+    assert abs(node.u @ e1) > 0.99
+    # the learning rate meets Theorem 1: sum mu diverges, sum mu^2 converges
+    k = np.arange(1, 10 ** 6)
+    mu = 2.0 / (k + 10.0)
+    assert mu.sum() > 20 and (mu ** 2).sum() < 1.0
+
+
+def test_srpt_keeps_every_sample_in_the_leaf_its_path_reaches():
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(300, 30)) @ rng.normal(size=(30, 60))
+    y = rng.normal(size=300)
+    t = SRPTRegressor(leaf_size=6).fit(X, y)
+    assert t.stats()["depth"] >= 4
+    for i in range(300):
+        assert t.retrieve(X[i])[0][0] == i
+    # children's lists partition their parent's (steps 1-5 of section 4.3)
+    for n in t.nodes():
+        if not n.is_leaf:
+            assert set(n.samples) == set(n.left.samples) | set(n.right.samples)
+            assert not set(n.left.samples) & set(n.right.samples)
+            assert np.allclose(n.mean, X[n.samples].mean(0))
+
+
+# ------------------------------------------------------------------ the agent
+def test_agent_learns_drives_and_round_trips(tmp_path):
+    import tempfile
+    from experiments.agents import load_agent
+    from experiments.collect import collect
+    from experiments.datasets import open_dataset
+    with tempfile.TemporaryDirectory() as d:
+        collect("eb2_corner", 1, "continuous", f"{d}/ds", seed=3, spacing_m=0.1)
+        b = open_dataset(f"{d}/ds").load()
+    ag = StateAgent(tolerance_deg=3.0)
+    ag.fit(b)
+    assert 0 < ag.tree_.n_ < len(b) + ag.transitions_.sum()
+    tr = ag.transitions_
+    assert tr[S, A] > 0 and tr[A, L] > 0                           # the corner's transitions
+    seen = np.zeros((6, 6), int)                                    # those of the teacher
+    np.add.at(seen, (b.prev_state.astype(int), b.state.astype(int)), 1)
+    assert np.all((tr > 0) <= (seen > 0)) and tr[S, L] == 0
+    ag.reset_state()
+    cmds = [ag.act(img) for img in b.image[:30]]
+    assert all(c.speed_mps in (ag.nominal_speed_mps, ag.slow_speed_mps) for c in cmds)
+    assert ag.state == S and not ag.novel
+    # far from everything learned: a novelty stop
+    ag.reset_state()
+    noise = np.random.default_rng(0).integers(0, 255, (60, 80)).astype(np.uint8)
+    c = ag.act(noise)
+    assert ag.novel and c == (0.0, 0.0)
+    ag.save(tmp_path / "s.shoslif")
+    again = load_agent(tmp_path / "s.shoslif")
+    again.reset_state()
+    ag.reset_state()
+    assert [again.act(img) for img in b.image[:30]] == [ag.act(img) for img in b.image[:30]]
+    assert np.array_equal(again.transitions_, ag.transitions_)
