@@ -1,7 +1,8 @@
 """Thesis chapter 4 and appendix B: state-based SHOSLIF-N on ``eb3_loop``, against stateless.
 
-One run teaches ``shoslif-state`` (the teacher's lap, with fan shots, then one lap driven by the
-learner with the teacher correcting it: at most two laps), trains the stateless
+One run teaches ``shoslif-state`` (the teacher's lap, with fan shots, then ``teach_rounds``
+laps driven by the learner, the teacher taking the joystick when the robot strays and every
+frame where the learner is wrong learned; the default 1 gives the issue's two laps), trains the stateless
 ``shoslif-mdf`` on the frames of the same teacher drive, and lets both drive consecutive laps
 with lighting randomisation and passers-by.  From the drives and the learned tree:
 
@@ -47,14 +48,16 @@ def _batch(record: list, world: str) -> SampleBatch:
 
 
 def run_state_experiment(out: Path, seed: int = 0, laps: int = 10, stateless_laps: int = 3,
-                         world: str = "eb3_loop", progress: bool = False) -> dict[str, Any]:
+                         world: str = "eb3_loop", progress: bool = False,
+                         teach_rounds: int = 1) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
-    agent = StateAgent(leaf_size=32, k=8, tolerance_deg=4.0, random_state=seed)
+    agent = StateAgent(leaf_size=32, k=8, tolerance_deg=4.0, state_weight=40.0,
+                       random_state=seed)
     record: list = []
     t0 = time.perf_counter()
-    taught = teach(agent, world, rounds=1, seed=seed, env_config=RANDOM,
+    taught = teach(agent, world, rounds=teach_rounds, seed=seed, env_config=RANDOM,
                    check_env_config=RANDOM, fan_every_m=2.5, fan_turn_every_m=0.25,
-                   record=record, progress=progress)
+                   intervene="safety", record=record, progress=progress)
     teach_s = time.perf_counter() - t0
     agent.save(out / "shoslif_state.shoslif")
     stateless = SHOSLIFAgent("shoslif-mdf", k=4, random_state=seed).fit(_batch(record, world))

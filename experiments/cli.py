@@ -170,10 +170,14 @@ def _chapters():
 @click.option("--out", default="results/reproduce", show_default=True)
 @common
 def reproduce(artefacts, quick, out, seed, as_json):
-    """Regenerate the thesis's tables and figures, ours beside the thesis's numbers."""
+    """Regenerate the thesis's tables and figures, ours beside the thesis's numbers
+    (ARTEFACT: an artefact's name, or chapter2, chapter3, chapter4, baselines for all of one)."""
     chapters = _chapters()
     known = [a for arts, _ in chapters.values() for a in arts]
-    wanted = list(artefacts) or known
+    wanted = []
+    for a in artefacts:                      # a chapter's name stands for all its artefacts
+        wanted += list(chapters[a][0]) if a in chapters else [a]
+    wanted = wanted or known
     unknown = [a for a in wanted if a not in known]
     if unknown:
         raise click.BadParameter(f"unknown artefact(s) {unknown}; available: "

@@ -63,13 +63,13 @@ def drive(agent, world: str, laps: int = 1, seed: int = 0, env_config: dict | No
             outcome, done_before = "time_limit", 0
             for _ in range(lap_steps * todo):
                 cmd = agent.act(obs)
+                if getattr(agent, "last", None) and "correlation" in agent.last:
+                    corrs.append(agent.last["correlation"])
                 if getattr(agent, "novel", False):
                     outcome = "novelty_stop"
                     break
                 obs, _, term, trunc, info = env.step(np.array(cmd, np.float32))
                 lateral.append(abs(info["lateral_m"]))
-                if getattr(agent, "last", None) and "correlation" in agent.last:
-                    corrs.append(agent.last["correlation"])
                 heading_err.append(abs(info["heading_error_deg"]))
                 lap_traj.append((info["x_m"], info["y_m"]))
                 if trace:

@@ -23,13 +23,17 @@ from envs import CorridorEnv, Driver
 from .drive import drive
 
 
-def _learn(agent, obs, prev_state: int, info: dict, teacher_drives: bool) -> int:
-    """Present one frame with the teacher's labels to the learner (learned or rejected)."""
+def _learn(agent, obs, prev_state: int, info: dict, how: str) -> int:
+    """Present one frame with the teacher's labels to the learner (learned or rejected);
+    ``how``: "drive" (a frame of the teacher's drive), "shot" (a fan shot of that drive's
+    position) or "correction" (a frame of the learner's own drive)."""
     if agent.name == "shoslif-state":
-        if teacher_drives:
-            return agent.learn_drive_frame(obs, prev_state, info["state"],
-                                           info["teacher_correction_deg"])
-        return int(agent.learn(obs, prev_state, info["state"], info["teacher_correction_deg"]))
+        args = (obs, prev_state, info["state"], info["teacher_correction_deg"])
+        if how == "drive":
+            return agent.learn_drive_frame(*args)
+        if how == "shot":
+            return agent.learn_shot(*args)
+        return int(agent.learn(*args))
     return int(agent.learn(obs, info["teacher_correction_deg"], info["teacher_speed_mps"]))
 
 
@@ -53,7 +57,7 @@ def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None) -> i
         lab = env.teacher.label(pose, s_hint=info["s_m"])
         shot = dict(info, state=lab.state, teacher_correction_deg=lab.heading_correction_deg,
                     teacher_speed_mps=lab.speed_mps, yaw_rad=pose.yaw_rad)
-        n += _learn(agent, reading.image, prev_state, shot, False)
+        n += _learn(agent, reading.image, prev_state, shot, "shot")
         _record(record, reading.image, prev_state, shot)
     env.backend.teleport(here)
     return n
@@ -63,7 +67,8 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
           progress: bool = False, check_env_config: dict | None = None,
           fan_every_m: float | None = None, fan_offsets_deg=(-10.0, -5.0, 5.0, 10.0),
           fan_turn_every_m: float | None = None,
-          fan_turn_offsets_deg=(-20.0, -10.0, 10.0, 20.0), record: list | None = None
+          fan_turn_offsets_deg=(-20.0, -10.0, 10.0, 20.0), record: list | None = None,
+          intervene: str = "gap", safe_lateral_m: float = 0.35, safe_heading_deg: float = 25.0
           ) -> dict[str, Any]:
     """Teach ``agent`` (``shoslif-incremental`` or ``shoslif-state``) on ``world``; after each
     round the learner drives alone under ``check_env_config`` (default: ``env_config``).
@@ -73,7 +78,16 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
     ``fan_turn_every_m`` and ``fan_turn_offsets_deg`` do the same where the state is not S.
     ``record``: a list that receives every frame the teacher's drive presented (image,
     previous state, state, heading, speed, pose), e.g. to train another agent on the same
-    drive."""
+    drive.
+
+    ``intervene``: when the teacher takes the joystick in the learner's rounds: ``"gap"``,
+    at every frame where the learner's command differs from its own by more than the
+    tolerance; ``"safety"``, only once the robot is more than ``safe_lateral_m`` off the
+    centre line or ``safe_heading_deg`` off its direction, until it is back within half of
+    both (the learner then meets, and is taught, its own mistakes, as in DAgger).  In both,
+    every frame where the commands differ by more than the tolerance is learned."""
+    if intervene not in ("gap", "safety"):
+        raise ValueError(f"intervene must be 'gap' or 'safety'; got {intervene!r}")
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
     dt = 1.0 / env.config.physics.control_hz
     L = env.layout.length_m
@@ -95,12 +109,13 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
             agent.reset_state()
             teacher_prev = info["state"]
             next_fan = 0.0
+            taking = False
             for _ in range(max_steps):
                 c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
                 frames += 1
                 if rnd == 0 or not hasattr(agent, "tree_"):
                     # the teacher drives; the previous state is the teacher's
-                    accepted += _learn(agent, obs, teacher_prev, info, True)
+                    accepted += _learn(agent, obs, teacher_prev, info, "drive")
                     _record(record, obs, teacher_prev, info)
                     turning = info["state"] != 0
                     every = fan_turn_every_m if turning and fan_turn_every_m else fan_every_m
@@ -117,8 +132,14 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                     c_l = agent.act(obs)
                     gap = np.hypot(c_l.heading_correction_deg - c_t[0],
                                    w_speed * (c_l.speed_mps - c_t[1]))
-                    accepted += _learn(agent, obs, prev, info, False)
-                    if gap > tol:                 # the teacher takes the joystick
+                    accepted += _learn(agent, obs, prev, info, "correction")
+                    if intervene == "safety":
+                        lat = abs(info["lateral_m"]) / float(safe_lateral_m)
+                        err = abs(info["heading_error_deg"]) / float(safe_heading_deg)
+                        taking = max(lat, err) > (0.5 if taking else 1.0)
+                    else:
+                        taking = gap > tol
+                    if taking:                    # the teacher takes the joystick
                         interventions += 1
                         action = c_t
                     else:

@@ -19,7 +19,10 @@ Driving (section 4.5): the state is smoothed by voting over the last five predic
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
 learned sample (its image part correlates less than ``novelty_correlation`` with the nearest
-sample's) the robot stops and says so (``novel`` is True).
+sample's) the robot stops and says so (``novel`` is True).  The default 0.05 is below what
+the views of a taught loop give under lighting randomisation and passers-by (the lowest
+correlation over 10-lap drives of eb3_loop: 0.05-0.25) and far above unrelated images (about
+0, e.g. noise).
 """
 
 from __future__ import annotations
@@ -59,7 +62,7 @@ class StateAgent(ImageAgent):
                  leaf_size: int = 8, update: str = "oja", k: int = 1,
                  vote_window: int = 5, vote_min: int = 3, nominal_speed_mps: float = 0.40,
                  slow_speed_mps: float = 0.25, slow_correction_deg: float = 10.0,
-                 novelty_correlation: float = 0.15, novelty_stop: bool = True,
+                 novelty_correlation: float = 0.05, novelty_stop: bool = True,
                  transition_lag: int = 30, normalize: str = "zscore", random_state: int = 0):
         self.state_weight = state_weight
         self.tolerance_deg = tolerance_deg
@@ -149,6 +152,16 @@ class StateAgent(ImageAgent):
                 trace[2] += 1
             else:
                 self._trace = None
+        return n
+
+    def learn_shot(self, image, prev_state: int, state: int,
+                   heading_correction_deg: float) -> int:
+        """Learn an extra view of the drive's current position (a fan shot): like the drive's
+        own frame, it is also presented with the old state while a transition is recent."""
+        n = int(self.learn(image, prev_state, state, heading_correction_deg))
+        trace = getattr(self, "_trace", None)
+        if trace is not None and int(state) == trace[1] and trace[2] < int(self.transition_lag):
+            n += int(self.learn(image, trace[0], state, heading_correction_deg))
         return n
 
     def end_drive(self) -> None:

@@ -143,3 +143,41 @@ def test_bad_commands_are_refused(bad):
 def test_robot_limits_are_validated():
     with pytest.raises(ValueError):
         RobotConfig(nominal_speed_mps=0.9, max_speed_mps=0.6)
+
+
+@pytest.mark.parametrize("world", ["eb3_loop", "random:5"])
+def test_every_wall_has_a_collision_box(world):
+    """PyBullet keeps only 16 shapes of a compound; every floor-level wall must still be
+    solid: a ray from 0.5 m inside each wall's midpoint towards it hits a wall body."""
+    b = PyBulletBackend(world)
+    try:
+        walls = [w for w in b.layout.walls if w.z0_m < 1e-6]
+        assert len(walls) > 16
+        starts, ends = [], []
+        for w in walls:
+            mx, my = (w.p0[0] + w.p1[0]) / 2, (w.p0[1] + w.p1[1]) / 2
+            nx, ny = w.normal
+            starts.append([mx + nx * 0.5, my + ny * 0.5, 0.3])
+            ends.append([mx - nx * 0.05, my - ny * 0.05, 0.3])
+        hits = []
+        for i in range(0, len(starts), 256):
+            hits += p.rayTestBatch(starts[i:i + 256], ends[i:i + 256],
+                                   physicsClientId=b.client)
+        missed = [walls[i].p0 for i, h in enumerate(hits) if h[0] not in b.world.wall_bodies]
+        assert missed == []
+    finally:
+        b.close()
+
+
+def test_driving_into_the_end_of_a_branch_is_a_collision():
+    """eb3_loop's corner-6 branch stub (its 20-somethingth wall) stops the robot."""
+    b = PyBulletBackend("eb3_loop")
+    try:
+        b.reset(Pose2D(-66.2, -5.0, -math.pi / 2))
+        for _ in range(120):                         # 20 s at 0.4 m/s: 8 m, the cap at 4 m
+            r = b.apply(Command(0.0, 0.4))
+            if r.collided:
+                break
+        assert r.collided and -9.2 + 0.3 < r.pose.y_m < -7.5
+    finally:
+        b.close()

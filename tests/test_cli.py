@@ -134,8 +134,9 @@ def test_bench_incremental_and_chapter3_quick(tmp_path):
 
 def test_reproduce_chapter4_quick(tmp_path):
     out = tmp_path / "rep"
-    res = last_json(run("reproduce", "--quick", "closed-loop", "table-b.1", "fig-4.8",
-                        "fig-4.13", "--out", str(out), "--json"))
+    res = last_json(run("reproduce", "--quick", "chapter4", "--out", str(out), "--json"))
+    assert res["artefacts"] == ["closed-loop", "fig-4.8", "fig-4.9", "fig-4.10", "table-b.1",
+                                "fig-4.13"]                # a chapter's name: all of them
     ch4 = res["results"]["chapter4"]
     cl = ch4["closed-loop"]
     for agent in ("state_based", "stateless"):
@@ -144,5 +145,5 @@ def test_reproduce_chapter4_quick(tmp_path):
     tr = np.array(ch4["table-b.1"]["transitions"])
     assert tr[0, 1] > 0 and tr[1, 2] > 0                   # S -> A -> L on eb2_corner
     assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
-    for f in ("closed_loop.md", "table_b_1.md", "fig_4_8.png", "fig_4_13.png"):
+    for f in ("closed_loop.md", "table_b_1.md", "fig_4_8.png", "fig_4_9.png", "fig_4_13.png"):
         assert (out / "chapter4" / f).exists()

@@ -127,3 +127,27 @@ def test_agent_learns_drives_and_round_trips(tmp_path):
     ag.reset_state()
     assert [again.act(img) for img in b.image[:30]] == [ag.act(img) for img in b.image[:30]]
     assert np.array_equal(again.transitions_, ag.transitions_)
+
+
+def test_shots_of_a_recent_transition_are_also_learned_with_the_old_state():
+    """A fan shot within ``transition_lag`` frames of a transition is presented with the
+    state before the transition too (the driving agent is still there); later, only once."""
+    rng = np.random.default_rng(1)
+    img = lambda: rng.integers(0, 255, (60, 80)).astype(np.uint8)     # noqa: E731
+    ag = StateAgent(tolerance_deg=1.0, transition_lag=3)
+    heading = iter(range(0, 1000, 10))          # every label differs: nothing is rejected
+    assert ag.learn_drive_frame(img(), S, S, next(heading)) == 1
+    assert ag.learn_drive_frame(img(), S, A, next(heading)) == 1          # the transition
+    assert ag.learn_shot(img(), A, A, next(heading)) == 2                  # with S and A
+    assert ag.transitions_[S, A] == 2 and ag.transitions_[A, A] == 1
+    for _ in range(3):                                                    # the lag runs out
+        ag.learn_drive_frame(img(), A, A, next(heading))
+    assert ag.learn_shot(img(), A, A, next(heading)) == 1
+    ag.end_drive()
+    assert ag.learn_shot(img(), A, A, next(heading)) == 1
+
+
+def test_teach_refuses_an_unknown_intervention_rule():
+    from experiments.teach import teach
+    with pytest.raises(ValueError, match="intervene"):
+        teach(StateAgent(), "eb2_corner", rounds=1, intervene="sometimes")

@@ -29,7 +29,7 @@ class World:
 
     layout: Layout
     client: int
-    wall_body: int                    # collision boxes of the walls (-1 on a road world)
+    wall_bodies: tuple[int, ...]      # static bodies holding the walls' collision boxes
     floor_body: int                   # the ground plane
     meshes: dict[str, list[int]]      # surface -> visual bodies
     people: list[tuple[int, int]]     # (clothes body, head body)
@@ -96,7 +96,13 @@ def _ground_quad(lay: Layout, client: int, color) -> int:
     return p.createMultiBody(0, -1, vs, physicsClientId=client)
 
 
-def _wall_collision(lay: Layout, client: int) -> int:
+# PyBullet keeps at most 16 shapes of a createCollisionShapeArray compound
+# (MAX_COMPOUND_COLLISION_SHAPES in SharedMemoryPublic.h) and silently drops the rest
+MAX_COMPOUND_SHAPES = 16
+
+
+def _wall_collision(lay: Layout, client: int) -> tuple[int, ...]:
+    """Static bodies holding a collision box per wall, at most 16 boxes each."""
     boxes, frames = [], []
     for w in lay.walls:
         if w.z0_m > 1e-6:
@@ -110,13 +116,15 @@ def _wall_collision(lay: Layout, client: int) -> int:
         else:
             boxes.append([half_len, WALL_THICKNESS_M / 2, h])
         frames.append([mx - nx * WALL_THICKNESS_M / 2, my - ny * WALL_THICKNESS_M / 2, h])
-    if not boxes:
-        return -1
-    col = p.createCollisionShapeArray(shapeTypes=[p.GEOM_BOX] * len(boxes), halfExtents=boxes,
-                                      collisionFramePositions=frames, physicsClientId=client)
-    body = p.createMultiBody(0, col, -1, physicsClientId=client)
-    hide_collision_geometry(body, client)
-    return body
+    bodies = []
+    for i in range(0, len(boxes), MAX_COMPOUND_SHAPES):
+        b, f = boxes[i:i + MAX_COMPOUND_SHAPES], frames[i:i + MAX_COMPOUND_SHAPES]
+        col = p.createCollisionShapeArray(shapeTypes=[p.GEOM_BOX] * len(b), halfExtents=b,
+                                          collisionFramePositions=f, physicsClientId=client)
+        body = p.createMultiBody(0, col, -1, physicsClientId=client)
+        hide_collision_geometry(body, client)
+        bodies.append(body)
+    return tuple(bodies)
 
 
 def _person(height_m: float, client: int) -> tuple[int, int]:
@@ -154,7 +162,7 @@ def build(lay: Layout, client: int, variant: int = 0, n_people: int | None = Non
     p.changeDynamics(floor, -1, lateralFriction=1.0, physicsClientId=client)
     if lay.spec.surface == "road":
         _ground_quad(lay, client, lay.spec.appearance.floor.ground_color)
-        walls = -1
+        walls: tuple[int, ...] = ()
     else:
         walls = _wall_collision(lay, client)
     spec = lay.spec.passers_by

@@ -183,10 +183,11 @@ class PyBulletBackend:
         if self.layout.spec.surface == "road":
             pose = pose or self.pose()
             return not self.layout.on_floor(pose.x_m, pose.y_m)
-        if self.world.wall_body < 0:
+        walls = self.world.wall_bodies
+        if not walls:
             return False
-        return len(p.getContactPoints(self.robot, self.world.wall_body,
-                                      physicsClientId=self.client)) > 0
+        return any(c[2] in walls for c in p.getContactPoints(self.robot,
+                                                              physicsClientId=self.client))
 
     @staticmethod
     def _pose(pos, q) -> Pose2D:
