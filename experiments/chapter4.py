@@ -199,8 +199,12 @@ def fig_4_10(r: dict, out: Path, lay) -> dict[str, Any]:
         ax.set_xlim(cx - 14, cx + 14)
         ax.set_ylim(cy - 10, cy + 10)
         fails = [f for f in d["failures"] if f["corner"] == 4]
-        ax.set_title(f"{name}: {len(fails)} failures at corner 4", fontsize=9)
-        res[name] = {"failures_at_corner_4": len(fails), "failures": len(d["failures"])}
+        at4 = np.asarray(tr["corner"]) == 4          # approaching or passing corner 4
+        arrivals = int(at4[0]) + int(np.sum(at4[1:] & ~at4[:-1])) if len(at4) else 0
+        ax.set_title(f"{name}: reached corner 4 {arrivals}x, {len(fails)} failures there",
+                     fontsize=9)
+        res[name] = {"arrivals_at_corner_4": arrivals, "failures_at_corner_4": len(fails),
+                     "failures": len(d["failures"])}
     fig.suptitle("Fig. 4.10: trajectories around corner 4 (RZ)", fontsize=9)
     fig.tight_layout()
     res["png"] = save_figure(fig, out / "fig_4_10.png")

@@ -217,9 +217,17 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
 @click.option("--out", required=True, help="model file to write")
 @click.option("--rounds", type=int, default=8, show_default=True,
               help="learner rounds after the teacher's")
+@click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
+@click.option("--intervene", type=click.Choice(["gap", "safety"]), default="gap",
+              show_default=True, help="when the teacher takes the joystick in learner rounds")
+@click.option("--fan-every", "fan_every_m", type=float, default=None,
+              help="fan shots every so many metres of the teacher's drive")
+@click.option("--fan-turn-every", "fan_turn_every_m", type=float, default=None,
+              help="fan shots every so many metres where the state is not S")
 @click.option("--set", "sets", multiple=True, help="agent parameter key=value")
 @common
-def teach(agent_name, world, out, rounds, sets, seed, as_json):
+def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan_turn_every_m,
+          sets, seed, as_json):
     """On-line incremental learning while the teacher, then the learner, drives."""
     from .agents import make_agent
     from .teach import teach as run
@@ -229,7 +237,9 @@ def teach(agent_name, world, out, rounds, sets, seed, as_json):
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)
-    res = run(agent, world, rounds=rounds, seed=seed, progress=not as_json)
+    res = run(agent, world, rounds=rounds, seed=seed, progress=not as_json,
+              env_config=parse_randomize(randomize), intervene=intervene,
+              fan_every_m=fan_every_m, fan_turn_every_m=fan_turn_every_m)
     agent.save(out)
     emit({"agent": agent_name, "path": out, **res}, as_json, seed)
 

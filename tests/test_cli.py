@@ -118,6 +118,21 @@ def test_teach_then_drive(tmp_path, tiny_world_file):
     assert 0 < out["route_completion"] <= 1 and (tmp_path / "t.png").exists()
 
 
+def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
+                                                                       tiny_world_file):
+    model = tmp_path / "state.shoslif"
+    res = last_json(run("teach", "--agent", "shoslif-state", "--world", str(tiny_world_file),
+                        "--out", str(model), "--rounds", "1", "--intervene", "safety",
+                        "--fan-every", "1.0", "--fan-turn-every", "0.5",
+                        "--randomize", "lighting", "--json"))
+    r0, r1 = res["rounds"]
+    assert res["accepted_samples"] == r0["accepted"] + r1["accepted"]
+    assert 0 <= r1["interventions"] < r1["frames"]
+    out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file),
+                        "--json"))
+    assert out["laps_completed"] + len(out["failures"]) == 1
+
+
 def test_bench_incremental_and_chapter3_quick(tmp_path):
     res = last_json(run("bench", "incremental", "--incr-n", "120", "--incr-large", "300",
                         "--figures", str(tmp_path), "--json"))

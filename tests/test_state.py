@@ -151,3 +151,53 @@ def test_teach_refuses_an_unknown_intervention_rule():
     from experiments.teach import teach
     with pytest.raises(ValueError, match="intervene"):
         teach(StateAgent(), "eb2_corner", rounds=1, intervene="sometimes")
+
+
+def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_world_file):
+    """Section 2.6.1's fan during a teaching drive: at each fan position, views at the given
+    heading offsets from the corridor direction, each labelled as the teacher labels it."""
+    from envs import Teacher
+    from experiments.teach import teach
+    from worlds import Pose2D, load_layout
+    record: list = []
+    teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), rounds=0, seed=2,
+          fan_every_m=2.0, fan_offsets_deg=(-10.0, 10.0), fan_turn_every_m=0.5,
+          fan_turn_offsets_deg=(-20.0, 20.0), record=record)
+    lay = load_layout(str(tiny_world_file))
+    teacher = Teacher(lay)
+    by_place: dict = {}
+    for img, prev, state, head, speed, (x, y, yaw) in record:
+        by_place.setdefault((round(x, 6), round(y, 6)), []).append((yaw, state, head))
+    fans = {k: v for k, v in by_place.items() if len(v) == 3}    # the drive frame + 2 shots
+    straight = [v for v in fans.values() if v[1][1] == S]
+    turning = [v for v in fans.values() if v[1][1] != S]
+    assert len(straight) >= 3 and len(turning) >= 2             # 8 m + 6 m; about 2 m of turn
+    for (x, y), views in fans.items():
+        path_yaw = lay.centre.project(x, y).path_yaw_rad
+        offs = sorted(round(float(np.degrees(v[0] - path_yaw)), 3) for v in views[1:])
+        assert offs in ([-10.0, 10.0], [-20.0, 20.0])
+        for yaw, state, head in views[1:]:
+            lab = teacher.label(Pose2D(x, y, yaw))
+            assert lab.heading_correction_deg == pytest.approx(head, abs=1e-3) and lab.state == state
+
+
+def test_fig_4_10_counts_arrivals_and_failures_at_corner_4(tmp_path):
+    from experiments.chapter4 import fig_4_10
+    from worlds import load_layout
+    lay = load_layout("eb3_loop")
+    z = next(z for z in lay.zones if z.corner == 4)
+
+    def drive(corners, fails):
+        n = len(corners)
+        return {"trace": {"x_m": np.full(n, z.center[0]), "y_m": np.full(n, z.center[1]),
+                          "corner": np.array(corners)},
+                "failures": [{"corner": c, "pose": [z.center[0], z.center[1], 0.0]}
+                             for c in fails]}
+    r = {"stateless_drive": drive([1, 1, 1], [1]),
+         "state_drive": drive([3, 4, 4, 5, 6, 1, 2, 3, 4, 4], [4])}
+    res = fig_4_10(r, tmp_path, lay)
+    assert res["stateless shoslif-mdf"] == {"arrivals_at_corner_4": 0,
+                                            "failures_at_corner_4": 0, "failures": 1}
+    assert res["state-based shoslif-state"] == {"arrivals_at_corner_4": 2,
+                                                "failures_at_corner_4": 1, "failures": 1}
+    assert (tmp_path / "fig_4_10.png").exists()

@@ -102,3 +102,23 @@ def test_teacher_lap_of_eb3_loop_labels_every_junction_in_order():
 def test_teacher_lap_of_square_road_stays_on_the_road():
     env, infos = _laps("square_road")
     assert infos[-1]["goal_reached"] and not any(i["collided"] for i in infos)
+
+
+def test_right_turns_and_a_t_taken_right_are_labelled_r(tmp_path):
+    """The state that eb3_loop cannot have: a right corner and a T junction turned right."""
+    from tests.conftest import write_world
+    path = write_world(tmp_path, {
+        "schema": "shoslif-sim/world-1", "name": "rights", "seed": 2,
+        "start": {"x_m": 0.0, "y_m": 0.0, "yaw_deg": 0},
+        "route": {"closed": False, "segments": [
+            {"corridor": {"length_m": 7.0}}, {"junction": {"type": "R"}},
+            {"corridor": {"length_m": 7.0}}, {"junction": {"type": "T", "turn": "R",
+                                                           "branch": "S"}},
+            {"corridor": {"length_m": 6.0}}]}})
+    env, infos = _laps(str(path))
+    assert infos[-1]["goal_reached"] and not any(i["collided"] for i in infos)
+    assert [STATE_NAMES[s] for s in _state_runs(infos)] == ["S", "A", "R", "S", "A", "R", "S"]
+    # two right turns: corrections to the right (negative) and the robot ends facing -x
+    turns = [i["teacher_correction_deg"] for i in infos if i["state"] == R]
+    assert min(turns) < -3 and np.mean(turns) < 0
+    assert abs(abs(infos[-1]["yaw_rad"]) - math.pi) < math.radians(10)
