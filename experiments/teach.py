@@ -7,7 +7,9 @@ compared with the learner's command, and where they differ by more than the tole
 teacher's correction is learned and executed (the teacher takes the joystick), otherwise the
 learner's command is executed.  This is the thesis's "continue to learn at each location until
 all presented samples are rejected", and the DAgger scheme of aggregating expert labels on the
-learner's own states.  After each round the learner drives the route alone, and teaching stops
+learner's own states.  With ``intervene="safety"`` the teacher takes the joystick only when
+the robot strays from the centre line, so that the learner drives into its own mistakes and is
+taught there.  After each round the learner drives the route alone, and teaching stops
 once a round learned nothing and the learner completed the route.
 """
 
@@ -85,7 +87,8 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
     tolerance; ``"safety"``, only once the robot is more than ``safe_lateral_m`` off the
     centre line or ``safe_heading_deg`` off its direction, until it is back within half of
     both (the learner then meets, and is taught, its own mistakes, as in DAgger).  In both,
-    every frame where the commands differ by more than the tolerance is learned."""
+    every frame of the learner's drive is presented with the teacher's labels, and learned
+    where the learner's retrieval is wrong."""
     if intervene not in ("gap", "safety"):
         raise ValueError(f"intervene must be 'gap' or 'safety'; got {intervene!r}")
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
