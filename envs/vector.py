@@ -75,8 +75,19 @@ class HybridVectorEnv(VectorEnv):
         self._local_needs_reset = False
         self.closed = False
 
+    def _send(self, pipe, msg) -> None:
+        try:
+            pipe.send(msg)
+        except (BrokenPipeError, OSError) as e:      # the worker process is gone
+            raise RuntimeError(f"a worker env's process died ({type(e).__name__}); "
+                               f"close this vector env and make a new one") from e
+
     def _recv(self, pipe):
-        status, data = pipe.recv()
+        try:
+            status, data = pipe.recv()
+        except (EOFError, OSError) as e:             # the worker process is gone
+            raise RuntimeError(f"a worker env's process died ({type(e).__name__}); "
+                               f"close this vector env and make a new one") from e
         if status == "error":
             raise RuntimeError(f"a worker env failed:\n{data}")
         return data
@@ -93,7 +104,7 @@ class HybridVectorEnv(VectorEnv):
         seeds = [None] * self.num_envs if seed is None else \
             ([seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed))
         for i, pipe in enumerate(self.pipes, start=1):
-            pipe.send(("reset", {"seed": seeds[i], "options": options}))
+            self._send(pipe, ("reset", {"seed": seeds[i], "options": options}))
         local = self.local.reset(seed=seeds[0], options=options)
         self._local_needs_reset = False
         results = [local] + [self._recv(p) for p in self.pipes]
@@ -102,7 +113,7 @@ class HybridVectorEnv(VectorEnv):
     def step(self, actions):
         actions = np.asarray(actions)
         for i, pipe in enumerate(self.pipes, start=1):
-            pipe.send(("step", actions[i]))
+            self._send(pipe, ("step", actions[i]))
         if self._local_needs_reset:                  # overlaps with the workers' steps
             obs, info = self.local.reset()
             local = (obs, 0.0, False, False, info)

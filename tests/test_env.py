@@ -205,3 +205,18 @@ def test_hybrid_vector_env_matches_sync_vector_env(tiny_world_file):
     finally:
         hyb.close()
         ref.close()
+
+
+def test_hybrid_vector_env_reports_a_dead_worker(tiny_world_file):
+    """A killed worker is a clear error, not a hang or a bare EOFError."""
+    import functools
+    from envs.vector import HybridVectorEnv
+    hyb = HybridVectorEnv([functools.partial(_tiny_env, tiny_world_file) for _ in range(2)])
+    try:
+        hyb.reset(seed=0)
+        hyb.procs[0].kill()
+        hyb.procs[0].join(timeout=10)
+        with pytest.raises(RuntimeError, match="process died"):
+            hyb.step(np.zeros((2, 2), np.float32))
+    finally:
+        hyb.close()
