@@ -30,7 +30,7 @@ from shoslif_sim.agent import Command, drive_labels
 from shoslif_sim.base import not_fitted
 from shoslif_sim.data import SampleBatch
 from shoslif_sim.features import kmeans
-from shoslif_sim.io import load_model, save_model
+from shoslif_sim.io import from_params, load_model, save_model
 from shoslif_sim.preprocess import Preprocessor
 
 from .coding import GaussianCode
@@ -179,7 +179,7 @@ class BaselineAgent:
     @classmethod
     def load(cls, path) -> "BaselineAgent":
         header, arrays = load_model(path, f"agent/{cls.NAME}")
-        agent = cls(**header["params"])
+        agent = from_params(cls, header["params"], path)
         meta = header["meta"]
         model_arrays = {k[6:]: v for k, v in arrays.items() if k.startswith("model.")}
         try:

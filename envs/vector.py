@@ -21,9 +21,10 @@ from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
 
 
 def _worker(pipe, make: Callable[[], gym.Env]) -> None:
-    env = make()
+    env = None
     needs_reset = False
     try:
+        env = make()
         while True:
             cmd, data = pipe.recv()
             if cmd == "reset":
@@ -45,7 +46,8 @@ def _worker(pipe, make: Callable[[], gym.Env]) -> None:
     except Exception:                                # report, do not hang the parent
         pipe.send(("error", traceback.format_exc()))
     finally:
-        env.close()
+        if env is not None:
+            env.close()
 
 
 class HybridVectorEnv(VectorEnv):
@@ -92,6 +94,19 @@ class HybridVectorEnv(VectorEnv):
             raise RuntimeError(f"a worker env failed:\n{data}")
         return data
 
+    def _recv_all(self) -> list:
+        """Every worker's reply (all read, so that the pipes stay in step), then the first
+        error."""
+        out, error = [], None
+        for pipe in self.pipes:
+            try:
+                out.append(self._recv(pipe))
+            except RuntimeError as e:
+                error = error or e
+        if error is not None:
+            raise error
+        return out
+
     def _stack(self, results):
         obs = concatenate(self.single_observation_space, [r[0] for r in results],
                           create_empty_array(self.single_observation_space, self.num_envs))
@@ -107,7 +122,7 @@ class HybridVectorEnv(VectorEnv):
             self._send(pipe, ("reset", {"seed": seeds[i], "options": options}))
         local = self.local.reset(seed=seeds[0], options=options)
         self._local_needs_reset = False
-        results = [local] + [self._recv(p) for p in self.pipes]
+        results = [local] + self._recv_all()
         return self._stack(results)
 
     def step(self, actions):
@@ -121,7 +136,7 @@ class HybridVectorEnv(VectorEnv):
         else:
             local = self.local.step(actions[0])
             self._local_needs_reset = bool(local[2] or local[3])
-        results = [local] + [self._recv(p) for p in self.pipes]
+        results = [local] + self._recv_all()
         obs, infos = self._stack([(r[0], r[4]) for r in results])
         rewards = np.array([r[1] for r in results], dtype=np.float64)
         terminated = np.array([r[2] for r in results], dtype=bool)

@@ -148,7 +148,9 @@ def fig_4_9(r: dict, out: Path, lay) -> dict[str, Any]:
     tr = r["state_drive"]["trace"]
     entries = _corner_entries(lay)
     picks = [e for e in entries if e[1] in ("L", "RZ", "T")][:3]
-    fig, axs = plt.subplots(1, len(picks) + 1, figsize=(4 * (len(picks) + 1), 3.2))
+    fig, axs = plt.subplots(1, len(picks) + 1, figsize=(4 * (len(picks) + 1), 3.2),
+                            squeeze=False)
+    axs = axs[0]
     res = {}
     for ax, (c, typ, s0) in zip(axs, picks):
         m = (tr["s_m"] > s0 - 6) & (tr["s_m"] < s0 + 8)
@@ -267,8 +269,9 @@ def reproduce_chapter4(out: str | Path, artefacts=ARTEFACTS, seed: int = 0, quic
         res["fig-4.8"] = fig_4_8(r, out)
     if "fig-4.9" in artefacts:
         res["fig-4.9"] = fig_4_9(r, out, lay)
-    if "fig-4.10" in artefacts and not quick:
-        res["fig-4.10"] = fig_4_10(r, out, lay)
+    if "fig-4.10" in artefacts:
+        res["fig-4.10"] = fig_4_10(r, out, lay) if any(z.corner == 4 for z in lay.zones) \
+            else {"skipped": f"{world} has no corner 4"}
     if "table-b.1" in artefacts:
         res["table-b.1"] = table_b_1(r, out)
     if "fig-4.13" in artefacts:

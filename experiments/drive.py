@@ -68,15 +68,15 @@ def drive(agent, world: str, laps: int = 1, seed: int = 0, env_config: dict | No
                 if getattr(agent, "novel", False):
                     outcome = "novelty_stop"
                     break
-                obs, _, term, trunc, info = env.step(np.array(cmd, np.float32))
-                lateral.append(abs(info["lateral_m"]))
-                heading_err.append(abs(info["heading_error_deg"]))
-                lap_traj.append((info["x_m"], info["y_m"]))
-                if trace:
+                if trace:                 # the frame the command was computed from
                     rows.append((t_offset + info["t_s"], info["x_m"], info["y_m"],
                                  info["yaw_rad"], info["s_m"], cmd[0], cmd[1], info["state"],
                                  info["teacher_correction_deg"],
                                  getattr(agent, "state", -1), info["corner"]))
+                obs, _, term, trunc, info = env.step(np.array(cmd, np.float32))
+                lateral.append(abs(info["lateral_m"]))
+                heading_err.append(abs(info["heading_error_deg"]))
+                lap_traj.append((info["x_m"], info["y_m"]))
                 if lay.closed and info["lap"] > done_before:     # a lap completed
                     done_before = info["lap"]
                     if bar is not None:

@@ -111,7 +111,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
             outcome = "time_limit"
             agent.reset_state()
             teacher_prev = info["state"]
-            next_fan = 0.0
+            last_fan = -np.inf
             taking = False
             for _ in range(max_steps):
                 c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
@@ -122,12 +122,12 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                     _record(record, obs, teacher_prev, info)
                     turning = info["state"] != 0
                     every = fan_turn_every_m if turning and fan_turn_every_m else fan_every_m
-                    if every and info["route_progress_m"] >= next_fan:
+                    if every and info["route_progress_m"] - last_fan >= float(every):
                         offsets = fan_turn_offsets_deg if turning and fan_turn_every_m \
                             else fan_offsets_deg
                         accepted += _fan_shots(env, agent, info, teacher_prev, offsets,
                                                record)
-                        next_fan = info["route_progress_m"] + float(every)
+                        last_fan = info["route_progress_m"]
                     action = driver.command(*c_t)
                 else:
                     # the learner drives; the previous state is the learner's own

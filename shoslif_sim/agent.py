@@ -17,7 +17,7 @@ import numpy as np
 from .base import not_fitted
 from .data import SampleBatch, S
 from .features import bin_labels
-from .io import load_model, save_model
+from .io import from_params, load_model, save_model
 from .preprocess import Preprocessor
 from .rpt import RPTRegressor
 
@@ -171,7 +171,7 @@ class SHOSLIFAgent(ImageAgent):
     def load(cls, path) -> "SHOSLIFAgent":
         header, arrays = load_model(path, (cls.KIND_PREFIX + "shoslif-mef",
                                            cls.KIND_PREFIX + "shoslif-mdf"))
-        agent = cls(**header["params"])
+        agent = from_params(cls, header["params"], path)
         tree_arrays = {k[5:]: v for k, v in arrays.items() if k.startswith("tree.")}
         agent.tree_ = RPTRegressor.from_state(header["meta"]["tree_params"], tree_arrays,
                                               header["meta"])
@@ -248,7 +248,7 @@ class IncrementalAgent(ImageAgent):
     def load(cls, path) -> "IncrementalAgent":
         from .ila import IncrementalRPT
         header, arrays = load_model(path, cls.KIND_PREFIX + cls.name)
-        agent = cls(**header["params"])
+        agent = from_params(cls, header["params"], path)
         agent.tree_ = IncrementalRPT.from_state(header["meta"]["tree_params"], arrays,
                                                 header["meta"])
         return agent

@@ -128,6 +128,19 @@ def read_header(path: str | Path, kind: str | tuple[str, ...] | None = None) -> 
         return _header(z, path, kind)
 
 
+def from_params(cls, params: dict[str, Any], path: str | Path):
+    """``cls(**params)`` for the parameters in a model file's header; a parameter that
+    ``cls`` does not take (a file written by another version) is a clear error."""
+    import inspect
+    names = set(inspect.signature(cls.__init__).parameters) - {"self"}
+    unknown = sorted(set(params) - names)
+    if unknown:
+        raise ModelFormatError(f"{path}: the model's parameters {unknown} are not parameters "
+                               f"of {cls.__name__}; it was written by another version of "
+                               f"shoslif-sim")
+    return cls(**params)
+
+
 def load_model(path: str | Path, kind: str | tuple[str, ...] | None = None
                ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """(header, arrays) of a model file, every check passed."""

@@ -36,7 +36,7 @@ import numpy as np
 from .agent import Command, ImageAgent
 from .base import not_fitted
 from .data import A, S, STATE_NAMES, SampleBatch
-from .io import load_model, save_model
+from .io import from_params, load_model, save_model
 from .preprocess import global_view, normalise, attention_windows
 from .srpt import SRPTRegressor
 
@@ -160,7 +160,9 @@ class StateAgent(ImageAgent):
         own frame, it is also presented with the old state while a transition is recent."""
         n = int(self.learn(image, prev_state, state, heading_correction_deg))
         trace = getattr(self, "_trace", None)
-        if trace is not None and int(state) == trace[1] and trace[2] < int(self.transition_lag):
+        # the drive frame of this position has already advanced the trace's age
+        if trace is not None and int(state) == trace[1] and \
+                1 <= trace[2] <= int(self.transition_lag) and int(prev_state) != trace[0]:
             n += int(self.learn(image, trace[0], state, heading_correction_deg))
         return n
 
@@ -236,7 +238,7 @@ class StateAgent(ImageAgent):
     @classmethod
     def load(cls, path) -> "StateAgent":
         header, arrays = load_model(path, cls.KIND_PREFIX + cls.name)
-        agent = cls(**header["params"])
+        agent = from_params(cls, header["params"], path)
         agent.tree_ = SRPTRegressor.from_state(header["meta"]["tree_params"], arrays,
                                                header["meta"])
         agent.transitions_ = arrays["transitions"]

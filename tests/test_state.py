@@ -106,7 +106,11 @@ def test_agent_learns_drives_and_round_trips(tmp_path):
         b = open_dataset(f"{d}/ds").load()
     ag = StateAgent(tolerance_deg=3.0)
     ag.fit(b)
-    assert 0 < ag.tree_.n_ < len(b) + ag.transitions_.sum()
+    n_trans = int(np.sum(b.prev_state != b.state))
+    # every frame is presented, plus up to transition_lag frames again after a transition;
+    # some of them are discarded
+    assert len(b) <= ag.tree_.n_seen_ <= len(b) + ag.transition_lag * n_trans
+    assert 0 < ag.tree_.n_ < ag.tree_.n_seen_ and ag.transitions_.sum() == ag.tree_.n_
     tr = ag.transitions_
     assert tr[S, A] > 0 and tr[A, L] > 0                           # the corner's transitions
     seen = np.zeros((6, 6), int)                                    # those of the teacher
@@ -169,13 +173,12 @@ def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_wo
     for img, prev, state, head, speed, (x, y, yaw) in record:
         by_place.setdefault((round(x, 6), round(y, 6)), []).append((yaw, state, head))
     fans = {k: v for k, v in by_place.items() if len(v) == 3}    # the drive frame + 2 shots
-    straight = [v for v in fans.values() if v[1][1] == S]
-    turning = [v for v in fans.values() if v[1][1] != S]
-    assert len(straight) >= 3 and len(turning) >= 2             # 8 m + 6 m; about 2 m of turn
+    turning = {k for k, v in fans.items() if v[0][1] != S}       # by the drive frame's state
+    assert len(fans) - len(turning) >= 3 and len(turning) >= 2  # 8 m + 6 m; ~2 m of turn
     for (x, y), views in fans.items():
         path_yaw = lay.centre.project(x, y).path_yaw_rad
         offs = sorted(round(float(np.degrees(v[0] - path_yaw)), 3) for v in views[1:])
-        assert offs in ([-10.0, 10.0], [-20.0, 20.0])
+        assert offs == ([-20.0, 20.0] if (x, y) in turning else [-10.0, 10.0])
         for yaw, state, head in views[1:]:
             lab = teacher.label(Pose2D(x, y, yaw))
             assert lab.heading_correction_deg == pytest.approx(head, abs=1e-3) and lab.state == state
@@ -201,3 +204,10 @@ def test_fig_4_10_counts_arrivals_and_failures_at_corner_4(tmp_path):
     assert res["state-based shoslif-state"] == {"arrivals_at_corner_4": 2,
                                                 "failures_at_corner_4": 1, "failures": 1}
     assert (tmp_path / "fig_4_10.png").exists()
+
+
+def test_a_model_with_parameters_of_another_version_is_a_clear_error(tmp_path):
+    from shoslif_sim.io import ModelFormatError, from_params
+    assert from_params(StateAgent, {"k": 4}, "m.shoslif").k == 4
+    with pytest.raises(ModelFormatError, match=r"novelty_factor.*another version"):
+        from_params(StateAgent, {"k": 4, "novelty_factor": 2.0}, "m.shoslif")
