@@ -236,34 +236,20 @@ def state_inputs(X, prev_state, weight: float = 1.0) -> np.ndarray:
     return np.hstack([X, weight * one_hot(prev_state, N_STATES)])
 
 
-class MLPStateClassifier(Estimator):
-    """State prediction with a three-layer perceptron (section 4.6.3): (I_t, s_{t-1}) -> s_t.
-
-    Hidden layers of ``hidden`` units (the thesis: 4-15, then 4-10), one linear output per
-    state with a one-hot target, the highest output wins.
-    """
+class StateClassifier(Estimator):
+    """(I_t, s_{t-1}) -> s_t with a network of one output per state, the highest winning
+    (section 4.6.3).  Subclasses build and fit the network in ``_fit_net(Z, T, state)``, Z
+    the state inputs and T the one-hot targets."""
 
     _estimator_type = "classifier"
-
-    def __init__(self, hidden=(10, 6), init="random", n_restarts=4, epochs=1000,
-                 state_weight=1.0, random_state=0, n_threads=None):
-        self.hidden = hidden
-        self.init = init
-        self.n_restarts = n_restarts
-        self.epochs = epochs
-        self.state_weight = state_weight
-        self.random_state = random_state
-        self.n_threads = n_threads
 
     def fit(self, X, prev_state, state):
         X = check_X(X, estimator=self, dtype=np.float64)
         T = one_hot(state, N_STATES)
         if len(T) != len(X):
             raise ValueError(f"{len(X)} inputs but {len(T)} states")
-        self.net_ = Perceptron(hidden=self.hidden, init=self.init, n_restarts=self.n_restarts,
-                               epochs=self.epochs, random_state=self.random_state,
-                               n_threads=self.n_threads).fit(
-            state_inputs(X, prev_state, self.state_weight), T)
+        self.net_ = self._fit_net(state_inputs(X, prev_state, self.state_weight), T,
+                                  np.asarray(state))
         self.n_features_in_ = X.shape[1]
         return self
 
@@ -277,3 +263,26 @@ class MLPStateClassifier(Estimator):
 
     def score(self, X, prev_state, state) -> float:
         return float(np.mean(self.predict(X, prev_state) == np.asarray(state)))
+
+
+class MLPStateClassifier(StateClassifier):
+    """State prediction with a three-layer perceptron (section 4.6.3): (I_t, s_{t-1}) -> s_t.
+
+    Hidden layers of ``hidden`` units (the thesis: 4-15, then 4-10), one linear output per
+    state with a one-hot target, the highest output wins.
+    """
+
+    def __init__(self, hidden=(10, 6), init="random", n_restarts=4, epochs=1000,
+                 state_weight=1.0, random_state=0, n_threads=None):
+        self.hidden = hidden
+        self.init = init
+        self.n_restarts = n_restarts
+        self.epochs = epochs
+        self.state_weight = state_weight
+        self.random_state = random_state
+        self.n_threads = n_threads
+
+    def _fit_net(self, Z, T, state):
+        return Perceptron(hidden=self.hidden, init=self.init, n_restarts=self.n_restarts,
+                          epochs=self.epochs, random_state=self.random_state,
+                          n_threads=self.n_threads).fit(Z, T)

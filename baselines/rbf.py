@@ -34,7 +34,7 @@ import numpy as np
 from shoslif_sim.base import Estimator, check_X, check_y
 from shoslif_sim.features import kmeans
 
-from .mlp import N_STATES, one_hot, state_inputs
+from .mlp import StateClassifier
 
 CENTRES = ("forced", "kmeans", "ols", "all")
 
@@ -299,11 +299,9 @@ class RBFNetwork(Estimator):
         return est
 
 
-class RBFStateClassifier(Estimator):
+class RBFStateClassifier(StateClassifier):
     """State prediction with an RBF network (section 4.6.3): (I_t, s_{t-1}) -> s_t, states
     coded as binary patterns, the highest output wins, centres by OLS."""
-
-    _estimator_type = "classifier"
 
     def __init__(self, centres="ols", n_centres=60, rho=0.01, width_scale=1.0,
                  state_weight=1.0, random_state=0):
@@ -314,24 +312,6 @@ class RBFStateClassifier(Estimator):
         self.state_weight = state_weight
         self.random_state = random_state
 
-    def fit(self, X, prev_state, state):
-        X = check_X(X, estimator=self, dtype=np.float64)
-        T = one_hot(state, N_STATES)
-        if len(T) != len(X):
-            raise ValueError(f"{len(X)} inputs but {len(T)} states")
-        self.net_ = RBFNetwork(self.centres, self.n_centres, self.rho, self.width_scale,
-                               random_state=self.random_state).fit(
-            state_inputs(X, prev_state, self.state_weight), T, labels=np.asarray(state))
-        self.n_features_in_ = X.shape[1]
-        return self
-
-    def decision_function(self, X, prev_state) -> np.ndarray:
-        self._check_fitted("net_")
-        X = check_X(X, estimator=self, dtype=np.float64)
-        return self.net_.predict(state_inputs(X, prev_state, self.state_weight))
-
-    def predict(self, X, prev_state) -> np.ndarray:
-        return np.argmax(self.decision_function(X, prev_state), axis=1)
-
-    def score(self, X, prev_state, state) -> float:
-        return float(np.mean(self.predict(X, prev_state) == np.asarray(state)))
+    def _fit_net(self, Z, T, state):
+        return RBFNetwork(self.centres, self.n_centres, self.rho, self.width_scale,
+                          random_state=self.random_state).fit(Z, T, labels=state)

@@ -179,7 +179,40 @@ class SHOSLIFAgent(ImageAgent):
         return agent
 
 
-class IncrementalAgent(ImageAgent):
+class OnlineTreeAgent(ImageAgent):
+    """An agent whose model is one on-line tree in ``tree_``; the file holds the tree's state
+    (plus ``_extra_arrays``)."""
+
+    @classmethod
+    def _tree_class(cls):
+        raise NotImplementedError
+
+    def _extra_arrays(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def _load_extra(self, arrays: dict[str, np.ndarray]) -> None:
+        pass
+
+    def save(self, path) -> None:
+        if not hasattr(self, "tree_"):
+            raise not_fitted(f"{self.name} agent has learned nothing; nothing to save")
+        t = self.tree_
+        save_model(path, self.KIND_PREFIX + self.name, self.get_params(),
+                   {**t.state_arrays(), **self._extra_arrays()},
+                   {"tree_params": t.json_params(), "seen": int(t.n_seen_),
+                    "single_output": False})
+
+    @classmethod
+    def load(cls, path):
+        header, arrays = load_model(path, cls.KIND_PREFIX + cls.name)
+        agent = from_params(cls, header["params"], path)
+        agent.tree_ = cls._tree_class().from_state(header["meta"]["tree_params"], arrays,
+                                                   header["meta"])
+        agent._load_extra(arrays)
+        return agent
+
+
+class IncrementalAgent(OnlineTreeAgent):
     """SHOSLIF-N learning on-line (chapter 3): every frame is learned or rejected on the fly.
 
     A frame is rejected when the retrieved heading is within ``tolerance_deg`` of the
@@ -236,19 +269,7 @@ class IncrementalAgent(ImageAgent):
         out = self.tree_.output(*self.tree_.retrieve(x, k=self.k))
         return Command(float(out[0]), float(max(out[1], 0.0)))
 
-    def save(self, path) -> None:
-        if not hasattr(self, "tree_"):
-            raise not_fitted(f"{self.name} agent has learned nothing; nothing to save")
-        t = self.tree_
-        save_model(path, self.KIND_PREFIX + self.name, self.get_params(), t.state_arrays(),
-                   {"tree_params": t.json_params(), "seen": int(t.n_seen_),
-                    "single_output": False})
-
     @classmethod
-    def load(cls, path) -> "IncrementalAgent":
+    def _tree_class(cls):
         from .ila import IncrementalRPT
-        header, arrays = load_model(path, cls.KIND_PREFIX + cls.name)
-        agent = from_params(cls, header["params"], path)
-        agent.tree_ = IncrementalRPT.from_state(header["meta"]["tree_params"], arrays,
-                                                header["meta"])
-        return agent
+        return IncrementalRPT

@@ -28,14 +28,14 @@ import numpy as np
 
 from .base import check_random_state
 from .eigen import power_method, rqcg, warm_start
-from .online import OnlineTree
+from .online import OnlineTree, TreeNode
 from .rpt import kndb_weights
 
 VARIANTS = ("ila0", "ila1", "ila2")
 
 
 @dataclass
-class Node:
+class Node(TreeNode):
     """A macro or micro node (DESIGN of section 3.4: fixed, k, list, m_k, M_0, W_k, H)."""
 
     macro: bool
@@ -50,14 +50,6 @@ class Node:
     left: "Node | None" = None
     right: "Node | None" = None
     w_est: np.ndarray | None = None         # ILA2: eigenvector estimate of W (k-space)
-
-    @property
-    def k(self) -> int:
-        return len(self.samples)
-
-    @property
-    def is_leaf(self) -> bool:
-        return self.left is None
 
     def side(self, u: np.ndarray) -> bool:
         """True for the left child: (u - M0) . H < 0."""

@@ -8,6 +8,18 @@ import numpy as np
 from .base import Estimator, check_X, check_y
 
 
+class TreeNode:
+    """What every node of an on-line tree answers from its ``samples`` and ``left`` fields."""
+
+    @property
+    def k(self) -> int:
+        return len(self.samples)
+
+    @property
+    def is_leaf(self) -> bool:
+        return self.left is None
+
+
 class OnlineTree(Estimator):
     """Subclasses define ``_init(d, n_outputs)``, ``learn_one(x, c)``, ``retrieve(x)`` and
     ``output(idx, dist)``, and keep their root in ``root_``."""

@@ -21,20 +21,21 @@ current splits send it to, and retrieves itself.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .base import check_random_state
 from .eigen import power_method
-from .online import OnlineTree
+from .online import OnlineTree, TreeNode
 from .rpt import kndb_weights
 
 UPDATES = ("oja", "ccipca")
 
 
 @dataclass
-class SNode:
+class SNode(TreeNode):
     depth: int
     samples: list[int] = field(default_factory=list)
     sum: np.ndarray | None = None           # sum of the samples (the mean is sum / k)
@@ -44,14 +45,6 @@ class SNode:
     scale: float = 1.0                      # running mean of ||x - m||^2
     left: "SNode | None" = None
     right: "SNode | None" = None
-
-    @property
-    def k(self) -> int:
-        return len(self.samples)
-
-    @property
-    def is_leaf(self) -> bool:
-        return self.left is None
 
     @property
     def mean(self) -> np.ndarray:
@@ -249,7 +242,6 @@ class SRPTRegressor(OnlineTree):
     # ------------------------------------------------------------------ learning
     def learn_one(self, x: np.ndarray, c: np.ndarray, force: bool = False) -> bool:
         """Learn sample (x, c) unless its retrieval is within tolerance (``force`` learns)."""
-        import time
         self.n_seen_ += 1
         x = np.asarray(x, dtype=np.float64)
         c = np.asarray(c, dtype=np.float64).reshape(-1)

@@ -27,16 +27,13 @@ correlation over 10-lap drives of eb3_loop: 0.05-0.25) and far above unrelated i
 
 from __future__ import annotations
 
-import inspect
 from collections import deque
-from typing import Any
 
 import numpy as np
 
-from .agent import Command, ImageAgent
+from .agent import Command, OnlineTreeAgent
 from .base import not_fitted
 from .data import A, S, STATE_NAMES, SampleBatch
-from .io import from_params, load_model, save_model
 from .preprocess import global_view, normalise, attention_windows
 from .srpt import SRPTRegressor
 
@@ -53,7 +50,7 @@ def vote(history, confirmed: int, min_votes: int = 3) -> int:
     return confirmed
 
 
-class StateAgent(ImageAgent):
+class StateAgent(OnlineTreeAgent):
     """``shoslif-state``: the navigator that drives the whole eb3_loop."""
 
     name = "shoslif-state"
@@ -81,10 +78,6 @@ class StateAgent(ImageAgent):
         self.random_state = random_state
         self.view = "global"
         self.reset_state()
-
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
-        return {n: getattr(self, n) for n in names}
 
     # ------------------------------------------------------------------ the input vector
     def input_vector(self, image: np.ndarray, prev_state: int) -> np.ndarray:
@@ -119,15 +112,14 @@ class StateAgent(ImageAgent):
             self.tree_.single_output_ = False
             self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
         t = self.tree_
-        t.n_seen_ += 1
         if t.n_ > 0:
             idx, _ = t.retrieve(x)
             r_state, r_head = t.y_[idx[0]]
             if int(r_state) == int(state) and abs(r_head - heading_correction_deg) <= \
                     float(self.tolerance_deg):
+                t.n_seen_ += 1                          # seen, and discarded
                 return False
-        t.n_seen_ -= 1                                  # learn_one counts it again
-        t.learn_one(x, c, force=True)
+        t.learn_one(x, c, force=True)                   # counts it as seen
         self.transitions_[int(prev_state), int(state)] += 1
         return True
 
@@ -226,20 +218,12 @@ class StateAgent(ImageAgent):
         return Command(float(heading), float(speed))
 
     # ------------------------------------------------------------------ persistence
-    def save(self, path) -> None:
-        if not hasattr(self, "tree_"):
-            raise not_fitted(f"{self.name} agent has learned nothing; nothing to save")
-        arrays = self.tree_.state_arrays()
-        arrays["transitions"] = self.transitions_
-        save_model(path, self.KIND_PREFIX + self.name, self.get_params(), arrays,
-                   {"tree_params": self.tree_.json_params(), "seen": int(self.tree_.n_seen_),
-                    "single_output": False})
-
     @classmethod
-    def load(cls, path) -> "StateAgent":
-        header, arrays = load_model(path, cls.KIND_PREFIX + cls.name)
-        agent = from_params(cls, header["params"], path)
-        agent.tree_ = SRPTRegressor.from_state(header["meta"]["tree_params"], arrays,
-                                               header["meta"])
-        agent.transitions_ = arrays["transitions"]
-        return agent
+    def _tree_class(cls):
+        return SRPTRegressor
+
+    def _extra_arrays(self) -> dict[str, np.ndarray]:
+        return {"transitions": self.transitions_}
+
+    def _load_extra(self, arrays: dict[str, np.ndarray]) -> None:
+        self.transitions_ = arrays["transitions"]
