@@ -225,9 +225,12 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
 @click.option("--fan-turn-every", "fan_turn_every_m", type=float, default=None,
               help="fan shots every so many metres where the state is not S")
 @click.option("--set", "sets", multiple=True, help="agent parameter key=value")
+@click.option("--env-set", "env_sets", multiple=True,
+              help="env config override key=value, e.g. camera.fisheye=true (the model keeps "
+                   "its camera for later drives)")
 @common
 def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan_turn_every_m,
-          sets, seed, as_json):
+          sets, env_sets, seed, as_json):
     """On-line incremental learning while the teacher, then the learner, drives."""
     from .agents import make_agent
     from .teach import teach as run
@@ -238,7 +241,8 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)
     res = run(agent, world, rounds=rounds, seed=seed, progress=not as_json,
-              env_config=parse_randomize(randomize), intervene=intervene,
+              env_config={**parse_sets(env_sets), **parse_randomize(randomize)},
+              intervene=intervene,
               fan_every_m=fan_every_m, fan_turn_every_m=fan_turn_every_m)
     agent.save(out)
     emit({"agent": agent_name, "path": out, **res}, as_json, seed)

@@ -27,10 +27,13 @@ def drive(agent, world: str, laps: int = 1, seed: int = 0, env_config: dict | No
 
     With ``trace``, also ``result["trace"]``: per step the time, pose, arc length, the
     command, the teacher's state and correction, the agent's state (if it has one) and the
-    corner being approached, as arrays."""
+    corner being approached, as arrays.  The env's camera is the one the agent learned from
+    (``agent.camera_``, kept in its model file) unless ``env_config`` overrides it."""
     if laps < 1:
         raise ValueError(f"laps must be at least 1; got {laps}")
-    base_cfg = dict(env_config or {})
+    # the camera the agent learned from, under the caller's overrides
+    cam = getattr(agent, "camera_", None)
+    base_cfg = {**{f"camera.{k}": v for k, v in (cam or {}).items()}, **(env_config or {})}
     env = CorridorEnv(world, {**base_cfg, "laps": 1})
     lay = env.layout
     L = lay.length_m
@@ -123,6 +126,8 @@ def drive(agent, world: str, laps: int = 1, seed: int = 0, env_config: dict | No
               if heading_err else None,
               "failures": failures, "steps": len(lateral),
               "min_correlation": round(float(min(corrs)), 3) if corrs else None,
+              "camera": {k: getattr(env.config.camera, k) for k in
+                         ("width_px", "height_px", "fov_deg", "fisheye", "tilt_deg")},
               "seconds": round(time.perf_counter() - t0, 2)}
     if trace:
         cols = ("t_s", "x_m", "y_m", "yaw_rad", "s_m", "heading_cmd_deg", "speed_cmd_mps",

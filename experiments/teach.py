@@ -92,6 +92,8 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
     if intervene not in ("gap", "safety"):
         raise ValueError(f"intervene must be 'gap' or 'safety'; got {intervene!r}")
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
+    # the model remembers its camera; the check drives below use it from here on
+    agent.camera_ = env.config.camera.model_dump()
     dt = 1.0 / env.config.physics.control_hz
     L = env.layout.length_m
     max_steps = int(3 * L / env.config.robot.nominal_speed_mps * env.config.physics.control_hz)

@@ -84,6 +84,18 @@ class ImageAgent:
     def reset_state(self) -> None:
         """Stateless: nothing to reset at the start of a drive."""
 
+    # the camera the agent learned from, e.g. {"fisheye": True, "fov_deg": 120}: an agent
+    # sees only images like those it learned, so its model file keeps the camera and a drive
+    # uses it unless told otherwise (``camera_``; absent: the env's default camera)
+    def _camera_meta(self) -> dict[str, Any]:
+        cam = getattr(self, "camera_", None)
+        return {"camera": dict(cam)} if cam else {}
+
+    def _load_camera(self, header: dict) -> None:
+        cam = header["meta"].get("camera")
+        if cam:
+            self.camera_ = dict(cam)
+
 
 class SHOSLIFAgent(ImageAgent):
     """Stateless SHOSLIF-N: image -> tree retrieval -> heading and speed.
@@ -165,7 +177,7 @@ class SHOSLIFAgent(ImageAgent):
         arrays["labels"] = self.labels_
         save_model(path, self.KIND_PREFIX + self.name, self.get_params(), arrays,
                    {"tree_params": self.tree_.json_params(),
-                    "single_output": bool(self.tree_.single_output_)})
+                    "single_output": bool(self.tree_.single_output_), **self._camera_meta()})
 
     @classmethod
     def load(cls, path) -> "SHOSLIFAgent":
@@ -176,6 +188,7 @@ class SHOSLIFAgent(ImageAgent):
         agent.tree_ = RPTRegressor.from_state(header["meta"]["tree_params"], tree_arrays,
                                               header["meta"])
         agent.labels_ = arrays["labels"]
+        agent._load_camera(header)
         return agent
 
 
@@ -200,7 +213,7 @@ class OnlineTreeAgent(ImageAgent):
         save_model(path, self.KIND_PREFIX + self.name, self.get_params(),
                    {**t.state_arrays(), **self._extra_arrays()},
                    {"tree_params": t.json_params(), "seen": int(t.n_seen_),
-                    "single_output": False})
+                    "single_output": False, **self._camera_meta()})
 
     @classmethod
     def load(cls, path):
@@ -209,6 +222,7 @@ class OnlineTreeAgent(ImageAgent):
         agent.tree_ = cls._tree_class().from_state(header["meta"]["tree_params"], arrays,
                                                    header["meta"])
         agent._load_extra(arrays)
+        agent._load_camera(header)
         return agent
 
 

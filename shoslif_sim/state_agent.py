@@ -21,8 +21,9 @@ correction exceeds 10 degrees or the state is not S; and when the input is farth
 learned sample (its image part correlates less than ``novelty_correlation`` with the nearest
 sample's) the robot stops and says so (``novel`` is True).  The default 0.05 is below what
 the views of a taught loop give under lighting randomisation and passers-by (the lowest
-correlation over 10-lap drives of eb3_loop: 0.05-0.25) and far above unrelated images (about
-0, e.g. noise).
+correlation over 10-lap drives of eb3_loop: 0.04-0.25 with the default 60-degree pinhole,
+0.21-0.36 with chapter 4's 120-degree fish-eye) and far above unrelated images (about 0,
+e.g. noise).
 """
 
 from __future__ import annotations

@@ -124,13 +124,22 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     res = last_json(run("teach", "--agent", "shoslif-state", "--world", str(tiny_world_file),
                         "--out", str(model), "--rounds", "1", "--intervene", "safety",
                         "--fan-every", "1.0", "--fan-turn-every", "0.5",
-                        "--randomize", "lighting", "--json"))
+                        "--randomize", "lighting", "--env-set", "camera.fisheye=true",
+                        "--env-set", "camera.fov_deg=120", "--json"))
     r0, r1 = res["rounds"]
     assert res["accepted_samples"] == r0["accepted"] + r1["accepted"]
     assert 0 <= r1["interventions"] < r1["frames"]
+    # the model keeps the camera it learned with, and a drive uses it unless overridden
+    from experiments.agents import load_agent
+    cam = load_agent(model).camera_
+    assert cam["fisheye"] is True and cam["fov_deg"] == 120
     out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file),
                         "--json"))
     assert out["laps_completed"] + len(out["failures"]) == 1
+    assert out["camera"]["fisheye"] is True and out["camera"]["fov_deg"] == 120
+    out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file),
+                        "--set", "camera.fov_deg=100", "--json"))
+    assert out["camera"]["fisheye"] is True and out["camera"]["fov_deg"] == 100
 
 
 def test_bench_incremental_and_chapter3_quick(tmp_path):
@@ -162,3 +171,8 @@ def test_reproduce_chapter4_quick(tmp_path):
     assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
     for f in ("closed_loop.md", "table_b_1.md", "fig_4_8.png", "fig_4_9.png", "fig_4_13.png"):
         assert (out / "chapter4" / f).exists()
+    # both agents learned, and keep, the thesis's fish-eye camera
+    from experiments.agents import load_agent
+    for f in ("shoslif_state.shoslif", "shoslif_mdf.shoslif"):
+        cam = load_agent(out / "chapter4" / f).camera_
+        assert cam["fisheye"] is True and cam["fov_deg"] == 120

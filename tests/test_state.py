@@ -211,3 +211,34 @@ def test_a_model_with_parameters_of_another_version_is_a_clear_error(tmp_path):
     assert from_params(StateAgent, {"k": 4}, "m.shoslif").k == 4
     with pytest.raises(ModelFormatError, match=r"novelty_factor.*another version"):
         from_params(StateAgent, {"k": 4, "novelty_factor": 2.0}, "m.shoslif")
+
+
+def test_learn_or_discard_follows_the_nearest_learned_sample():
+    """Section 4.5's rule against a brute-force reference: with one leaf the tree's retrieval
+    is exact, and a sample is discarded exactly when the nearest learned (I, s_{t-1}) has the
+    same current state and a heading within tolerance."""
+    rng = np.random.default_rng(4)
+    bases = rng.integers(0, 255, (12, 60, 80)).astype(np.float64)
+    ag = StateAgent(tolerance_deg=3.0, leaf_size=10_000, k=4)
+    X, Y = [], []
+    learned = discarded = 0
+    for _ in range(300):
+        b = int(rng.integers(12))
+        img = np.clip(bases[b] + rng.normal(0, 25, (60, 80)), 0, 255).astype(np.uint8)
+        prev, state = int(rng.integers(3)), int(rng.integers(3))
+        head = float(b * 2.0 + rng.normal(0, 2.5))
+        x = ag.input_vector(img, prev)
+        if X:
+            j = int(np.argmin(((np.array(X) - x) ** 2).sum(1)))
+            expect = not (Y[j][0] == state and abs(Y[j][1] - head) <= 3.0)
+        else:
+            expect = True
+        got = ag.learn(img, prev, state, head)
+        assert got == expect
+        if got:
+            X.append(x)
+            Y.append((state, head))
+        learned += got
+        discarded += not got
+    assert learned == ag.tree_.n_ and ag.tree_.n_seen_ == 300
+    assert learned > 20 and discarded > 20            # both branches of the rule were taken
