@@ -17,7 +17,7 @@ import numpy as np
 from .base import not_fitted
 from .data import SampleBatch, S
 from .features import bin_labels
-from .io import from_params, load_model, save_model
+from .io import ModelFormatError, from_params, load_model, save_model
 from .preprocess import Preprocessor
 from .rpt import RPTRegressor
 
@@ -93,6 +93,9 @@ class ImageAgent:
 
     def _load_camera(self, header: dict) -> None:
         cam = header["meta"].get("camera")
+        if cam is not None and not isinstance(cam, dict):
+            raise ModelFormatError(f"the model's camera must be a mapping of camera settings; "
+                                   f"got {type(cam).__name__}")
         if cam:
             self.camera_ = dict(cam)
 
