@@ -69,7 +69,7 @@ def run_state_experiment(out: Path, seed: int = 0, laps: int = 10, stateless_lap
     teach_s = time.perf_counter() - t0
     agent.save(out / "shoslif_state.shoslif")
     stateless = SHOSLIFAgent("shoslif-mdf", k=4, random_state=seed).fit(_batch(record, world))
-    stateless.camera_ = agent.camera_                    # it learned from the same frames
+    stateless.camera_ = dict(agent.camera_)              # it learned from the same frames
     stateless.save(out / "shoslif_mdf.shoslif")
     state_drive = drive(agent, world, laps, seed=seed + 1, env_config=ENV, trace=True,
                         trajectory_png=out / "state_based_laps.png")

@@ -221,7 +221,6 @@ def test_learn_or_discard_follows_the_nearest_learned_sample():
     bases = rng.integers(0, 255, (12, 60, 80)).astype(np.float64)
     ag = StateAgent(tolerance_deg=3.0, leaf_size=10_000, k=4)
     X, Y = [], []
-    learned = discarded = 0
     for _ in range(300):
         b = int(rng.integers(12))
         img = np.clip(bases[b] + rng.normal(0, 25, (60, 80)), 0, 255).astype(np.uint8)
@@ -238,7 +237,5 @@ def test_learn_or_discard_follows_the_nearest_learned_sample():
         if got:
             X.append(x)
             Y.append((state, head))
-        learned += got
-        discarded += not got
-    assert learned == ag.tree_.n_ and ag.tree_.n_seen_ == 300
-    assert learned > 20 and discarded > 20            # both branches of the rule were taken
+    assert len(X) == ag.tree_.n_ and ag.tree_.n_seen_ == 300
+    assert 20 < len(X) < 280                          # both branches of the rule were taken
