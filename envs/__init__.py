@@ -65,14 +65,25 @@ def _pinned_factory(cpu: int | None, kwargs: dict):
 
 
 def make_vector_env(world: str = "eb3_loop", num_envs: int = 2, pin_cpus: bool = True,
-                    **kwargs):
-    """An ``AsyncVectorEnv`` of ``num_envs`` CorridorEnvs, one process each.
+                    kind: str = "hybrid", **kwargs):
+    """A vector env of ``num_envs`` CorridorEnvs.
 
-    With ``pin_cpus`` each worker is pinned to its own CPU (round robin over the CPUs this
-    process may use): on a small machine the scheduler otherwise moves the workers between
-    CPUs at every wake-up, which was measured here to cost a tenth of the throughput.
+    ``kind="hybrid"`` (``envs.vector.HybridVectorEnv``): the first env in this process, the
+    others in worker processes, the fastest on a small machine (``bench env`` measures it);
+    ``kind="async"``: Gymnasium's ``AsyncVectorEnv``, one worker process each.  With
+    ``pin_cpus`` each process keeps to its own CPU (round robin over the CPUs this process may
+    use; the hybrid env pins this process too, until it is closed): on a small machine the
+    scheduler otherwise moves the processes between CPUs at every wake-up, which was measured
+    here to cost a tenth of the throughput.
     """
+    import functools
     import os
+    if kind == "hybrid":
+        from .vector import HybridVectorEnv
+        return HybridVectorEnv([functools.partial(CorridorEnv, world, **kwargs)
+                                for _ in range(num_envs)], pin_cpus=pin_cpus)
+    if kind != "async":
+        raise ValueError(f"kind must be 'hybrid' or 'async'; got {kind!r}")
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     fns = [_pinned_factory(cpus[i % len(cpus)] if (pin_cpus and cpus) else None,
                            {"world": world, **kwargs}) for i in range(num_envs)]

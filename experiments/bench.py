@@ -8,9 +8,10 @@ heading errors of both.
 ``bench_env``: steps per second of ``CorridorEnv`` against a bare PyBullet loop that does the
 same physics steps and one camera render per step on the same world (``ratio`` = env / raw,
 the median of alternating blocks, so that the shared machine's noise hits both alike); of a
-two-worker vector env (``HybridVectorEnv``: one env in this process, one in a worker;
-``vector_speedup`` = vector / one env) and of Gymnasium's ``AsyncVectorEnv``; and of the bare
-loop in two processes at once, the machine's own parallel ceiling.
+two-worker vector env (``HybridVectorEnv``: one env in this process, one in a worker) and of
+Gymnasium's ``AsyncVectorEnv``, each process pinned to its CPU (``vector_speedup`` and
+``async_vector_speedup``: the median over alternating blocks of vector env / one env); and of
+the bare loop in two processes at once, the machine's own parallel ceiling.
 """
 
 from __future__ import annotations
@@ -119,7 +120,7 @@ def _rate(fn, n: int) -> float:
 
 
 def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, workers: int = 2,
-              seed: int = 0) -> dict[str, Any]:
+              seed: int = 0, pin_cpus: bool = True) -> dict[str, Any]:
     cfg = EnvConfig()
     env = CorridorEnv(world)
     raw = RawLoop(world, cfg)
@@ -140,22 +141,26 @@ def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, worke
             env_rates.append(_rate(env_step, steps))
             raw_rates.append(_rate(raw.step, steps))
     shape = list(env.observation_space.shape)
-    env.close()
     raw.close()
-    vec_rates, async_rates = [], []
+    vec_ratios, async_ratios, vec_rates, async_rates = [], [], [], []
     if workers > 1:
-        import functools
-        from envs.vector import HybridVectorEnv
         actions = np.repeat(ACTION[None], workers, axis=0)
-        hyb = HybridVectorEnv([functools.partial(CorridorEnv, world) for _ in range(workers)])
-        hyb.reset(seed=seed)
-        venv = make_vector_env(world, workers, pin_cpus=True)
-        venv.reset(seed=seed)
-        for b in range(blocks):
-            vec_rates.append(_rate(lambda: hyb.step(actions), steps) * workers)
-            async_rates.append(_rate(lambda: venv.step(actions), steps) * workers)
-        hyb.close()
-        venv.close()
+
+        def paired(venv, ratios, rates):
+            # alternate blocks of the vector env and of the one env, both alive, so that the
+            # machine's noise hits both alike; the speedup is the median pairwise ratio
+            venv.reset(seed=seed)
+            for b in range(blocks):
+                env.reset(seed=seed + b)
+                one = _rate(env_step, steps)
+                rates.append(_rate(lambda: venv.step(actions), steps) * workers)
+                ratios.append(rates[-1] / one)
+            venv.close()
+        paired(make_vector_env(world, workers, pin_cpus=pin_cpus, kind="hybrid"),
+               vec_ratios, vec_rates)
+        paired(make_vector_env(world, workers, pin_cpus=pin_cpus, kind="async"),
+               async_ratios, async_rates)
+    env.close()
     env_sps = float(np.median(env_rates))
     raw_sps = float(np.median(raw_rates))
     ratio = float(np.median(np.array(env_rates) / np.array(raw_rates)))   # pairwise
@@ -168,9 +173,10 @@ def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, worke
         asy = float(np.median(async_rates))
         par = raw_processes(world, workers, steps * blocks)
         out.update(vector_steps_per_s=round(vec, 1), workers=workers,
-                   vector_speedup=round(vec / env_sps, 3), vector_env="HybridVectorEnv",
+                   vector_speedup=round(float(np.median(vec_ratios)), 3),
+                   vector_env="HybridVectorEnv", pin_cpus=bool(pin_cpus),
                    async_vector_steps_per_s=round(asy, 1),
-                   async_vector_speedup=round(asy / env_sps, 3),
+                   async_vector_speedup=round(float(np.median(async_ratios)), 3),
                    raw_parallel_steps_per_s=round(par, 1),
                    raw_parallel_speedup=round(par / raw_sps, 3))
     return out

@@ -268,6 +268,8 @@ def view(world, out, steps, sets, seed, as_json):
 @click.option("--steps", type=int, default=150, show_default=True, help="steps per block")
 @click.option("--blocks", type=int, default=10, show_default=True)
 @click.option("--workers", type=int, default=2, show_default=True)
+@click.option("--pin/--no-pin", "pin_cpus", default=True, show_default=True,
+              help="env: pin the vector envs' processes to one CPU each")
 @click.option("--sizes", default="300,2850,100000", show_default=True,
               help="retrieval: training set sizes")
 @click.option("--queries", type=int, default=1000, show_default=True, help="retrieval: queries")
@@ -279,13 +281,14 @@ def view(world, out, steps, sets, seed, as_json):
               help="where benchmark figures go")
 @click.option("--quick", is_flag=True, help="baselines: tiny budgets, for a smoke test")
 @common
-def bench(what, world, steps, blocks, workers, sizes, queries, incr_n, incr_large, figures,
+def bench(what, world, steps, blocks, workers, pin_cpus, sizes, queries, incr_n, incr_large, figures,
           quick, seed, as_json):
     """Speed figures as JSON, each against a baseline measured in the same run."""
     from .bench import bench_env, bench_retrieval
     parts: dict[str, Any] = {}
     if what in ("env", "all"):
-        parts["env"] = bench_env(world, steps=steps, blocks=blocks, workers=workers, seed=seed)
+        parts["env"] = bench_env(world, steps=steps, blocks=blocks, workers=workers, seed=seed,
+                                 pin_cpus=pin_cpus)
     if what in ("retrieval", "all"):
         ns = [int(s) for s in sizes.split(",") if s.strip()]
         parts["retrieval"] = bench_retrieval(ns, n_queries=queries, seed=seed, progress=True)

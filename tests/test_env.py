@@ -166,8 +166,9 @@ def test_bad_config_key_is_a_clear_error():
         CorridorEnv("eb2_corner", render_mode="human")
 
 
-def test_vector_env_runs_two_workers():
-    venv = envs.make_vector_env("eb2_corner", 2)
+@pytest.mark.parametrize("kind", ["hybrid", "async"])
+def test_vector_env_runs_two_workers(kind):
+    venv = envs.make_vector_env("eb2_corner", 2, kind=kind)
     try:
         obs, info = venv.reset(seed=0)
         assert obs.shape == (2, 60, 80)
@@ -177,41 +178,72 @@ def test_vector_env_runs_two_workers():
         venv.close()
 
 
+def test_vector_env_kind_is_checked():
+    with pytest.raises(ValueError, match="kind must be 'hybrid' or 'async'"):
+        envs.make_vector_env("eb2_corner", 2, kind="threads")
+
+
 def _tiny_env(path):
     return CorridorEnv(str(path))
 
 
-def test_hybrid_vector_env_matches_sync_vector_env(tiny_world_file):
+def _assert_same_infos(a: dict, b: dict) -> None:
+    assert sorted(a) == sorted(b)
+    for key in a:
+        if isinstance(a[key], dict):
+            _assert_same_infos(a[key], b[key])
+        else:
+            assert a[key].dtype == b[key].dtype, key
+            assert np.array_equal(a[key], b[key]), key
+
+
+@pytest.mark.parametrize("pin_cpus", [False, True])
+def test_hybrid_vector_env_matches_sync_vector_env(tiny_world_file, pin_cpus):
+    """Step for step the results of a SyncVectorEnv over the same envs: observations (from
+    the worker's shared memory), rewards, flags, and every info with its mask; pinned or not,
+    and this process gets its CPUs back on close."""
     import functools
+    import os
     from envs.vector import HybridVectorEnv
+    before = os.sched_getaffinity(0)
     fns = [functools.partial(_tiny_env, tiny_world_file) for _ in range(2)]
-    hyb, ref = HybridVectorEnv(fns), gym.vector.SyncVectorEnv(fns)
+    hyb, ref = HybridVectorEnv(fns, pin_cpus=pin_cpus), gym.vector.SyncVectorEnv(fns)
     try:
+        if pin_cpus and len(before) > 1:
+            assert os.sched_getaffinity(0) == {min(before)}
         o1, i1 = hyb.reset(seed=3)
         o2, i2 = ref.reset(seed=3)
-        assert np.array_equal(o1, o2) and np.array_equal(i1["x_m"], i2["x_m"])
+        assert np.array_equal(o1, o2)
+        _assert_same_infos(i1, i2)
         rng = np.random.default_rng(0)
-        dones = 0
+        dones, kept = 0, []
         for _ in range(160):                 # long enough for episodes to end and autoreset
             a = np.stack([[rng.uniform(-8, 8), 0.5], [rng.uniform(-8, 8), 0.5]]).astype(
                 np.float32)
             r1, r2 = hyb.step(a), ref.step(a)
             assert np.array_equal(r1[0], r2[0])
+            kept.append((r1[0], r2[0]))
             for k in (1, 2, 3):
                 assert np.array_equal(r1[k], r2[k])
-            assert np.array_equal(r1[4]["s_m"], r2[4]["s_m"])
+            _assert_same_infos(r1[4], r2[4])
             dones += int(r1[2].sum() + r1[3].sum())
         assert dones >= 1
+        # each step's observations are its own array, not a view of the shared buffer
+        assert all(np.array_equal(x, y) for x, y in kept)
     finally:
         hyb.close()
         ref.close()
+    assert os.sched_getaffinity(0) == before
 
 
-def test_hybrid_vector_env_reports_a_dead_worker(tiny_world_file):
-    """A killed worker is a clear error, not a hang or a bare EOFError."""
+@pytest.mark.parametrize("pin_cpus", [False, True])
+def test_hybrid_vector_env_reports_a_dead_worker(tiny_world_file, pin_cpus):
+    """A killed worker is a clear error, not a hang or a bare EOFError (also while the
+    parent polls its pipe)."""
     import functools
     from envs.vector import HybridVectorEnv
-    hyb = HybridVectorEnv([functools.partial(_tiny_env, tiny_world_file) for _ in range(2)])
+    hyb = HybridVectorEnv([functools.partial(_tiny_env, tiny_world_file) for _ in range(2)],
+                          pin_cpus=pin_cpus)
     try:
         hyb.reset(seed=0)
         hyb.procs[0].kill()
