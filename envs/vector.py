@@ -86,7 +86,7 @@ class HybridVectorEnv(VectorEnv):
     ``pin_cpus``: pin this process to the first CPU it may use and worker ``i`` to the
     ``i``-th (round robin) until ``close()``, which gives this process its CPUs back; on a
     small machine the scheduler otherwise moves the processes between CPUs at the wake-ups.
-    ``spin_s``: with ``pin_cpus``, each side polls its pipe for up to this long before it
+    ``spin_s``: with ``pin_cpus`` and no more envs than CPUs, each side polls its pipe for up to this long before it
     blocks (a blocked process wakes up tens of microseconds late; this one, on its own CPU,
     does not), the parent waiting for a step's results and a worker for its next command."""
 
@@ -100,7 +100,8 @@ class HybridVectorEnv(VectorEnv):
         self._affinity = None
         cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
         pin = bool(pin_cpus) and len(cpus) > 1
-        self._spin_s = float(spin_s) if pin else 0.0
+        # polling only pays while every process has a CPU of its own
+        self._spin_s = float(spin_s) if pin and self.num_envs <= len(cpus) else 0.0
         if pin:
             self._affinity = set(cpus)
             os.sched_setaffinity(0, {cpus[0]})

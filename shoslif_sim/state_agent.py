@@ -61,9 +61,11 @@ class StateAgent(OnlineTreeAgent):
                  vote_window: int = 5, vote_min: int = 3, nominal_speed_mps: float = 0.40,
                  slow_speed_mps: float = 0.25, slow_correction_deg: float = 10.0,
                  novelty_correlation: float = 0.05, novelty_stop: bool = True,
-                 transition_lag: int = 30, normalize: str = "zscore", random_state: int = 0):
+                 transition_lag: int = 30, normalize: str = "zscore",
+                 straight_tolerance_deg: float | None = None, random_state: int = 0):
         self.state_weight = state_weight
         self.tolerance_deg = tolerance_deg
+        self.straight_tolerance_deg = straight_tolerance_deg
         self.leaf_size = leaf_size
         self.update = update
         self.k = k
@@ -102,9 +104,18 @@ class StateAgent(OnlineTreeAgent):
                              random_state=self.random_state)
 
     # ------------------------------------------------------------------ learning
+    def tolerance_for(self, state: int) -> float:
+        """The heading tolerance of a sample whose current state is ``state``:
+        ``straight_tolerance_deg`` in S when it is set, else ``tolerance_deg`` (the thesis's
+        one tolerance).  A wider one in S keeps fewer of the straights' near-duplicate views,
+        where the commands are small (Fig. 4.9(d)), and leaves the turns as dense as before."""
+        if int(state) == S and self.straight_tolerance_deg is not None:
+            return float(self.straight_tolerance_deg)
+        return float(self.tolerance_deg)
+
     def learn(self, image, prev_state: int, state: int, heading_correction_deg: float) -> bool:
         """Section 4.5: discard the sample when the retrieved one has the same current state
-        and a heading within tolerance; otherwise learn it."""
+        and a heading within tolerance (``tolerance_for(state)``); otherwise learn it."""
         x = self.input_vector(image, prev_state)
         c = np.array([float(state), float(heading_correction_deg)])
         if not hasattr(self, "tree_"):
@@ -117,7 +128,7 @@ class StateAgent(OnlineTreeAgent):
             idx, _ = t.retrieve(x)
             r_state, r_head = t.y_[idx[0]]
             if int(r_state) == int(state) and abs(r_head - heading_correction_deg) <= \
-                    float(self.tolerance_deg):
+                    self.tolerance_for(state):
                 t.n_seen_ += 1                          # seen, and discarded
                 return False
         t.learn_one(x, c, force=True)                   # counts it as seen

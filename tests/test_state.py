@@ -213,13 +213,16 @@ def test_a_model_with_parameters_of_another_version_is_a_clear_error(tmp_path):
         from_params(StateAgent, {"k": 4, "novelty_factor": 2.0}, "m.shoslif")
 
 
-def test_learn_or_discard_follows_the_nearest_learned_sample():
+@pytest.mark.parametrize("straight_tol", [None, 6.0])
+def test_learn_or_discard_follows_the_nearest_learned_sample(straight_tol):
     """Section 4.5's rule against a brute-force reference: with one leaf the tree's retrieval
     is exact, and a sample is discarded exactly when the nearest learned (I, s_{t-1}) has the
-    same current state and a heading within tolerance."""
+    same current state and a heading within tolerance (with ``straight_tolerance_deg``, a
+    wider one when that state is S)."""
     rng = np.random.default_rng(4)
     bases = rng.integers(0, 255, (12, 60, 80)).astype(np.float64)
-    ag = StateAgent(tolerance_deg=3.0, leaf_size=10_000, k=4)
+    ag = StateAgent(tolerance_deg=3.0, leaf_size=10_000, k=4,
+                    straight_tolerance_deg=straight_tol)
     X, Y = [], []
     for _ in range(300):
         b = int(rng.integers(12))
@@ -229,7 +232,8 @@ def test_learn_or_discard_follows_the_nearest_learned_sample():
         x = ag.input_vector(img, prev)
         if X:
             j = int(np.argmin(((np.array(X) - x) ** 2).sum(1)))
-            expect = not (Y[j][0] == state and abs(Y[j][1] - head) <= 3.0)
+            tol = straight_tol if (straight_tol is not None and state == 0) else 3.0
+            expect = not (Y[j][0] == state and abs(Y[j][1] - head) <= tol)
         else:
             expect = True
         got = ag.learn(img, prev, state, head)
