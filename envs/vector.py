@@ -86,9 +86,10 @@ class HybridVectorEnv(VectorEnv):
     ``pin_cpus``: pin this process to the first CPU it may use and worker ``i`` to the
     ``i``-th (round robin) until ``close()``, which gives this process its CPUs back; on a
     small machine the scheduler otherwise moves the processes between CPUs at the wake-ups.
-    ``spin_s``: with ``pin_cpus`` and no more envs than CPUs, each side polls its pipe for up to this long before it
-    blocks (a blocked process wakes up tens of microseconds late; this one, on its own CPU,
-    does not), the parent waiting for a step's results and a worker for its next command."""
+    ``spin_s``: with ``pin_cpus`` and no more envs than CPUs, each side polls its pipe for up
+    to this long before it blocks (a blocked process wakes up tens of microseconds late; this
+    one, on its own CPU, does not), the parent waiting for a step's results and a worker for
+    its next command."""
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]], context: str = "spawn",
                  pin_cpus: bool = False, spin_s: float = 0.002):

@@ -281,8 +281,8 @@ def view(world, out, steps, sets, seed, as_json):
               help="where benchmark figures go")
 @click.option("--quick", is_flag=True, help="baselines: tiny budgets, for a smoke test")
 @common
-def bench(what, world, steps, blocks, workers, pin_cpus, sizes, queries, incr_n, incr_large, figures,
-          quick, seed, as_json):
+def bench(what, world, steps, blocks, workers, pin_cpus, sizes, queries, incr_n, incr_large,
+          figures, quick, seed, as_json):
     """Speed figures as JSON, each against a baseline measured in the same run."""
     from .bench import bench_env, bench_retrieval
     parts: dict[str, Any] = {}

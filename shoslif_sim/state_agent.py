@@ -107,8 +107,11 @@ class StateAgent(OnlineTreeAgent):
     def tolerance_for(self, state: int) -> float:
         """The heading tolerance of a sample whose current state is ``state``:
         ``straight_tolerance_deg`` in S when it is set, else ``tolerance_deg`` (the thesis's
-        one tolerance).  A wider one in S keeps fewer of the straights' near-duplicate views,
-        where the commands are small (Fig. 4.9(d)), and leaves the turns as dense as before."""
+        one tolerance).  A wider one in S keeps fewer of the straights' views, where the
+        commands are small (Fig. 4.9(d)), and leaves the turns as dense as before.  Measured
+        on chapter 4's eb3_loop: 12 degrees kept 697 samples instead of 756, but the robot
+        then drove 3 of 10 laps with a second drive seed (756: 9 of 10), so chapter 4 keeps
+        the one tolerance."""
         if int(state) == S and self.straight_tolerance_deg is not None:
             return float(self.straight_tolerance_deg)
         return float(self.tolerance_deg)
