@@ -15,6 +15,7 @@ import gymnasium as gym
 from .config import ConfigError, EnvConfig
 from .corridor_env import CorridorEnv
 from .teacher import Driver, Label, Teacher
+from .vector import pin_to_cpu, usable_cpus
 
 ENTRY = "envs.corridor_env:CorridorEnv"
 SHIPPED_IDS = {"eb3_loop": "ShoslifSim/Eb3Loop-v0", "eb2_corner": "ShoslifSim/Eb2Corner-v0",
@@ -55,11 +56,9 @@ register_envs()
 def _pinned_factory(cpu: int | None, kwargs: dict):
     def make():
         import multiprocessing
-        import os
         # AsyncVectorEnv also calls this once in the parent, for the spaces: pin workers only
-        worker = multiprocessing.parent_process() is not None
-        if worker and cpu is not None and hasattr(os, "sched_setaffinity"):
-            os.sched_setaffinity(0, {cpu})
+        if multiprocessing.parent_process() is not None:
+            pin_to_cpu(cpu)
         return CorridorEnv(**kwargs)
     return make
 
@@ -77,14 +76,13 @@ def make_vector_env(world: str = "eb3_loop", num_envs: int = 2, pin_cpus: bool =
     here to cost a tenth of the throughput.
     """
     import functools
-    import os
     if kind == "hybrid":
         from .vector import HybridVectorEnv
         return HybridVectorEnv([functools.partial(CorridorEnv, world, **kwargs)
                                 for _ in range(num_envs)], pin_cpus=pin_cpus)
     if kind != "async":
         raise ValueError(f"kind must be 'hybrid' or 'async'; got {kind!r}")
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    cpus = usable_cpus()
     fns = [_pinned_factory(cpus[i % len(cpus)] if (pin_cpus and cpus) else None,
                            {"world": world, **kwargs}) for i in range(num_envs)]
     return gym.vector.AsyncVectorEnv(fns)

@@ -26,6 +26,17 @@ from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
 
 
+def usable_cpus() -> list[int]:
+    """The CPUs this process may run on, in order ([] where the OS does not say)."""
+    return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+
+
+def pin_to_cpu(cpu: int | None) -> None:
+    """Keep this process on ``cpu`` (nothing for ``None``, or where the OS cannot)."""
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {cpu})
+
+
 def _wait(pipe, spin_s: float) -> None:
     """Poll ``pipe`` for up to ``spin_s`` before the caller blocks in ``recv``: a blocked
     process takes tens of microseconds to wake up, a polling one a few."""
@@ -41,8 +52,7 @@ def _worker(pipe, make: Callable[[], gym.Env], shm, shape, dtype, cpu: int | Non
     ``shm`` the observation is written there and ``None`` sent in its place."""
     env = None
     needs_reset = False
-    if cpu is not None and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {cpu})
+    pin_to_cpu(cpu)
     obs_buf = None if shm is None else np.frombuffer(shm, dtype=dtype).reshape(shape)
 
     def put(obs):
@@ -99,13 +109,13 @@ class HybridVectorEnv(VectorEnv):
         self.num_envs = len(env_fns)
         self.closed = False
         self._affinity = None
-        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        cpus = usable_cpus()
         pin = bool(pin_cpus) and len(cpus) > 1
         # polling only pays while every process has a CPU of its own
         self._spin_s = float(spin_s) if pin and self.num_envs <= len(cpus) else 0.0
         if pin:
             self._affinity = set(cpus)
-            os.sched_setaffinity(0, {cpus[0]})
+            pin_to_cpu(cpus[0])
         try:
             self.local = env_fns[0]()
         except BaseException:

@@ -26,6 +26,7 @@ from envs import CorridorEnv, make_vector_env
 from envs.backends.camera import CameraModel
 from envs.backends.pybullet_backend import AXLE_HEIGHT_M, urdf_path
 from envs.config import EnvConfig
+from envs.vector import pin_to_cpu, usable_cpus
 from worlds import load_layout
 from worlds.builder import build, hide_collision_geometry
 
@@ -83,9 +84,7 @@ class RawLoop:
 
 
 def _raw_worker(world: str, cpu: int | None, steps: int, go, out) -> None:
-    import os
-    if cpu is not None and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {cpu})
+    pin_to_cpu(cpu)
     raw = RawLoop(world, EnvConfig())
     raw.reset()
     go.wait()
@@ -97,8 +96,7 @@ def raw_processes(world: str, n_proc: int, steps: int) -> float:
     """Total steps per second of ``n_proc`` bare loops running at once, one per CPU: what the
     machine itself gives in parallel, the ceiling of any vector env."""
     import multiprocessing as mp
-    import os
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [None]
+    cpus = usable_cpus() or [None]
     go, out = mp.Event(), mp.Queue()
     procs = [mp.Process(target=_raw_worker, args=(world, cpus[i % len(cpus)], steps, go, out))
              for i in range(n_proc)]
