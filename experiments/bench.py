@@ -11,7 +11,10 @@ the median of alternating blocks, so that the shared machine's noise hits both a
 two-worker vector env (``HybridVectorEnv``: one env in this process, one in a worker) and of
 Gymnasium's ``AsyncVectorEnv``, each process pinned to its CPU (``vector_speedup`` and
 ``async_vector_speedup``: the median over alternating blocks of vector env / one env); and of
-the bare loop in two processes at once, the machine's own parallel ceiling.
+the bare loop in two processes at once against one bare loop, in the same blocks as the
+hybrid env (``raw_parallel_speedup``, the machine's own parallel ceiling at that moment).
+``vector_efficiency`` is the median, block by block, of the hybrid env's speedup over that
+ceiling: how much of what the machine gives the vector env takes, whatever the noise.
 """
 
 from __future__ import annotations
@@ -83,31 +86,50 @@ class RawLoop:
         p.disconnect(physicsClientId=self.cid)
 
 
-def _raw_worker(world: str, cpu: int | None, steps: int, go, out) -> None:
+def _raw_worker(world: str, cpu: int | None, pipe) -> None:
+    """Protocol: an int ``n`` in (run ``n`` bare steps, reply with the steps per second),
+    ``None`` in to stop."""
     pin_to_cpu(cpu)
     raw = RawLoop(world, EnvConfig())
     raw.reset()
-    go.wait()
-    out.put(_rate(raw.step, steps))
+    pipe.send("ready")
+    while (n := pipe.recv()) is not None:
+        pipe.send(_rate(raw.step, n))
     raw.close()
 
 
-def raw_processes(world: str, n_proc: int, steps: int) -> float:
-    """Total steps per second of ``n_proc`` bare loops running at once, one per CPU: what the
-    machine itself gives in parallel, the ceiling of any vector env."""
-    import multiprocessing as mp
-    cpus = usable_cpus() or [None]
-    go, out = mp.Event(), mp.Queue()
-    procs = [mp.Process(target=_raw_worker, args=(world, cpus[i % len(cpus)], steps, go, out))
-             for i in range(n_proc)]
-    for pr in procs:
-        pr.start()
-    time.sleep(0.5)
-    go.set()
-    rates = [out.get(timeout=600) for _ in procs]
-    for pr in procs:
-        pr.join()
-    return float(sum(rates))
+class RawProcesses:
+    """``n_proc`` bare loops in their own processes, one per CPU, run all at once on demand:
+    what the machine itself gives in parallel, the ceiling of any vector env.  The processes
+    live as long as this object, so the ceiling can be measured in the same alternating
+    blocks as the vector envs."""
+
+    def __init__(self, world: str, n_proc: int):
+        import multiprocessing as mp
+        cpus = usable_cpus() or [None]
+        self.pipes, self.procs = [], []
+        for i in range(n_proc):
+            parent, child = mp.Pipe()
+            pr = mp.Process(target=_raw_worker, args=(world, cpus[i % len(cpus)], child),
+                            daemon=True)
+            pr.start()
+            self.pipes.append(parent)
+            self.procs.append(pr)
+        for pipe in self.pipes:
+            if not pipe.poll(600) or pipe.recv() != "ready":
+                raise RuntimeError("a bare-loop process did not start")
+
+    def rate(self, steps: int) -> float:
+        """Total steps per second of every process running ``steps`` steps at once."""
+        for pipe in self.pipes:
+            pipe.send(steps)
+        return float(sum(pipe.recv() for pipe in self.pipes))
+
+    def close(self) -> None:
+        for pipe in self.pipes:
+            pipe.send(None)
+        for pr in self.procs:
+            pr.join(timeout=10)
 
 
 def _rate(fn, n: int) -> float:
@@ -139,12 +161,13 @@ def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, worke
             env_rates.append(_rate(env_step, steps))
             raw_rates.append(_rate(raw.step, steps))
     shape = list(env.observation_space.shape)
-    raw.close()
     vec_ratios, async_ratios, vec_rates, async_rates = [], [], [], []
+    ceilings, par_rates = [], []
     if workers > 1:
         actions = np.repeat(ACTION[None], workers, axis=0)
+        pool = RawProcesses(world, workers)
 
-        def paired(venv, ratios, rates):
+        def paired(venv, ratios, rates, ceiling=False):
             # alternate blocks of the vector env and of the one env, both alive, so that the
             # machine's noise hits both alike; the speedup is the median pairwise ratio
             venv.reset(seed=seed)
@@ -153,11 +176,20 @@ def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, worke
                 one = _rate(env_step, steps)
                 rates.append(_rate(lambda: venv.step(actions), steps) * workers)
                 ratios.append(rates[-1] / one)
+                if ceiling:          # the bare loops' own parallel speedup, in this block
+                    raw.reset()
+                    single = _rate(raw.step, steps)
+                    par_rates.append(pool.rate(steps))
+                    ceilings.append(par_rates[-1] / single)
             venv.close()
-        paired(make_vector_env(world, workers, pin_cpus=pin_cpus, kind="hybrid"),
-               vec_ratios, vec_rates)
-        paired(make_vector_env(world, workers, pin_cpus=pin_cpus, kind="async"),
-               async_ratios, async_rates)
+        try:
+            paired(make_vector_env(world, workers, pin_cpus=pin_cpus, kind="hybrid"),
+                   vec_ratios, vec_rates, ceiling=True)
+            paired(make_vector_env(world, workers, pin_cpus=pin_cpus, kind="async"),
+                   async_ratios, async_rates)
+        finally:
+            pool.close()
+    raw.close()
     env.close()
     env_sps = float(np.median(env_rates))
     raw_sps = float(np.median(raw_rates))
@@ -167,16 +199,15 @@ def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, worke
            "image_shape": shape, "control_hz": cfg.physics.control_hz,
            "physics_hz": cfg.physics.physics_hz, "steps_per_block": steps, "blocks": blocks}
     if vec_rates:
-        vec = float(np.median(vec_rates))
-        asy = float(np.median(async_rates))
-        par = raw_processes(world, workers, steps * blocks)
-        out.update(vector_steps_per_s=round(vec, 1), workers=workers,
+        efficiency = np.array(vec_ratios) / np.array(ceilings)
+        out.update(vector_steps_per_s=round(float(np.median(vec_rates)), 1), workers=workers,
                    vector_speedup=round(float(np.median(vec_ratios)), 3),
                    vector_env="HybridVectorEnv", pin_cpus=bool(pin_cpus),
-                   async_vector_steps_per_s=round(asy, 1),
+                   async_vector_steps_per_s=round(float(np.median(async_rates)), 1),
                    async_vector_speedup=round(float(np.median(async_ratios)), 3),
-                   raw_parallel_steps_per_s=round(par, 1),
-                   raw_parallel_speedup=round(par / raw_sps, 3))
+                   raw_parallel_steps_per_s=round(float(np.median(par_rates)), 1),
+                   raw_parallel_speedup=round(float(np.median(ceilings)), 3),
+                   vector_efficiency=round(float(np.median(efficiency)), 3))
     return out
 
 

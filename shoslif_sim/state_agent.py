@@ -62,10 +62,12 @@ class StateAgent(OnlineTreeAgent):
                  slow_speed_mps: float = 0.25, slow_correction_deg: float = 10.0,
                  novelty_correlation: float = 0.05, novelty_stop: bool = True,
                  transition_lag: int = 30, normalize: str = "zscore",
-                 straight_tolerance_deg: float | None = None, random_state: int = 0):
+                 straight_tolerance_deg: float | None = None, discard_by: str = "nearest",
+                 random_state: int = 0):
         self.state_weight = state_weight
         self.tolerance_deg = tolerance_deg
         self.straight_tolerance_deg = straight_tolerance_deg
+        self.discard_by = discard_by
         self.leaf_size = leaf_size
         self.update = update
         self.k = k
@@ -116,9 +118,28 @@ class StateAgent(OnlineTreeAgent):
             return float(self.straight_tolerance_deg)
         return float(self.tolerance_deg)
 
+    def _answer(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float]:
+        """The tree's answer to ``x`` as driving uses it: the nearest found over ``k``
+        competitive paths (indices and distances, nearest first), its state and heading."""
+        idx, dist = self.tree_.retrieve(x, k=self.k)
+        state = self.tree_.y_[idx[0], 0]
+        heading = self.tree_.output(idx, dist)[1]      # the nearest's: the tree's
+        return idx, dist, int(state), float(heading)   # interpolation is "nearest"
+
     def learn(self, image, prev_state: int, state: int, heading_correction_deg: float) -> bool:
         """Section 4.5: discard the sample when the retrieved one has the same current state
-        and a heading within tolerance (``tolerance_for(state)``); otherwise learn it."""
+        and a heading within tolerance (``tolerance_for(state)``); otherwise learn it.
+
+        ``discard_by``: how "the retrieved one" is found.  ``"nearest"``: one path down the
+        tree (a near-tie explores both sides).  ``"output"``: as driving finds it, over ``k``
+        competitive paths, so that a sample is kept exactly where the driving agent would
+        retrieve a wrong one.  Measured on chapter 4's eb3_loop: "output" kept 647 samples
+        instead of 756, and the robot then drove 2 of 10 laps (seven collisions at the LZ,
+        after a false A in the corridor before it): the one path's extra samples keep the
+        views before a junction dense, so chapter 4 keeps "nearest"."""
+        if self.discard_by not in ("nearest", "output"):
+            raise ValueError(f"discard_by must be 'nearest' or 'output'; got "
+                             f"{self.discard_by!r}")
         x = self.input_vector(image, prev_state)
         c = np.array([float(state), float(heading_correction_deg)])
         if not hasattr(self, "tree_"):
@@ -128,8 +149,11 @@ class StateAgent(OnlineTreeAgent):
             self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
         t = self.tree_
         if t.n_ > 0:
-            idx, _ = t.retrieve(x)
-            r_state, r_head = t.y_[idx[0]]
+            if self.discard_by == "output":
+                _, _, r_state, r_head = self._answer(x)
+            else:
+                idx, _ = t.retrieve(x)
+                r_state, r_head = t.y_[idx[0]]
             if int(r_state) == int(state) and abs(r_head - heading_correction_deg) <= \
                     self.tolerance_for(state):
                 t.n_seen_ += 1                          # seen, and discarded
@@ -215,10 +239,7 @@ class StateAgent(OnlineTreeAgent):
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         x = self.input_vector(image, self.state)
-        idx, dist = self.tree_.retrieve(x, k=self.k)
-        predicted, heading = self.tree_.y_[idx[0]]
-        if self.k > 1:
-            heading = float(self.tree_.output(idx, dist)[1])
+        idx, dist, predicted, heading = self._answer(x)
         corr = self.correlation(x, int(idx[0]))
         self.novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
         self.history.append(int(predicted))

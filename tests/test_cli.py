@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 
 def run(*args, ok=True):
@@ -55,6 +56,10 @@ def test_bench_env_tiny(tiny_world_file):
         assert key in res
     assert res["image_shape"] == [60, 80]
     assert 0 < res["ratio"] < 5 and res["vector_steps_per_s"] > 0
+    # one block: the efficiency is that block's speedup over that block's bare ceiling
+    assert res["raw_parallel_speedup"] > 0
+    assert res["vector_efficiency"] == pytest.approx(
+        res["vector_speedup"] / res["raw_parallel_speedup"], abs=0.01)
 
 
 def test_user_errors_exit_2_with_a_message(tmp_path):

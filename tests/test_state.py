@@ -213,16 +213,20 @@ def test_a_model_with_parameters_of_another_version_is_a_clear_error(tmp_path):
         from_params(StateAgent, {"k": 4, "novelty_factor": 2.0}, "m.shoslif")
 
 
-@pytest.mark.parametrize("straight_tol", [None, 6.0])
-def test_learn_or_discard_follows_the_nearest_learned_sample(straight_tol):
-    """Section 4.5's rule against a brute-force reference: with one leaf the tree's retrieval
-    is exact, and a sample is discarded exactly when the nearest learned (I, s_{t-1}) has the
-    same current state and a heading within tolerance (with ``straight_tolerance_deg``, a
-    wider one when that state is S)."""
+@pytest.mark.parametrize("straight_tol,discard_by,leaf_size",
+                         [(None, "nearest", 10_000), (6.0, "nearest", 10_000),
+                          (None, "output", 8)])
+def test_learn_or_discard_follows_the_nearest_learned_sample(straight_tol, discard_by,
+                                                             leaf_size):
+    """Section 4.5's rule against a brute-force reference: a sample is discarded exactly when
+    the nearest learned (I, s_{t-1}) has the same current state and a heading within tolerance
+    (with ``straight_tolerance_deg``, a wider one when that state is S).  The tree's retrieval
+    is exact with one leaf, and, with ``discard_by="output"`` (driving's k-path search), in a
+    tree of many leaves when k is at least their number."""
     rng = np.random.default_rng(4)
     bases = rng.integers(0, 255, (12, 60, 80)).astype(np.float64)
-    ag = StateAgent(tolerance_deg=3.0, leaf_size=10_000, k=4,
-                    straight_tolerance_deg=straight_tol)
+    ag = StateAgent(tolerance_deg=3.0, leaf_size=leaf_size, k=4 if discard_by == "nearest"
+                    else 300, straight_tolerance_deg=straight_tol, discard_by=discard_by)
     X, Y = [], []
     for _ in range(300):
         b = int(rng.integers(12))
@@ -243,3 +247,7 @@ def test_learn_or_discard_follows_the_nearest_learned_sample(straight_tol):
             Y.append((state, head))
     assert len(X) == ag.tree_.n_ and ag.tree_.n_seen_ == 300
     assert 20 < len(X) < 280                          # both branches of the rule were taken
+    if leaf_size < 300:
+        assert ag.tree_.stats()["leaves"] > 4         # the search did cross many leaves
+    with pytest.raises(ValueError, match="discard_by must be"):
+        StateAgent(discard_by="closest").learn(bases[0].astype(np.uint8), 0, 0, 0.0)
