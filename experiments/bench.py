@@ -127,9 +127,14 @@ class RawProcesses:
 
     def close(self) -> None:
         for pipe in self.pipes:
-            pipe.send(None)
+            try:
+                pipe.send(None)
+            except (BrokenPipeError, OSError):    # that process is gone already
+                pass
         for pr in self.procs:
             pr.join(timeout=10)
+            if pr.is_alive():
+                pr.terminate()
 
 
 def _rate(fn, n: int) -> float:
