@@ -118,10 +118,12 @@ class StateAgent(OnlineTreeAgent):
             return float(self.straight_tolerance_deg)
         return float(self.tolerance_deg)
 
-    def _answer(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float]:
-        """The tree's answer to ``x`` as driving uses it: the nearest found over ``k``
-        competitive paths (indices and distances, nearest first), its state and heading."""
-        idx, dist = self.tree_.retrieve(x, k=self.k)
+    def _answer(self, x: np.ndarray, k: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray, int, float]:
+        """The tree's answer to ``x``: the nearest found over ``k`` competitive paths (default
+        the agent's ``k``, as driving uses it; indices and distances, nearest first), its state
+        and heading."""
+        idx, dist = self.tree_.retrieve(x, k=self.k if k is None else k)
         state = self.tree_.y_[idx[0], 0]
         heading = self.tree_.output(idx, dist)[1]      # the nearest's: the tree's
         return idx, dist, int(state), float(heading)   # interpolation is "nearest"
@@ -149,11 +151,7 @@ class StateAgent(OnlineTreeAgent):
             self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
         t = self.tree_
         if t.n_ > 0:
-            if self.discard_by == "output":
-                _, _, r_state, r_head = self._answer(x)
-            else:
-                idx, _ = t.retrieve(x)
-                r_state, r_head = t.y_[idx[0]]
+            _, _, r_state, r_head = self._answer(x, None if self.discard_by == "output" else 1)
             if int(r_state) == int(state) and abs(r_head - heading_correction_deg) <= \
                     self.tolerance_for(state):
                 t.n_seen_ += 1                          # seen, and discarded
