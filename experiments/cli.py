@@ -224,26 +224,43 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
               help="fan shots every so many metres of the teacher's drive")
 @click.option("--fan-turn-every", "fan_turn_every_m", type=float, default=None,
               help="fan shots every so many metres where the state is not S")
+@click.option("--fan-offsets", default="-10,-5,5,10", show_default=True,
+              help="comma list of the fan's heading offsets (degrees) in S")
+@click.option("--fan-turn-offsets", default="-20,-10,10,20", show_default=True,
+              help="comma list of the fan's heading offsets (degrees) where the state is not S")
+@click.option("--recover-every", "recover_every_m", type=float, default=None,
+              help="shoslif-state: every so many metres of straight, the frame also with A "
+                   "as the previous state, labelled S")
 @click.option("--set", "sets", multiple=True, help="agent parameter key=value")
 @click.option("--env-set", "env_sets", multiple=True,
               help="env config override key=value, e.g. camera.fisheye=true (the model keeps "
                    "its camera for later drives)")
 @common
 def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan_turn_every_m,
-          sets, env_sets, seed, as_json):
+          fan_offsets, fan_turn_offsets, recover_every_m, sets, env_sets, seed, as_json):
     """On-line incremental learning while the teacher, then the learner, drives."""
     from .agents import make_agent
     from .teach import teach as run
     if agent_name not in ("shoslif-incremental", "shoslif-state"):
         raise click.BadParameter("teach learns on-line: shoslif-incremental or shoslif-state",
                                  param_hint="--agent")
+    offsets = {}
+    for name, text in (("--fan-offsets", fan_offsets), ("--fan-turn-offsets", fan_turn_offsets)):
+        try:
+            offsets[name] = tuple(float(t) for t in text.split(",") if t.strip())
+        except ValueError:
+            raise click.BadParameter(f"expected a comma list of degrees; got {text!r}",
+                                     param_hint=name) from None
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)
     res = run(agent, world, rounds=rounds, seed=seed, progress=not as_json,
               env_config={**parse_sets(env_sets), **parse_randomize(randomize)},
               intervene=intervene,
-              fan_every_m=fan_every_m, fan_turn_every_m=fan_turn_every_m)
+              fan_every_m=fan_every_m, fan_turn_every_m=fan_turn_every_m,
+              fan_offsets_deg=offsets["--fan-offsets"],
+              fan_turn_offsets_deg=offsets["--fan-turn-offsets"],
+              recover_every_m=recover_every_m)
     agent.save(out)
     emit({"agent": agent_name, "path": out, **res}, as_json, seed)
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from envs import CorridorEnv, Driver
+from shoslif_sim.data import A, S
 
 from .drive import drive
 
@@ -70,8 +71,8 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
           fan_every_m: float | None = None, fan_offsets_deg=(-10.0, -5.0, 5.0, 10.0),
           fan_turn_every_m: float | None = None,
           fan_turn_offsets_deg=(-20.0, -10.0, 10.0, 20.0), record: list | None = None,
-          intervene: str = "gap", safe_lateral_m: float = 0.35, safe_heading_deg: float = 25.0
-          ) -> dict[str, Any]:
+          intervene: str = "gap", safe_lateral_m: float = 0.35, safe_heading_deg: float = 25.0,
+          recover_every_m: float | None = None) -> dict[str, Any]:
     """Teach ``agent`` (``shoslif-incremental`` or ``shoslif-state``) on ``world``; after each
     round the learner drives alone under ``check_env_config`` (default: ``env_config``).
 
@@ -81,6 +82,14 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
     ``record``: a list that receives every frame the teacher's drive presented (image,
     previous state, state, heading, speed, pose), e.g. to train another agent on the same
     drive.
+
+    ``recover_every_m`` (``shoslif-state`` only): during the teacher's drive, every so many
+    metres of a straight (S after S), the frame is also presented with A as the previous
+    state and labelled S: section 4.5's "train all the state transitions" for the one
+    transition a straight-corridor view can be mistaken into.  A driving agent that confirms
+    a false A in a corridor then looks through the attention windows at corridor views that
+    say S, and the vote takes it back (without them it only meets A -> A and A -> turn
+    samples there).
 
     ``intervene``: when the teacher takes the joystick in the learner's rounds: ``"gap"``,
     at every frame where the learner's command differs from its own by more than the
@@ -113,7 +122,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
             outcome = "time_limit"
             agent.reset_state()
             teacher_prev = info["state"]
-            last_fan = -np.inf
+            last_fan = last_recover = -np.inf
             taking = False
             for _ in range(max_steps):
                 c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
@@ -122,6 +131,11 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                     # the teacher drives; the previous state is the teacher's
                     accepted += _learn(agent, obs, teacher_prev, info, "drive")
                     _record(record, obs, teacher_prev, info)
+                    if recover_every_m and agent.name == "shoslif-state" and \
+                            info["state"] == S == teacher_prev and \
+                            info["route_progress_m"] - last_recover >= float(recover_every_m):
+                        accepted += int(agent.learn(obs, A, S, info["teacher_correction_deg"]))
+                        last_recover = info["route_progress_m"]
                     turning = info["state"] != 0
                     every = fan_turn_every_m if turning and fan_turn_every_m else fan_every_m
                     if every and info["route_progress_m"] - last_fan >= float(every):

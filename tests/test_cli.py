@@ -129,6 +129,7 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     res = last_json(run("teach", "--agent", "shoslif-state", "--world", str(tiny_world_file),
                         "--out", str(model), "--rounds", "1", "--intervene", "safety",
                         "--fan-every", "1.0", "--fan-turn-every", "0.5",
+                        "--fan-turn-offsets", "-15,15", "--recover-every", "2",
                         "--randomize", "lighting", "--env-set", "camera.fisheye=true",
                         "--env-set", "camera.fov_deg=120", "--json"))
     r0, r1 = res["rounds"]
@@ -136,8 +137,10 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     assert 0 <= r1["interventions"] < r1["frames"]
     # the model keeps the camera it learned with, and a drive uses it unless overridden
     from experiments.agents import load_agent
-    cam = load_agent(model).camera_
+    taught = load_agent(model)
+    cam = taught.camera_
     assert cam["fisheye"] is True and cam["fov_deg"] == 120
+    assert taught.transitions_[1, 0] >= 1           # recovery frames: A -> S
     out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file),
                         "--json"))
     assert out["laps_completed"] + len(out["failures"]) == 1

@@ -184,6 +184,53 @@ def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_wo
             assert lab.heading_correction_deg == pytest.approx(head, abs=1e-3) and lab.state == state
 
 
+class _Logged(StateAgent):
+    """A StateAgent that logs every sample presented to learn()."""
+
+    def learn(self, image, prev_state, state, heading_correction_deg):
+        kept = super().learn(image, prev_state, state, heading_correction_deg)
+        self.log.append((np.array(image, copy=True), int(prev_state), int(state),
+                         float(heading_correction_deg), bool(kept)))
+        return kept
+
+
+def test_recovery_frames_are_straight_views_presented_after_a(tiny_world_file):
+    """recover_every_m: every so many metres of straight, the teacher's frame is presented once
+    more with A as the previous state, labelled S with the frame's own heading; everything
+    else presented is as without it (the tiny world's lap has no A -> S of its own)."""
+    from experiments.teach import teach
+    logs, records, agents = [], [], []
+    for every_m in (None, 2.0):
+        agent = _Logged(tolerance_deg=3.0)
+        agent.log, record = [], []
+        teach(agent, str(tiny_world_file), rounds=0, seed=2, record=record,
+              recover_every_m=every_m)
+        logs.append(agent.log), records.append(record), agents.append(agent)
+    plain, log = logs
+    assert not any(p == A and st == S for _, p, st, _, _ in plain)
+    assert agents[0].transitions_[A, S] == 0
+    rec = [i for i, (_, p, st, _, _) in enumerate(log) if p == A and st == S]
+    rest = [log[i] for i in range(len(log)) if i not in set(rec)]
+    assert len(rest) == len(plain)
+    for a, b in zip(rest, plain):
+        assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]
+    record = records[1]
+    straight = [r for r in record if r[1] == S and r[2] == S]
+    # 8 m and the last corridor's S part, one frame every 2 m
+    assert 5 <= len(rec) <= len(straight) // 10
+    xy = []
+    for i in rec:
+        img, _, _, head, _ = log[i]
+        j = max(j for j in range(i) if log[j][1:3] == (S, S))   # the drive frame it repeats
+        assert np.array_equal(img, log[j][0]) and head == log[j][3]
+        # in between, at most that frame's presentation with a recent transition's old state
+        assert all(np.array_equal(img, log[m][0]) for m in range(j, i))
+        xy.append(next(r[5][:2] for r in straight if np.array_equal(r[0], img)))
+    gaps = np.hypot(*np.diff(np.array(xy), axis=0).T)
+    assert gaps.min() >= 2.0 - 0.1      # at least every_m of driving apart
+    assert agents[1].transitions_[A, S] == sum(log[i][4] for i in rec) >= 1
+
+
 def test_fig_4_10_counts_arrivals_and_failures_at_corner_4(tmp_path):
     from experiments.chapter4 import fig_4_10
     from worlds import load_layout
