@@ -42,10 +42,14 @@ RANDOM = {"randomize.lighting": True, "randomize.passers_by": True}
 # and the state-based agent drives 7 of 10 laps, with this lens 10 of 10
 CAMERA = {"camera.fisheye": True, "camera.fov_deg": 120.0}
 ENV = {**RANDOM, **CAMERA}
-# the navigator and its teaching (the teacher's lap with fan shots every 5 m, and every 0.5 m in
-# turns, then one learner round in which the teacher takes the joystick when the robot strays)
+# the navigator and its teaching: the teacher's lap with fan shots every 5 m (+-5, +-10 deg) and
+# every 0.5 m in turns (+-15 deg), and every 5 m of straight the frame also after A (recovery
+# frames, see teach), then one learner round in which the teacher takes the joystick when the
+# robot strays.  Without the recovery frames, turn fans of +-20 and +-10 deg were needed (756
+# samples); with +-20 alone and recovery frames, 663-673 samples.
 AGENT = {"leaf_size": 32, "k": 8, "tolerance_deg": 8.0, "state_weight": 40.0}
-TEACHING = {"fan_every_m": 5.0, "fan_turn_every_m": 0.5, "intervene": "safety"}
+TEACHING = {"fan_every_m": 5.0, "fan_turn_every_m": 0.5, "fan_turn_offsets_deg": (-15.0, 15.0),
+            "recover_every_m": 5.0, "intervene": "safety"}
 
 
 def _batch(record: list, world: str) -> SampleBatch:
@@ -268,8 +272,9 @@ def reproduce_chapter4(out: str | Path, artefacts=ARTEFACTS, seed: int = 0, quic
     r = run_state_experiment(out, seed=seed, laps=1 if quick else 10,
                              stateless_laps=1 if quick else 3, world=world, progress=progress)
     lay = load_layout(world)
-    res: dict[str, Any] = {"world": world, "teaching": {k: v for k, v in r["taught"].items()
-                                                        if k != "tree"},
+    res: dict[str, Any] = {"world": world, "settings": {"agent": AGENT, "teaching": TEACHING,
+                                                        "env": ENV},
+                           "teaching": {k: v for k, v in r["taught"].items() if k != "tree"},
                            "teacher_frames": r["teacher_frames"],
                            "teach_s": round(r["teach_s"], 1)}
     if "closed-loop" in artefacts:

@@ -177,6 +177,9 @@ def test_reproduce_chapter4_quick(tmp_path):
     tr = np.array(ch4["table-b.1"]["transitions"])
     assert tr[0, 1] > 0 and tr[1, 2] > 0                   # S -> A -> L on eb2_corner
     assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
+    from experiments.chapter4 import TEACHING               # the settings it ran with, recorded
+    saved = json.loads((out / "chapter4" / "results.json").read_text())["settings"]["teaching"]
+    assert saved == json.loads(json.dumps(TEACHING))
     for f in ("closed_loop.md", "table_b_1.md", "fig_4_8.png", "fig_4_9.png", "fig_4_13.png"):
         assert (out / "chapter4" / f).exists()
     # both agents learned, and keep, the thesis's fish-eye camera
