@@ -244,6 +244,9 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
     if agent_name not in ("shoslif-incremental", "shoslif-state"):
         raise click.BadParameter("teach learns on-line: shoslif-incremental or shoslif-state",
                                  param_hint="--agent")
+    if recover_every_m is not None and (agent_name != "shoslif-state" or recover_every_m <= 0):
+        raise click.BadParameter("recovery frames are for shoslif-state, every > 0 metres",
+                                 param_hint="--recover-every")
     offsets = {}
     for name, text in (("--fan-offsets", fan_offsets), ("--fan-turn-offsets", fan_turn_offsets)):
         try:

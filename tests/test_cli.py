@@ -187,3 +187,14 @@ def test_reproduce_chapter4_quick(tmp_path):
     for f in ("shoslif_state.shoslif", "shoslif_mdf.shoslif"):
         cam = load_agent(out / "chapter4" / f).camera_
         assert cam["fisheye"] is True and cam["fov_deg"] == 120
+
+
+@pytest.mark.parametrize("args, hint", [
+    (("--agent", "shoslif-incremental", "--recover-every", "5"), "--recover-every"),
+    (("--agent", "shoslif-state", "--recover-every", "0"), "--recover-every"),
+    (("--agent", "shoslif-state", "--fan-turn-offsets", "-15,x"), "--fan-turn-offsets"),
+])
+def test_teach_refuses_bad_teaching_options_before_writing(tmp_path, tiny_world_file, args, hint):
+    model = tmp_path / "m.shoslif"
+    proc = run("teach", "--world", str(tiny_world_file), "--out", str(model), *args, ok=False)
+    assert proc.returncode == 2 and hint in proc.stderr and not model.exists()
