@@ -88,6 +88,16 @@ def parse_sets(items: tuple[str, ...]) -> dict[str, Any]:
 RANDOMIZE = ("lighting", "textures", "passers-by")
 
 
+def _degrees(ctx, param, text: str | None) -> tuple[float, ...] | None:
+    """Click callback: a comma list of degrees, e.g. ``-15,15``."""
+    if text is None:
+        return None
+    try:
+        return tuple(float(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise click.BadParameter(f"expected a comma list of degrees; got {text!r}") from None
+
+
 def parse_randomize(text: str | None) -> dict[str, bool]:
     if not text:
         return {}
@@ -224,11 +234,13 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
               help="fan shots every so many metres of the teacher's drive")
 @click.option("--fan-turn-every", "fan_turn_every_m", type=float, default=None,
               help="fan shots every so many metres where the state is not S")
-@click.option("--fan-offsets", default="-10,-5,5,10", show_default=True,
-              help="comma list of the fan's heading offsets (degrees) in S")
-@click.option("--fan-turn-offsets", default="-20,-10,10,20", show_default=True,
-              help="comma list of the fan's heading offsets (degrees) where the state is not S")
-@click.option("--recover-every", "recover_every_m", type=float, default=None,
+@click.option("--fan-offsets", "fan_offsets_deg", callback=_degrees, default=None,
+              help="comma list of the fan's heading offsets (degrees) in S [default: teach's]")
+@click.option("--fan-turn-offsets", "fan_turn_offsets_deg", callback=_degrees, default=None,
+              help="comma list of the fan's heading offsets (degrees) where the state is not S "
+                   "[default: teach's]")
+@click.option("--recover-every", "recover_every_m", default=None,
+              type=click.FloatRange(min=0.0, min_open=True),
               help="shoslif-state: every so many metres of straight, the frame also with A "
                    "as the previous state, labelled S")
 @click.option("--set", "sets", multiple=True, help="agent parameter key=value")
@@ -237,23 +249,18 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
                    "its camera for later drives)")
 @common
 def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan_turn_every_m,
-          fan_offsets, fan_turn_offsets, recover_every_m, sets, env_sets, seed, as_json):
+          fan_offsets_deg, fan_turn_offsets_deg, recover_every_m, sets, env_sets, seed, as_json):
     """On-line incremental learning while the teacher, then the learner, drives."""
     from .agents import make_agent
     from .teach import teach as run
     if agent_name not in ("shoslif-incremental", "shoslif-state"):
         raise click.BadParameter("teach learns on-line: shoslif-incremental or shoslif-state",
                                  param_hint="--agent")
-    if recover_every_m is not None and (agent_name != "shoslif-state" or recover_every_m <= 0):
-        raise click.BadParameter("recovery frames are for shoslif-state, every > 0 metres",
+    if recover_every_m is not None and agent_name != "shoslif-state":
+        raise click.BadParameter("recovery frames are for shoslif-state",
                                  param_hint="--recover-every")
-    offsets = {}
-    for name, text in (("--fan-offsets", fan_offsets), ("--fan-turn-offsets", fan_turn_offsets)):
-        try:
-            offsets[name] = tuple(float(t) for t in text.split(",") if t.strip())
-        except ValueError:
-            raise click.BadParameter(f"expected a comma list of degrees; got {text!r}",
-                                     param_hint=name) from None
+    given = {k: v for k, v in (("fan_offsets_deg", fan_offsets_deg),
+                               ("fan_turn_offsets_deg", fan_turn_offsets_deg)) if v is not None}
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)
@@ -261,9 +268,7 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
               env_config={**parse_sets(env_sets), **parse_randomize(randomize)},
               intervene=intervene,
               fan_every_m=fan_every_m, fan_turn_every_m=fan_turn_every_m,
-              fan_offsets_deg=offsets["--fan-offsets"],
-              fan_turn_offsets_deg=offsets["--fan-turn-offsets"],
-              recover_every_m=recover_every_m)
+              recover_every_m=recover_every_m, **given)
     agent.save(out)
     emit({"agent": agent_name, "path": out, **res}, as_json, seed)
 

@@ -29,7 +29,8 @@ from .drive import drive
 def _learn(agent, obs, prev_state: int, info: dict, how: str) -> int:
     """Present one frame with the teacher's labels to the learner (learned or rejected);
     ``how``: "drive" (a frame of the teacher's drive), "shot" (a fan shot of that drive's
-    position) or "correction" (a frame of the learner's own drive)."""
+    position), "correction" (a frame of the learner's own drive) or "recovery" (a drive frame
+    presented once more with another previous state)."""
     if agent.name == "shoslif-state":
         args = (obs, prev_state, info["state"], info["teacher_correction_deg"])
         if how == "drive":
@@ -134,7 +135,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                     if recover_every_m and agent.name == "shoslif-state" and \
                             info["state"] == S == teacher_prev and \
                             info["route_progress_m"] - last_recover >= float(recover_every_m):
-                        accepted += int(agent.learn(obs, A, S, info["teacher_correction_deg"]))
+                        accepted += _learn(agent, obs, A, info, "recovery")
                         last_recover = info["route_progress_m"]
                     turning = info["state"] != 0
                     every = fan_turn_every_m if turning and fan_turn_every_m else fan_every_m
