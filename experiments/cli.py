@@ -9,6 +9,7 @@ config key, an existing output) end with a one-line message and exit status 2.
 from __future__ import annotations
 
 import json
+import math
 import platform
 import sys
 from functools import wraps
@@ -88,14 +89,22 @@ def parse_sets(items: tuple[str, ...]) -> dict[str, Any]:
 RANDOMIZE = ("lighting", "textures", "passers-by")
 
 
-def _degrees(ctx, param, text: str | None) -> tuple[float, ...] | None:
-    """Click callback: a comma list of degrees, e.g. ``-15,15``."""
-    if text is None:
-        return None
-    try:
-        return tuple(float(t) for t in text.split(",") if t.strip())
-    except ValueError:
-        raise click.BadParameter(f"expected a comma list of degrees; got {text!r}") from None
+def _numbers(unit: str):
+    """Click callback: a comma list of finite numbers in ``unit``, e.g. ``-15,15``."""
+    def parse(ctx, param, text: str | None) -> tuple[float, ...] | None:
+        if text is None:
+            return None
+        try:
+            out = tuple(float(t) for t in text.split(",") if t.strip())
+        except ValueError:
+            out = ()
+        if not out or not all(math.isfinite(v) for v in out):
+            raise click.BadParameter(f"expected a comma list of {unit}; got {text!r}")
+        return out
+    return parse
+
+
+_degrees = _numbers("degrees")
 
 
 def parse_randomize(text: str | None) -> dict[str, bool]:
@@ -239,6 +248,9 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
 @click.option("--fan-turn-offsets", "fan_turn_offsets_deg", callback=_degrees, default=None,
               help="comma list of the fan's heading offsets (degrees) where the state is not S "
                    "[default: teach's]")
+@click.option("--fan-turn-shift", "fan_turn_shift_m", callback=_numbers("metres"), default=None,
+              help="comma list, one per turn offset: take each turn view this far left of "
+                   "the centre line (negative: right) instead of at the robot's position")
 @click.option("--recover-every", "recover_every_m", default=None,
               type=click.FloatRange(min=0.0, min_open=True),
               help="shoslif-state: every so many metres of straight, the frame also with A "
@@ -249,7 +261,8 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
                    "its camera for later drives)")
 @common
 def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan_turn_every_m,
-          fan_offsets_deg, fan_turn_offsets_deg, recover_every_m, sets, env_sets, seed, as_json):
+          fan_offsets_deg, fan_turn_offsets_deg, fan_turn_shift_m, recover_every_m, sets,
+          env_sets, seed, as_json):
     """On-line incremental learning while the teacher, then the learner, drives."""
     from .agents import make_agent
     from .teach import teach as run
@@ -261,6 +274,13 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
                                  param_hint="--recover-every")
     given = {k: v for k, v in (("fan_offsets_deg", fan_offsets_deg),
                                ("fan_turn_offsets_deg", fan_turn_offsets_deg)) if v is not None}
+    if fan_turn_shift_m is not None:
+        from inspect import signature
+        n_turn = len(fan_turn_offsets_deg or
+                     signature(run).parameters["fan_turn_offsets_deg"].default)
+        if len(fan_turn_shift_m) != n_turn:
+            raise click.BadParameter(f"needs one shift per turn offset ({n_turn}); got "
+                                     f"{len(fan_turn_shift_m)}", param_hint="--fan-turn-shift")
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)
@@ -268,7 +288,7 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
               env_config={**parse_sets(env_sets), **parse_randomize(randomize)},
               intervene=intervene,
               fan_every_m=fan_every_m, fan_turn_every_m=fan_turn_every_m,
-              recover_every_m=recover_every_m, **given)
+              fan_turn_shift_m=fan_turn_shift_m, recover_every_m=recover_every_m, **given)
     agent.save(out)
     emit({"agent": agent_name, "path": out, **res}, as_json, seed)
 

@@ -48,19 +48,31 @@ def _record(record, image, prev_state: int, info: dict) -> None:
                        (float(info["x_m"]), float(info["y_m"]), float(info["yaw_rad"]))))
 
 
-def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None) -> int:
+def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None,
+               shifts_m=None) -> int:
     """Section 2.6.1's fan: views of the current position at heading offsets, each with the
-    teacher's corrected heading, presented to the learner; then back to driving."""
+    teacher's corrected heading, presented to the learner; then back to driving.
+
+    ``shifts_m`` (one per offset, left of the corridor direction positive): the views are
+    taken instead from the centre-line point beside the robot moved that far sideways, i.e.
+    the fan also shows the robot off the centre line, as the robot finds itself when it
+    turns early or late."""
     from worlds import Pose2D
     here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
     proj = env.layout.centre.project(here.x_m, here.y_m, s_hint=info["s_m"])
+    if shifts_m is not None:
+        cx, cy, yaw = env.layout.centre.at(proj.s_m)
+        places = [(cx - d * np.sin(yaw), cy + d * np.cos(yaw)) for d in shifts_m]
+    else:
+        places = [(here.x_m, here.y_m)] * len(offsets_deg)
     n = 0
-    for off in offsets_deg:
-        pose = Pose2D(here.x_m, here.y_m, proj.path_yaw_rad + np.radians(off))
+    for off, (x_m, y_m) in zip(offsets_deg, places):
+        pose = Pose2D(float(x_m), float(y_m), float(proj.path_yaw_rad + np.radians(off)))
         reading = env.backend.teleport(pose)
         lab = env.teacher.label(pose, s_hint=info["s_m"])
         shot = dict(info, state=lab.state, teacher_correction_deg=lab.heading_correction_deg,
-                    teacher_speed_mps=lab.speed_mps, yaw_rad=pose.yaw_rad)
+                    teacher_speed_mps=lab.speed_mps, x_m=pose.x_m, y_m=pose.y_m,
+                    yaw_rad=pose.yaw_rad)
         n += _learn(agent, reading.image, prev_state, shot, "shot")
         _record(record, reading.image, prev_state, shot)
     env.backend.teleport(here)
@@ -71,7 +83,8 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
           progress: bool = False, check_env_config: dict | None = None,
           fan_every_m: float | None = None, fan_offsets_deg=(-10.0, -5.0, 5.0, 10.0),
           fan_turn_every_m: float | None = None,
-          fan_turn_offsets_deg=(-20.0, -10.0, 10.0, 20.0), record: list | None = None,
+          fan_turn_offsets_deg=(-20.0, -10.0, 10.0, 20.0), fan_turn_shift_m=None,
+          record: list | None = None,
           intervene: str = "gap", safe_lateral_m: float = 0.35, safe_heading_deg: float = 25.0,
           recover_every_m: float | None = None) -> dict[str, Any]:
     """Teach ``agent`` (``shoslif-incremental`` or ``shoslif-state``) on ``world``; after each
@@ -79,7 +92,9 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
 
     ``fan_every_m``: during the teacher's drive, every so many metres, also show the views at
     ``fan_offsets_deg`` from the corridor direction (the fan protocol of section 2.6.1);
-    ``fan_turn_every_m`` and ``fan_turn_offsets_deg`` do the same where the state is not S.
+    ``fan_turn_every_m`` and ``fan_turn_offsets_deg`` do the same where the state is not S;
+    ``fan_turn_shift_m`` (one per turn offset, metres left of the centre line) takes those
+    views beside the centre line instead of at the robot's position (see ``_fan_shots``).
     ``record``: a list that receives every frame the teacher's drive presented (image,
     previous state, state, heading, speed, pose), e.g. to train another agent on the same
     drive.
@@ -101,6 +116,12 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
     where the learner's retrieval is wrong."""
     if intervene not in ("gap", "safety"):
         raise ValueError(f"intervene must be 'gap' or 'safety'; got {intervene!r}")
+    if fan_turn_shift_m is not None:
+        fan_turn_shift_m = tuple(float(d) for d in fan_turn_shift_m)
+        if len(fan_turn_shift_m) != len(fan_turn_offsets_deg) or \
+                not all(np.isfinite(fan_turn_shift_m)):
+            raise ValueError(f"fan_turn_shift_m needs one finite shift per turn offset "
+                             f"{tuple(fan_turn_offsets_deg)}; got {fan_turn_shift_m}")
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
     # the model remembers its camera; the check drives below use it from here on
     agent.camera_ = env.config.camera.model_dump()
@@ -140,10 +161,11 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                     turning = info["state"] != 0
                     every = fan_turn_every_m if turning and fan_turn_every_m else fan_every_m
                     if every and info["route_progress_m"] - last_fan >= float(every):
-                        offsets = fan_turn_offsets_deg if turning and fan_turn_every_m \
-                            else fan_offsets_deg
-                        accepted += _fan_shots(env, agent, info, teacher_prev, offsets,
-                                               record)
+                        in_turn = bool(turning and fan_turn_every_m)
+                        accepted += _fan_shots(
+                            env, agent, info, teacher_prev,
+                            fan_turn_offsets_deg if in_turn else fan_offsets_deg, record,
+                            fan_turn_shift_m if in_turn else None)
                         last_fan = info["route_progress_m"]
                     action = driver.command(*c_t)
                 else:
@@ -202,4 +224,12 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
             "learner_completed": final["learner_completed"],
             "converged": final["accepted"] == 0 and final["round"] > 0,
             "tree": agent.tree_.stats(), "seconds": round(time.perf_counter() - t0, 2),
-            "laps_taught": len(history)}
+            "laps_taught": len(history),
+            "teaching": {"fan_every_m": fan_every_m, "fan_offsets_deg": list(fan_offsets_deg),
+                         "fan_turn_every_m": fan_turn_every_m,
+                         "fan_turn_offsets_deg": list(fan_turn_offsets_deg),
+                         "fan_turn_shift_m": None if fan_turn_shift_m is None
+                         else list(fan_turn_shift_m),
+                         "recover_every_m": recover_every_m, "intervene": intervene,
+                         "safe_lateral_m": safe_lateral_m,
+                         "safe_heading_deg": safe_heading_deg}}

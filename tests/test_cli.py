@@ -129,11 +129,15 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     res = last_json(run("teach", "--agent", "shoslif-state", "--world", str(tiny_world_file),
                         "--out", str(model), "--rounds", "1", "--intervene", "safety",
                         "--fan-every", "1.0", "--fan-turn-every", "0.5",
-                        "--fan-turn-offsets", "-15,15", "--recover-every", "2",
+                        "--fan-turn-offsets", "-15,15", "--fan-turn-shift", "0.2,-0.2",
+                        "--recover-every", "2",
                         "--randomize", "lighting", "--env-set", "camera.fisheye=true",
                         "--env-set", "camera.fov_deg=120", "--json"))
     r0, r1 = res["rounds"]
     assert res["accepted_samples"] == r0["accepted"] + r1["accepted"]
+    assert res["teaching"]["fan_turn_offsets_deg"] == [-15.0, 15.0]
+    assert res["teaching"]["fan_turn_shift_m"] == [0.2, -0.2]
+    assert res["teaching"]["recover_every_m"] == 2.0 and res["teaching"]["intervene"] == "safety"
     assert 0 <= r1["interventions"] < r1["frames"]
     # the model keeps the camera it learned with, and a drive uses it unless overridden
     from experiments.agents import load_agent
@@ -193,6 +197,9 @@ def test_reproduce_chapter4_quick(tmp_path):
     (("--agent", "shoslif-incremental", "--recover-every", "5"), "--recover-every"),
     (("--agent", "shoslif-state", "--recover-every", "0"), "--recover-every"),
     (("--agent", "shoslif-state", "--fan-turn-offsets", "-15,x"), "--fan-turn-offsets"),
+    (("--agent", "shoslif-state", "--fan-turn-offsets", "-15,15", "--fan-turn-shift", "0.2"),
+     "--fan-turn-shift"),
+    (("--agent", "shoslif-state", "--fan-turn-shift", "0.2,nan,0,0"), "--fan-turn-shift"),
 ])
 def test_teach_refuses_bad_teaching_options_before_writing(tmp_path, tiny_world_file, args, hint):
     model = tmp_path / "m.shoslif"

@@ -184,6 +184,44 @@ def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_wo
             assert lab.heading_correction_deg == pytest.approx(head, abs=1e-3) and lab.state == state
 
 
+def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file):
+    """fan_turn_shift_m: each turn-fan view is taken from the centre-line point beside the
+    robot moved that far to the left (negative: right), at its heading offset from the
+    corridor direction, and labelled as the teacher labels that pose; straight fans stay at
+    the robot's position."""
+    from envs import Teacher
+    from experiments.teach import teach
+    from worlds import Pose2D, load_layout
+    record: list = []
+    teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), rounds=0, seed=2,
+          fan_every_m=2.0, fan_offsets_deg=(-10.0, 10.0), fan_turn_every_m=0.5,
+          fan_turn_offsets_deg=(10.0, -10.0), fan_turn_shift_m=(0.2, -0.2), record=record)
+    lay = load_layout(str(tiny_world_file))
+    teacher = Teacher(lay)
+    proj = [lay.centre.project(x, y) for *_, (x, y, _) in record]
+    turn_fans = straight_fans = 0
+    for i in range(len(record) - 2):
+        a, b = proj[i + 1], proj[i + 2]
+        offs = [float(np.degrees(record[j][5][2] - p.path_yaw_rad))
+                for j, p in ((i + 1, a), (i + 2, b))]
+        if abs(a.lateral_m - 0.2) < 1e-6 and abs(b.lateral_m + 0.2) < 1e-6:
+            turn_fans += 1
+            assert record[i][2] != S                       # fanned where the drive turns
+            assert offs == pytest.approx([10.0, -10.0], abs=1e-4)
+            assert abs(a.s_m - b.s_m) < 1e-6 and abs(a.s_m - proj[i].s_m) < 1e-6
+            for j in (i + 1, i + 2):
+                lab = teacher.label(Pose2D(*record[j][5]))
+                assert lab.state == record[j][2]
+                assert lab.heading_correction_deg == pytest.approx(record[j][3], abs=1e-3)
+        elif record[i + 1][5][:2] == record[i][5][:2] == record[i + 2][5][:2]:
+            straight_fans += 1
+            assert sorted(offs) == pytest.approx([-10.0, 10.0], abs=1e-4)
+    assert turn_fans >= 3 and straight_fans >= 3
+    with pytest.raises(ValueError, match="one finite shift per turn offset"):
+        teach(StateAgent(), str(tiny_world_file), rounds=0, fan_turn_every_m=0.5,
+              fan_turn_offsets_deg=(10.0, -10.0), fan_turn_shift_m=(0.2,))
+
+
 class _Logged(StateAgent):
     """A StateAgent that logs every sample presented to learn()."""
 
