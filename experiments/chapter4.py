@@ -43,13 +43,16 @@ RANDOM = {"randomize.lighting": True, "randomize.passers_by": True}
 CAMERA = {"camera.fisheye": True, "camera.fov_deg": 120.0}
 ENV = {**RANDOM, **CAMERA}
 # the navigator and its teaching: the teacher's lap with fan shots every 5 m (+-5, +-10 deg) and
-# every 0.5 m in turns (+-15 deg), and every 5 m of straight the frame also after A (recovery
-# frames, see teach), then one learner round in which the teacher takes the joystick when the
-# robot strays.  Without the recovery frames, turn fans of +-20 and +-10 deg were needed (756
-# samples); with +-20 alone and recovery frames, 663-673 samples.
+# every 0.5 m in turns (two views 0.2 m off the centre line, left and right, each turned 10 deg
+# further out: the robot as it finds itself when it turns early or late), and every 5 m of
+# straight the frame also after A (recovery frames, see teach), then one learner round in
+# which the teacher takes the joystick when the robot strays.  Without the recovery frames,
+# turn fans of +-20 and +-10 deg were needed (756 samples); with +-20 alone and recovery
+# frames, 663-673 samples; with +-15 deg in place, 588 samples and laps before the first
+# failure 0, 0, 0, 10 on drive seeds 3, 2, 4, 1 (these: 594 samples; 10, 0, 2, 10).
 AGENT = {"leaf_size": 32, "k": 8, "tolerance_deg": 8.0, "state_weight": 40.0}
-TEACHING = {"fan_every_m": 5.0, "fan_turn_every_m": 0.5, "fan_turn_offsets_deg": (-15.0, 15.0),
-            "recover_every_m": 5.0, "intervene": "safety"}
+TEACHING = {"fan_every_m": 5.0, "fan_turn_every_m": 0.5, "fan_turn_offsets_deg": (10.0, -10.0),
+            "fan_turn_shift_m": (0.2, -0.2), "recover_every_m": 5.0, "intervene": "safety"}
 
 
 def _batch(record: list, world: str) -> SampleBatch:

@@ -116,6 +116,9 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
     where the learner's retrieval is wrong."""
     if intervene not in ("gap", "safety"):
         raise ValueError(f"intervene must be 'gap' or 'safety'; got {intervene!r}")
+    if recover_every_m and agent.name != "shoslif-state":
+        raise ValueError(f"recovery frames (recover_every_m) are for shoslif-state, not "
+                         f"{agent.name}")
     if fan_turn_shift_m is not None:
         fan_turn_shift_m = tuple(float(d) for d in fan_turn_shift_m)
         if len(fan_turn_shift_m) != len(fan_turn_offsets_deg) or \
@@ -153,8 +156,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                     # the teacher drives; the previous state is the teacher's
                     accepted += _learn(agent, obs, teacher_prev, info, "drive")
                     _record(record, obs, teacher_prev, info)
-                    if recover_every_m and agent.name == "shoslif-state" and \
-                            info["state"] == S == teacher_prev and \
+                    if recover_every_m and info["state"] == S == teacher_prev and \
                             info["route_progress_m"] - last_recover >= float(recover_every_m):
                         accepted += _learn(agent, obs, A, info, "recovery")
                         last_recover = info["route_progress_m"]

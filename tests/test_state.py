@@ -157,6 +157,15 @@ def test_teach_refuses_an_unknown_intervention_rule():
         teach(StateAgent(), "eb2_corner", rounds=1, intervene="sometimes")
 
 
+def test_teach_refuses_recovery_frames_for_a_stateless_learner():
+    from experiments.agents import make_agent
+    from experiments.teach import teach
+    agent = make_agent("shoslif-incremental", {})
+    with pytest.raises(ValueError, match="recover_every_m"):
+        teach(agent, "eb2_corner", rounds=1, recover_every_m=5.0)
+    assert not hasattr(agent, "tree_")                  # refused before learning anything
+
+
 def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_world_file):
     """Section 2.6.1's fan during a teaching drive: at each fan position, views at the given
     heading offsets from the corridor direction, each labelled as the teacher labels it."""
