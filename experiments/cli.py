@@ -275,12 +275,11 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
     given = {k: v for k, v in (("fan_offsets_deg", fan_offsets_deg),
                                ("fan_turn_offsets_deg", fan_turn_offsets_deg)) if v is not None}
     if fan_turn_shift_m is not None:
-        from inspect import signature
-        n_turn = len(fan_turn_offsets_deg or
-                     signature(run).parameters["fan_turn_offsets_deg"].default)
-        if len(fan_turn_shift_m) != n_turn:
-            raise click.BadParameter(f"needs one shift per turn offset ({n_turn}); got "
-                                     f"{len(fan_turn_shift_m)}", param_hint="--fan-turn-shift")
+        from .teach import TURN_OFFSETS_DEG, turn_shifts
+        try:
+            turn_shifts(fan_turn_shift_m, fan_turn_offsets_deg or TURN_OFFSETS_DEG)
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint="--fan-turn-shift") from None
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)

@@ -48,6 +48,18 @@ def _record(record, image, prev_state: int, info: dict) -> None:
                        (float(info["x_m"]), float(info["y_m"]), float(info["yaw_rad"]))))
 
 
+TURN_OFFSETS_DEG = (-20.0, -10.0, 10.0, 20.0)     # teach's default turn-fan offsets
+
+
+def turn_shifts(shifts_m, offsets_deg=TURN_OFFSETS_DEG) -> tuple[float, ...]:
+    """``shifts_m`` as floats, checked: one finite shift per turn-fan offset (``ValueError``)."""
+    out = tuple(float(d) for d in shifts_m)
+    if len(out) != len(offsets_deg) or not all(np.isfinite(out)):
+        raise ValueError(f"fan_turn_shift_m needs one finite shift per turn offset "
+                         f"{tuple(offsets_deg)}; got {out}")
+    return out
+
+
 def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None,
                shifts_m=None) -> int:
     """Section 2.6.1's fan: views of the current position at heading offsets, each with the
@@ -83,7 +95,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
           progress: bool = False, check_env_config: dict | None = None,
           fan_every_m: float | None = None, fan_offsets_deg=(-10.0, -5.0, 5.0, 10.0),
           fan_turn_every_m: float | None = None,
-          fan_turn_offsets_deg=(-20.0, -10.0, 10.0, 20.0), fan_turn_shift_m=None,
+          fan_turn_offsets_deg=TURN_OFFSETS_DEG, fan_turn_shift_m=None,
           record: list | None = None,
           intervene: str = "gap", safe_lateral_m: float = 0.35, safe_heading_deg: float = 25.0,
           recover_every_m: float | None = None) -> dict[str, Any]:
@@ -120,11 +132,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
         raise ValueError(f"recovery frames (recover_every_m) are for shoslif-state, not "
                          f"{agent.name}")
     if fan_turn_shift_m is not None:
-        fan_turn_shift_m = tuple(float(d) for d in fan_turn_shift_m)
-        if len(fan_turn_shift_m) != len(fan_turn_offsets_deg) or \
-                not all(np.isfinite(fan_turn_shift_m)):
-            raise ValueError(f"fan_turn_shift_m needs one finite shift per turn offset "
-                             f"{tuple(fan_turn_offsets_deg)}; got {fan_turn_shift_m}")
+        fan_turn_shift_m = turn_shifts(fan_turn_shift_m, fan_turn_offsets_deg)
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
     # the model remembers its camera; the check drives below use it from here on
     agent.camera_ = env.config.camera.model_dump()
@@ -160,10 +168,9 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                             info["route_progress_m"] - last_recover >= float(recover_every_m):
                         accepted += _learn(agent, obs, A, info, "recovery")
                         last_recover = info["route_progress_m"]
-                    turning = info["state"] != 0
-                    every = fan_turn_every_m if turning and fan_turn_every_m else fan_every_m
+                    in_turn = bool(info["state"] != S and fan_turn_every_m)
+                    every = fan_turn_every_m if in_turn else fan_every_m
                     if every and info["route_progress_m"] - last_fan >= float(every):
-                        in_turn = bool(turning and fan_turn_every_m)
                         accepted += _fan_shots(
                             env, agent, info, teacher_prev,
                             fan_turn_offsets_deg if in_turn else fan_offsets_deg, record,
