@@ -49,9 +49,12 @@ ENV = {**RANDOM, **CAMERA}
 # which the teacher takes the joystick when the robot strays.  Without the recovery frames,
 # turn fans of +-20 and +-10 deg were needed (756 samples); with +-20 alone and recovery
 # frames, 663-673 samples; with +-15 deg in place, 588 samples and laps before the first
-# failure 0, 0, 0, 10, 0, >=7 on drive seeds 3, 2, 4, 1, 5, 6 (these: 594 samples;
-# 10, 0, 2, 10, 10, 9).
-AGENT = {"leaf_size": 32, "k": 8, "tolerance_deg": 8.0, "state_weight": 40.0}
+# failure 0, 0, 0, 10, 0, >=7 on drive seeds 3, 2, 4, 1, 5, 6; these fans with the plain
+# global view: 594 samples, 10, 0, 2, 10, 10, 9.  The navigator's global view is tapered
+# towards its left and right edges (global_taper, see StateAgent), where the fish-eye shows
+# the near walls and their doors; without it, the straights were where the robot failed.
+AGENT = {"leaf_size": 32, "k": 8, "tolerance_deg": 8.0, "state_weight": 40.0,
+         "global_taper": 1.0}
 TEACHING = {"fan_every_m": 5.0, "fan_turn_every_m": 0.5, "fan_turn_offsets_deg": (10.0, -10.0),
             "fan_turn_shift_m": (0.2, -0.2), "recover_every_m": 5.0, "intervene": "safety"}
 

@@ -251,6 +251,10 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
 @click.option("--fan-turn-shift", "fan_turn_shift_m", callback=_numbers("metres"), default=None,
               help="comma list, one per turn offset: take each turn view this far left of "
                    "the centre line (negative: right) instead of at the robot's position")
+@click.option("--fan-shift", "fan_shift_m", callback=_numbers("metres"), default=None,
+              help="comma list, one per straight offset: take each straight view this far "
+                   "left of the centre line (negative: right) instead of at the robot's "
+                   "position")
 @click.option("--recover-every", "recover_every_m", default=None,
               type=click.FloatRange(min=0.0, min_open=True),
               help="shoslif-state: every so many metres of straight, the frame also with A "
@@ -261,7 +265,8 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
                    "its camera for later drives)")
 @common
 def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan_turn_every_m,
-          fan_offsets_deg, fan_turn_offsets_deg, fan_turn_shift_m, recover_every_m, sets,
+          fan_offsets_deg, fan_turn_offsets_deg, fan_turn_shift_m, fan_shift_m,
+          recover_every_m, sets,
           env_sets, seed, as_json):
     """On-line incremental learning while the teacher, then the learner, drives."""
     from .agents import make_agent
@@ -274,12 +279,16 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
                                  param_hint="--recover-every")
     given = {k: v for k, v in (("fan_offsets_deg", fan_offsets_deg),
                                ("fan_turn_offsets_deg", fan_turn_offsets_deg)) if v is not None}
-    if fan_turn_shift_m is not None:
-        from .teach import TURN_OFFSETS_DEG, turn_shifts
-        try:
-            turn_shifts(fan_turn_shift_m, fan_turn_offsets_deg or TURN_OFFSETS_DEG)
-        except ValueError as e:
-            raise click.BadParameter(str(e), param_hint="--fan-turn-shift") from None
+    from .teach import FAN_OFFSETS_DEG, TURN_OFFSETS_DEG, fan_shifts
+    for shifts, offsets, hint in ((fan_turn_shift_m, fan_turn_offsets_deg or TURN_OFFSETS_DEG,
+                                   "--fan-turn-shift"),
+                                  (fan_shift_m, fan_offsets_deg or FAN_OFFSETS_DEG,
+                                   "--fan-shift")):
+        if shifts is not None:
+            try:
+                fan_shifts(shifts, offsets, "the shifts")
+            except ValueError as e:
+                raise click.BadParameter(str(e), param_hint=hint) from None
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)
@@ -287,7 +296,8 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
               env_config={**parse_sets(env_sets), **parse_randomize(randomize)},
               intervene=intervene,
               fan_every_m=fan_every_m, fan_turn_every_m=fan_turn_every_m,
-              fan_turn_shift_m=fan_turn_shift_m, recover_every_m=recover_every_m, **given)
+              fan_turn_shift_m=fan_turn_shift_m, fan_shift_m=fan_shift_m,
+              recover_every_m=recover_every_m, **given)
     agent.save(out)
     emit({"agent": agent_name, "path": out, **res}, as_json, seed)
 

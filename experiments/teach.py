@@ -51,11 +51,15 @@ def _record(record, image, prev_state: int, info: dict) -> None:
 TURN_OFFSETS_DEG = (-20.0, -10.0, 10.0, 20.0)     # teach's default turn-fan offsets
 
 
-def turn_shifts(shifts_m, offsets_deg=TURN_OFFSETS_DEG) -> tuple[float, ...]:
-    """``shifts_m`` as floats, checked: one finite shift per turn-fan offset (``ValueError``)."""
+FAN_OFFSETS_DEG = (-10.0, -5.0, 5.0, 10.0)      # teach's default straight-fan offsets
+
+
+def fan_shifts(shifts_m, offsets_deg=TURN_OFFSETS_DEG, name: str = "fan_turn_shift_m"
+                ) -> tuple[float, ...]:
+    """``shifts_m`` as floats, checked: one finite shift per fan offset (``ValueError``)."""
     out = tuple(float(d) for d in shifts_m)
     if len(out) != len(offsets_deg) or not all(np.isfinite(out)):
-        raise ValueError(f"fan_turn_shift_m needs one finite shift per turn offset "
+        raise ValueError(f"{name} needs one finite shift per fan offset "
                          f"{tuple(offsets_deg)}; got {out}")
     return out
 
@@ -93,7 +97,7 @@ def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None,
 
 def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | None = None,
           progress: bool = False, check_env_config: dict | None = None,
-          fan_every_m: float | None = None, fan_offsets_deg=(-10.0, -5.0, 5.0, 10.0),
+          fan_every_m: float | None = None, fan_offsets_deg=FAN_OFFSETS_DEG, fan_shift_m=None,
           fan_turn_every_m: float | None = None,
           fan_turn_offsets_deg=TURN_OFFSETS_DEG, fan_turn_shift_m=None,
           record: list | None = None,
@@ -106,7 +110,8 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
     ``fan_offsets_deg`` from the corridor direction (the fan protocol of section 2.6.1);
     ``fan_turn_every_m`` and ``fan_turn_offsets_deg`` do the same where the state is not S;
     ``fan_turn_shift_m`` (one per turn offset, metres left of the centre line) takes those
-    views beside the centre line instead of at the robot's position (see ``_fan_shots``).
+    views beside the centre line instead of at the robot's position (see ``_fan_shots``);
+    ``fan_shift_m`` does the same for the straight fans.
     ``record``: a list that receives every frame the teacher's drive presented (image,
     previous state, state, heading, speed, pose), e.g. to train another agent on the same
     drive.
@@ -132,7 +137,9 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
         raise ValueError(f"recovery frames (recover_every_m) are for shoslif-state, not "
                          f"{agent.name}")
     if fan_turn_shift_m is not None:
-        fan_turn_shift_m = turn_shifts(fan_turn_shift_m, fan_turn_offsets_deg)
+        fan_turn_shift_m = fan_shifts(fan_turn_shift_m, fan_turn_offsets_deg)
+    if fan_shift_m is not None:
+        fan_shift_m = fan_shifts(fan_shift_m, fan_offsets_deg, "fan_shift_m")
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
     # the model remembers its camera; the check drives below use it from here on
     agent.camera_ = env.config.camera.model_dump()
@@ -174,7 +181,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                         accepted += _fan_shots(
                             env, agent, info, teacher_prev,
                             fan_turn_offsets_deg if in_turn else fan_offsets_deg, record,
-                            fan_turn_shift_m if in_turn else None)
+                            fan_turn_shift_m if in_turn else fan_shift_m)
                         last_fan = info["route_progress_m"]
                     action = driver.command(*c_t)
                 else:
@@ -235,6 +242,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
             "tree": agent.tree_.stats(), "seconds": round(time.perf_counter() - t0, 2),
             "laps_taught": len(history),
             "teaching": {"fan_every_m": fan_every_m, "fan_offsets_deg": list(fan_offsets_deg),
+                         "fan_shift_m": None if fan_shift_m is None else list(fan_shift_m),
                          "fan_turn_every_m": fan_turn_every_m,
                          "fan_turn_offsets_deg": list(fan_turn_offsets_deg),
                          "fan_turn_shift_m": None if fan_turn_shift_m is None

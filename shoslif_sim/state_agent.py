@@ -9,7 +9,10 @@ Input vector (Fig. 4.5), ``2 x 30 x 40 + 6`` long:
 
 * the image part: in state A (attention on) the left and right 30 x 40 attention windows of the
   raw image, side by side; otherwise the 30 x 40 global view followed by zeros; each window
-  normalised (zero mean, unit variance);
+  normalised (zero mean, unit variance); with ``global_taper`` t > 0 the global view's columns
+  are then weighted by 1 - t (1 - hann), 1 in the middle and 1 - t at the edges, and the view
+  normalised again (the fish-eye's edges show the near walls, whose doors otherwise outweigh
+  the small shift of the vanishing point that a heading error makes);
 * the previous state as six binary fields times ``state_weight``: two samples with different
   previous states are ``state_weight * sqrt(2)`` apart on top of their image distance (with
   the default 20, about the image distance of views some metres apart), so that retrieval keeps
@@ -35,7 +38,7 @@ import numpy as np
 from .agent import Command, OnlineTreeAgent
 from .base import not_fitted
 from .data import A, S, STATE_NAMES, SampleBatch
-from .preprocess import global_view, normalise, attention_windows
+from .preprocess import GLOBAL_SHAPE, global_view, normalise, attention_windows
 from .srpt import SRPTRegressor
 
 N_STATES = len(STATE_NAMES)
@@ -63,7 +66,7 @@ class StateAgent(OnlineTreeAgent):
                  novelty_correlation: float = 0.05, novelty_stop: bool = True,
                  transition_lag: int = 30, normalize: str = "zscore",
                  straight_tolerance_deg: float | None = None, discard_by: str = "nearest",
-                 random_state: int = 0):
+                 global_taper: float = 0.0, random_state: int = 0):
         self.state_weight = state_weight
         self.tolerance_deg = tolerance_deg
         self.straight_tolerance_deg = straight_tolerance_deg
@@ -80,6 +83,7 @@ class StateAgent(OnlineTreeAgent):
         self.novelty_stop = novelty_stop
         self.transition_lag = transition_lag
         self.normalize = normalize
+        self.global_taper = global_taper
         self.random_state = random_state
         self.view = "global"
         self.reset_state()
@@ -94,10 +98,24 @@ class StateAgent(OnlineTreeAgent):
                                    normalise(right.reshape(1, -1), self.normalize)[0]])
         else:                                          # the global view, then zeros
             g = normalise(global_view(img).reshape(1, -1), self.normalize)[0]
+            if self.global_taper:
+                g = normalise((g.reshape(GLOBAL_SHAPE) * self._taper()).reshape(1, -1),
+                              self.normalize)[0]
             part = np.concatenate([g, np.zeros_like(g)])
         fields = np.zeros(N_STATES)
         fields[int(prev_state)] = float(self.state_weight)
         return np.concatenate([part.astype(np.float64), fields])
+
+    def _taper(self) -> np.ndarray:
+        """Column weights of the global view: ``1 - global_taper * (1 - hann)``, 1 in the
+        middle falling to nearly ``1 - global_taper`` at the left and right edges.  The fish-eye
+        magnifies the near walls at the edges, where a dark door passing by outweighs the
+        small shift of the vanishing point that a heading error makes in the middle."""
+        t = float(self.global_taper)
+        if not 0.0 <= t <= 1.0:
+            raise ValueError(f"global_taper must be in [0, 1]; got {self.global_taper!r}")
+        hann = np.hanning(GLOBAL_SHAPE[1] + 2)[1:-1]
+        return (1.0 - t * (1.0 - hann)).astype(np.float32)
 
     def _tree(self) -> SRPTRegressor:
         # outputs: [state, heading]; learn-or-reject is decided by learn() (same state and a

@@ -130,6 +130,7 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
                         "--out", str(model), "--rounds", "1", "--intervene", "safety",
                         "--fan-every", "1.0", "--fan-turn-every", "0.5",
                         "--fan-turn-offsets", "-15,15", "--fan-turn-shift", "0.2,-0.2",
+                        "--fan-offsets", "-10,25", "--fan-shift", "0,0.3",
                         "--recover-every", "2",
                         "--randomize", "lighting", "--env-set", "camera.fisheye=true",
                         "--env-set", "camera.fov_deg=120", "--json"))
@@ -137,6 +138,8 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     assert res["accepted_samples"] == r0["accepted"] + r1["accepted"]
     assert res["teaching"]["fan_turn_offsets_deg"] == [-15.0, 15.0]
     assert res["teaching"]["fan_turn_shift_m"] == [0.2, -0.2]
+    assert res["teaching"]["fan_offsets_deg"] == [-10.0, 25.0]
+    assert res["teaching"]["fan_shift_m"] == [0.0, 0.3]
     assert res["teaching"]["recover_every_m"] == 2.0 and res["teaching"]["intervene"] == "safety"
     assert 0 <= r1["interventions"] < r1["frames"]
     # the model keeps the camera it learned with, and a drive uses it unless overridden
@@ -200,6 +203,9 @@ def test_reproduce_chapter4_quick(tmp_path):
     (("--agent", "shoslif-state", "--fan-turn-offsets", "-15,15", "--fan-turn-shift", "0.2"),
      "--fan-turn-shift"),
     (("--agent", "shoslif-state", "--fan-turn-shift", "0.2,nan,0,0"), "--fan-turn-shift"),
+    (("--agent", "shoslif-state", "--fan-offsets", "-10,25", "--fan-shift", "0.3"),
+     "--fan-shift"),
+    (("--agent", "shoslif-state", "--fan-shift", "0,0,inf,0"), "--fan-shift"),
 ])
 def test_teach_refuses_bad_teaching_options_before_writing(tmp_path, tiny_world_file, args, hint):
     model = tmp_path / "m.shoslif"

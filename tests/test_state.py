@@ -52,6 +52,33 @@ def test_the_input_uses_the_attention_windows_in_state_a():
     assert x_s[2400 + S] == 20.0 and x_s[2400:].sum() == 20.0
 
 
+def test_the_global_taper_weights_the_columns_of_the_global_view():
+    """global_taper t: the normalised global view times 1 - t (1 - hann) over its columns,
+    normalised again (a closed form); the attention windows are untouched; t outside [0, 1]
+    is refused."""
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, (60, 80)).astype(np.uint8)
+    g = img.reshape(30, 2, 40, 2).mean(axis=(1, 3))
+    z = (g - g.mean()) / g.std()
+    hann = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(1, 41) / 41)
+    for t in (0.0, 0.5, 1.0):
+        w = z * (1 - t * (1 - hann))[None, :]
+        want = (w - w.mean()) / w.std()
+        x = StateAgent(global_taper=t).input_vector(img, S)
+        assert np.allclose(x[:1200], want.ravel(), atol=1e-5)
+        assert np.array_equal(x[:2400], StateAgent().input_vector(img, S)[:2400]) == (t == 0)
+        assert np.array_equal(StateAgent(global_taper=t).input_vector(img, A),
+                              StateAgent().input_vector(img, A))
+    # a dark door passing at the edge moves the tapered input far less than the plain one
+    door = img.copy()
+    door[:, :6] = 0
+    moved = [np.linalg.norm(StateAgent(global_taper=t).input_vector(door, S)
+                            - StateAgent(global_taper=t).input_vector(img, S)) for t in (0, 1)]
+    assert moved[1] < 0.3 * moved[0]
+    with pytest.raises(ValueError, match="global_taper"):
+        StateAgent(global_taper=1.5).input_vector(img, S)
+
+
 # ------------------------------------------------------------------ Oja and the SRPT
 @pytest.mark.parametrize("update", ["oja", "ccipca"])
 def test_stochastic_updates_converge_to_eighs_dominant_eigenvector(update):
@@ -197,7 +224,7 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
     """fan_turn_shift_m: each turn-fan view is taken from the centre-line point beside the
     robot moved that far to the left (negative: right), at its heading offset from the
     corridor direction, and labelled as the teacher labels that pose; straight fans stay at
-    the robot's position."""
+    the robot's position unless fan_shift_m moves them."""
     from envs import Teacher
     from experiments.teach import teach
     from worlds import Pose2D, load_layout
@@ -226,9 +253,44 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
             straight_fans += 1
             assert sorted(offs) == pytest.approx([-10.0, 10.0], abs=1e-4)
     assert turn_fans >= 3 and straight_fans >= 3
-    with pytest.raises(ValueError, match="one finite shift per turn offset"):
+    with pytest.raises(ValueError, match="fan_turn_shift_m needs one finite shift per fan"):
         teach(StateAgent(), str(tiny_world_file), rounds=0, fan_turn_every_m=0.5,
               fan_turn_offsets_deg=(10.0, -10.0), fan_turn_shift_m=(0.2,))
+    with pytest.raises(ValueError, match="fan_shift_m needs one finite shift per fan"):
+        teach(StateAgent(), str(tiny_world_file), rounds=0, fan_every_m=2.0,
+              fan_offsets_deg=(10.0, -10.0), fan_shift_m=(0.2, np.nan))
+
+
+def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_file):
+    """fan_shift_m: straight-fan views beside the centre line (0 m: on it), with the teacher's
+    labels at those poses, in S only (the turn fans stay at the robot's position)."""
+    from envs import Teacher
+    from experiments.teach import teach
+    from worlds import Pose2D, load_layout
+    record: list = []
+    res = teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), rounds=0, seed=2,
+                fan_every_m=2.0, fan_offsets_deg=(25.0, -25.0), fan_shift_m=(0.3, -0.3),
+                fan_turn_every_m=1.0, fan_turn_offsets_deg=(10.0, -10.0), record=record)
+    assert res["teaching"]["fan_shift_m"] == [0.3, -0.3]
+    lay = load_layout(str(tiny_world_file))
+    teacher = Teacher(lay)
+    proj = [lay.centre.project(x, y) for *_, (x, y, _) in record]
+    fans = 0
+    for i in range(len(record) - 2):
+        a, b = proj[i + 1], proj[i + 2]
+        if abs(a.lateral_m - 0.3) < 1e-6 and abs(b.lateral_m + 0.3) < 1e-6:
+            fans += 1
+            assert record[i][2] == S
+            assert abs(a.s_m - b.s_m) < 1e-6 and abs(a.s_m - proj[i].s_m) < 1e-6
+            offs = [float(np.degrees(record[j][5][2] - p.path_yaw_rad))
+                    for j, p in ((i + 1, a), (i + 2, b))]
+            assert offs == pytest.approx([25.0, -25.0], abs=1e-4)
+            for j in (i + 1, i + 2):
+                lab = teacher.label(Pose2D(*record[j][5]))
+                assert lab.heading_correction_deg == pytest.approx(record[j][3], abs=1e-3)
+                # turned towards the near wall: the teacher turns it back hard
+                assert np.sign(lab.heading_correction_deg) == -np.sign(offs[j - i - 1])
+    assert fans >= 3
 
 
 class _Logged(StateAgent):
