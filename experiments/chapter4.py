@@ -53,8 +53,8 @@ ENV = {**RANDOM, **CAMERA}
 # global view: 594 samples, 10, 0, 2, 10, 10, 9.  The navigator's global view is tapered
 # towards its left and right edges (global_taper, see StateAgent), where the fish-eye shows
 # the near walls and their doors; without it, the straights were where the robot failed.
-# With it: 589 samples; 10, 10, 10, 10, 10, 5 laps before the first failure on drive seeds
-# 1-6 (seed 6: a wrong-way steer at the LZ's second bend).
+# With it: 589 samples; 10, 10, 10, 10, 10, 5, 10 laps before the first failure on drive
+# seeds 1-7 (seed 6: a wrong-way steer at the LZ's second bend).
 AGENT = {"leaf_size": 32, "k": 8, "tolerance_deg": 8.0, "state_weight": 40.0,
          "global_taper": 1.0}
 TEACHING = {"fan_every_m": 5.0, "fan_turn_every_m": 0.5, "fan_turn_offsets_deg": (10.0, -10.0),
