@@ -49,13 +49,10 @@ def _record(record, image, prev_state: int, info: dict) -> None:
 
 
 TURN_OFFSETS_DEG = (-20.0, -10.0, 10.0, 20.0)     # teach's default turn-fan offsets
+FAN_OFFSETS_DEG = (-10.0, -5.0, 5.0, 10.0)        # teach's default straight-fan offsets
 
 
-FAN_OFFSETS_DEG = (-10.0, -5.0, 5.0, 10.0)      # teach's default straight-fan offsets
-
-
-def fan_shifts(shifts_m, offsets_deg=TURN_OFFSETS_DEG, name: str = "fan_turn_shift_m"
-                ) -> tuple[float, ...]:
+def fan_shifts(shifts_m, offsets_deg, name: str) -> tuple[float, ...]:
     """``shifts_m`` as floats, checked: one finite shift per fan offset (``ValueError``)."""
     out = tuple(float(d) for d in shifts_m)
     if len(out) != len(offsets_deg) or not all(np.isfinite(out)):
@@ -137,7 +134,8 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
         raise ValueError(f"recovery frames (recover_every_m) are for shoslif-state, not "
                          f"{agent.name}")
     if fan_turn_shift_m is not None:
-        fan_turn_shift_m = fan_shifts(fan_turn_shift_m, fan_turn_offsets_deg)
+        fan_turn_shift_m = fan_shifts(fan_turn_shift_m, fan_turn_offsets_deg,
+                                      "fan_turn_shift_m")
     if fan_shift_m is not None:
         fan_shift_m = fan_shifts(fan_shift_m, fan_offsets_deg, "fan_shift_m")
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})

@@ -10,9 +10,9 @@ Input vector (Fig. 4.5), ``2 x 30 x 40 + 6`` long:
 * the image part: in state A (attention on) the left and right 30 x 40 attention windows of the
   raw image, side by side; otherwise the 30 x 40 global view followed by zeros; each window
   normalised (zero mean, unit variance); with ``global_taper`` t > 0 the global view's columns
-  are then weighted by 1 - t (1 - hann), 1 in the middle and 1 - t at the edges, and the view
-  normalised again (the fish-eye's edges show the near walls, whose doors otherwise outweigh
-  the small shift of the vanishing point that a heading error makes);
+  are then weighted by 1 - t (1 - hann), 1 in the middle and nearly 1 - t at the edges, and
+  the view normalised again (the fish-eye's edges show the near walls, whose doors otherwise
+  outweigh the small shift of the vanishing point that a heading error makes);
 * the previous state as six binary fields times ``state_weight``: two samples with different
   previous states are ``state_weight * sqrt(2)`` apart on top of their image distance (with
   the default 20, about the image distance of views some metres apart), so that retrieval keeps
@@ -32,6 +32,7 @@ e.g. noise).
 from __future__ import annotations
 
 from collections import deque
+from functools import lru_cache
 
 import numpy as np
 
@@ -42,6 +43,18 @@ from .preprocess import GLOBAL_SHAPE, global_view, normalise, attention_windows
 from .srpt import SRPTRegressor
 
 N_STATES = len(STATE_NAMES)
+
+
+@lru_cache(maxsize=8)
+def _taper_weights(t: float) -> np.ndarray:
+    """``1 - t * (1 - hann)`` over the global view's columns: 1 in the middle, falling to
+    nearly ``1 - t`` at the left and right edges.  The fish-eye magnifies the near walls at the
+    edges, where a dark door passing by outweighs the small shift of the vanishing point that
+    a heading error makes in the middle.  Computed once per t (the input of every frame)."""
+    hann = np.hanning(GLOBAL_SHAPE[1] + 2)[1:-1]
+    w = (1.0 - t * (1.0 - hann)).astype(np.float32)
+    w.flags.writeable = False
+    return w
 
 
 def vote(history, confirmed: int, min_votes: int = 3) -> int:
@@ -107,15 +120,11 @@ class StateAgent(OnlineTreeAgent):
         return np.concatenate([part.astype(np.float64), fields])
 
     def _taper(self) -> np.ndarray:
-        """Column weights of the global view: ``1 - global_taper * (1 - hann)``, 1 in the
-        middle falling to nearly ``1 - global_taper`` at the left and right edges.  The fish-eye
-        magnifies the near walls at the edges, where a dark door passing by outweighs the
-        small shift of the vanishing point that a heading error makes in the middle."""
+        """Column weights of the global view (see ``_taper_weights``), checked."""
         t = float(self.global_taper)
         if not 0.0 <= t <= 1.0:
             raise ValueError(f"global_taper must be in [0, 1]; got {self.global_taper!r}")
-        hann = np.hanning(GLOBAL_SHAPE[1] + 2)[1:-1]
-        return (1.0 - t * (1.0 - hann)).astype(np.float32)
+        return _taper_weights(t)
 
     def _tree(self) -> SRPTRegressor:
         # outputs: [state, heading]; learn-or-reject is decided by learn() (same state and a

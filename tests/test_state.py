@@ -220,6 +220,18 @@ def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_wo
             assert lab.heading_correction_deg == pytest.approx(head, abs=1e-3) and lab.state == state
 
 
+def _shifted_pair(record, proj, i, shift_m):
+    """The heading offsets (degrees) of recorded frames i+1 and i+2 when they are a fan pair
+    shot ``shift_m`` left and right of the centre line beside drive frame i (asserted: at its
+    arc length); else None."""
+    a, b = proj[i + 1], proj[i + 2]
+    if abs(a.lateral_m - shift_m) >= 1e-6 or abs(b.lateral_m + shift_m) >= 1e-6:
+        return None
+    assert abs(a.s_m - b.s_m) < 1e-6 and abs(a.s_m - proj[i].s_m) < 1e-6
+    return [float(np.degrees(record[j][5][2] - p.path_yaw_rad))
+            for j, p in ((i + 1, a), (i + 2, b))]
+
+
 def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file):
     """fan_turn_shift_m: each turn-fan view is taken from the centre-line point beside the
     robot moved that far to the left (negative: right), at its heading offset from the
@@ -237,20 +249,19 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
     proj = [lay.centre.project(x, y) for *_, (x, y, _) in record]
     turn_fans = straight_fans = 0
     for i in range(len(record) - 2):
-        a, b = proj[i + 1], proj[i + 2]
-        offs = [float(np.degrees(record[j][5][2] - p.path_yaw_rad))
-                for j, p in ((i + 1, a), (i + 2, b))]
-        if abs(a.lateral_m - 0.2) < 1e-6 and abs(b.lateral_m + 0.2) < 1e-6:
+        offs = _shifted_pair(record, proj, i, 0.2)
+        if offs is not None:
             turn_fans += 1
             assert record[i][2] != S                       # fanned where the drive turns
             assert offs == pytest.approx([10.0, -10.0], abs=1e-4)
-            assert abs(a.s_m - b.s_m) < 1e-6 and abs(a.s_m - proj[i].s_m) < 1e-6
             for j in (i + 1, i + 2):
                 lab = teacher.label(Pose2D(*record[j][5]))
                 assert lab.state == record[j][2]
                 assert lab.heading_correction_deg == pytest.approx(record[j][3], abs=1e-3)
         elif record[i + 1][5][:2] == record[i][5][:2] == record[i + 2][5][:2]:
             straight_fans += 1
+            offs = [float(np.degrees(record[j][5][2] - proj[j].path_yaw_rad))
+                    for j in (i + 1, i + 2)]
             assert sorted(offs) == pytest.approx([-10.0, 10.0], abs=1e-4)
     assert turn_fans >= 3 and straight_fans >= 3
     with pytest.raises(ValueError, match="fan_turn_shift_m needs one finite shift per fan"):
@@ -277,13 +288,10 @@ def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_f
     proj = [lay.centre.project(x, y) for *_, (x, y, _) in record]
     fans = 0
     for i in range(len(record) - 2):
-        a, b = proj[i + 1], proj[i + 2]
-        if abs(a.lateral_m - 0.3) < 1e-6 and abs(b.lateral_m + 0.3) < 1e-6:
+        offs = _shifted_pair(record, proj, i, 0.3)
+        if offs is not None:
             fans += 1
             assert record[i][2] == S
-            assert abs(a.s_m - b.s_m) < 1e-6 and abs(a.s_m - proj[i].s_m) < 1e-6
-            offs = [float(np.degrees(record[j][5][2] - p.path_yaw_rad))
-                    for j, p in ((i + 1, a), (i + 2, b))]
             assert offs == pytest.approx([25.0, -25.0], abs=1e-4)
             for j in (i + 1, i + 2):
                 lab = teacher.label(Pose2D(*record[j][5]))
