@@ -17,7 +17,7 @@ from .corridor_env import CorridorEnv
 from .teacher import Driver, Label, Teacher
 from .vector import pin_to_cpu, usable_cpus
 
-ENTRY = "envs.corridor_env:CorridorEnv"
+ENTRY = "shoslif_sim.envs.corridor_env:CorridorEnv"
 SHIPPED_IDS = {"eb3_loop": "ShoslifSim/Eb3Loop-v0", "eb2_corner": "ShoslifSim/Eb2Corner-v0",
                "square_road": "ShoslifSim/SquareRoad-v0"}
 CORRIDOR_ID = "ShoslifSim/Corridor-v0"
@@ -30,7 +30,7 @@ __all__ = ["CorridorEnv", "EnvConfig", "ConfigError", "Teacher", "Driver", "Labe
 
 def time_limit_steps(world: str, laps: int = 1) -> int:
     """Three times the nominal lap (or route) time, in control steps."""
-    from worlds import load_layout
+    from shoslif_sim.worlds import load_layout
     cfg = EnvConfig()
     lay = load_layout(world)
     return int(math.ceil(3 * laps * lay.length_m / cfg.robot.nominal_speed_mps

@@ -36,8 +36,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from worlds import Layout, Pose2D, WorldSpec, load_layout
-from worlds.layout import S
+from shoslif_sim.worlds import Layout, Pose2D, WorldSpec, load_layout
+from shoslif_sim.worlds.layout import S
 
 from .backends.base import Reading, RobotBackend, as_command
 from .backends.camera import Exposure

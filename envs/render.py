@@ -7,8 +7,8 @@ import math
 import cv2
 import numpy as np
 
-from worlds import Layout
-from worlds.layout import STATE_NAMES
+from shoslif_sim.worlds import Layout
+from shoslif_sim.worlds.layout import STATE_NAMES
 
 FLOOR = (205, 205, 200)
 WALL = (40, 40, 40)

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from worlds import Layout, Pose2D
-from worlds.geometry import wrap_angle
-from worlds.layout import S
+from shoslif_sim.worlds import Layout, Pose2D
+from shoslif_sim.worlds.geometry import wrap_angle
+from shoslif_sim.worlds.layout import S
 
 from .config import RobotConfig, TeacherConfig
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-import baselines
+from shoslif_sim import baselines
 from shoslif_sim.agent import IncrementalAgent, SHOSLIFAgent
 from shoslif_sim.state_agent import StateAgent
 from shoslif_sim.io import read_header

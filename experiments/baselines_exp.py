@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from baselines.coding import GaussianCode
-from baselines.elvis import ELVIS
-from baselines.mlp import Perceptron
-from baselines.rbf import RBFNetwork
+from shoslif_sim.baselines.coding import GaussianCode
+from shoslif_sim.baselines.elvis import ELVIS
+from shoslif_sim.baselines.mlp import Perceptron
+from shoslif_sim.baselines.rbf import RBFNetwork
 from shoslif_sim.rpt import RPTRegressor
 
 from .report import save_figure, write_json, write_table
@@ -81,7 +81,7 @@ def drive_lap(agent, world: str = "eb2_corner", seed: int = 0, until: str = "tra
     with an untrained part, like eb2_corner) or ``route`` (the route's end; a loop: one lap).
     ``route_completion`` is the fraction of that distance driven before a collision or the
     time limit (three times the nominal lap time)."""
-    from envs import CorridorEnv, time_limit_steps
+    from shoslif_sim.envs import CorridorEnv, time_limit_steps
     if until not in ("trained", "route"):
         raise ValueError(f"until must be 'trained' or 'route'; got {until!r}")
     env = CorridorEnv(world, env_config or {})
@@ -605,8 +605,8 @@ def fig_4_18(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
 def table_4_1(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
     """State prediction (I_t, s_{t-1}) -> s_t (section 4.6.3): a three-layer perceptron and an
     OLS-centred RBF classifier, trained on one set and tested on both, then the other way."""
-    from baselines.mlp import MLPStateClassifier
-    from baselines.rbf import RBFStateClassifier
+    from shoslif_sim.baselines.mlp import MLPStateClassifier
+    from shoslif_sim.baselines.rbf import RBFStateClassifier
     from shoslif_sim.preprocess import Preprocessor
     sets = c.get("ch4", lambda: chapter4_sets(data_dir, c.seed, c.quick, c.d))
     pre = Preprocessor("global", "zscore")

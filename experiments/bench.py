@@ -25,13 +25,13 @@ from typing import Any
 import numpy as np
 import pybullet as p
 
-from envs import CorridorEnv, make_vector_env
-from envs.backends.camera import CameraModel
-from envs.backends.pybullet_backend import AXLE_HEIGHT_M, urdf_path
-from envs.config import EnvConfig
-from envs.vector import pin_to_cpu, usable_cpus
-from worlds import load_layout
-from worlds.builder import build, hide_collision_geometry
+from shoslif_sim.envs import CorridorEnv, make_vector_env
+from shoslif_sim.envs.backends.camera import CameraModel
+from shoslif_sim.envs.backends.pybullet_backend import AXLE_HEIGHT_M, urdf_path
+from shoslif_sim.envs.config import EnvConfig
+from shoslif_sim.envs.vector import pin_to_cpu, usable_cpus
+from shoslif_sim.worlds import load_layout
+from shoslif_sim.worlds.builder import build, hide_collision_geometry
 
 ACTION = np.array([0.3, 0.4], np.float32)
 

@@ -20,8 +20,8 @@ from shoslif_sim.data import SampleBatch
 from shoslif_sim.features import dkl, fisher_ratio, mef
 from shoslif_sim.preprocess import Preprocessor
 from shoslif_sim.rpt import RPTRegressor
-from worlds import load_layout
-from worlds.geometry import wrap_angle
+from shoslif_sim.worlds import load_layout
+from shoslif_sim.worlds.geometry import wrap_angle
 
 from .collect import FAN_OFFSETS_DEG, collect
 from .datasets import open_dataset

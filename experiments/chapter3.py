@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from envs import CorridorEnv, Driver
+from shoslif_sim.envs import CorridorEnv, Driver
 from shoslif_sim.agent import IncrementalAgent
 from shoslif_sim.ila import IncrementalRPT
 from shoslif_sim.preprocess import Preprocessor

@@ -275,7 +275,7 @@ def fig_4_13(r: dict, out: Path) -> dict[str, Any]:
 
 def reproduce_chapter4(out: str | Path, artefacts=ARTEFACTS, seed: int = 0, quick: bool = False,
                        progress: bool = False) -> dict[str, Any]:
-    from worlds import load_layout
+    from shoslif_sim.worlds import load_layout
     out = Path(out)
     world = "eb2_corner" if quick else "eb3_loop"
     r = run_state_experiment(out, seed=seed, laps=1 if quick else 10,

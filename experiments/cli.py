@@ -61,8 +61,8 @@ def common(fn):
     @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
     @wraps(fn)
     def wrapper(*args, **kwargs):
-        from envs.config import ConfigError
-        from worlds.spec import WorldSpecError
+        from shoslif_sim.envs.config import ConfigError
+        from shoslif_sim.worlds.spec import WorldSpecError
         from shoslif_sim.io import ModelFormatError
         from .datasets import DatasetError
         try:
@@ -76,7 +76,7 @@ def common(fn):
 
 def parse_sets(items: tuple[str, ...]) -> dict[str, Any]:
     """``--set key=value`` pairs (values parsed as YAML scalars) as a flat override dict."""
-    from envs.config import parse_value
+    from shoslif_sim.envs.config import parse_value
     out = {}
     for item in items:
         if "=" not in item:

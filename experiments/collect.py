@@ -22,9 +22,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from envs import CorridorEnv, Driver
+from shoslif_sim.envs import CorridorEnv, Driver
 from shoslif_sim.data import SampleBatch
-from worlds import Pose2D
+from shoslif_sim.worlds import Pose2D
 
 from .datasets import DatasetWriter
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from envs import CorridorEnv
+from shoslif_sim.envs import CorridorEnv
 
 from .report import save_figure
 

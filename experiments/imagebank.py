@@ -35,8 +35,8 @@ def bank_dir() -> Path:
 
 def _render_chunk(args) -> dict:
     world, n, seed, lateral_m, yaw_deg = args
-    from envs import CorridorEnv
-    from worlds import Pose2D
+    from shoslif_sim.envs import CorridorEnv
+    from shoslif_sim.worlds import Pose2D
     env = CorridorEnv(world)
     rng = np.random.default_rng(seed)
     env.reset(seed=int(seed % 2 ** 31))

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from envs import CorridorEnv, Driver
+from shoslif_sim.envs import CorridorEnv, Driver
 from shoslif_sim.data import A, S
 
 from .drive import drive
@@ -70,7 +70,7 @@ def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None,
     taken instead from the centre-line point beside the robot moved that far sideways, i.e.
     the fan also shows the robot off the centre line, as the robot finds itself when it
     turns early or late."""
-    from worlds import Pose2D
+    from shoslif_sim.worlds import Pose2D
     here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
     proj = env.layout.centre.project(here.x_m, here.y_m, s_hint=info["s_m"])
     if shifts_m is not None:

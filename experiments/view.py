@@ -20,9 +20,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from envs import CorridorEnv, Driver  # noqa: E402
-from experiments.report import save_figure  # noqa: E402
-from worlds import STATE_NAMES, Layout  # noqa: E402
+from shoslif_sim.envs import CorridorEnv, Driver  # noqa: E402
+from shoslif_sim.experiments.report import save_figure  # noqa: E402
+from shoslif_sim.worlds import STATE_NAMES, Layout  # noqa: E402
 
 KIND_COLORS = {"corridor": "#e4e4e0", "junction": "#f6cf9a", "connector": "#bcd8f0",
                "branch": "#cfe8c4"}

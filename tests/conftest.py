@@ -50,7 +50,7 @@ def write_world(tmp_path: Path, data: dict, name: str = "w.yaml") -> Path:
 
 def teacher_drive(env, seed: int = 0, max_steps: int = 50_000, wander: bool = True):
     """Drive the env with the teacher (plus the human wobble); returns the infos."""
-    from envs import Driver
+    from shoslif_sim.envs import Driver
     obs, info = env.reset(seed=seed)
     drv = Driver(env.teacher, np.random.default_rng(seed), 1.0 / env.config.physics.control_hz)
     infos = [info]

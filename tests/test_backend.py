@@ -8,11 +8,11 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from envs.backends.base import Command, RobotBackend, as_command
-from envs.backends.camera import view_matrix
-from envs.backends.pybullet_backend import PyBulletBackend
-from envs.config import CameraConfig, ConfigError, EnvConfig, PhysicsConfig, RobotConfig
-from worlds import Pose2D
+from shoslif_sim.envs.backends.base import Command, RobotBackend, as_command
+from shoslif_sim.envs.backends.camera import view_matrix
+from shoslif_sim.envs.backends.pybullet_backend import PyBulletBackend
+from shoslif_sim.envs.config import CameraConfig, ConfigError, EnvConfig, PhysicsConfig, RobotConfig
+from shoslif_sim.worlds import Pose2D
 
 
 @pytest.fixture(scope="module")

@@ -8,13 +8,13 @@ import json
 import numpy as np
 import pytest
 
-from baselines import AGENTS, LOADERS, ALVINNAgent, ELVISAgent, ROBINAgent
-from baselines.coding import GaussianCode
-from baselines.elvis import ELVIS
-from baselines.mlp import MLPStateClassifier, Perceptron, pcr_layers, random_layers
-from baselines.rbf import (RBFNetwork, RBFStateClassifier, normalised_responses, ols_select,
+from shoslif_sim.baselines import AGENTS, LOADERS, ALVINNAgent, ELVISAgent, ROBINAgent
+from shoslif_sim.baselines.coding import GaussianCode
+from shoslif_sim.baselines.elvis import ELVIS
+from shoslif_sim.baselines.mlp import MLPStateClassifier, Perceptron, pcr_layers, random_layers
+from shoslif_sim.baselines.rbf import (RBFNetwork, RBFStateClassifier, normalised_responses, ols_select,
                            sq_distances)
-from baselines.train import trainbpx
+from shoslif_sim.baselines.train import trainbpx
 from shoslif_sim.base import NotFittedError
 from shoslif_sim.io import ModelFormatError
 
@@ -22,7 +22,7 @@ from shoslif_sim.io import ModelFormatError
 @pytest.fixture(scope="module")
 def ch2(tmp_path_factory):
     """Chapter 2's quick sets from the simulator (collected once for this module)."""
-    from experiments.chapter2 import chapter2_data
+    from shoslif_sim.experiments.chapter2 import chapter2_data
     path = tmp_path_factory.mktemp("ch2data")
     return path, chapter2_data(path, seed=0, quick=True)
 
@@ -363,7 +363,7 @@ def test_agents_are_deterministic_with_a_seed(ch2):
 
 # ------------------------------------------------------------------ experiments
 def test_bench_and_reproduce_smoke(ch2, tmp_path):
-    from experiments.baselines_exp import ARTEFACTS, bench_baselines, reproduce_baselines
+    from shoslif_sim.experiments.baselines_exp import ARTEFACTS, bench_baselines, reproduce_baselines
     data_dir, d = ch2
     r = bench_baselines(seed=0, quick=True, data_dir=data_dir)
     for k in ("restarts", "epochs", "n", "seconds", "sse_min", "sse_median", "sse_max"):
@@ -389,7 +389,7 @@ def test_bench_and_reproduce_smoke(ch2, tmp_path):
 
 
 def test_drive_lap_reports_a_closed_loop_drive(ch2):
-    from experiments.baselines_exp import drive_lap
+    from shoslif_sim.experiments.baselines_exp import drive_lap
     _, d = ch2
     agent = ELVISAgent(n_components=20).fit(d.learn)
     r = drive_lap(agent, "eb2_corner", seed=0, max_steps=40)

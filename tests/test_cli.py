@@ -12,7 +12,7 @@ import pytest
 
 
 def run(*args, ok=True):
-    proc = subprocess.run([sys.executable, "-m", "experiments.cli", *args], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "shoslif_sim.experiments.cli", *args], capture_output=True,
                           text=True, env={**os.environ}, timeout=600)
     if ok:
         assert proc.returncode == 0, proc.stderr[-2000:]
@@ -143,7 +143,7 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     assert res["teaching"]["recover_every_m"] == 2.0 and res["teaching"]["intervene"] == "safety"
     assert 0 <= r1["interventions"] < r1["frames"]
     # the model keeps the camera it learned with, and a drive uses it unless overridden
-    from experiments.agents import load_agent
+    from shoslif_sim.experiments.agents import load_agent
     taught = load_agent(model)
     cam = taught.camera_
     assert cam["fisheye"] is True and cam["fov_deg"] == 120
@@ -184,13 +184,13 @@ def test_reproduce_chapter4_quick(tmp_path):
     tr = np.array(ch4["table-b.1"]["transitions"])
     assert tr[0, 1] > 0 and tr[1, 2] > 0                   # S -> A -> L on eb2_corner
     assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
-    from experiments.chapter4 import TEACHING               # the settings it ran with, recorded
+    from shoslif_sim.experiments.chapter4 import TEACHING               # the settings it ran with, recorded
     saved = json.loads((out / "chapter4" / "results.json").read_text())["settings"]["teaching"]
     assert saved == json.loads(json.dumps(TEACHING))
     for f in ("closed_loop.md", "table_b_1.md", "fig_4_8.png", "fig_4_9.png", "fig_4_13.png"):
         assert (out / "chapter4" / f).exists()
     # both agents learned, and keep, the thesis's fish-eye camera
-    from experiments.agents import load_agent
+    from shoslif_sim.experiments.agents import load_agent
     for f in ("shoslif_state.shoslif", "shoslif_mdf.shoslif"):
         cam = load_agent(out / "chapter4" / f).camera_
         assert cam["fisheye"] is True and cam["fov_deg"] == 120

@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from experiments.collect import FAN_OFFSETS_DEG, collect
-from experiments.datasets import DatasetError, DatasetWriter, _sha256, open_dataset
+from shoslif_sim.experiments.collect import FAN_OFFSETS_DEG, collect
+from shoslif_sim.experiments.datasets import DatasetError, DatasetWriter, _sha256, open_dataset
 from shoslif_sim.data import SampleBatch
 
 
@@ -125,14 +125,14 @@ def test_continuous_protocol_keeps_every_frame_with_teacher_labels(tmp_path):
     assert set(np.unique(b.state)) == {0, 1, 2}
     assert np.array_equal(b.prev_state[1:], b.state[:-1])
     # recording stops where the untrained part of the route begins
-    from worlds import load_layout
+    from shoslif_sim.worlds import load_layout
     lay = load_layout("eb2_corner")
     assert all(lay.train_at(lay.centre.project(x, y).s_m) for x, y in b.pose[::25, :2])
 
 
 def test_a_killed_collection_keeps_its_finished_episodes(tmp_path):
     out = tmp_path / "killed"
-    code = ("from experiments.collect import collect\n"
+    code = ("from shoslif_sim.experiments.collect import collect\n"
             f"collect('eb2_corner', 50, 'continuous', {str(out)!r}, seed=0)\n")
     proc = subprocess.Popen([sys.executable, "-c", code], env={**os.environ},
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import envs
-from envs import CorridorEnv, ConfigError, time_limit_steps
-from worlds import Pose2D
+from shoslif_sim import envs
+from shoslif_sim.envs import CorridorEnv, ConfigError, time_limit_steps
+from shoslif_sim.worlds import Pose2D
 
 # The one warning check_env gives, by design: the action is the Command of DESIGN.md in
 # physical units (degrees, m/s), not a normalised [-1, 1] box.
@@ -204,7 +204,7 @@ def test_hybrid_vector_env_matches_sync_vector_env(tiny_world_file, pin_cpus):
     and this process gets its CPUs back on close."""
     import functools
     import os
-    from envs.vector import HybridVectorEnv
+    from shoslif_sim.envs.vector import HybridVectorEnv
     before = os.sched_getaffinity(0)
     fns = [functools.partial(_tiny_env, tiny_world_file) for _ in range(2)]
     hyb, ref = HybridVectorEnv(fns, pin_cpus=pin_cpus), gym.vector.SyncVectorEnv(fns)
@@ -241,7 +241,7 @@ def test_hybrid_vector_env_reports_a_dead_worker(tiny_world_file, pin_cpus):
     """A killed worker is a clear error, not a hang or a bare EOFError (also while the
     parent polls its pipe)."""
     import functools
-    from envs.vector import HybridVectorEnv
+    from shoslif_sim.envs.vector import HybridVectorEnv
     hyb = HybridVectorEnv([functools.partial(_tiny_env, tiny_world_file) for _ in range(2)],
                           pin_cpus=pin_cpus)
     try:

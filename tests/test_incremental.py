@@ -22,8 +22,8 @@ def _spd(n, gap, rng):
 def images():
     """Simulator images along eb2_corner (d = 1200), in driving order."""
     import tempfile
-    from experiments.collect import collect
-    from experiments.datasets import open_dataset
+    from shoslif_sim.experiments.collect import collect
+    from shoslif_sim.experiments.datasets import open_dataset
     with tempfile.TemporaryDirectory() as d:
         collect("eb2_corner", 1, "continuous", f"{d}/ds", seed=11, spacing_m=0.1)
         b = open_dataset(f"{d}/ds").load()
@@ -190,7 +190,7 @@ def test_check_estimator_and_persistence(tmp_path, images):
 
 
 def test_incremental_agent(tmp_path, images):
-    from experiments.agents import load_agent, make_agent
+    from shoslif_sim.experiments.agents import load_agent, make_agent
     _, b = images
     agent = make_agent("shoslif-incremental", {"tolerance_deg": 2.0})
     agent.fit(b[np.arange(0, len(b), 2)])

@@ -20,8 +20,8 @@ from shoslif_sim.rpt import RPTRegressor, kndb_weights
 @pytest.fixture(scope="module")
 def corridor():
     """Real simulator images: a teacher drive of eb2_corner, preprocessed (d = 1200)."""
-    from experiments.collect import collect
-    from experiments.datasets import open_dataset
+    from shoslif_sim.experiments.collect import collect
+    from shoslif_sim.experiments.datasets import open_dataset
     import tempfile
     with tempfile.TemporaryDirectory() as d:
         collect("eb2_corner", 1, "continuous", f"{d}/ds", seed=7, spacing_m=0.1)
@@ -303,7 +303,7 @@ def test_save_load_round_trip_and_refused_files(tmp_path, corridor):
 # ------------------------------------------------------------------ the agents
 @pytest.mark.parametrize("name", ["shoslif-mef", "shoslif-mdf"])
 def test_agents_act_save_and_load(tmp_path, corridor, name):
-    from experiments.agents import load_agent, make_agent
+    from shoslif_sim.experiments.agents import load_agent, make_agent
     from shoslif_sim.agent import Agent, Command
     b, _ = corridor
     agent = make_agent(name, {"k": 4})

@@ -125,9 +125,9 @@ def test_srpt_keeps_every_sample_in_the_leaf_its_path_reaches():
 # ------------------------------------------------------------------ the agent
 def test_agent_learns_drives_and_round_trips(tmp_path):
     import tempfile
-    from experiments.agents import load_agent
-    from experiments.collect import collect
-    from experiments.datasets import open_dataset
+    from shoslif_sim.experiments.agents import load_agent
+    from shoslif_sim.experiments.collect import collect
+    from shoslif_sim.experiments.datasets import open_dataset
     with tempfile.TemporaryDirectory() as d:
         collect("eb2_corner", 1, "continuous", f"{d}/ds", seed=3, spacing_m=0.1)
         b = open_dataset(f"{d}/ds").load()
@@ -179,14 +179,14 @@ def test_shots_of_a_recent_transition_are_also_learned_with_the_old_state():
 
 
 def test_teach_refuses_an_unknown_intervention_rule():
-    from experiments.teach import teach
+    from shoslif_sim.experiments.teach import teach
     with pytest.raises(ValueError, match="intervene"):
         teach(StateAgent(), "eb2_corner", rounds=1, intervene="sometimes")
 
 
 def test_teach_refuses_recovery_frames_for_a_stateless_learner():
-    from experiments.agents import make_agent
-    from experiments.teach import teach
+    from shoslif_sim.experiments.agents import make_agent
+    from shoslif_sim.experiments.teach import teach
     agent = make_agent("shoslif-incremental", {})
     with pytest.raises(ValueError, match="recover_every_m"):
         teach(agent, "eb2_corner", rounds=1, recover_every_m=5.0)
@@ -196,9 +196,9 @@ def test_teach_refuses_recovery_frames_for_a_stateless_learner():
 def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_world_file):
     """Section 2.6.1's fan during a teaching drive: at each fan position, views at the given
     heading offsets from the corridor direction, each labelled as the teacher labels it."""
-    from envs import Teacher
-    from experiments.teach import teach
-    from worlds import Pose2D, load_layout
+    from shoslif_sim.envs import Teacher
+    from shoslif_sim.experiments.teach import teach
+    from shoslif_sim.worlds import Pose2D, load_layout
     record: list = []
     teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), rounds=0, seed=2,
           fan_every_m=2.0, fan_offsets_deg=(-10.0, 10.0), fan_turn_every_m=0.5,
@@ -237,9 +237,9 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
     robot moved that far to the left (negative: right), at its heading offset from the
     corridor direction, and labelled as the teacher labels that pose; straight fans stay at
     the robot's position unless fan_shift_m moves them."""
-    from envs import Teacher
-    from experiments.teach import teach
-    from worlds import Pose2D, load_layout
+    from shoslif_sim.envs import Teacher
+    from shoslif_sim.experiments.teach import teach
+    from shoslif_sim.worlds import Pose2D, load_layout
     record: list = []
     teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), rounds=0, seed=2,
           fan_every_m=2.0, fan_offsets_deg=(-10.0, 10.0), fan_turn_every_m=0.5,
@@ -275,9 +275,9 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
 def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_file):
     """fan_shift_m: straight-fan views beside the centre line (0 m: on it), with the teacher's
     labels at those poses, in S only (the turn fans stay at the robot's position)."""
-    from envs import Teacher
-    from experiments.teach import teach
-    from worlds import Pose2D, load_layout
+    from shoslif_sim.envs import Teacher
+    from shoslif_sim.experiments.teach import teach
+    from shoslif_sim.worlds import Pose2D, load_layout
     record: list = []
     res = teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), rounds=0, seed=2,
                 fan_every_m=2.0, fan_offsets_deg=(25.0, -25.0), fan_shift_m=(0.3, -0.3),
@@ -315,7 +315,7 @@ def test_recovery_frames_are_straight_views_presented_after_a(tiny_world_file):
     """recover_every_m: every so many metres of straight, the teacher's frame is presented once
     more with A as the previous state, labelled S with the frame's own heading; everything
     else presented is as without it (the tiny world's lap has no A -> S of its own)."""
-    from experiments.teach import teach
+    from shoslif_sim.experiments.teach import teach
     logs, records, agents = [], [], []
     for every_m in (None, 2.0):
         agent = _Logged(tolerance_deg=3.0)
@@ -349,8 +349,8 @@ def test_recovery_frames_are_straight_views_presented_after_a(tiny_world_file):
 
 
 def test_fig_4_10_counts_arrivals_and_failures_at_corner_4(tmp_path):
-    from experiments.chapter4 import fig_4_10
-    from worlds import load_layout
+    from shoslif_sim.experiments.chapter4 import fig_4_10
+    from shoslif_sim.worlds import load_layout
     lay = load_layout("eb3_loop")
     z = next(z for z in lay.zones if z.corner == 4)
 

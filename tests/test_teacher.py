@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from envs import CorridorEnv, Teacher
+from shoslif_sim.envs import CorridorEnv, Teacher
 from tests.conftest import teacher_drive
-from worlds import Pose2D, load_layout
-from worlds.layout import A, L, LZ, R, RZ, S, STATE_NAMES
+from shoslif_sim.worlds import Pose2D, load_layout
+from shoslif_sim.worlds.layout import A, L, LZ, R, RZ, S, STATE_NAMES
 
 
 @pytest.fixture(scope="module")

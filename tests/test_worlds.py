@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from tests.conftest import TINY_WORLD, write_world
-from worlds import SHIPPED, WorldSpecError, load_layout, load_world
-from worlds.layout import A, L, LZ, RZ, S, STATE_NAMES, layout
-from worlds.spec import load_world_file, parse_world
+from shoslif_sim.worlds import SHIPPED, WorldSpecError, load_layout, load_world
+from shoslif_sim.worlds.layout import A, L, LZ, RZ, S, STATE_NAMES, layout
+from shoslif_sim.worlds.spec import load_world_file, parse_world
 
 
 def _err(tmp_path, data) -> WorldSpecError:

@@ -23,7 +23,7 @@ __all__ = ["Pose2D", "Layout", "WorldSpec", "WorldSpecError", "SHIPPED", "STATE_
 
 def world_path(name: str) -> Path:
     """Path of a shipped world's YAML file."""
-    return Path(str(resources.files("worlds") / "data" / f"{name}.yaml"))
+    return Path(str(resources.files("shoslif_sim.worlds") / "data" / f"{name}.yaml"))
 
 
 def load_world(name_or_file: str | Path) -> WorldSpec:

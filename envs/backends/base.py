@@ -13,7 +13,7 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from worlds.geometry import Pose2D
+from shoslif_sim.worlds.geometry import Pose2D
 
 
 class Command(NamedTuple):

@@ -18,8 +18,8 @@ from importlib import resources
 import numpy as np
 import pybullet as p
 
-from worlds import Layout, Pose2D, WorldSpec, load_layout
-from worlds.builder import World, build, hide_collision_geometry
+from shoslif_sim.worlds import Layout, Pose2D, WorldSpec, load_layout
+from shoslif_sim.worlds.builder import World, build, hide_collision_geometry
 
 from ..config import CameraConfig, PhysicsConfig, RobotConfig
 from .base import Command, Reading, as_command
@@ -42,7 +42,7 @@ class Lighting:
 
 
 def urdf_path() -> str:
-    return str(resources.files("envs.backends") / "assets" / "labmate.urdf")
+    return str(resources.files("shoslif_sim.envs.backends") / "assets" / "labmate.urdf")
 
 
 class PyBulletBackend:

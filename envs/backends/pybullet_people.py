@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pybullet as p
 
-from worlds.builder import World
-from worlds.geometry import wrap_angle
+from shoslif_sim.worlds.builder import World
+from shoslif_sim.worlds.geometry import wrap_angle
 
 CLEAR_AHEAD_M = 5.0     # start stepping aside when the robot is this close along the corridor
 PASS_GAP_M = 0.95       # centre-to-centre sideways gap kept while passing
