@@ -22,6 +22,8 @@ demo: $(STAMP)
 	$(BIN)/shoslif-sim view --world eb3_loop --out results/demo/eb3_loop.png --seed 0 --json
 
 test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

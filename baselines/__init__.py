@@ -21,6 +21,18 @@ AGENTS = {
 }
 LOADERS = {"agent/alvinn": ALVINNAgent, "agent/robin": ROBINAgent, "agent/elvis": ELVISAgent}
 
-__all__ = ["AGENTS", "LOADERS", "ALVINNAgent", "ROBINAgent", "ELVISAgent", "BaselineAgent",
-           "GaussianCode", "Perceptron", "MLPStateClassifier", "RBFNetwork",
-           "RBFStateClassifier", "ELVIS", "ols_select"]
+__all__ = [
+    "AGENTS",
+    "LOADERS",
+    "ALVINNAgent",
+    "ROBINAgent",
+    "ELVISAgent",
+    "BaselineAgent",
+    "GaussianCode",
+    "Perceptron",
+    "MLPStateClassifier",
+    "RBFNetwork",
+    "RBFStateClassifier",
+    "ELVIS",
+    "ols_select",
+]

@@ -60,12 +60,13 @@ class BaselineAgent:
         names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
         return {n: getattr(self, n) for n in names}
 
-    def set_params(self, **params) -> "BaselineAgent":
+    def set_params(self, **params) -> BaselineAgent:
         valid = self.get_params()
         for k, v in params.items():
             if k not in valid:
-                raise ValueError(f"unknown parameter {k!r} for {self.NAME}; valid: "
-                                 f"{sorted(valid)}")
+                raise ValueError(
+                    f"unknown parameter {k!r} for {self.NAME}; valid: {sorted(valid)}"
+                )
             setattr(self, k, v)
         return self
 
@@ -103,15 +104,16 @@ class BaselineAgent:
 
     def _targets(self, samples: SampleBatch) -> np.ndarray:
         T = self.code.encode(samples.heading_correction_deg)
-        idx = np.argmin(np.abs(np.round(samples.speed_mps, 2)[:, None] - self.speed_levels_),
-                        axis=1)
+        idx = np.argmin(
+            np.abs(np.round(samples.speed_mps, 2)[:, None] - self.speed_levels_), axis=1
+        )
         S = one_hot(idx, len(self.speed_levels_)) * float(self.speed_weight)
         return np.hstack([T, S])
 
     def _fit_model(self, model, X, Y, samples):
         return model.fit(X, Y)
 
-    def fit(self, samples: SampleBatch) -> "BaselineAgent":
+    def fit(self, samples: SampleBatch) -> BaselineAgent:
         X = self._inputs(samples)
         self.speed_levels_ = speed_levels(samples.speed_mps, int(self.max_speed_levels))
         Y = self._targets(samples)
@@ -120,7 +122,7 @@ class BaselineAgent:
         self.n_samples_ = len(samples)
         return self
 
-    def partial_fit(self, samples: SampleBatch) -> "BaselineAgent":
+    def partial_fit(self, samples: SampleBatch) -> BaselineAgent:
         if not hasattr(self, "model_"):
             return self.fit(samples)
         X = self._inputs(samples)
@@ -141,8 +143,9 @@ class BaselineAgent:
         if img.dtype.kind not in "uif":
             raise ValueError(f"image must be numeric; got dtype {img.dtype}")
         if tuple(img.shape) != self.image_shape_:
-            raise ValueError(f"image of shape {img.shape}; the agent was trained on "
-                             f"{self.image_shape_}")
+            raise ValueError(
+                f"image of shape {img.shape}; the agent was trained on {self.image_shape_}"
+            )
         if img.dtype.kind == "f" and not np.all(np.isfinite(img)):
             raise ValueError("image contains NaN or infinite values")
         return self.preprocessor.transform(img[None])[0]
@@ -165,19 +168,22 @@ class BaselineAgent:
         """Headings (deg) for a stack of images (evaluation)."""
         self._check_fitted()
         X = self.preprocessor.transform(images)
-        return self.code.decode(self.model_.predict(X)[:, :int(self.n_outputs)])
+        return self.code.decode(self.model_.predict(X)[:, : int(self.n_outputs)])
 
     # ------------------------------------------------------------------ persistence
     def save(self, path) -> None:
         self._check_fitted()
         arrays = {f"model.{k}": v for k, v in self.model_.state_arrays().items()}
         arrays["speed_levels"] = self.speed_levels_
-        meta = {"model_params": _json_params(self.model_), "image_shape": list(self.image_shape_),
-                "n_samples": int(self.n_samples_)}
+        meta = {
+            "model_params": _json_params(self.model_),
+            "image_shape": list(self.image_shape_),
+            "n_samples": int(self.n_samples_),
+        }
         save_model(path, self.kind, _jsonable(self.get_params()), arrays, meta)
 
     @classmethod
-    def load(cls, path) -> "BaselineAgent":
+    def load(cls, path) -> BaselineAgent:
         header, arrays = load_model(path, f"agent/{cls.NAME}")
         agent = from_params(cls, header["params"], path)
         meta = header["meta"]
@@ -189,6 +195,7 @@ class BaselineAgent:
             agent.n_samples_ = int(meta["n_samples"])
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             from shoslif_sim.io import ModelFormatError
+
             raise ModelFormatError(f"{path}: incomplete {cls.NAME} model ({exc!r})") from None
         return agent
 
@@ -218,11 +225,24 @@ class ALVINNAgent(BaselineAgent):
     NAME = "alvinn"
     MODEL = Perceptron
 
-    def __init__(self, view: str = "global", normalize: str = "zscore", n_outputs: int = 21,
-                 spacing_deg: float = 2.0, target_width: float = 10.0, speed_weight: float = 1.0,
-                 max_speed_levels: int = 8, hidden: int = 4, init: str = "pcr",
-                 n_restarts: int = 1, epochs: int = 2000, lr: float = 0.01,
-                 momentum: float = 0.9, n_threads: int | None = None, random_state: int = 0):
+    def __init__(
+        self,
+        view: str = "global",
+        normalize: str = "zscore",
+        n_outputs: int = 21,
+        spacing_deg: float = 2.0,
+        target_width: float = 10.0,
+        speed_weight: float = 1.0,
+        max_speed_levels: int = 8,
+        hidden: int = 4,
+        init: str = "pcr",
+        n_restarts: int = 1,
+        epochs: int = 2000,
+        lr: float = 0.01,
+        momentum: float = 0.9,
+        n_threads: int | None = None,
+        random_state: int = 0,
+    ):
         self.view = view
         self.normalize = normalize
         self.n_outputs = n_outputs
@@ -241,9 +261,16 @@ class ALVINNAgent(BaselineAgent):
 
     def _model_params(self):
         hidden = [self.hidden] if isinstance(self.hidden, (int, np.integer)) else list(self.hidden)
-        return dict(hidden=hidden, init=self.init, n_restarts=int(self.n_restarts),
-                    epochs=int(self.epochs), lr=float(self.lr), momentum=float(self.momentum),
-                    n_threads=self.n_threads, random_state=int(self.random_state))
+        return dict(
+            hidden=hidden,
+            init=self.init,
+            n_restarts=int(self.n_restarts),
+            epochs=int(self.epochs),
+            lr=float(self.lr),
+            momentum=float(self.momentum),
+            n_threads=self.n_threads,
+            random_state=int(self.random_state),
+        )
 
 
 class ROBINAgent(BaselineAgent):
@@ -254,11 +281,24 @@ class ROBINAgent(BaselineAgent):
     NAME = "robin"
     MODEL = RBFNetwork
 
-    def __init__(self, view: str = "global", normalize: str = "zscore", n_outputs: int = 21,
-                 spacing_deg: float = 2.0, target_width: float = 10.0, speed_weight: float = 1.0,
-                 max_speed_levels: int = 8, centres: str = "ols", n_centres: int = 60,
-                 rho: float = 0.01, width_scale: float = 2.0, sigma: float | None = None,
-                 ridge: float = 0.0, bin_width: float = 5.0, random_state: int = 0):
+    def __init__(
+        self,
+        view: str = "global",
+        normalize: str = "zscore",
+        n_outputs: int = 21,
+        spacing_deg: float = 2.0,
+        target_width: float = 10.0,
+        speed_weight: float = 1.0,
+        max_speed_levels: int = 8,
+        centres: str = "ols",
+        n_centres: int = 60,
+        rho: float = 0.01,
+        width_scale: float = 2.0,
+        sigma: float | None = None,
+        ridge: float = 0.0,
+        bin_width: float = 5.0,
+        random_state: int = 0,
+    ):
         self.view = view
         self.normalize = normalize
         self.n_outputs = n_outputs
@@ -276,10 +316,15 @@ class ROBINAgent(BaselineAgent):
         self.random_state = random_state
 
     def _model_params(self):
-        return dict(centres=self.centres, n_centres=int(self.n_centres), rho=float(self.rho),
-                    width_scale=float(self.width_scale),
-                    sigma=None if self.sigma is None else float(self.sigma),
-                    ridge=float(self.ridge), random_state=int(self.random_state))
+        return dict(
+            centres=self.centres,
+            n_centres=int(self.n_centres),
+            rho=float(self.rho),
+            width_scale=float(self.width_scale),
+            sigma=None if self.sigma is None else float(self.sigma),
+            ridge=float(self.ridge),
+            random_state=int(self.random_state),
+        )
 
     def _fit_model(self, model, X, Y, samples):
         # forced clustering's classes: the heading class on straights, the state elsewhere
@@ -292,10 +337,19 @@ class ELVISAgent(BaselineAgent):
     NAME = "elvis"
     MODEL = ELVIS
 
-    def __init__(self, view: str = "global", normalize: str = "zscore", n_outputs: int = 21,
-                 spacing_deg: float = 2.0, target_width: float = 10.0, speed_weight: float = 1.0,
-                 max_speed_levels: int = 8, n_components: int = 40,
-                 output_weight: float | str = "balanced", projection: str = "lstsq"):
+    def __init__(
+        self,
+        view: str = "global",
+        normalize: str = "zscore",
+        n_outputs: int = 21,
+        spacing_deg: float = 2.0,
+        target_width: float = 10.0,
+        speed_weight: float = 1.0,
+        max_speed_levels: int = 8,
+        n_components: int = 40,
+        output_weight: float | str = "balanced",
+        projection: str = "lstsq",
+    ):
         self.view = view
         self.normalize = normalize
         self.n_outputs = n_outputs
@@ -308,5 +362,8 @@ class ELVISAgent(BaselineAgent):
         self.projection = projection
 
     def _model_params(self):
-        return dict(n_components=int(self.n_components), output_weight=self.output_weight,
-                    projection=self.projection)
+        return dict(
+            n_components=int(self.n_components),
+            output_weight=self.output_weight,
+            projection=self.projection,
+        )

@@ -18,29 +18,36 @@ from __future__ import annotations
 
 import numpy as np
 
-ALVINN_WIDTH = 10.0     # exp(-d^2 / 10), d in output units (Pomerleau's ALVINN)
+ALVINN_WIDTH = 10.0  # exp(-d^2 / 10), d in output units (Pomerleau's ALVINN)
 
 
 class GaussianCode:
     """Gaussian coding of the corrected heading over ``n_outputs`` units ``spacing_deg`` apart."""
 
-    def __init__(self, n_outputs: int = 21, spacing_deg: float = 2.0,
-                 width: float = ALVINN_WIDTH, grid_step: float = 0.25):
+    def __init__(
+        self,
+        n_outputs: int = 21,
+        spacing_deg: float = 2.0,
+        width: float = ALVINN_WIDTH,
+        grid_step: float = 0.25,
+    ):
         if int(n_outputs) < 3:
             raise ValueError(f"n_outputs must be at least 3; got {n_outputs}")
         if not spacing_deg > 0 or not width > 0 or not grid_step > 0:
-            raise ValueError(f"spacing_deg, width and grid_step must be > 0; got "
-                             f"{spacing_deg}, {width}, {grid_step}")
+            raise ValueError(
+                f"spacing_deg, width and grid_step must be > 0; got "
+                f"{spacing_deg}, {width}, {grid_step}"
+            )
         self.n_outputs = int(n_outputs)
         self.spacing_deg = float(spacing_deg)
         self.width = float(width)
         self.grid_step = float(grid_step)
         half = (self.n_outputs - 1) / 2
-        self.units = np.arange(self.n_outputs, dtype=np.float64) - half     # unit positions
+        self.units = np.arange(self.n_outputs, dtype=np.float64) - half  # unit positions
         # candidate peaks: the units' span plus a margin of three units each side
         self._grid = np.arange(-half - 3, half + 3 + 1e-9, self.grid_step)
-        G = self._shape(self._grid)                                          # (M, K)
-        self._Gn = (G / np.linalg.norm(G, axis=1, keepdims=True)).T          # (K, M)
+        G = self._shape(self._grid)  # (M, K)
+        self._Gn = (G / np.linalg.norm(G, axis=1, keepdims=True)).T  # (K, M)
 
     @property
     def centres_deg(self) -> np.ndarray:
@@ -81,7 +88,7 @@ class GaussianCode:
         o = np.atleast_2d(o)
         if o.shape[1] != self.n_outputs:
             raise ValueError(f"expected {self.n_outputs} outputs; got {o.shape[1]}")
-        score = o @ self._Gn                                   # <o, g(mu)> / |g(mu)|, (n, M)
+        score = o @ self._Gn  # <o, g(mu)> / |g(mu)|, (n, M)
         j = np.clip(np.argmax(score, axis=1), 1, len(self._grid) - 2)
         rows = np.arange(len(o))
         s0, s1, s2 = score[rows, j - 1], score[rows, j], score[rows, j + 1]

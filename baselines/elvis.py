@@ -74,12 +74,13 @@ class ELVIS(Estimator):
         d = self.n_features_in_
         EI, EO = self.vectors_[:d], self.vectors_[d:]
         if self.projection == "lstsq":
-            coords = np.linalg.pinv(EI)                      # (k, d)
+            coords = np.linalg.pinv(EI)  # (k, d)
         else:
             coords = EI.T
-        self.map_ = (EO @ coords / self.weight_).T.astype(np.float32)    # (d, K)
-        self.offset_ = (self.mean_[d:] / self.weight_ -
-                        self.mean_[:d] @ self.map_.astype(np.float64)).astype(np.float64)
+        self.map_ = (EO @ coords / self.weight_).T.astype(np.float32)  # (d, K)
+        self.offset_ = (
+            self.mean_[d:] / self.weight_ - self.mean_[:d] @ self.map_.astype(np.float64)
+        ).astype(np.float64)
 
     def partial_fit(self, X, Y):
         """Merge new samples into the eigenspace (Hall, Marshall and Martin 1998)."""
@@ -100,10 +101,13 @@ class ELVIS(Estimator):
         P1 = basis.T @ self.vectors_
         P2 = basis.T @ U2.T
         pd = basis.T @ delta
-        S = (n1 / n) * (P1 * self.values_) @ P1.T + (P2 @ P2.T) / n + \
-            (n1 * n2 / n ** 2) * np.outer(pd, pd)
+        S = (
+            (n1 / n) * (P1 * self.values_) @ P1.T
+            + (P2 @ P2.T) / n
+            + (n1 * n2 / n**2) * np.outer(pd, pd)
+        )
         vals, vecs = np.linalg.eigh((S + S.T) / 2)
-        order = np.argsort(vals)[::-1][:int(self.n_components)]
+        order = np.argsort(vals)[::-1][: int(self.n_components)]
         vectors = basis @ vecs[:, order]
         idx = np.argmax(np.abs(vectors), axis=0)
         signs = np.sign(vectors[idx, np.arange(vectors.shape[1])])
@@ -119,8 +123,10 @@ class ELVIS(Estimator):
         self._check_fitted("map_")
         X = check_X(X, estimator=self, dtype=dtype)
         if X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
+            raise ValueError(
+                f"X has {X.shape[1]} features, but {type(self).__name__} is "
+                f"expecting {self.n_features_in_} features as input."
+            )
         return X
 
     def coordinates(self, X) -> np.ndarray:
@@ -136,8 +142,10 @@ class ELVIS(Estimator):
     def reconstruct(self, X) -> np.ndarray:
         """The output part of the reconstruction, by definition (a reference for predict)."""
         d = self.n_features_in_
-        return self.mean_[d:] / self.weight_ + \
-            self.coordinates(X) @ self.vectors_[d:].T / self.weight_
+        return (
+            self.mean_[d:] / self.weight_
+            + self.coordinates(X) @ self.vectors_[d:].T / self.weight_
+        )
 
     def predict(self, X) -> np.ndarray:
         return self._checked(X) @ self.map_ + self.offset_
@@ -148,12 +156,17 @@ class ELVIS(Estimator):
     # ------------------------------------------------------------------ persistence
     def state_arrays(self) -> dict[str, np.ndarray]:
         self._check_fitted("map_")
-        return {"mean": self.mean_, "vectors": self.vectors_, "values": self.values_,
-                "weight": np.array([self.weight_]), "n_seen": np.array([self.n_seen_]),
-                "shape": np.array([self.n_features_in_, self.n_outputs_])}
+        return {
+            "mean": self.mean_,
+            "vectors": self.vectors_,
+            "values": self.values_,
+            "weight": np.array([self.weight_]),
+            "n_seen": np.array([self.n_seen_]),
+            "shape": np.array([self.n_features_in_, self.n_outputs_]),
+        }
 
     @classmethod
-    def from_state(cls, params: dict, arrays: dict[str, np.ndarray]) -> "ELVIS":
+    def from_state(cls, params: dict, arrays: dict[str, np.ndarray]) -> ELVIS:
         est = cls(**params)
         est.mean_ = arrays["mean"]
         est.vectors_ = arrays["vectors"]

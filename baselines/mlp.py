@@ -39,8 +39,10 @@ def random_layers(sizes, random_state: int, restarts, init_scale: float = 1.0):
     """Uniform random initial weights for restarts ``restarts`` (a list of restart numbers):
     a list of (W (R, fan_in, fan_out), b (R, fan_out)) per layer."""
     restarts = list(restarts)
-    layers = [(np.empty((len(restarts), a, b)), np.empty((len(restarts), b)))
-              for a, b in zip(sizes[:-1], sizes[1:])]
+    layers = [
+        (np.empty((len(restarts), a, b)), np.empty((len(restarts), b)))
+        for a, b in zip(sizes[:-1], sizes[1:])
+    ]
     for r, j in enumerate(restarts):
         rng = restart_rng(random_state, j)
         for (W, b), fan_in in zip(layers, sizes[:-1]):
@@ -50,15 +52,22 @@ def random_layers(sizes, random_state: int, restarts, init_scale: float = 1.0):
     return layers
 
 
-def pcr_layers(X: np.ndarray, T: np.ndarray, sizes, random_state: int = 0,
-               pcr_gain: float = 1.0, init_scale: float = 1.0):
+def pcr_layers(
+    X: np.ndarray,
+    T: np.ndarray,
+    sizes,
+    random_state: int = 0,
+    pcr_gain: float = 1.0,
+    init_scale: float = 1.0,
+):
     """Principal component regression initial weights (section 4.6.1), one network."""
     X = np.asarray(X, dtype=np.float64)
     h = sizes[1]
     e = mef(X, h)
     if e.vectors.shape[1] < h:
-        raise ValueError(f"PCR needs {h} principal components; the inputs give only "
-                         f"{e.vectors.shape[1]}")
+        raise ValueError(
+            f"PCR needs {h} principal components; the inputs give only {e.vectors.shape[1]}"
+        )
     lam = np.maximum(e.values[:h], 1e-12 * max(e.values[0], 1e-300))
     W1 = e.vectors[:, :h] * (pcr_gain / np.sqrt(lam))
     b1 = -e.mean @ W1
@@ -83,10 +92,25 @@ class Perceptron(Estimator):
     trainbpx's parameters (MATLAB's defaults).  ``dtype``, ``n_threads``: torch arithmetic.
     """
 
-    def __init__(self, hidden=(4,), init="pcr", n_restarts=1, epochs=2000, lr=0.01,
-                 lr_inc=1.05, lr_dec=0.7, momentum=0.9, err_ratio=1.04, goal_sse=0.0,
-                 init_scale=1.0, pcr_gain=1.0, dtype="float32", n_threads=None,
-                 record_every=10, random_state=0):
+    def __init__(
+        self,
+        hidden=(4,),
+        init="pcr",
+        n_restarts=1,
+        epochs=2000,
+        lr=0.01,
+        lr_inc=1.05,
+        lr_dec=0.7,
+        momentum=0.9,
+        err_ratio=1.04,
+        goal_sse=0.0,
+        init_scale=1.0,
+        pcr_gain=1.0,
+        dtype="float32",
+        n_threads=None,
+        record_every=10,
+        random_state=0,
+    ):
         self.hidden = hidden
         self.init = init
         self.n_restarts = n_restarts
@@ -114,21 +138,33 @@ class Perceptron(Estimator):
         """The initial weights of every restart, (W (R, ...), b (R, ...)) per layer."""
         sizes = [X.shape[1], *self._hidden(), T.shape[1]]
         if self.init == "pcr":
-            return pcr_layers(X, T, sizes, int(self.random_state), float(self.pcr_gain),
-                              float(self.init_scale))
+            return pcr_layers(
+                X, T, sizes, int(self.random_state), float(self.pcr_gain), float(self.init_scale)
+            )
         if self.init == "random":
             if int(self.n_restarts) < 1:
                 raise ValueError(f"n_restarts must be >= 1; got {self.n_restarts}")
-            return random_layers(sizes, int(self.random_state), range(int(self.n_restarts)),
-                                 float(self.init_scale))
+            return random_layers(
+                sizes, int(self.random_state), range(int(self.n_restarts)), float(self.init_scale)
+            )
         raise ValueError(f"init must be 'random' or 'pcr'; got {self.init!r}")
 
     def _train(self, X, T, layers, epochs):
-        return trainbpx(X, T, layers, int(epochs), lr=float(self.lr),
-                        lr_inc=float(self.lr_inc), lr_dec=float(self.lr_dec),
-                        momentum=float(self.momentum), err_ratio=float(self.err_ratio),
-                        goal_sse=float(self.goal_sse), dtype=self.dtype,
-                        n_threads=self.n_threads, record_every=int(self.record_every))
+        return trainbpx(
+            X,
+            T,
+            layers,
+            int(epochs),
+            lr=float(self.lr),
+            lr_inc=float(self.lr_inc),
+            lr_dec=float(self.lr_dec),
+            momentum=float(self.momentum),
+            err_ratio=float(self.err_ratio),
+            goal_sse=float(self.goal_sse),
+            dtype=self.dtype,
+            n_threads=self.n_threads,
+            record_every=int(self.record_every),
+        )
 
     def fit(self, X, T):
         X = check_X(X, estimator=self, dtype=np.float64)
@@ -137,10 +173,12 @@ class Perceptron(Estimator):
         layers0 = self.initial_layers(X, T)
         res = self._train(X, T, layers0, self.epochs)
         best = int(np.argmin(res.sse))
-        self.layers_ = [(W[best].astype(np.float32), b[best].astype(np.float32))
-                        for W, b in res.layers]
-        self.initial_layers_ = [(W[best].astype(np.float32), b[best].astype(np.float32))
-                                for W, b in layers0]
+        self.layers_ = [
+            (W[best].astype(np.float32), b[best].astype(np.float32)) for W, b in res.layers
+        ]
+        self.initial_layers_ = [
+            (W[best].astype(np.float32), b[best].astype(np.float32)) for W, b in layers0
+        ]
         self.sse_ = res.sse
         self.history_ = res.history
         self.history_epochs_ = res.history_epochs
@@ -160,7 +198,9 @@ class Perceptron(Estimator):
         T = T[:, None] if T.ndim == 1 else T
         if T.shape[1] != self.n_outputs_:
             raise ValueError(f"T has {T.shape[1]} outputs; the network has {self.n_outputs_}")
-        layers = [(W.astype(np.float64)[None], b.astype(np.float64)[None]) for W, b in self.layers_]
+        layers = [
+            (W.astype(np.float64)[None], b.astype(np.float64)[None]) for W, b in self.layers_
+        ]
         res = self._train(X, T, layers, self.epochs if epochs is None else epochs)
         self.layers_ = [(W[0].astype(np.float32), b[0].astype(np.float32)) for W, b in res.layers]
         self.sse_ = res.sse
@@ -172,8 +212,10 @@ class Perceptron(Estimator):
         self._check_fitted("layers_")
         X = check_X(X, estimator=self, dtype=dtype)
         if X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
+            raise ValueError(
+                f"X has {X.shape[1]} features, but {type(self).__name__} is "
+                f"expecting {self.n_features_in_} features as input."
+            )
         return X
 
     def predict(self, X) -> np.ndarray:
@@ -209,11 +251,13 @@ class Perceptron(Estimator):
         return p
 
     @classmethod
-    def from_state(cls, params: dict, arrays: dict[str, np.ndarray]) -> "Perceptron":
+    def from_state(cls, params: dict, arrays: dict[str, np.ndarray]) -> Perceptron:
         est = cls(**params)
         n_layers = len(est._hidden()) + 1
-        est.layers_ = [(arrays[f"W{i}"].astype(np.float32), arrays[f"b{i}"].astype(np.float32))
-                       for i in range(n_layers)]
+        est.layers_ = [
+            (arrays[f"W{i}"].astype(np.float32), arrays[f"b{i}"].astype(np.float32))
+            for i in range(n_layers)
+        ]
         est.sse_ = arrays["sse"]
         est.n_features_in_ = est.layers_[0][0].shape[0]
         est.n_outputs_ = est.layers_[-1][0].shape[1]
@@ -248,8 +292,9 @@ class StateClassifier(Estimator):
         T = one_hot(state, N_STATES)
         if len(T) != len(X):
             raise ValueError(f"{len(X)} inputs but {len(T)} states")
-        self.net_ = self._fit_net(state_inputs(X, prev_state, self.state_weight), T,
-                                  np.asarray(state))
+        self.net_ = self._fit_net(
+            state_inputs(X, prev_state, self.state_weight), T, np.asarray(state)
+        )
         self.n_features_in_ = X.shape[1]
         return self
 
@@ -272,8 +317,16 @@ class MLPStateClassifier(StateClassifier):
     state with a one-hot target, the highest output wins.
     """
 
-    def __init__(self, hidden=(10, 6), init="random", n_restarts=4, epochs=1000,
-                 state_weight=1.0, random_state=0, n_threads=None):
+    def __init__(
+        self,
+        hidden=(10, 6),
+        init="random",
+        n_restarts=4,
+        epochs=1000,
+        state_weight=1.0,
+        random_state=0,
+        n_threads=None,
+    ):
         self.hidden = hidden
         self.init = init
         self.n_restarts = n_restarts
@@ -283,6 +336,11 @@ class MLPStateClassifier(StateClassifier):
         self.n_threads = n_threads
 
     def _fit_net(self, Z, T, state):
-        return Perceptron(hidden=self.hidden, init=self.init, n_restarts=self.n_restarts,
-                          epochs=self.epochs, random_state=self.random_state,
-                          n_threads=self.n_threads).fit(Z, T)
+        return Perceptron(
+            hidden=self.hidden,
+            init=self.init,
+            n_restarts=self.n_restarts,
+            epochs=self.epochs,
+            random_state=self.random_state,
+            n_threads=self.n_threads,
+        ).fit(Z, T)

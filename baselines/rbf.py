@@ -73,8 +73,9 @@ def default_sigma(C: np.ndarray, X: np.ndarray | None = None, width_scale: float
     return max(base, 1e-12) * float(width_scale)
 
 
-def ols_select(P: np.ndarray, D: np.ndarray, rho: float = 0.01, max_terms: int | None = None
-               ) -> dict[str, np.ndarray]:
+def ols_select(
+    P: np.ndarray, D: np.ndarray, rho: float = 0.01, max_terms: int | None = None
+) -> dict[str, np.ndarray]:
     """Forward selection of regressors (columns of P, n x M) for targets D (n x K) by
     orthogonal least squares (Chen, Cowan and Grant 1991).
 
@@ -98,7 +99,7 @@ def ols_select(P: np.ndarray, D: np.ndarray, rho: float = 0.01, max_terms: int |
     total = float((D * D).sum())
     if total <= 0:
         raise ValueError("the targets are all zero: nothing to explain")
-    Wc = P.copy()                       # candidates, orthogonalised against the chosen ones
+    Wc = P.copy()  # candidates, orthogonalised against the chosen ones
     chosen: list[int] = []
     errs: list[float] = []
     Wsel: list[np.ndarray] = []
@@ -106,7 +107,7 @@ def ols_select(P: np.ndarray, D: np.ndarray, rho: float = 0.01, max_terms: int |
     col_norm0 = (P * P).sum(0)
     for _ in range(limit):
         ww = (Wc * Wc).sum(0)
-        wd = Wc.T @ D                                       # (M, K)
+        wd = Wc.T @ D  # (M, K)
         ok = alive & (ww > 1e-10 * np.maximum(col_norm0, 1e-300))
         if not ok.any():
             break
@@ -117,7 +118,7 @@ def ols_select(P: np.ndarray, D: np.ndarray, rho: float = 0.01, max_terms: int |
         w = Wc[:, j].copy()
         Wsel.append(w)
         alive[j] = False
-        Wc -= np.outer(w, (w @ Wc) / (w @ w))               # orthogonalise the rest to w
+        Wc -= np.outer(w, (w @ Wc) / (w @ w))  # orthogonalise the rest to w
         if 1.0 - sum(errs) < rho:
             break
     # theta from the upper-triangular A (P_sel = W_sel A) and g = (W'D) / (W'W)
@@ -130,8 +131,7 @@ def ols_select(P: np.ndarray, D: np.ndarray, rho: float = 0.01, max_terms: int |
     return {"selected": np.array(chosen, np.int64), "err": np.array(errs), "theta": theta}
 
 
-def forced_centres(X: np.ndarray, labels: np.ndarray, n_centres: int, seed: int = 0
-                   ) -> np.ndarray:
+def forced_centres(X: np.ndarray, labels: np.ndarray, n_centres: int, seed: int = 0) -> np.ndarray:
     """Indices of a stratified choice of typical views (ROBIN's forced clustering)."""
     labels = np.asarray(labels)
     classes, counts = np.unique(labels, return_counts=True)
@@ -162,8 +162,16 @@ class RBFNetwork(Estimator):
     (0: plain least squares).
     """
 
-    def __init__(self, centres="ols", n_centres=60, rho=0.01, width_scale=1.0, sigma=None,
-                 ridge=0.0, random_state=0):
+    def __init__(
+        self,
+        centres="ols",
+        n_centres=60,
+        rho=0.01,
+        width_scale=1.0,
+        sigma=None,
+        ridge=0.0,
+        random_state=0,
+    ):
         self.centres = centres
         self.n_centres = n_centres
         self.rho = rho
@@ -187,8 +195,11 @@ class RBFNetwork(Estimator):
             C = np.stack([X[assign == a].astype(np.float64).mean(0) for a in np.unique(assign)])
             return C, None, None
         if self.centres == "ols":
-            sig = float(self.sigma) if self.sigma is not None else \
-                default_sigma(X, width_scale=self.width_scale)
+            sig = (
+                float(self.sigma)
+                if self.sigma is not None
+                else default_sigma(X, width_scale=self.width_scale)
+            )
             sel = ols_select(gaussian_responses(X, X, sig), Y, float(self.rho), k)
             idx = sel["selected"]
             self._ols_sigma = sig
@@ -218,8 +229,8 @@ class RBFNetwork(Estimator):
         self.n_seen_ = len(X)
         if float(self.ridge) > 0:
             self._solve()
-        else:                        # least squares on the responses themselves (better
-            self.weights_ = np.linalg.lstsq(Phi, Y, rcond=None)[0]   # conditioned)
+        else:  # least squares on the responses themselves (better
+            self.weights_ = np.linalg.lstsq(Phi, Y, rcond=None)[0]  # conditioned)
         self.n_features_in_ = X.shape[1]
         self.n_outputs_ = Y.shape[1]
         return self
@@ -251,8 +262,10 @@ class RBFNetwork(Estimator):
         self._check_fitted("weights_")
         X = check_X(X, estimator=self, dtype=dtype)
         if X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
+            raise ValueError(
+                f"X has {X.shape[1]} features, but {type(self).__name__} is "
+                f"expecting {self.n_features_in_} features as input."
+            )
         return X
 
     def responses(self, X) -> np.ndarray:
@@ -267,24 +280,35 @@ class RBFNetwork(Estimator):
         lean = getattr(self, "_lean", None)
         if lean is None or lean[0] is not self.centres_ or lean[1] is not self.weights_:
             c2 = (self.centres_.astype(np.float64) ** 2).sum(1)
-            lean = (self.centres_, self.weights_, c2 / -(2.0 * self.sigma_ ** 2),
-                    self.centres_ / np.float32(self.sigma_ ** 2),
-                    np.ascontiguousarray(self.weights_.T))
+            lean = (
+                self.centres_,
+                self.weights_,
+                c2 / -(2.0 * self.sigma_**2),
+                self.centres_ / np.float32(self.sigma_**2),
+                np.ascontiguousarray(self.weights_.T),
+            )
             self._lean = lean
         _, _, c2s, Cs, WT = lean
-        a = c2s + Cs @ x                      # -|x - c|^2 / (2 sigma^2) + |x|^2 / (2 sigma^2)
+        a = c2s + Cs @ x  # -|x - c|^2 / (2 sigma^2) + |x|^2 / (2 sigma^2)
         e = np.exp(a - a.max())
         return (WT @ e) / e.sum()
 
     # ------------------------------------------------------------------ persistence
     def state_arrays(self) -> dict[str, np.ndarray]:
         self._check_fitted("weights_")
-        return {"centres": self.centres_, "centre_index": self.centre_index_, "err": self.err_,
-                "weights": self.weights_, "gram": self.gram_, "cross": self.cross_,
-                "sigma": np.array([self.sigma_]), "n_seen": np.array([self.n_seen_])}
+        return {
+            "centres": self.centres_,
+            "centre_index": self.centre_index_,
+            "err": self.err_,
+            "weights": self.weights_,
+            "gram": self.gram_,
+            "cross": self.cross_,
+            "sigma": np.array([self.sigma_]),
+            "n_seen": np.array([self.n_seen_]),
+        }
 
     @classmethod
-    def from_state(cls, params: dict, arrays: dict[str, np.ndarray]) -> "RBFNetwork":
+    def from_state(cls, params: dict, arrays: dict[str, np.ndarray]) -> RBFNetwork:
         est = cls(**params)
         est.centres_ = arrays["centres"].astype(np.float32)
         est.centre_index_ = arrays["centre_index"]
@@ -303,8 +327,15 @@ class RBFStateClassifier(StateClassifier):
     """State prediction with an RBF network (section 4.6.3): (I_t, s_{t-1}) -> s_t, states
     coded as binary patterns, the highest output wins, centres by OLS."""
 
-    def __init__(self, centres="ols", n_centres=60, rho=0.01, width_scale=1.0,
-                 state_weight=1.0, random_state=0):
+    def __init__(
+        self,
+        centres="ols",
+        n_centres=60,
+        rho=0.01,
+        width_scale=1.0,
+        state_weight=1.0,
+        random_state=0,
+    ):
         self.centres = centres
         self.n_centres = n_centres
         self.rho = rho
@@ -313,5 +344,10 @@ class RBFStateClassifier(StateClassifier):
         self.random_state = random_state
 
     def _fit_net(self, Z, T, state):
-        return RBFNetwork(self.centres, self.n_centres, self.rho, self.width_scale,
-                          random_state=self.random_state).fit(Z, T, labels=state)
+        return RBFNetwork(
+            self.centres,
+            self.n_centres,
+            self.rho,
+            self.width_scale,
+            random_state=self.random_state,
+        ).fit(Z, T, labels=state)

@@ -33,13 +33,13 @@ n x K errors of each restart; deeper networks form the errors.  Hidden units are
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 
-Layer = tuple[np.ndarray, np.ndarray]        # W (R, fan_in, fan_out), b (R, fan_out)
+Layer = tuple[np.ndarray, np.ndarray]  # W (R, fan_in, fan_out), b (R, fan_out)
 
 
 @contextmanager
@@ -49,6 +49,7 @@ def torch_threads(n_threads: int | None):
     magnitude); the thread count is restored after, and flushing switched off again (torch's
     default; it has no getter)."""
     import torch
+
     old = torch.get_num_threads()
     n = max(1, int(n_threads if n_threads is not None else 1))
     torch.set_num_threads(n)
@@ -62,27 +63,29 @@ def torch_threads(n_threads: int | None):
 
 @dataclass
 class TrainResult:
-    layers: list[Layer]          # trained weights in input space, numpy, (R, ...) each
-    sse: np.ndarray              # (R,) final sum of squared errors
-    history: np.ndarray          # (records, R): SSE before training and every record_every epochs
-    history_epochs: np.ndarray   # (records,) the epoch of each record
-    lr: np.ndarray               # (R,) final learning rates
+    layers: list[Layer]  # trained weights in input space, numpy, (R, ...) each
+    sse: np.ndarray  # (R,) final sum of squared errors
+    history: np.ndarray  # (records, R): SSE before training and every record_every epochs
+    history_epochs: np.ndarray  # (records,) the epoch of each record
+    lr: np.ndarray  # (R,) final learning rates
     epochs: int
     seconds: float
-    rank: int                    # dimension the first layer was trained in
+    rank: int  # dimension the first layer was trained in
     n_threads: int
 
 
 def _dtype(name):
     import torch
+
     try:
         return {"float32": torch.float32, "float64": torch.float64}[str(name)]
     except KeyError:
         raise ValueError(f"dtype must be 'float32' or 'float64'; got {name!r}") from None
 
 
-def input_basis(X: np.ndarray, reduce: bool = True, rtol: float = 1e-7
-                ) -> tuple[np.ndarray, np.ndarray | None]:
+def input_basis(
+    X: np.ndarray, reduce: bool = True, rtol: float = 1e-7
+) -> tuple[np.ndarray, np.ndarray | None]:
     """(Z, V): Z = U S (n x rank) and V (d x rank) of the thin SVD X = U S V', singular values
     below ``rtol`` times the largest dropped (z-scored rows all lie in a hyperplane: one of
     them is zero), or (X, None) when there is nothing to gain (n >= d, or ``reduce`` off)."""
@@ -96,12 +99,24 @@ def input_basis(X: np.ndarray, reduce: bool = True, rtol: float = 1e-7
     return U[:, keep] * s[keep], Vt[keep].T
 
 
-def trainbpx(X: np.ndarray, T: np.ndarray, layers: Sequence[Layer], epochs: int,
-             lr: float = 0.01, lr_inc: float = 1.05, lr_dec: float = 0.7,
-             momentum: float = 0.9, err_ratio: float = 1.04, goal_sse: float = 0.0,
-             dtype: str = "float32", n_threads: int | None = None, record_every: int = 1,
-             reduce_input: bool = True, expand_sse: bool = True,
-             progress: Callable[[int, np.ndarray], None] | None = None) -> TrainResult:
+def trainbpx(
+    X: np.ndarray,
+    T: np.ndarray,
+    layers: Sequence[Layer],
+    epochs: int,
+    lr: float = 0.01,
+    lr_inc: float = 1.05,
+    lr_dec: float = 0.7,
+    momentum: float = 0.9,
+    err_ratio: float = 1.04,
+    goal_sse: float = 0.0,
+    dtype: str = "float32",
+    n_threads: int | None = None,
+    record_every: int = 1,
+    reduce_input: bool = True,
+    expand_sse: bool = True,
+    progress: Callable[[int, np.ndarray], None] | None = None,
+) -> TrainResult:
     """Train R feed-forward networks (tanh hidden layers, linear outputs) from the initial
     ``layers`` on inputs X (n, d) and targets T (n, K) for ``epochs`` epochs of ``trainbpx``.
 
@@ -116,6 +131,7 @@ def trainbpx(X: np.ndarray, T: np.ndarray, layers: Sequence[Layer], epochs: int,
     here); one thread degrades gracefully.
     """
     import torch
+
     X = np.asarray(X, dtype=np.float64)
     T = np.asarray(T, dtype=np.float64)
     if X.ndim != 2 or T.ndim != 2 or len(X) != len(T):
@@ -128,8 +144,10 @@ def trainbpx(X: np.ndarray, T: np.ndarray, layers: Sequence[Layer], epochs: int,
     sizes = [X.shape[1]]
     for i, (W, b) in enumerate(layers):
         if W.ndim != 3 or W.shape[0] != R or W.shape[1] != sizes[-1] or b.shape != (R, W.shape[2]):
-            raise ValueError(f"layer {i}: W must be ({R}, {sizes[-1]}, out) and b ({R}, out); "
-                             f"got {W.shape} and {b.shape}")
+            raise ValueError(
+                f"layer {i}: W must be ({R}, {sizes[-1]}, out) and b ({R}, out); "
+                f"got {W.shape} and {b.shape}"
+            )
         sizes.append(W.shape[2])
     if sizes[-1] != T.shape[1]:
         raise ValueError(f"the last layer has {sizes[-1]} outputs, T has {T.shape[1]}")
@@ -153,7 +171,7 @@ def trainbpx(X: np.ndarray, T: np.ndarray, layers: Sequence[Layer], epochs: int,
     rank = Z.shape[1]
     n_threads = 1 if n_threads is None else int(n_threads)
     with torch_threads(n_threads), torch.no_grad():
-        tt = lambda a: torch.tensor(np.ascontiguousarray(a), dtype=dt)     # noqa: E731
+        tt = lambda a: torch.tensor(np.ascontiguousarray(a), dtype=dt)  # noqa: E731
         Zt, Tt = tt(Z), tt(T)
         ZtT = Zt.T.contiguous()
         h1 = sizes[1]
@@ -171,17 +189,17 @@ def trainbpx(X: np.ndarray, T: np.ndarray, layers: Sequence[Layer], epochs: int,
         Tsum = T64.sum(0)
 
         def pre1(P):
-            return (Zt @ P[0].view(rank, R * h1)).view(n, R, h1) + P[1]        # (n, R, h1)
+            return (Zt @ P[0].view(rank, R * h1)).view(n, R, h1) + P[1]  # (n, R, h1)
 
         def forward(P):
             """(cache, SSE of each restart) for the general network, E formed explicitly."""
             acts = []
-            a = pre1(P).transpose(0, 1)                                        # (R, n, h1)
+            a = pre1(P).transpose(0, 1)  # (R, n, h1)
             for li in range(1, L):
                 a = torch.tanh(a)
                 acts.append(a)
                 a = torch.baddbmm(P[2 * li + 1][:, None, :], a, P[2 * li])
-            E = Tt - a                                                         # (R, n, K)
+            E = Tt - a  # (R, n, K)
             return (acts, E), torch.bmm(E.view(R, 1, -1), E.view(R, -1, 1)).view(R).double()
 
         def gradient(P, cache):
@@ -200,12 +218,12 @@ def trainbpx(X: np.ndarray, T: np.ndarray, layers: Sequence[Layer], epochs: int,
         def forward_expanded(P):
             """One hidden layer: SSE = |T|^2 - 2 <A W + 1 b, T> + |A W + 1 b|^2 from the small
             products A'T, A'A and A'1 (in float64), never forming the (R, n, K) errors."""
-            A = torch.tanh(pre1(P))                                            # (n, R, h1)
+            A = torch.tanh(pre1(P))  # (n, R, h1)
             A64 = A.double()
-            CW = (A64.view(n, R * h1).t() @ T64).view(R, h1, K)                # A'T
-            Ar = A64.transpose(0, 1)                                           # (R, n, h1)
-            Gm = torch.bmm(Ar.transpose(1, 2), Ar)                             # A'A
-            sv = A64.sum(0)                                                    # A'1
+            CW = (A64.view(n, R * h1).t() @ T64).view(R, h1, K)  # A'T
+            Ar = A64.transpose(0, 1)  # (R, n, h1)
+            Gm = torch.bmm(Ar.transpose(1, 2), Ar)  # A'A
+            sv = A64.sum(0)  # A'1
             W, b = P[2].double(), P[3].double()
             GW = torch.bmm(Gm, W)
             sW = torch.bmm(sv[:, None, :], W)[:, 0]
@@ -217,13 +235,13 @@ def trainbpx(X: np.ndarray, T: np.ndarray, layers: Sequence[Layer], epochs: int,
             A, CW, GW, sv, sW = cache
             W, b = P[2], P[3]
             b64 = b.double()
-            gW = (CW - GW - sv[:, :, None] * b64[:, None, :]).to(dt)          # A'E
-            gb = (Tsum - sW - n * b64).to(dt)                                  # 1'E
-            Wt = W.transpose(1, 2)                                             # (R, K, h1)
+            gW = (CW - GW - sv[:, :, None] * b64[:, None, :]).to(dt)  # A'E
+            gb = (Tsum - sW - n * b64).to(dt)  # 1'E
+            Wt = W.transpose(1, 2)  # (R, K, h1)
             TWt = (Tt @ Wt.permute(1, 0, 2).reshape(K, R * h1)).view(n, R, h1)
             AWWt = torch.bmm(A.transpose(0, 1), torch.bmm(W, Wt)).transpose(0, 1)
             bWt = torch.bmm(b[:, None, :], Wt)[:, 0]
-            D1 = (TWt - AWWt - bWt) * (1 - A * A)                              # E W' * tanh'
+            D1 = (TWt - AWWt - bWt) * (1 - A * A)  # E W' * tanh'
             return [(ZtT @ D1.reshape(n, R * h1)).view(rank, R, h1), D1.sum(0), gW, gb]
 
         if expand_sse and L == 2:
@@ -250,8 +268,9 @@ def trainbpx(X: np.ndarray, T: np.ndarray, layers: Sequence[Layer], epochs: int,
             reject = (sse_n > sse * err_ratio) | done
             keep = ~reject
             improved = keep & (sse_n < sse)
-            lr_t = torch.where(reject & ~done, lr_t * lr_dec,
-                               torch.where(improved, lr_t * lr_inc, lr_t))
+            lr_t = torch.where(
+                reject & ~done, lr_t * lr_dec, torch.where(improved, lr_t * lr_inc, lr_t)
+            )
             mc_t = torch.where(reject, torch.zeros_like(mc_t), torch.full_like(mc_t, momentum))
             G_n = gradient(new, cache_n)
             if bool(keep.all()):
@@ -272,12 +291,20 @@ def trainbpx(X: np.ndarray, T: np.ndarray, layers: Sequence[Layer], epochs: int,
         W1 = np.einsum("dr,Rrh->Rdh", V, Q) + W_null if V is not None else Q
         out = [(W1, P[1].numpy().astype(np.float64))]
         for li in range(1, L):
-            out.append((P[2 * li].numpy().astype(np.float64),
-                        P[2 * li + 1].numpy().astype(np.float64)))
-        return TrainResult(out, sse.numpy().astype(np.float64),
-                           hist[:rec].numpy(),
-                           np.arange(rec) * record_every, lr_t.numpy().astype(np.float64),
-                           epochs, time.perf_counter() - t0, rank, int(n_threads))
+            out.append(
+                (P[2 * li].numpy().astype(np.float64), P[2 * li + 1].numpy().astype(np.float64))
+            )
+        return TrainResult(
+            out,
+            sse.numpy().astype(np.float64),
+            hist[:rec].numpy(),
+            np.arange(rec) * record_every,
+            lr_t.numpy().astype(np.float64),
+            epochs,
+            time.perf_counter() - t0,
+            rank,
+            int(n_threads),
+        )
 
 
 def forward_numpy(layers: Sequence[tuple[np.ndarray, np.ndarray]], X: np.ndarray) -> np.ndarray:

@@ -18,30 +18,50 @@ from .teacher import Driver, Label, Teacher
 from .vector import pin_to_cpu, usable_cpus
 
 ENTRY = "shoslif_sim.envs.corridor_env:CorridorEnv"
-SHIPPED_IDS = {"eb3_loop": "ShoslifSim/Eb3Loop-v0", "eb2_corner": "ShoslifSim/Eb2Corner-v0",
-               "square_road": "ShoslifSim/SquareRoad-v0"}
+SHIPPED_IDS = {
+    "eb3_loop": "ShoslifSim/Eb3Loop-v0",
+    "eb2_corner": "ShoslifSim/Eb2Corner-v0",
+    "square_road": "ShoslifSim/SquareRoad-v0",
+}
 CORRIDOR_ID = "ShoslifSim/Corridor-v0"
 CORRIDOR_MAX_STEPS = 30_000
 
-__all__ = ["CorridorEnv", "EnvConfig", "ConfigError", "Teacher", "Driver", "Label",
-           "SHIPPED_IDS", "CORRIDOR_ID", "register_envs", "env_ids", "time_limit_steps",
-           "make_vector_env"]
+__all__ = [
+    "CorridorEnv",
+    "EnvConfig",
+    "ConfigError",
+    "Teacher",
+    "Driver",
+    "Label",
+    "SHIPPED_IDS",
+    "CORRIDOR_ID",
+    "register_envs",
+    "env_ids",
+    "time_limit_steps",
+    "make_vector_env",
+]
 
 
 def time_limit_steps(world: str, laps: int = 1) -> int:
     """Three times the nominal lap (or route) time, in control steps."""
     from shoslif_sim.worlds import load_layout
+
     cfg = EnvConfig()
     lay = load_layout(world)
-    return int(math.ceil(3 * laps * lay.length_m / cfg.robot.nominal_speed_mps
-                         * cfg.physics.control_hz))
+    return int(
+        math.ceil(3 * laps * lay.length_m / cfg.robot.nominal_speed_mps * cfg.physics.control_hz)
+    )
 
 
 def register_envs() -> None:
     for world, env_id in SHIPPED_IDS.items():
         if env_id not in gym.registry:
-            gym.register(env_id, entry_point=ENTRY, kwargs={"world": world},
-                         max_episode_steps=time_limit_steps(world))
+            gym.register(
+                env_id,
+                entry_point=ENTRY,
+                kwargs={"world": world},
+                max_episode_steps=time_limit_steps(world),
+            )
     if CORRIDOR_ID not in gym.registry:
         gym.register(CORRIDOR_ID, entry_point=ENTRY, max_episode_steps=CORRIDOR_MAX_STEPS)
 
@@ -56,15 +76,22 @@ register_envs()
 def _pinned_factory(cpu: int | None, kwargs: dict):
     def make():
         import multiprocessing
+
         # AsyncVectorEnv also calls this once in the parent, for the spaces: pin workers only
         if multiprocessing.parent_process() is not None:
             pin_to_cpu(cpu)
         return CorridorEnv(**kwargs)
+
     return make
 
 
-def make_vector_env(world: str = "eb3_loop", num_envs: int = 2, pin_cpus: bool = True,
-                    kind: str = "hybrid", **kwargs):
+def make_vector_env(
+    world: str = "eb3_loop",
+    num_envs: int = 2,
+    pin_cpus: bool = True,
+    kind: str = "hybrid",
+    **kwargs,
+):
     """A vector env of ``num_envs`` CorridorEnvs.
 
     ``kind="hybrid"`` (``envs.vector.HybridVectorEnv``): the first env in this process, the
@@ -76,13 +103,21 @@ def make_vector_env(world: str = "eb3_loop", num_envs: int = 2, pin_cpus: bool =
     here to cost a tenth of the throughput.
     """
     import functools
+
     if kind == "hybrid":
         from .vector import HybridVectorEnv
-        return HybridVectorEnv([functools.partial(CorridorEnv, world, **kwargs)
-                                for _ in range(num_envs)], pin_cpus=pin_cpus)
+
+        return HybridVectorEnv(
+            [functools.partial(CorridorEnv, world, **kwargs) for _ in range(num_envs)],
+            pin_cpus=pin_cpus,
+        )
     if kind != "async":
         raise ValueError(f"kind must be 'hybrid' or 'async'; got {kind!r}")
     cpus = usable_cpus()
-    fns = [_pinned_factory(cpus[i % len(cpus)] if (pin_cpus and cpus) else None,
-                           {"world": world, **kwargs}) for i in range(num_envs)]
+    fns = [
+        _pinned_factory(
+            cpus[i % len(cpus)] if (pin_cpus and cpus) else None, {"world": world, **kwargs}
+        )
+        for i in range(num_envs)
+    ]
     return gym.vector.AsyncVectorEnv(fns)

@@ -66,13 +66,15 @@ class PhysicsConfig(_Cfg):
     def _divides(self):
         ratio = self.physics_hz / self.control_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(f"physics_hz ({self.physics_hz}) must be a whole multiple of "
-                             f"control_hz ({self.control_hz}); the ratio is {ratio:.4f}")
+            raise ValueError(
+                f"physics_hz ({self.physics_hz}) must be a whole multiple of "
+                f"control_hz ({self.control_hz}); the ratio is {ratio:.4f}"
+            )
         return self
 
 
 class TeacherConfig(_Cfg):
-    """The teacher that drives like the human with the joystick did (thesis sections 2.6.1, 4.5)."""
+    """The teacher that drives like the human with the joystick did (sections 2.6.1, 4.5)."""
 
     lookahead_m: float = Field(1.0, gt=0.1, le=10)
     slow_speed_mps: float = Field(0.25, gt=0)
@@ -110,7 +112,7 @@ class EnvConfig(_Cfg):
     max_action_deg: float = Field(45.0, gt=0, le=180, description="action space bound")
 
     @classmethod
-    def from_overrides(cls, overrides: dict[str, Any] | None = None) -> "EnvConfig":
+    def from_overrides(cls, overrides: dict[str, Any] | None = None) -> EnvConfig:
         return build_config(cls, overrides)
 
 
@@ -159,16 +161,19 @@ def build_config(model: type[BaseModel], overrides: dict[str, Any] | None):
         if err["type"] == "extra_forbidden":
             close = difflib.get_close_matches(key, valid, n=1, cutoff=0.6)
             hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ConfigError(f"unknown config key {key!r}{hint} (valid keys: "
-                              f"{', '.join(valid)})") from None
+            raise ConfigError(
+                f"unknown config key {key!r}{hint} (valid keys: {', '.join(valid)})"
+            ) from None
         msg = err["msg"].removeprefix("Value error, ")
-        raise ConfigError(f"config key {key or '(top level)'!r}: {msg}; got "
-                          f"{err.get('input')!r}") from None
+        raise ConfigError(
+            f"config key {key or '(top level)'!r}: {msg}; got {err.get('input')!r}"
+        ) from None
 
 
 def parse_value(text: str) -> Any:
     """A ``key=value`` command-line value: YAML scalars (numbers, booleans, lists)."""
     import yaml
+
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError:

@@ -52,13 +52,19 @@ GOAL_MARGIN_M = 0.5
 class CorridorEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 6}
 
-    def __init__(self, world: str | WorldSpec | Layout = "eb2_corner",
-                 config: dict[str, Any] | EnvConfig | None = None,
-                 render_mode: str | None = None, backend: RobotBackend | None = None,
-                 **overrides: Any):
+    def __init__(
+        self,
+        world: str | WorldSpec | Layout = "eb2_corner",
+        config: dict[str, Any] | EnvConfig | None = None,
+        render_mode: str | None = None,
+        backend: RobotBackend | None = None,
+        **overrides: Any,
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r} is not supported; expected one of "
-                             f"{self.metadata['render_modes']} or None")
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported; expected one of "
+                f"{self.metadata['render_modes']} or None"
+            )
         if isinstance(config, EnvConfig):
             config = config.model_dump()
         self.config = EnvConfig.from_overrides({**(config or {}), **overrides})
@@ -66,15 +72,20 @@ class CorridorEnv(gym.Env):
         self.render_mode = render_mode
         cfg = self.config
         self.metadata = {**self.metadata, "render_fps": cfg.physics.control_hz}
-        self.backend = backend if backend is not None else PyBulletBackend(
-            self.layout, cfg.robot, cfg.camera, cfg.physics)
+        self.backend = (
+            backend
+            if backend is not None
+            else PyBulletBackend(self.layout, cfg.robot, cfg.camera, cfg.physics)
+        )
         self.teacher = Teacher(self.layout, cfg.teacher, cfg.robot)
         cam = cfg.camera
         shape = (cam.height_px, cam.width_px, 3) if cam.color else (cam.height_px, cam.width_px)
         self.observation_space = spaces.Box(0, 255, shape, np.uint8)
         self.action_space = spaces.Box(
             np.array([-cfg.max_action_deg, 0.0], np.float32),
-            np.array([cfg.max_action_deg, cfg.robot.max_speed_mps], np.float32), dtype=np.float32)
+            np.array([cfg.max_action_deg, cfg.robot.max_speed_mps], np.float32),
+            dtype=np.float32,
+        )
         self._plan: FloorPlan | None = None
         self._reading: Reading | None = None
         self._info: dict[str, Any] = {}
@@ -88,8 +99,11 @@ class CorridorEnv(gym.Env):
     # ------------------------------------------------------------------ episode draws
     def _start_pose(self, options: dict[str, Any]) -> Pose2D:
         if "pose" in options:
-            x, y, yaw = (options["pose"].as_tuple() if isinstance(options["pose"], Pose2D)
-                         else options["pose"])
+            x, y, yaw = (
+                options["pose"].as_tuple()
+                if isinstance(options["pose"], Pose2D)
+                else options["pose"]
+            )
             return Pose2D(float(x), float(y), float(yaw))
         rz, c, rng = self.config.randomize, self.layout.centre, self.np_random
         if "start_s_m" in options:
@@ -117,12 +131,19 @@ class CorridorEnv(gym.Env):
         tilt = np.radians(rng.uniform(0.0, 20.0))
         axis = np.cross(base, rng.normal(size=3))
         axis /= max(np.linalg.norm(axis), 1e-12)
-        d = base * np.cos(tilt) + np.cross(axis, base) * np.sin(tilt)   # base tilted by tilt
+        d = base * np.cos(tilt) + np.cross(axis, base) * np.sin(tilt)  # base tilted by tilt
         scale = float(rng.uniform(0.65, 1.25))
-        return Lighting(tuple(float(v) for v in d), min(lit.ambient * scale, 1.0),
-                        min(lit.diffuse * scale, 1.0), lit.specular,
-                        Exposure(float(rng.uniform(0.85, 1.15)), float(rng.uniform(-10, 10)),
-                                 float(rng.uniform(0.9, 1.1))))
+        return Lighting(
+            tuple(float(v) for v in d),
+            min(lit.ambient * scale, 1.0),
+            min(lit.diffuse * scale, 1.0),
+            lit.specular,
+            Exposure(
+                float(rng.uniform(0.85, 1.15)),
+                float(rng.uniform(-10, 10)),
+                float(rng.uniform(0.9, 1.1)),
+            ),
+        )
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -132,10 +153,11 @@ class CorridorEnv(gym.Env):
         pose = self._start_pose(options)
         lighting = self._lighting()
         variant = int(self.np_random.integers(rz.texture_variants)) if rz.textures else 0
-        stream = np.random.default_rng(int(self.np_random.integers(2 ** 63)))
+        stream = np.random.default_rng(int(self.np_random.integers(2**63)))
         if hasattr(self.backend, "configure_episode"):
-            self.backend.configure_episode(stream, lighting=lighting, texture_variant=variant,
-                                           passers_by=rz.passers_by)
+            self.backend.configure_episode(
+                stream, lighting=lighting, texture_variant=variant, passers_by=rz.passers_by
+            )
         reading = self.backend.reset(pose)
         self._s_prev = None
         label = self._label(reading)
@@ -154,8 +176,10 @@ class CorridorEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         cmd = as_command(action)
         lim = self.config.max_action_deg
-        cmd = type(cmd)(min(max(cmd.heading_correction_deg, -lim), lim),
-                        min(max(cmd.speed_mps, 0.0), self.config.robot.max_speed_mps))
+        cmd = type(cmd)(
+            min(max(cmd.heading_correction_deg, -lim), lim),
+            min(max(cmd.speed_mps, 0.0), self.config.robot.max_speed_mps),
+        )
         reading = self.backend.apply(cmd)
         label = self._label(reading)
         self._steps += 1
@@ -169,8 +193,10 @@ class CorridorEnv(gym.Env):
             self._progress_m += ds
             self._trail.append((reading.pose.x_m, reading.pose.y_m))
         rc = self.config.reward
-        rewards = {"progress": ds * rc.progress_per_m,
-                   "collision": -rc.collision_penalty if reading.collided else 0.0}
+        rewards = {
+            "progress": ds * rc.progress_per_m,
+            "collision": -rc.collision_penalty if reading.collided else 0.0,
+        }
         goal = self._goal_reached()
         terminated = bool(reading.collided or goal)
         info = self._make_info(reading, label, rewards, goal)
@@ -190,23 +216,34 @@ class CorridorEnv(gym.Env):
             return None
         return self.teacher.label(reading.pose, s_hint=self._s_prev)
 
-    def _make_info(self, reading: Reading, label: Label | None, rewards: dict[str, float],
-                   goal: bool) -> dict[str, Any]:
-        info: dict[str, Any] = {"t_s": float(reading.t_s), "collided": bool(reading.collided),
-                                "goal_reached": bool(goal), "rewards": dict(rewards),
-                                "step": int(getattr(self, "_steps", 0))}
+    def _make_info(
+        self, reading: Reading, label: Label | None, rewards: dict[str, float], goal: bool
+    ) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "t_s": float(reading.t_s),
+            "collided": bool(reading.collided),
+            "goal_reached": bool(goal),
+            "rewards": dict(rewards),
+            "step": int(getattr(self, "_steps", 0)),
+        }
         if reading.pose is not None:
-            info.update(x_m=float(reading.pose.x_m), y_m=float(reading.pose.y_m),
-                        yaw_rad=float(reading.pose.yaw_rad))
+            info.update(
+                x_m=float(reading.pose.x_m),
+                y_m=float(reading.pose.y_m),
+                yaw_rad=float(reading.pose.yaw_rad),
+            )
         if label is not None:
             L = self.layout.length_m
-            laps = self._progress_m / L if self.layout.closed else \
-                (self._s0 + self._progress_m) / L
+            laps = (
+                self._progress_m / L if self.layout.closed else (self._s0 + self._progress_m) / L
+            )
             info.update(
-                s_m=float(label.s_m), lateral_m=float(label.lateral_m),
+                s_m=float(label.s_m),
+                lateral_m=float(label.lateral_m),
                 heading_error_deg=float(label.heading_error_deg),
                 teacher_correction_deg=float(label.heading_correction_deg),
-                teacher_speed_mps=float(label.speed_mps), state=int(label.state),
+                teacher_speed_mps=float(label.speed_mps),
+                state=int(label.state),
                 prev_state=int(self._prev_state),
                 junction=int(label.junction) if label.junction is not None else -1,
                 junction_type=label.junction_type or "",
@@ -214,7 +251,8 @@ class CorridorEnv(gym.Env):
                 distance_to_junction_m=float(min(label.distance_to_junction_m, 1e6)),
                 route_progress_m=float(self._progress_m),
                 lap=int(math.floor(max(laps, 0.0))) if self.layout.closed else 0,
-                lap_progress=float(laps))
+                lap_progress=float(laps),
+            )
         return info
 
     def render(self):

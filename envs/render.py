@@ -39,28 +39,39 @@ class FloorPlan:
         self.image = img
 
     def px(self, x: float, y: float) -> tuple[int, int]:
-        return (int(round((x - self.x0) * self.ppm)), int(round(self.h - (y - self.y0) * self.ppm)))
+        return (
+            int(round((x - self.x0) * self.ppm)),
+            int(round(self.h - (y - self.y0) * self.ppm)),
+        )
 
-    def draw(self, trail: np.ndarray, pose, people: np.ndarray | None = None,
-             window_m: float = 30.0, size_px: int = 240) -> np.ndarray:
+    def draw(
+        self,
+        trail: np.ndarray,
+        pose,
+        people: np.ndarray | None = None,
+        window_m: float = 30.0,
+        size_px: int = 240,
+    ) -> np.ndarray:
         img = self.image.copy()
         if len(trail) > 1:
             pts = np.array([self.px(x, y) for x, y in trail], np.int32)
             cv2.polylines(img, [pts], False, TRAIL, 1, cv2.LINE_AA)
-        for x, y in (people if people is not None else []):
+        for x, y in people if people is not None else []:
             cv2.circle(img, self.px(x, y), max(2, int(0.25 * self.ppm)), PERSON, -1)
         if pose is not None:
             x, y, yaw = pose
             c, s = math.cos(yaw), math.sin(yaw)
-            corners = [(x + c * dx - s * dy, y + s * dx + c * dy)
-                       for dx, dy in ((0.5, 0), (-0.38, 0.38), (-0.38, -0.38))]
+            corners = [
+                (x + c * dx - s * dy, y + s * dx + c * dy)
+                for dx, dy in ((0.5, 0), (-0.38, 0.38), (-0.38, -0.38))
+            ]
             cv2.fillPoly(img, [np.array([self.px(*q) for q in corners], np.int32)], ROBOT)
             cx, cy = self.px(x, y)
         else:
             cx, cy = self.w // 2, self.h // 2
         half = int(window_m * self.ppm / 2)
         pad = np.pad(img, ((half, half), (half, half), (0, 0)), constant_values=255)
-        crop = pad[cy:cy + 2 * half, cx:cx + 2 * half]
+        crop = pad[cy : cy + 2 * half, cx : cx + 2 * half]
         return cv2.resize(crop, (size_px, size_px), interpolation=cv2.INTER_AREA)
 
 
@@ -71,14 +82,17 @@ def compose(camera: np.ndarray, plan: np.ndarray, text: str) -> np.ndarray:
     scale = h / cam.shape[0]
     cam = cv2.resize(cam, (int(round(cam.shape[1] * scale)), h), interpolation=cv2.INTER_NEAREST)
     out = np.concatenate([cam, np.full((h, 4, 3), 255, np.uint8), plan], axis=1)
-    cv2.putText(out, text, (4, h - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 0), 1,
-                cv2.LINE_AA)
+    cv2.putText(
+        out, text, (4, h - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 0), 1, cv2.LINE_AA
+    )
     return out
 
 
 def caption(info: dict) -> str:
     st = info.get("state")
     name = STATE_NAMES[st] if isinstance(st, (int, np.integer)) and 0 <= st < 6 else "?"
-    return (f"t={info.get('t_s', 0):.1f}s  state={name}  "
-            f"teacher={info.get('teacher_correction_deg', float('nan')):+.1f}deg  "
-            f"lap={info.get('lap_progress', 0):.3f}")
+    return (
+        f"t={info.get('t_s', 0):.1f}s  state={name}  "
+        f"teacher={info.get('teacher_correction_deg', float('nan')):+.1f}deg  "
+        f"lap={info.get('lap_progress', 0):.3f}"
+    )

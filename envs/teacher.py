@@ -34,20 +34,21 @@ class Label:
     heading_correction_deg: float
     speed_mps: float
     state: int
-    s_m: float                 # arc length of the closest centre-line point
-    lateral_m: float           # positive = left of the centre line
-    heading_error_deg: float   # robot yaw minus centre-line direction
-    junction: int | None       # index of the junction being approached or passed
+    s_m: float  # arc length of the closest centre-line point
+    lateral_m: float  # positive = left of the centre line
+    heading_error_deg: float  # robot yaw minus centre-line direction
+    junction: int | None  # index of the junction being approached or passed
     junction_type: str | None
-    corner: int | None         # number of the corner being approached or passed
+    corner: int | None  # number of the corner being approached or passed
     distance_to_junction_m: float
 
 
 class Teacher:
     """Pure-pursuit labels for poses in a world (a pure function of the pose)."""
 
-    def __init__(self, layout: Layout, config: TeacherConfig | None = None,
-                 robot: RobotConfig | None = None):
+    def __init__(
+        self, layout: Layout, config: TeacherConfig | None = None, robot: RobotConfig | None = None
+    ):
         self.layout = layout
         self.cfg = config or TeacherConfig()
         self.robot = robot or RobotConfig()
@@ -65,10 +66,18 @@ class Teacher:
         slow = state != S or abs(corr) > self.cfg.slow_correction_deg
         speed = self.cfg.slow_speed_mps if slow else self.robot.nominal_speed_mps
         zone, dist = lay.next_zone(proj.s_m)
-        return Label(corr, float(speed), int(state), proj.s_m, proj.lateral_m,
-                     math.degrees(wrap_angle(pose.yaw_rad - proj.path_yaw_rad)),
-                     zone.index if zone else None, zone.type if zone else None,
-                     zone.corner if zone else None, float(dist))
+        return Label(
+            corr,
+            float(speed),
+            int(state),
+            proj.s_m,
+            proj.lateral_m,
+            math.degrees(wrap_angle(pose.yaw_rad - proj.path_yaw_rad)),
+            zone.index if zone else None,
+            zone.type if zone else None,
+            zone.corner if zone else None,
+            float(dist),
+        )
 
 
 class Driver:
@@ -84,6 +93,7 @@ class Driver:
         cfg = self.teacher.cfg
         if cfg.wander_deg > 0:
             a = math.exp(-self.dt_s / cfg.wander_tau_s)
-            self.wobble_deg = a * self.wobble_deg + \
-                math.sqrt(1 - a * a) * cfg.wander_deg * float(self.rng.standard_normal())
+            self.wobble_deg = a * self.wobble_deg + math.sqrt(1 - a * a) * cfg.wander_deg * float(
+                self.rng.standard_normal()
+            )
         return correction_deg + self.wobble_deg, speed_mps

@@ -17,7 +17,7 @@ import multiprocessing as mp
 import os
 import time
 import traceback
-from typing import Any, Callable
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -46,8 +46,9 @@ def _wait(pipe, spin_s: float) -> None:
             pass
 
 
-def _worker(pipe, make: Callable[[], gym.Env], shm, shape, dtype, cpu: int | None,
-            spin_s: float = 0.0) -> None:
+def _worker(
+    pipe, make: Callable[[], gym.Env], shm, shape, dtype, cpu: int | None, spin_s: float = 0.0
+) -> None:
     """Protocol: ``(cmd, data)`` in, ``("ok", result)`` or ``("error", traceback)`` out; with
     ``shm`` the observation is written there and ``None`` sent in its place."""
     env = None
@@ -71,7 +72,7 @@ def _worker(pipe, make: Callable[[], gym.Env], shm, shape, dtype, cpu: int | Non
                 needs_reset = False
                 pipe.send(("ok", (put(obs), info)))
             elif cmd == "step":
-                if needs_reset:                      # Gymnasium's next-step autoreset
+                if needs_reset:  # Gymnasium's next-step autoreset
                     obs, info = env.reset()
                     out = (put(obs), 0.0, False, False, info)
                     needs_reset = False
@@ -83,7 +84,7 @@ def _worker(pipe, make: Callable[[], gym.Env], shm, shape, dtype, cpu: int | Non
             elif cmd == "close":
                 pipe.send(("ok", None))
                 break
-    except Exception:                                # report, do not hang the parent
+    except Exception:  # report, do not hang the parent
         pipe.send(("error", traceback.format_exc()))
     finally:
         if env is not None:
@@ -101,8 +102,13 @@ class HybridVectorEnv(VectorEnv):
     one, on its own CPU, does not), the parent waiting for a step's results and a worker for
     its next command."""
 
-    def __init__(self, env_fns: list[Callable[[], gym.Env]], context: str = "spawn",
-                 pin_cpus: bool = False, spin_s: float = 0.002):
+    def __init__(
+        self,
+        env_fns: list[Callable[[], gym.Env]],
+        context: str = "spawn",
+        pin_cpus: bool = False,
+        spin_s: float = 0.002,
+    ):
         if len(env_fns) < 1:
             raise ValueError("need at least one env")
         self.env_fns = env_fns
@@ -138,9 +144,19 @@ class HybridVectorEnv(VectorEnv):
                 shm = ctx.RawArray("B", int(np.prod(space.shape)) * space.dtype.itemsize)
                 buf = np.frombuffer(shm, dtype=space.dtype).reshape(space.shape)
             parent, child = ctx.Pipe()
-            p = ctx.Process(target=_worker, daemon=True,
-                            args=(child, fn, shm, space.shape, space.dtype,
-                                  cpus[i % len(cpus)] if pin else None, self._spin_s))
+            p = ctx.Process(
+                target=_worker,
+                daemon=True,
+                args=(
+                    child,
+                    fn,
+                    shm,
+                    space.shape,
+                    space.dtype,
+                    cpus[i % len(cpus)] if pin else None,
+                    self._spin_s,
+                ),
+            )
             p.start()
             child.close()
             self.pipes.append(parent)
@@ -151,17 +167,21 @@ class HybridVectorEnv(VectorEnv):
     def _send(self, pipe, msg) -> None:
         try:
             pipe.send(msg)
-        except (BrokenPipeError, OSError) as e:      # the worker process is gone
-            raise RuntimeError(f"a worker env's process died ({type(e).__name__}); "
-                               f"close this vector env and make a new one") from e
+        except (BrokenPipeError, OSError) as e:  # the worker process is gone
+            raise RuntimeError(
+                f"a worker env's process died ({type(e).__name__}); "
+                f"close this vector env and make a new one"
+            ) from e
 
     def _recv(self, pipe):
         try:
             _wait(pipe, self._spin_s)
             status, data = pipe.recv()
-        except (EOFError, OSError) as e:             # the worker process is gone
-            raise RuntimeError(f"a worker env's process died ({type(e).__name__}); "
-                               f"close this vector env and make a new one") from e
+        except (EOFError, OSError) as e:  # the worker process is gone
+            raise RuntimeError(
+                f"a worker env's process died ({type(e).__name__}); "
+                f"close this vector env and make a new one"
+            ) from e
         if status == "error":
             raise RuntimeError(f"a worker env failed:\n{data}")
         return data
@@ -182,8 +202,10 @@ class HybridVectorEnv(VectorEnv):
     def _gather(self, local_obs, local_info):
         """Stack sub-env 0's observation and info while the workers step; then theirs."""
         if self._shared:
-            obs = np.empty((self.num_envs, *self.single_observation_space.shape),
-                           self.single_observation_space.dtype)
+            obs = np.empty(
+                (self.num_envs, *self.single_observation_space.shape),
+                self.single_observation_space.dtype,
+            )
             obs[0] = local_obs
         infos = self._add_info({}, local_info, 0)
         results = self._recv_all()
@@ -191,16 +213,23 @@ class HybridVectorEnv(VectorEnv):
             for i, buf in enumerate(self._obs_bufs, start=1):
                 obs[i] = buf
         else:
-            obs = concatenate(self.single_observation_space,
-                              [local_obs] + [r[0] for r in results],
-                              create_empty_array(self.single_observation_space, self.num_envs))
+            obs = concatenate(
+                self.single_observation_space,
+                [local_obs] + [r[0] for r in results],
+                create_empty_array(self.single_observation_space, self.num_envs),
+            )
         for i, r in enumerate(results, start=1):
             infos = self._add_info(infos, r[-1], i)
         return obs, infos, results
 
     def reset(self, *, seed=None, options=None):
-        seeds = [None] * self.num_envs if seed is None else \
-            ([seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed))
+        seeds = (
+            [None] * self.num_envs
+            if seed is None
+            else (
+                [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            )
+        )
         for i, pipe in enumerate(self.pipes, start=1):
             self._send(pipe, ("reset", {"seed": seeds[i], "options": options}))
         local_obs, local_info = self.local.reset(seed=seeds[0], options=options)
@@ -212,7 +241,7 @@ class HybridVectorEnv(VectorEnv):
         actions = np.asarray(actions)
         for i, pipe in enumerate(self.pipes, start=1):
             self._send(pipe, ("step", actions[i]))
-        if self._local_needs_reset:                  # overlaps with the workers' steps
+        if self._local_needs_reset:  # overlaps with the workers' steps
             obs, info = self.local.reset()
             local = (obs, 0.0, False, False, info)
             self._local_needs_reset = False
@@ -244,6 +273,6 @@ class HybridVectorEnv(VectorEnv):
         self._restore_affinity()
 
     def _restore_affinity(self) -> None:
-        if self._affinity is not None:               # this process's CPUs back
+        if self._affinity is not None:  # this process's CPUs back
             os.sched_setaffinity(0, self._affinity)
             self._affinity = None

@@ -6,8 +6,8 @@ from typing import Any
 
 from shoslif_sim import baselines
 from shoslif_sim.agent import IncrementalAgent, SHOSLIFAgent
-from shoslif_sim.state_agent import StateAgent
 from shoslif_sim.io import read_header
+from shoslif_sim.state_agent import StateAgent
 
 AGENTS = {
     "shoslif-mef": lambda **p: SHOSLIFAgent("shoslif-mef", **p),
@@ -16,9 +16,13 @@ AGENTS = {
     "shoslif-state": lambda **p: StateAgent(**p),
     **baselines.AGENTS,
 }
-LOADERS = {"agent/shoslif-mef": SHOSLIFAgent, "agent/shoslif-mdf": SHOSLIFAgent,
-           "agent/shoslif-incremental": IncrementalAgent, "agent/shoslif-state": StateAgent,
-           **baselines.LOADERS}
+LOADERS = {
+    "agent/shoslif-mef": SHOSLIFAgent,
+    "agent/shoslif-mdf": SHOSLIFAgent,
+    "agent/shoslif-incremental": IncrementalAgent,
+    "agent/shoslif-state": StateAgent,
+    **baselines.LOADERS,
+}
 
 
 def make_agent(name: str, params: dict[str, Any] | None = None):
@@ -35,6 +39,8 @@ def load_agent(path):
     header = read_header(path)
     cls = LOADERS.get(header["kind"])
     if cls is None:
-        raise ValueError(f"{path}: a {header['kind']!r} model is not an agent this version "
-                         f"can load (known: {', '.join(LOADERS)})")
+        raise ValueError(
+            f"{path}: a {header['kind']!r} model is not an agent this version "
+            f"can load (known: {', '.join(LOADERS)})"
+        )
     return cls.load(path)

@@ -36,31 +36,51 @@ from shoslif_sim.rpt import RPTRegressor
 from .report import save_figure, write_json, write_table
 
 THESIS = {
-    "set2_study": {"restarts": 100, "epochs": 10_000, "n": 318, "hidden": 4, "outputs": 21,
-                   "cpu_days": 5.2, "minutes_per_restart": 75,
-                   "machine": "SUN SPARC-Ultra-I (MATLAB)"},
-    "table_4_1": {"set1->set1": {"MLP": 80.71, "RBFN": 90.64, "SHOSLIF": 100.0},
-                  "set1->set2": {"MLP": 73.16, "RBFN": 80.88, "SHOSLIF": 89.08},
-                  "set2->set1": {"MLP": 66.10, "RBFN": 79.59, "SHOSLIF": 87.09},
-                  "set2->set2": {"MLP": 85.66, "RBFN": 84.56, "SHOSLIF": 100.0}},
+    "set2_study": {
+        "restarts": 100,
+        "epochs": 10_000,
+        "n": 318,
+        "hidden": 4,
+        "outputs": 21,
+        "cpu_days": 5.2,
+        "minutes_per_restart": 75,
+        "machine": "SUN SPARC-Ultra-I (MATLAB)",
+    },
+    "table_4_1": {
+        "set1->set1": {"MLP": 80.71, "RBFN": 90.64, "SHOSLIF": 100.0},
+        "set1->set2": {"MLP": 73.16, "RBFN": 80.88, "SHOSLIF": 89.08},
+        "set2->set1": {"MLP": 66.10, "RBFN": 79.59, "SHOSLIF": 87.09},
+        "set2->set2": {"MLP": 85.66, "RBFN": 84.56, "SHOSLIF": 100.0},
+    },
     "table_4_2_ms": {"mlp": 5.9, "rbf": 84.0, "shoslif": 28.3},
     "table_4_2_machine": "SUN SPARC-10 (C programs)",
 }
-ARTEFACTS = ("fig-2.20", "fig-2.21", "fig-2.22", "fig-4.16", "fig-4.17", "fig-4.18", "table-4.1",
-             "table-4.2")
+ARTEFACTS = (
+    "fig-2.20",
+    "fig-2.21",
+    "fig-2.22",
+    "fig-4.16",
+    "fig-4.17",
+    "fig-4.18",
+    "table-4.1",
+    "table-4.2",
+)
 GOAL_MARGIN_M = 0.5
 
 
 def default_data_dir() -> Path:
     """Where the chapter-2 drives are cached (beside the image bank of the benchmarks)."""
     from .imagebank import bank_dir
+
     return bank_dir().parent / "chapter2"
 
 
 def _data(data_dir, seed: int, quick: bool):
     from .chapter2 import chapter2_data
-    return chapter2_data(data_dir if data_dir is not None else default_data_dir(), seed=seed,
-                         quick=quick)
+
+    return chapter2_data(
+        data_dir if data_dir is not None else default_data_dir(), seed=seed, quick=quick
+    )
 
 
 # ----------------------------------------------------------------------------- driving
@@ -74,14 +94,21 @@ def trained_end_m(layout) -> float:
     return float(L)
 
 
-def drive_lap(agent, world: str = "eb2_corner", seed: int = 0, until: str = "trained",
-              max_steps: int | None = None, env_config: dict | None = None) -> dict[str, Any]:
+def drive_lap(
+    agent,
+    world: str = "eb2_corner",
+    seed: int = 0,
+    until: str = "trained",
+    max_steps: int | None = None,
+    env_config: dict | None = None,
+) -> dict[str, Any]:
     """Drive one lap of ``world`` with ``agent`` in closed loop (its command every control
     period).  ``until``: ``trained`` (the end of the part teacher drives use, on an open route
     with an untrained part, like eb2_corner) or ``route`` (the route's end; a loop: one lap).
     ``route_completion`` is the fraction of that distance driven before a collision or the
     time limit (three times the nominal lap time)."""
     from shoslif_sim.envs import CorridorEnv, time_limit_steps
+
     if until not in ("trained", "route"):
         raise ValueError(f"until must be 'trained' or 'route'; got {until!r}")
     env = CorridorEnv(world, env_config or {})
@@ -103,7 +130,8 @@ def drive_lap(agent, world: str = "eb2_corner", seed: int = 0, until: str = "tra
             cmd = agent.act(obs)
             headings.append(cmd.heading_correction_deg)
             obs, _, terminated, truncated, info = env.step(
-                np.array([cmd.heading_correction_deg, cmd.speed_mps], np.float32))
+                np.array([cmd.heading_correction_deg, cmd.speed_mps], np.float32)
+            )
             steps += 1
             progress = float(info.get("route_progress_m", progress))
             collided = bool(info["collided"])
@@ -112,15 +140,23 @@ def drive_lap(agent, world: str = "eb2_corner", seed: int = 0, until: str = "tra
                 break
             if terminated or truncated:
                 break
-        return {"world": lay.spec.name, "seed": seed, "until": until,
-                "completed": bool(completed), "collided": collided,
-                "route_completion": round(float(min(max(progress / target, 0.0), 1.0)), 4),
-                "distance_m": round(progress, 3), "target_m": round(target, 3),
-                "steps": steps, "time_limit_steps": limit,
-                "sim_s": round(float(info.get("t_s", 0.0)), 2),
-                "wall_s": round(time.perf_counter() - t0, 2),
-                "mean_abs_command_deg":
-                    round(float(np.mean(np.abs(headings))) if headings else 0.0, 3)}
+        return {
+            "world": lay.spec.name,
+            "seed": seed,
+            "until": until,
+            "completed": bool(completed),
+            "collided": collided,
+            "route_completion": round(float(min(max(progress / target, 0.0), 1.0)), 4),
+            "distance_m": round(progress, 3),
+            "target_m": round(target, 3),
+            "steps": steps,
+            "time_limit_steps": limit,
+            "sim_s": round(float(info.get("t_s", 0.0)), 2),
+            "wall_s": round(time.perf_counter() - t0, 2),
+            "mean_abs_command_deg": round(
+                float(np.mean(np.abs(headings))) if headings else 0.0, 3
+            ),
+        }
     finally:
         env.close()
 
@@ -149,12 +185,13 @@ def _mappers(models: dict[str, Any], code: GaussianCode) -> dict[str, Any]:
     return out
 
 
-def response_times(models: dict[str, Any], code: GaussianCode, queries: np.ndarray,
-                   reps: int = 2000) -> dict[str, float]:
+def response_times(
+    models: dict[str, Any], code: GaussianCode, queries: np.ndarray, reps: int = 2000
+) -> dict[str, float]:
     """Median per-query response time (ms) of every model on the same queries, interleaved
     in blocks so that a busy machine slows them alike."""
     fns = _mappers(models, code)
-    for f in fns.values():                                  # warm caches and lazy state
+    for f in fns.values():  # warm caches and lazy state
         for x in queries[:5]:
             f(x)
     blocks = 5
@@ -166,13 +203,25 @@ def response_times(models: dict[str, Any], code: GaussianCode, queries: np.ndarr
 
 
 # ----------------------------------------------------------------------------- the models
-def set2_study(X: np.ndarray, T: np.ndarray, restarts: int, epochs: int, seed: int,
-               record_every: int | None = None) -> Perceptron:
+def set2_study(
+    X: np.ndarray,
+    T: np.ndarray,
+    restarts: int,
+    epochs: int,
+    seed: int,
+    record_every: int | None = None,
+) -> Perceptron:
     """Section 2.7.1: ``restarts`` random initialisations of the 4-hidden-unit network trained
     for ``epochs`` epochs each, all at once; the best restart is kept."""
     rec = record_every or max(1, epochs // 200)
-    return Perceptron(hidden=(4,), init="random", n_restarts=restarts, epochs=epochs,
-                      record_every=rec, random_state=seed).fit(X, T)
+    return Perceptron(
+        hidden=(4,),
+        init="random",
+        n_restarts=restarts,
+        epochs=epochs,
+        record_every=rec,
+        random_state=seed,
+    ).fit(X, T)
 
 
 def _shoslif(X, y, labels, seed) -> RPTRegressor:
@@ -180,8 +229,13 @@ def _shoslif(X, y, labels, seed) -> RPTRegressor:
     return RPTRegressor(feature="mdf", q=len(X), random_state=seed).fit(X, y, labels=labels)
 
 
-def bench_baselines(seed: int = 0, quick: bool = False, data_dir=None,
-                    restarts: int | None = None, epochs: int | None = None) -> dict[str, Any]:
+def bench_baselines(
+    seed: int = 0,
+    quick: bool = False,
+    data_dir=None,
+    restarts: int | None = None,
+    epochs: int | None = None,
+) -> dict[str, Any]:
     """The thesis's Set 2 study, batched: 100 restarts x 10,000 epochs (quick: 6 x 60), and
     the per-query response time of each trained baseline and of SHOSLIF-N (Table 4.2)."""
     d = _data(data_dir, seed, quick)
@@ -194,8 +248,10 @@ def bench_baselines(seed: int = 0, quick: bool = False, data_dir=None,
     net = set2_study(d.X_learn, T, R, E, seed)
     seconds = time.perf_counter() - t0
     sse = net.sse_
-    pred = {"train": code.decode(net.predict(d.X_learn)),
-            "test": code.decode(net.predict(d.X_test))}
+    pred = {
+        "train": code.decode(net.predict(d.X_learn)),
+        "test": code.decode(net.predict(d.X_test)),
+    }
     rbf = RBFNetwork("ols", 60, width_scale=2.0, random_state=seed).fit(d.X_learn, T)
     elvis = ELVIS(40).fit(d.X_learn, T)
     shoslif = _shoslif(d.X_learn, y, d.learn_class, seed)
@@ -203,53 +259,77 @@ def bench_baselines(seed: int = 0, quick: bool = False, data_dir=None,
     resp = response_times(models, code, d.X_test.astype(np.float32), reps=400 if quick else 3000)
     th = THESIS["set2_study"]
     return {
-        "restarts": R, "epochs": E, "n": int(len(d.X_learn)), "d": int(d.X_learn.shape[1]),
-        "hidden": 4, "outputs": 21, "seconds": round(seconds, 2),
+        "restarts": R,
+        "epochs": E,
+        "n": int(len(d.X_learn)),
+        "d": int(d.X_learn.shape[1]),
+        "hidden": 4,
+        "outputs": 21,
+        "seconds": round(seconds, 2),
         "train_seconds": round(float(net.train_seconds_), 2),
         "epochs_per_second": round(R * E / seconds, 1),
-        "sse_min": round(float(sse.min()), 4), "sse_median": round(float(np.median(sse)), 4),
+        "sse_min": round(float(sse.min()), 4),
+        "sse_median": round(float(np.median(sse)), 4),
         "sse_max": round(float(sse.max()), 4),
         "sse_quartiles": [round(float(q), 4) for q in np.percentile(sse, [25, 50, 75])],
         "best_restart": int(net.best_restart_),
-        "best_heading_err_deg": {k: round(float(np.mean(np.abs(v - (y if k == "train" else
-                                 d.test.heading_correction_deg)))), 3) for k, v in pred.items()},
+        "best_heading_err_deg": {
+            k: round(
+                float(np.mean(np.abs(v - (y if k == "train" else d.test.heading_correction_deg)))),
+                3,
+            )
+            for k, v in pred.items()
+        },
         "response_ms": resp,
         "thesis_response_ms": THESIS["table_4_2_ms"],
-        "rbf_centres": int(len(rbf.centres_)), "elvis_components": 40,
-        "thesis": {"cpu_days": th["cpu_days"], "seconds": th["cpu_days"] * 86400,
-                   "machine": th["machine"],
-                   "response_machine": THESIS["table_4_2_machine"]},
-        "quick": bool(quick), "seed": seed,
+        "rbf_centres": int(len(rbf.centres_)),
+        "elvis_components": 40,
+        "thesis": {
+            "cpu_days": th["cpu_days"],
+            "seconds": th["cpu_days"] * 86400,
+            "machine": th["machine"],
+            "response_machine": THESIS["table_4_2_machine"],
+        },
+        "quick": bool(quick),
+        "seed": seed,
     }
 
 
 # ----------------------------------------------------------------------------- reproduce
-ERR_BINS_DEG = np.arange(0, 20.5, 1.0)          # |error| bins; larger errors go in the last
+ERR_BINS_DEG = np.arange(0, 20.5, 1.0)  # |error| bins; larger errors go in the last
 
 
 def _plt():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
 def _err_stats(err: np.ndarray) -> dict[str, Any]:
     e = np.abs(np.asarray(err, dtype=np.float64))
-    return {"n": int(len(e)), "mean_deg": round(float(e.mean()), 3),
-            "median_deg": round(float(np.median(e)), 3),
-            "max_deg": round(float(e.max()), 3),
-            "within_2_5_deg": round(float(np.mean(e <= 2.5)), 3),
-            "within_5_deg": round(float(np.mean(e <= 5.0)), 3),
-            "histogram": np.histogram(np.minimum(e, ERR_BINS_DEG[-1] - 1e-6),
-                                      ERR_BINS_DEG)[0].tolist()}
+    return {
+        "n": int(len(e)),
+        "mean_deg": round(float(e.mean()), 3),
+        "median_deg": round(float(np.median(e)), 3),
+        "max_deg": round(float(e.max()), 3),
+        "within_2_5_deg": round(float(np.mean(e <= 2.5)), 3),
+        "within_5_deg": round(float(np.mean(e <= 5.0)), 3),
+        "histogram": np.histogram(np.minimum(e, ERR_BINS_DEG[-1] - 1e-6), ERR_BINS_DEG)[
+            0
+        ].tolist(),
+    }
 
 
 def _hist(ax, err, title):
     e = np.minimum(np.abs(err), ERR_BINS_DEG[-1] - 1e-6)
     ax.hist(e, bins=ERR_BINS_DEG, color="#4a7bb7", edgecolor="k")
-    ax.set_title(f"{title}\nmean {np.mean(np.abs(err)):.2f} deg, median "
-                 f"{np.median(np.abs(err)):.2f}", fontsize=8)
+    ax.set_title(
+        f"{title}\nmean {np.mean(np.abs(err)):.2f} deg, median {np.median(np.abs(err)):.2f}",
+        fontsize=8,
+    )
     ax.set_xlabel("|heading error| (deg)", fontsize=8)
 
 
@@ -266,9 +346,18 @@ def _set1(d, seed: int, per_class: int):
     """Set 1 / Set A of sections 2.7 and 4.6.1: straight-corridor images, ``per_class`` of each
     of the five heading classes (100 in the thesis)."""
     rng = np.random.default_rng(seed + 1)
-    idx = np.concatenate([np.sort(rng.choice(np.nonzero(d.learn_class == c)[0],
-                                             min(per_class, int((d.learn_class == c).sum())),
-                                             replace=False)) for c in range(5)])
+    idx = np.concatenate(
+        [
+            np.sort(
+                rng.choice(
+                    np.nonzero(d.learn_class == c)[0],
+                    min(per_class, int((d.learn_class == c).sum())),
+                    replace=False,
+                )
+            )
+            for c in range(5)
+        ]
+    )
     return idx
 
 
@@ -291,8 +380,9 @@ class _Cache:
         return self._m[key]
 
     def study2(self) -> Perceptron:
-        return self.get("study2", lambda: set2_study(self.d.X_learn, self.T, self.R, self.E,
-                                                     self.seed))
+        return self.get(
+            "study2", lambda: set2_study(self.d.X_learn, self.T, self.R, self.E, self.seed)
+        )
 
     def set1(self):
         def make():
@@ -300,12 +390,14 @@ class _Cache:
             X = self.d.X_learn[idx]
             y = self.y[idx]
             return idx, X, y, self.d.learn_class[idx]
+
         return self.get("set1", make)
 
     def study1(self) -> Perceptron:
         idx, X, y, _ = self.set1()
-        return self.get("study1", lambda: set2_study(X, self.code.encode(y), self.R, self.E,
-                                                     self.seed))
+        return self.get(
+            "study1", lambda: set2_study(X, self.code.encode(y), self.R, self.E, self.seed)
+        )
 
 
 def fig_2_20(c: _Cache, out: Path) -> dict[str, Any]:
@@ -319,8 +411,11 @@ def fig_2_20(c: _Cache, out: Path) -> dict[str, Any]:
     h = c.code.decode(outs)
     fig = plt.figure(figsize=(13, 6.5))
     gs = fig.add_gridspec(2, 5)
-    _sse_panel(fig.add_subplot(gs[0, 0:2]), net.sse_,
-               f"(a) SSE of {len(net.sse_)} trials, {c.E} epochs each")
+    _sse_panel(
+        fig.add_subplot(gs[0, 0:2]),
+        net.sse_,
+        f"(a) SSE of {len(net.sse_)} trials, {c.E} epochs each",
+    )
     ax = fig.add_subplot(gs[0, 2])
     units = c.code.centres_deg
     for k in range(5):
@@ -337,19 +432,28 @@ def fig_2_20(c: _Cache, out: Path) -> dict[str, Any]:
             ax.plot(units, t, ":", lw=0.8, color="k")
         ax.set_title(f"(d{k + 1}) class {k} ({[10, 5, 0, -5, -10][k]} deg)", fontsize=8)
         ax.set_ylim(-0.4, 1.4)
-    fig.suptitle(f"Fig. 2.20: Set 1 ({len(X)} straight-corridor images, 5 classes), 4 hidden "
-                 "units, 21 outputs; random initial weights", fontsize=9)
+    fig.suptitle(
+        f"Fig. 2.20: Set 1 ({len(X)} straight-corridor images, 5 classes), 4 hidden "
+        "units, 21 outputs; random initial weights",
+        fontsize=9,
+    )
     fig.tight_layout()
     sse = net.sse_
-    res = {"n": int(len(X)), "restarts": int(len(sse)), "epochs": c.E,
-           "sse": [round(float(v), 4) for v in sse],
-           "sse_min": round(float(sse.min()), 4), "sse_median": round(float(np.median(sse)), 4),
-           "sse_max": round(float(sse.max()), 4),
-           "trials_within_2x_best": int(np.sum(sse <= 2 * sse.min())),
-           "best_trial": int(np.argmin(sse)), "best_errors": _err_stats(h - y),
-           "png": save_figure(fig, out / "fig_2_20.png"),
-           "thesis": "only a few of 100 trials reach a small SSE; the best fits the training "
-                     "set (Fig. 2.20, qualitative)"}
+    res = {
+        "n": int(len(X)),
+        "restarts": int(len(sse)),
+        "epochs": c.E,
+        "sse": [round(float(v), 4) for v in sse],
+        "sse_min": round(float(sse.min()), 4),
+        "sse_median": round(float(np.median(sse)), 4),
+        "sse_max": round(float(sse.max()), 4),
+        "trials_within_2x_best": int(np.sum(sse <= 2 * sse.min())),
+        "best_trial": int(np.argmin(sse)),
+        "best_errors": _err_stats(h - y),
+        "png": save_figure(fig, out / "fig_2_20.png"),
+        "thesis": "only a few of 100 trials reach a small SSE; the best fits the training "
+        "set (Fig. 2.20, qualitative)",
+    }
     write_json(out / "fig_2_20.json", res)
     return res
 
@@ -361,8 +465,9 @@ def fig_2_21(c: _Cache, out: Path) -> dict[str, Any]:
     net = c.study2()
     h = c.code.decode(net.predict(c.d.X_learn))
     fig, axs = plt.subplots(1, 3, figsize=(14, 4))
-    _sse_panel(axs[0], net.sse_, f"SSE of {len(net.sse_)} trials, {c.E} epochs each "
-                                 f"(best circled)")
+    _sse_panel(
+        axs[0], net.sse_, f"SSE of {len(net.sse_)} trials, {c.E} epochs each (best circled)"
+    )
     ep = np.maximum(net.history_epochs_, 1)
     axs[1].plot(ep, net.history_, lw=0.5, color="#777777")
     axs[1].plot(ep, net.history_[:, net.best_restart_], lw=1.5, color="r")
@@ -372,23 +477,34 @@ def fig_2_21(c: _Cache, out: Path) -> dict[str, Any]:
     axs[1].set_ylabel("SSE", fontsize=8)
     axs[1].set_title("training records (best in red)", fontsize=9)
     _hist(axs[2], h - c.y, "best trial, training set (Fig. 2.22(b) left)")
-    fig.suptitle(f"Fig. 2.21: Set 2 ({len(c.y)} images: {int((c.d.learn_class < 5).sum())} "
-                 f"straight, {int((c.d.learn_class == 5).sum())} corner), 4 hidden units, 21 "
-                 "outputs, random initial weights", fontsize=9)
+    fig.suptitle(
+        f"Fig. 2.21: Set 2 ({len(c.y)} images: {int((c.d.learn_class < 5).sum())} "
+        f"straight, {int((c.d.learn_class == 5).sum())} corner), 4 hidden units, 21 "
+        "outputs, random initial weights",
+        fontsize=9,
+    )
     fig.tight_layout()
     sse = net.sse_
-    res = {"n": int(len(c.y)), "restarts": int(len(sse)), "epochs": c.E,
-           "seconds": round(float(net.train_seconds_), 2),
-           "sse": [round(float(v), 4) for v in sse],
-           "sse_min": round(float(sse.min()), 4), "sse_median": round(float(np.median(sse)), 4),
-           "sse_max": round(float(sse.max()), 4),
-           "trials_within_2x_best": int(np.sum(sse <= 2 * sse.min())),
-           "best_trial": int(net.best_restart_), "best_errors_train": _err_stats(h - c.y),
-           "png": save_figure(fig, out / "fig_2_21.png"),
-           "thesis": {"cpu_days": THESIS["set2_study"]["cpu_days"],
-                      "minutes_per_restart": THESIS["set2_study"]["minutes_per_restart"],
-                      "claim": "convergence to a reasonable solution is difficult from random "
-                               "initial weights (Fig. 2.21, qualitative)"}}
+    res = {
+        "n": int(len(c.y)),
+        "restarts": int(len(sse)),
+        "epochs": c.E,
+        "seconds": round(float(net.train_seconds_), 2),
+        "sse": [round(float(v), 4) for v in sse],
+        "sse_min": round(float(sse.min()), 4),
+        "sse_median": round(float(np.median(sse)), 4),
+        "sse_max": round(float(sse.max()), 4),
+        "trials_within_2x_best": int(np.sum(sse <= 2 * sse.min())),
+        "best_trial": int(net.best_restart_),
+        "best_errors_train": _err_stats(h - c.y),
+        "png": save_figure(fig, out / "fig_2_21.png"),
+        "thesis": {
+            "cpu_days": THESIS["set2_study"]["cpu_days"],
+            "minutes_per_restart": THESIS["set2_study"]["minutes_per_restart"],
+            "claim": "convergence to a reasonable solution is difficult from random "
+            "initial weights (Fig. 2.21, qualitative)",
+        },
+    }
     write_json(out / "fig_2_21.json", res)
     return res
 
@@ -400,8 +516,9 @@ def fig_4_16(c: _Cache, out: Path) -> dict[str, Any]:
     idx, X, y, cls = c.set1()
     T = c.code.encode(y)
     E = 100 if c.quick else 1000
-    net = Perceptron(hidden=(4,), init="pcr", epochs=E, record_every=1,
-                     random_state=c.seed).fit(X, T)
+    net = Perceptron(hidden=(4,), init="pcr", epochs=E, record_every=1, random_state=c.seed).fit(
+        X, T
+    )
     rand = c.study1()
     outs = net.predict(X)
     h = c.code.decode(outs)
@@ -411,17 +528,27 @@ def fig_4_16(c: _Cache, out: Path) -> dict[str, Any]:
     for o, t, k in zip(outs, T, cls):
         axs[0].plot(units, o, "-", lw=0.5, color=colors[int(k)])
         axs[0].plot(units, t, "--", lw=0.5, color="k", alpha=0.4)
-    axs[0].set_title(f"network outputs (solid, by class) and targets (dashed), "
-                     f"{len(X)} images", fontsize=8)
+    axs[0].set_title(
+        f"network outputs (solid, by class) and targets (dashed), {len(X)} images", fontsize=8
+    )
     axs[0].set_xlabel("output unit (deg)", fontsize=8)
-    axs[1].plot(np.maximum(net.history_epochs_, 1), net.history_[:, 0], color="r",
-                label="PCR initialisation")
+    axs[1].plot(
+        np.maximum(net.history_epochs_, 1),
+        net.history_[:, 0],
+        color="r",
+        label="PCR initialisation",
+    )
     ep = np.maximum(rand.history_epochs_, 1)
     keep = rand.history_epochs_ <= E
-    axs[1].plot(ep[keep], np.median(rand.history_[keep], axis=1), color="#555555",
-                label=f"random: median of {rand.history_.shape[1]}")
-    axs[1].plot(ep[keep], rand.history_[keep].min(axis=1), ":", color="#555555",
-                label="random: best")
+    axs[1].plot(
+        ep[keep],
+        np.median(rand.history_[keep], axis=1),
+        color="#555555",
+        label=f"random: median of {rand.history_.shape[1]}",
+    )
+    axs[1].plot(
+        ep[keep], rand.history_[keep].min(axis=1), ":", color="#555555", label="random: best"
+    )
     axs[1].set_xscale("log")
     axs[1].set_yscale("log")
     axs[1].legend(fontsize=7)
@@ -433,16 +560,22 @@ def fig_4_16(c: _Cache, out: Path) -> dict[str, Any]:
     fig.tight_layout()
     at = int(np.searchsorted(rand.history_epochs_, E))
     at = min(at, len(rand.history_epochs_) - 1)
-    res = {"n": int(len(X)), "epochs": E,
-           "sse_initial": round(float(net.history_[0, 0]), 4),
-           "sse_final": round(float(net.sse_[0]), 4),
-           "random_at_same_epoch": {"epoch": int(rand.history_epochs_[at]),
-                                    "sse_min": round(float(rand.history_[at].min()), 4),
-                                    "sse_median": round(float(np.median(rand.history_[at])), 4)},
-           "errors": _err_stats(h - y), "png": save_figure(fig, out / "fig_4_16.png"),
-           "thesis": "with PCR initial weights the training converged quickly to a very small "
-                     "SSE in 1000 epochs; outputs smooth, each class compact (Fig. 4.16, "
-                     "qualitative)"}
+    res = {
+        "n": int(len(X)),
+        "epochs": E,
+        "sse_initial": round(float(net.history_[0, 0]), 4),
+        "sse_final": round(float(net.sse_[0]), 4),
+        "random_at_same_epoch": {
+            "epoch": int(rand.history_epochs_[at]),
+            "sse_min": round(float(rand.history_[at].min()), 4),
+            "sse_median": round(float(np.median(rand.history_[at])), 4),
+        },
+        "errors": _err_stats(h - y),
+        "png": save_figure(fig, out / "fig_4_16.png"),
+        "thesis": "with PCR initial weights the training converged quickly to a very small "
+        "SSE in 1000 epochs; outputs smooth, each class compact (Fig. 4.16, "
+        "qualitative)",
+    }
     write_json(out / "fig_4_16.json", res)
     return res
 
@@ -458,17 +591,20 @@ def fig_4_17(c: _Cache, out: Path) -> dict[str, Any]:
     """First-layer weights as 30 x 40 images: after PCR, after back-propagation, and the first
     five discriminant vectors of the six classes (Fig. 4.17)."""
     from shoslif_sim.features import dkl
+
     plt = _plt()
     E = 100 if c.quick else 2000
-    net = Perceptron(hidden=(4,), init="pcr", epochs=E, random_state=c.seed).fit(
-        c.d.X_learn, c.T)
+    net = Perceptron(hidden=(4,), init="pcr", epochs=E, random_state=c.seed).fit(c.d.X_learn, c.T)
     W0 = net.initial_layers_[0][0].astype(np.float64)
     W1 = net.layers_[0][0].astype(np.float64)
     D = dkl(c.d.X_learn, c.d.learn_class, n_components=5)
     lda = D.directions[:, :5]
     fig, axs = plt.subplots(3, 5, figsize=(12, 6.2))
-    rows = [("(a) after PCR", W0), ("(b) after back-propagation", W1),
-            ("(c) discriminant vectors", lda)]
+    rows = [
+        ("(a) after PCR", W0),
+        ("(b) after back-propagation", W1),
+        ("(c) discriminant vectors", lda),
+    ]
     for r, (name, W) in enumerate(rows):
         for j in range(5):
             ax = axs[r, j]
@@ -476,25 +612,37 @@ def fig_4_17(c: _Cache, out: Path) -> dict[str, Any]:
             if j < W.shape[1]:
                 ax.imshow(W[:, j].reshape(30, 40), cmap="gray")
                 ax.set_title(f"{name} {j + 1}" if j == 0 else f"{j + 1}", fontsize=8)
-    fig.suptitle(f"Fig. 4.17: first-layer weights of a 4-hidden-unit perceptron on Set 2 "
-                 f"({len(c.y)} images), PCR initialisation, {E} epochs", fontsize=9)
+    fig.suptitle(
+        f"Fig. 4.17: first-layer weights of a 4-hidden-unit perceptron on Set 2 "
+        f"({len(c.y)} images), PCR initialisation, {E} epochs",
+        fontsize=9,
+    )
     fig.tight_layout()
     pca4 = W0
-    res = {"n": int(len(c.y)), "epochs": E, "sse_initial": round(float(net.history_[0, 0]), 4),
-           "sse_final": round(float(net.sse_[0]), 4),
-           "cosines_trained_vs_lda": _subspace_cosines(W1, lda),
-           "cosines_pcr_vs_lda": _subspace_cosines(pca4, lda),
-           "cosines_trained_vs_pcr": _subspace_cosines(W1, pca4),
-           "weight_change_ratio": round(float(np.linalg.norm(W1 - W0) / np.linalg.norm(W0)), 4),
-           "png": save_figure(fig, out / "fig_4_17.png"),
-           "thesis": "back-propagation from a PCR start gets weights similar to linear "
-                     "discriminant analysis (Fig. 4.17, qualitative)"}
+    res = {
+        "n": int(len(c.y)),
+        "epochs": E,
+        "sse_initial": round(float(net.history_[0, 0]), 4),
+        "sse_final": round(float(net.sse_[0]), 4),
+        "cosines_trained_vs_lda": _subspace_cosines(W1, lda),
+        "cosines_pcr_vs_lda": _subspace_cosines(pca4, lda),
+        "cosines_trained_vs_pcr": _subspace_cosines(W1, pca4),
+        "weight_change_ratio": round(float(np.linalg.norm(W1 - W0) / np.linalg.norm(W0)), 4),
+        "png": save_figure(fig, out / "fig_4_17.png"),
+        "thesis": "back-propagation from a PCR start gets weights similar to linear "
+        "discriminant analysis (Fig. 4.17, qualitative)",
+    }
     write_json(out / "fig_4_17.json", res)
     return res
 
 
-def _comparison(models: dict[str, tuple[np.ndarray, np.ndarray]], truth: tuple, title: str,
-                png: Path, notes: dict[str, str]) -> dict[str, Any]:
+def _comparison(
+    models: dict[str, tuple[np.ndarray, np.ndarray]],
+    truth: tuple,
+    title: str,
+    png: Path,
+    notes: dict[str, str],
+) -> dict[str, Any]:
     plt = _plt()
     fig, axs = plt.subplots(len(models), 2, figsize=(9, 2.6 * len(models)), sharex=True)
     res = {}
@@ -502,8 +650,11 @@ def _comparison(models: dict[str, tuple[np.ndarray, np.ndarray]], truth: tuple, 
         e_tr, e_te = tr - truth[0], te - truth[1]
         _hist(axs[r, 0], e_tr, f"{name}: training set ({len(tr)})")
         _hist(axs[r, 1], e_te, f"{name}: test set ({len(te)})")
-        res[name] = {"train": _err_stats(e_tr), "test": _err_stats(e_te),
-                     "model": notes.get(name, "")}
+        res[name] = {
+            "train": _err_stats(e_tr),
+            "test": _err_stats(e_te),
+            "model": notes.get(name, ""),
+        }
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     return {"errors": res, "bins_deg": ERR_BINS_DEG.tolist(), "png": save_figure(fig, png)}
@@ -516,26 +667,38 @@ def fig_2_22(c: _Cache, out: Path) -> dict[str, Any]:
     tree = _shoslif(d.X_learn, c.y, d.learn_class, c.seed)
     net = c.study2()
     rbf = RBFNetwork("forced", 60, width_scale=2.0, random_state=c.seed).fit(
-        d.X_learn, c.T, labels=d.learn_class)
+        d.X_learn, c.T, labels=d.learn_class
+    )
     elvis = ELVIS(40).fit(d.X_learn, c.T)
 
     def both(f):
         return f(d.X_learn), f(d.X_test)
-    models = {"SHOSLIF-N": both(tree.predict),
-              "best MLP": both(lambda X: code.decode(net.predict(X))),
-              "best RBF": both(lambda X: code.decode(rbf.predict(X))),
-              "ELVIS": both(lambda X: code.decode(elvis.predict(X)))}
-    notes = {"SHOSLIF-N": "MDF tree, one sample per leaf, nearest neighbour",
-             "best MLP": f"best of {c.R} random restarts x {c.E} epochs, 4 hidden units",
-             "best RBF": f"forced clustering (stratified by class), {len(rbf.centres_)} "
-                         f"centres, sigma {rbf.sigma_:.1f}",
-             "ELVIS": "40 eigenvectors of [image, coded heading]"}
-    res = _comparison(models, (c.y, c.y_test),
-                      f"Fig. 2.22: {len(c.y)} training images, {len(c.y_test)} test images",
-                      out / "fig_2_22.png", notes)
-    res["thesis"] = ("SHOSLIF-N perfect on the training set; MLP and RBF comparable on the "
-                     "test set, RBF a bit worse on the training set; SHOSLIF-N best on both "
-                     "(Fig. 2.22, qualitative)")
+
+    models = {
+        "SHOSLIF-N": both(tree.predict),
+        "best MLP": both(lambda X: code.decode(net.predict(X))),
+        "best RBF": both(lambda X: code.decode(rbf.predict(X))),
+        "ELVIS": both(lambda X: code.decode(elvis.predict(X))),
+    }
+    notes = {
+        "SHOSLIF-N": "MDF tree, one sample per leaf, nearest neighbour",
+        "best MLP": f"best of {c.R} random restarts x {c.E} epochs, 4 hidden units",
+        "best RBF": f"forced clustering (stratified by class), {len(rbf.centres_)} "
+        f"centres, sigma {rbf.sigma_:.1f}",
+        "ELVIS": "40 eigenvectors of [image, coded heading]",
+    }
+    res = _comparison(
+        models,
+        (c.y, c.y_test),
+        f"Fig. 2.22: {len(c.y)} training images, {len(c.y_test)} test images",
+        out / "fig_2_22.png",
+        notes,
+    )
+    res["thesis"] = (
+        "SHOSLIF-N perfect on the training set; MLP and RBF comparable on the "
+        "test set, RBF a bit worse on the training set; SHOSLIF-N best on both "
+        "(Fig. 2.22, qualitative)"
+    )
     write_json(out / "fig_2_22.json", res)
     return res
 
@@ -546,6 +709,7 @@ def chapter4_sets(data_dir: Path, seed: int, quick: bool, d=None) -> dict[str, A
     stand in (a smoke test; eb3_loop laps take a while)."""
     from .collect import collect
     from .datasets import open_dataset
+
     if quick:
         return {"set1": d.learn, "set2": d.test, "source": "chapter-2 quick sets (stand-in)"}
     sets = {}
@@ -562,14 +726,16 @@ def chapter4_sets(data_dir: Path, seed: int, quick: bool, d=None) -> dict[str, A
 def _chapter4_models(train, seed: int, code: GaussianCode, quick: bool):
     from shoslif_sim.agent import drive_labels
     from shoslif_sim.preprocess import Preprocessor
+
     pre = Preprocessor("global", "zscore")
     X = pre.transform(train.image)
     y = train.heading_correction_deg.astype(np.float64)
     T = code.encode(y)
     labels = drive_labels(train)
     tree = RPTRegressor(feature="mdf", q=len(X), random_state=seed).fit(X, y, labels=labels)
-    net = Perceptron(hidden=(4,), init="pcr", epochs=100 if quick else 2000,
-                     random_state=seed).fit(X, T)
+    net = Perceptron(
+        hidden=(4,), init="pcr", epochs=100 if quick else 2000, random_state=seed
+    ).fit(X, T)
     rbf = RBFNetwork("ols", 60, width_scale=2.0, random_state=seed).fit(X, T)
     elvis = ELVIS(40).fit(X, T)
     return pre, {"SHOSLIF-N": tree, "best MLP": net, "best RBF": rbf, "ELVIS": elvis}
@@ -584,20 +750,34 @@ def fig_4_18(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
     Xtr, Xte = pre.transform(sets["set1"].image), pre.transform(sets["set2"].image)
     preds = {}
     for name, m in models.items():
-        f = m.predict if isinstance(m, RPTRegressor) else \
-            (lambda mm: lambda X: code.decode(mm.predict(X)))(m)
+        f = (
+            m.predict
+            if isinstance(m, RPTRegressor)
+            else (lambda mm: lambda X: code.decode(mm.predict(X)))(m)
+        )
         preds[name] = (f(Xtr), f(Xte))
-    notes = {"SHOSLIF-N": "MDF tree over Set 1, nearest neighbour",
-             "best MLP": "4 hidden units, PCR initialisation",
-             "best RBF": f"OLS centres ({len(models['best RBF'].centres_)})",
-             "ELVIS": "40 eigenvectors"}
-    truth = (sets["set1"].heading_correction_deg.astype(np.float64),
-             sets["set2"].heading_correction_deg.astype(np.float64))
-    res = _comparison(preds, truth, f"Fig. 4.18: trained on Set 1 ({len(Xtr)}), tested on Set 2 "
-                                    f"({len(Xte)}); {sets['source']}", out / "fig_4_18.png", notes)
+    notes = {
+        "SHOSLIF-N": "MDF tree over Set 1, nearest neighbour",
+        "best MLP": "4 hidden units, PCR initialisation",
+        "best RBF": f"OLS centres ({len(models['best RBF'].centres_)})",
+        "ELVIS": "40 eigenvectors",
+    }
+    truth = (
+        sets["set1"].heading_correction_deg.astype(np.float64),
+        sets["set2"].heading_correction_deg.astype(np.float64),
+    )
+    res = _comparison(
+        preds,
+        truth,
+        f"Fig. 4.18: trained on Set 1 ({len(Xtr)}), tested on Set 2 "
+        f"({len(Xte)}); {sets['source']}",
+        out / "fig_4_18.png",
+        notes,
+    )
     res["source"] = sets["source"]
-    res["thesis"] = ("SHOSLIF perfect on the training set and better than MLP and RBFN "
-                     "(Fig. 4.18, qualitative)")
+    res["thesis"] = (
+        "SHOSLIF perfect on the training set and better than MLP and RBFN (Fig. 4.18, qualitative)"
+    )
     write_json(out / "fig_4_18.json", res)
     return res
 
@@ -608,38 +788,73 @@ def table_4_1(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
     from shoslif_sim.baselines.mlp import MLPStateClassifier
     from shoslif_sim.baselines.rbf import RBFStateClassifier
     from shoslif_sim.preprocess import Preprocessor
+
     sets = c.get("ch4", lambda: chapter4_sets(data_dir, c.seed, c.quick, c.d))
     pre = Preprocessor("global", "zscore")
-    data = {k: (pre.transform(sets[k].image), sets[k].prev_state, sets[k].state)
-            for k in ("set1", "set2")}
+    data = {
+        k: (pre.transform(sets[k].image), sets[k].prev_state, sets[k].state)
+        for k in ("set1", "set2")
+    }
     th = THESIS["table_4_1"]
     rows, ours = [], {}
     for tr, te in (("set1", "set1"), ("set1", "set2"), ("set2", "set1"), ("set2", "set2")):
         key = f"{tr}->{te}"
-        models = c.get(f"states-{tr}", lambda tr=tr: {
-            "MLP": MLPStateClassifier(hidden=(10, 6), init="random", n_restarts=8,
-                                      epochs=50 if c.quick else 1000,
-                                      random_state=c.seed).fit(*data[tr]),
-            "RBFN": RBFStateClassifier("ols", 60, random_state=c.seed).fit(*data[tr])})
+        models = c.get(
+            f"states-{tr}",
+            lambda tr=tr: {
+                "MLP": MLPStateClassifier(
+                    hidden=(10, 6),
+                    init="random",
+                    n_restarts=8,
+                    epochs=50 if c.quick else 1000,
+                    random_state=c.seed,
+                ).fit(*data[tr]),
+                "RBFN": RBFStateClassifier("ols", 60, random_state=c.seed).fit(*data[tr]),
+            },
+        )
         acc = {n: round(100 * m.score(*data[te]), 2) for n, m in models.items()}
         majority = int(np.bincount(data[tr][2].astype(int), minlength=6).argmax())
         acc["majority"] = round(100 * float(np.mean(data[te][2] == majority)), 2)
         ours[key] = acc
-        rows.append([tr.replace("set", "Set"), te.replace("set", "Set"), acc["MLP"], acc["RBFN"],
-                     acc["majority"], th[key]["MLP"], th[key]["RBFN"], th[key]["SHOSLIF"]])
-    files = write_table(out / "table_4_1", ["train", "test", "MLP % (ours)", "RBFN % (ours)",
-                                            "always the commonest state % (ours)",
-                                            "MLP % (thesis)", "RBFN % (thesis)",
-                                            "SHOSLIF % (thesis)"], rows,
-                        title="Table 4.1: state prediction accuracy",
-                        note=f"Ours on {sets['source']} ({len(data['set1'][0])} and "
-                             f"{len(data['set2'][0])} samples): a 10-6 hidden-unit perceptron "
-                             "(best of 8 random starts) and an RBF network with 60 OLS centres, "
-                             "input the image and the previous state.  State-based SHOSLIF is "
-                             "not part of the baselines.")
-    res = {"ours_percent": ours, "thesis_percent": th, "source": sets["source"],
-           "states_in_sets": {k: sets[k].state_counts() for k in ("set1", "set2")},
-           "files": files}
+        rows.append(
+            [
+                tr.replace("set", "Set"),
+                te.replace("set", "Set"),
+                acc["MLP"],
+                acc["RBFN"],
+                acc["majority"],
+                th[key]["MLP"],
+                th[key]["RBFN"],
+                th[key]["SHOSLIF"],
+            ]
+        )
+    files = write_table(
+        out / "table_4_1",
+        [
+            "train",
+            "test",
+            "MLP % (ours)",
+            "RBFN % (ours)",
+            "always the commonest state % (ours)",
+            "MLP % (thesis)",
+            "RBFN % (thesis)",
+            "SHOSLIF % (thesis)",
+        ],
+        rows,
+        title="Table 4.1: state prediction accuracy",
+        note=f"Ours on {sets['source']} ({len(data['set1'][0])} and "
+        f"{len(data['set2'][0])} samples): a 10-6 hidden-unit perceptron "
+        "(best of 8 random starts) and an RBF network with 60 OLS centres, "
+        "input the image and the previous state.  State-based SHOSLIF is "
+        "not part of the baselines.",
+    )
+    res = {
+        "ours_percent": ours,
+        "thesis_percent": th,
+        "source": sets["source"],
+        "states_in_sets": {k: sets[k].state_counts() for k in ("set1", "set2")},
+        "files": files,
+    }
     write_json(out / "table_4_1.json", res)
     return res
 
@@ -647,35 +862,67 @@ def table_4_1(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
 def table_4_2(c: _Cache, out: Path) -> dict[str, Any]:
     """Per-query response times after training on Set 2, ours beside the thesis's."""
     d = c.d
-    mlp = Perceptron(hidden=(4,), init="pcr", epochs=50 if c.quick else 2000,
-                     random_state=c.seed).fit(d.X_learn, c.T)
+    mlp = Perceptron(
+        hidden=(4,), init="pcr", epochs=50 if c.quick else 2000, random_state=c.seed
+    ).fit(d.X_learn, c.T)
     rbf = RBFNetwork("ols", 60, width_scale=2.0, random_state=c.seed).fit(d.X_learn, c.T)
-    models = {"mlp": mlp, "rbf": rbf, "shoslif": _shoslif(d.X_learn, c.y, d.learn_class, c.seed),
-              "elvis": ELVIS(40).fit(d.X_learn, c.T)}
-    ms = response_times(models, c.code, d.X_test.astype(np.float32),
-                        reps=300 if c.quick else 3000)
+    models = {
+        "mlp": mlp,
+        "rbf": rbf,
+        "shoslif": _shoslif(d.X_learn, c.y, d.learn_class, c.seed),
+        "elvis": ELVIS(40).fit(d.X_learn, c.T),
+    }
+    ms = response_times(models, c.code, d.X_test.astype(np.float32), reps=300 if c.quick else 3000)
     th = THESIS["table_4_2_ms"]
-    rows = [["response time (ms)", ms["mlp"], ms["rbf"], ms["shoslif"], ms["elvis"],
-             th["mlp"], th["rbf"], th["shoslif"]],
-            ["ratio to SHOSLIF", round(ms["mlp"] / ms["shoslif"], 3),
-             round(ms["rbf"] / ms["shoslif"], 3), 1, round(ms["elvis"] / ms["shoslif"], 3),
-             round(th["mlp"] / th["shoslif"], 3), round(th["rbf"] / th["shoslif"], 3), 1]]
-    files = write_table(out / "table_4_2", ["", "MLP (ours)", "RBFN (ours)", "SHOSLIF (ours)",
-                                            "ELVIS (ours)", "MLP (thesis)", "RBFN (thesis)",
-                                            "SHOSLIF (thesis)"], rows,
-                        title=f"Table 4.2: response time after training on Set 2 ({len(c.y)} "
-                              "images)",
-                        note=f"Ours: median per query on this machine, 30 x 40 vector to heading "
-                             f"(MLP 4 hidden units, RBFN {len(rbf.centres_)} OLS centres, "
-                             "SHOSLIF the MDF tree, ELVIS 40 eigenvectors).  Thesis: "
-                             f"{THESIS['table_4_2_machine']}.")
+    rows = [
+        [
+            "response time (ms)",
+            ms["mlp"],
+            ms["rbf"],
+            ms["shoslif"],
+            ms["elvis"],
+            th["mlp"],
+            th["rbf"],
+            th["shoslif"],
+        ],
+        [
+            "ratio to SHOSLIF",
+            round(ms["mlp"] / ms["shoslif"], 3),
+            round(ms["rbf"] / ms["shoslif"], 3),
+            1,
+            round(ms["elvis"] / ms["shoslif"], 3),
+            round(th["mlp"] / th["shoslif"], 3),
+            round(th["rbf"] / th["shoslif"], 3),
+            1,
+        ],
+    ]
+    files = write_table(
+        out / "table_4_2",
+        [
+            "",
+            "MLP (ours)",
+            "RBFN (ours)",
+            "SHOSLIF (ours)",
+            "ELVIS (ours)",
+            "MLP (thesis)",
+            "RBFN (thesis)",
+            "SHOSLIF (thesis)",
+        ],
+        rows,
+        title=f"Table 4.2: response time after training on Set 2 ({len(c.y)} images)",
+        note=f"Ours: median per query on this machine, 30 x 40 vector to heading "
+        f"(MLP 4 hidden units, RBFN {len(rbf.centres_)} OLS centres, "
+        "SHOSLIF the MDF tree, ELVIS 40 eigenvectors).  Thesis: "
+        f"{THESIS['table_4_2_machine']}.",
+    )
     res = {"ours_ms": ms, "thesis_ms": th, "rbf_centres": int(len(rbf.centres_)), "files": files}
     write_json(out / "table_4_2.json", res)
     return res
 
 
-def reproduce_baselines(out, artefacts=ARTEFACTS, seed: int = 0, quick: bool = False,
-                        data_dir=None) -> dict[str, Any]:
+def reproduce_baselines(
+    out, artefacts=ARTEFACTS, seed: int = 0, quick: bool = False, data_dir=None
+) -> dict[str, Any]:
     """Write the figures and tables of ``artefacts`` (names in ARTEFACTS) into ``out``."""
     out = Path(out)
     unknown = [a for a in artefacts if a not in ARTEFACTS]
@@ -686,12 +933,16 @@ def reproduce_baselines(out, artefacts=ARTEFACTS, seed: int = 0, quick: bool = F
     d = _data(data_dir, seed, quick)
     c = _Cache(d, seed, quick)
     res: dict[str, Any] = {}
-    makers = {"fig-2.20": lambda: fig_2_20(c, out), "fig-2.21": lambda: fig_2_21(c, out),
-              "fig-4.16": lambda: fig_4_16(c, out), "fig-4.17": lambda: fig_4_17(c, out),
-              "fig-2.22": lambda: fig_2_22(c, out),
-              "fig-4.18": lambda: fig_4_18(c, out, data_dir),
-              "table-4.1": lambda: table_4_1(c, out, data_dir),
-              "table-4.2": lambda: table_4_2(c, out)}
+    makers = {
+        "fig-2.20": lambda: fig_2_20(c, out),
+        "fig-2.21": lambda: fig_2_21(c, out),
+        "fig-4.16": lambda: fig_4_16(c, out),
+        "fig-4.17": lambda: fig_4_17(c, out),
+        "fig-2.22": lambda: fig_2_22(c, out),
+        "fig-4.18": lambda: fig_4_18(c, out, data_dir),
+        "table-4.1": lambda: table_4_1(c, out, data_dir),
+        "table-4.2": lambda: table_4_2(c, out),
+    }
     for name in ARTEFACTS:
         if name in artefacts:
             t0 = time.perf_counter()

@@ -19,6 +19,7 @@ ceiling: how much of what the machine gives the vector env takes, whatever the n
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any
 
@@ -46,41 +47,63 @@ class RawLoop:
         cid = self.cid
         p.setTimeStep(1.0 / cfg.physics.physics_hz, physicsClientId=cid)
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
-        p.setPhysicsEngineParameter(numSolverIterations=cfg.physics.solver_iterations,
-                                    physicsClientId=cid)
+        p.setPhysicsEngineParameter(
+            numSolverIterations=cfg.physics.solver_iterations, physicsClientId=cid
+        )
         build(self.lay, cid)
         st = self.lay.start
-        self.robot = p.loadURDF(urdf_path(), [st.x_m, st.y_m, AXLE_HEIGHT_M],
-                                p.getQuaternionFromEuler([0, 0, st.yaw_rad]),
-                                flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+        self.robot = p.loadURDF(
+            urdf_path(),
+            [st.x_m, st.y_m, AXLE_HEIGHT_M],
+            p.getQuaternionFromEuler([0, 0, st.yaw_rad]),
+            flags=p.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=cid,
+        )
         joints = range(p.getNumJoints(self.robot, physicsClientId=cid))
-        self.wheels = [j for j in joints
-                       if p.getJointInfo(self.robot, j, physicsClientId=cid)[2] == p.JOINT_REVOLUTE]
+        self.wheels = [
+            j
+            for j in joints
+            if p.getJointInfo(self.robot, j, physicsClientId=cid)[2] == p.JOINT_REVOLUTE
+        ]
         for j in range(p.getNumJoints(self.robot, physicsClientId=cid)):
             hide_collision_geometry(self.robot, cid, j)
         self.substeps = int(round(cfg.physics.physics_hz / cfg.physics.control_hz))
-        self.camera = CameraModel(cfg.camera)      # the same lens, so the same render
+        self.camera = CameraModel(cfg.camera)  # the same lens, so the same render
         v = ACTION[1] / cfg.robot.wheel_radius_m
         self.targets = [v, v]
 
     def reset(self) -> None:
         st = self.lay.start
-        p.resetBasePositionAndOrientation(self.robot, [st.x_m, st.y_m, AXLE_HEIGHT_M],
-                                          p.getQuaternionFromEuler([0, 0, st.yaw_rad]),
-                                          physicsClientId=self.cid)
+        p.resetBasePositionAndOrientation(
+            self.robot,
+            [st.x_m, st.y_m, AXLE_HEIGHT_M],
+            p.getQuaternionFromEuler([0, 0, st.yaw_rad]),
+            physicsClientId=self.cid,
+        )
 
     def step(self) -> np.ndarray:
         cid = self.cid
-        p.setJointMotorControlArray(self.robot, self.wheels, p.VELOCITY_CONTROL,
-                                    targetVelocities=self.targets, forces=[40.0, 40.0],
-                                    physicsClientId=cid)
+        p.setJointMotorControlArray(
+            self.robot,
+            self.wheels,
+            p.VELOCITY_CONTROL,
+            targetVelocities=self.targets,
+            forces=[40.0, 40.0],
+            physicsClientId=cid,
+        )
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=cid)
         pos, q = p.getBasePositionAndOrientation(self.robot, physicsClientId=cid)
         view = self.camera.view(pos, p.getMatrixFromQuaternion(q))
-        return p.getCameraImage(self.camera.render_w, self.camera.render_h, view,
-                                self.camera.proj, renderer=p.ER_TINY_RENDERER,
-                                flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=cid)[2]
+        return p.getCameraImage(
+            self.camera.render_w,
+            self.camera.render_h,
+            view,
+            self.camera.proj,
+            renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=cid,
+        )[2]
 
     def close(self) -> None:
         p.disconnect(physicsClientId=self.cid)
@@ -106,12 +129,14 @@ class RawProcesses:
 
     def __init__(self, world: str, n_proc: int):
         import multiprocessing as mp
+
         cpus = usable_cpus() or [None]
         self.pipes, self.procs = [], []
         for i in range(n_proc):
             parent, child = mp.Pipe()
-            pr = mp.Process(target=_raw_worker, args=(world, cpus[i % len(cpus)], child),
-                            daemon=True)
+            pr = mp.Process(
+                target=_raw_worker, args=(world, cpus[i % len(cpus)], child), daemon=True
+            )
             pr.start()
             self.pipes.append(parent)
             self.procs.append(pr)
@@ -129,7 +154,7 @@ class RawProcesses:
         for pipe in self.pipes:
             try:
                 pipe.send(None)
-            except (BrokenPipeError, OSError):    # that process is gone already
+            except (BrokenPipeError, OSError):  # that process is gone already
                 pass
         for pr in self.procs:
             pr.join(timeout=10)
@@ -144,8 +169,14 @@ def _rate(fn, n: int) -> float:
     return n / (time.perf_counter() - t)
 
 
-def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, workers: int = 2,
-              seed: int = 0, pin_cpus: bool = True) -> dict[str, Any]:
+def bench_env(
+    world: str = "eb3_loop",
+    steps: int = 150,
+    blocks: int = 10,
+    workers: int = 2,
+    seed: int = 0,
+    pin_cpus: bool = True,
+) -> dict[str, Any]:
     cfg = EnvConfig()
     env = CorridorEnv(world)
     raw = RawLoop(world, cfg)
@@ -156,7 +187,7 @@ def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, worke
         if term or trunc:
             env.reset(seed=seed)
 
-    for b in range(blocks):          # alternate, so that the machine's noise hits both
+    for b in range(blocks):  # alternate, so that the machine's noise hits both
         env.reset(seed=seed + b)
         raw.reset()
         if b % 2:
@@ -181,38 +212,57 @@ def bench_env(world: str = "eb3_loop", steps: int = 150, blocks: int = 10, worke
                 one = _rate(env_step, steps)
                 rates.append(_rate(lambda: venv.step(actions), steps) * workers)
                 ratios.append(rates[-1] / one)
-                if ceiling:          # the bare loops' own parallel speedup, in this block
+                if ceiling:  # the bare loops' own parallel speedup, in this block
                     raw.reset()
                     single = _rate(raw.step, steps)
                     par_rates.append(pool.rate(steps))
                     ceilings.append(par_rates[-1] / single)
             venv.close()
+
         try:
-            paired(make_vector_env(world, workers, pin_cpus=pin_cpus, kind="hybrid"),
-                   vec_ratios, vec_rates, ceiling=True)
-            paired(make_vector_env(world, workers, pin_cpus=pin_cpus, kind="async"),
-                   async_ratios, async_rates)
+            paired(
+                make_vector_env(world, workers, pin_cpus=pin_cpus, kind="hybrid"),
+                vec_ratios,
+                vec_rates,
+                ceiling=True,
+            )
+            paired(
+                make_vector_env(world, workers, pin_cpus=pin_cpus, kind="async"),
+                async_ratios,
+                async_rates,
+            )
         finally:
             pool.close()
     raw.close()
     env.close()
     env_sps = float(np.median(env_rates))
     raw_sps = float(np.median(raw_rates))
-    ratio = float(np.median(np.array(env_rates) / np.array(raw_rates)))   # pairwise
-    out = {"world": world, "env_steps_per_s": round(env_sps, 1),
-           "raw_steps_per_s": round(raw_sps, 1), "ratio": round(ratio, 3),
-           "image_shape": shape, "control_hz": cfg.physics.control_hz,
-           "physics_hz": cfg.physics.physics_hz, "steps_per_block": steps, "blocks": blocks}
+    ratio = float(np.median(np.array(env_rates) / np.array(raw_rates)))  # pairwise
+    out = {
+        "world": world,
+        "env_steps_per_s": round(env_sps, 1),
+        "raw_steps_per_s": round(raw_sps, 1),
+        "ratio": round(ratio, 3),
+        "image_shape": shape,
+        "control_hz": cfg.physics.control_hz,
+        "physics_hz": cfg.physics.physics_hz,
+        "steps_per_block": steps,
+        "blocks": blocks,
+    }
     if vec_rates:
         efficiency = np.array(vec_ratios) / np.array(ceilings)
-        out.update(vector_steps_per_s=round(float(np.median(vec_rates)), 1), workers=workers,
-                   vector_speedup=round(float(np.median(vec_ratios)), 3),
-                   vector_env="HybridVectorEnv", pin_cpus=bool(pin_cpus),
-                   async_vector_steps_per_s=round(float(np.median(async_rates)), 1),
-                   async_vector_speedup=round(float(np.median(async_ratios)), 3),
-                   raw_parallel_steps_per_s=round(float(np.median(par_rates)), 1),
-                   raw_parallel_speedup=round(float(np.median(ceilings)), 3),
-                   vector_efficiency=round(float(np.median(efficiency)), 3))
+        out.update(
+            vector_steps_per_s=round(float(np.median(vec_rates)), 1),
+            workers=workers,
+            vector_speedup=round(float(np.median(vec_ratios)), 3),
+            vector_env="HybridVectorEnv",
+            pin_cpus=bool(pin_cpus),
+            async_vector_steps_per_s=round(float(np.median(async_rates)), 1),
+            async_vector_speedup=round(float(np.median(async_ratios)), 3),
+            raw_parallel_steps_per_s=round(float(np.median(par_rates)), 1),
+            raw_parallel_speedup=round(float(np.median(ceilings)), 3),
+            vector_efficiency=round(float(np.median(efficiency)), 3),
+        )
     return out
 
 
@@ -227,13 +277,21 @@ def _median_us(fn, queries, reps: int) -> float:
     return float(np.median(ts)) / 1e3
 
 
-def bench_retrieval(ns=(300, 2850, 100_000), n_queries: int = 1000, seed: int = 0,
-                    k: int = 4, q: int = 64, progress: bool = False) -> dict[str, Any]:
+def bench_retrieval(
+    ns=(300, 2850, 100_000),
+    n_queries: int = 1000,
+    seed: int = 0,
+    k: int = 4,
+    q: int = 64,
+    progress: bool = False,
+) -> dict[str, Any]:
     """Tree against flat search on simulator corridor images (d = 1200), per training size."""
     from shoslif_sim.flat import FlatSearch, mef_basis
     from shoslif_sim.preprocess import Preprocessor
     from shoslif_sim.rpt import RPTRegressor
+
     from .imagebank import corridor_images
+
     ns = sorted(int(n) for n in ns)
     bank = corridor_images(ns[-1] + n_queries, seed=seed, progress=progress)
     pre = Preprocessor("global", "zscore")
@@ -251,8 +309,8 @@ def bench_retrieval(ns=(300, 2850, 100_000), n_queries: int = 1000, seed: int = 
         flat_mef = FlatSearch(X, V, mu)
         reps_tree = min(2000, 4 * n_queries)
         reps_flat = max(30, min(500, int(3e7 // (n * X.shape[1] // 100 + 1))))
-        tree_us = _median_us(lambda x: tree.retrieve(x, k=1), Xq, reps_tree)
-        tree_k_us = _median_us(lambda x: tree.retrieve(x, k=k), Xq, reps_tree)
+        tree_us = _median_us(functools.partial(tree.retrieve, k=1), Xq, reps_tree)
+        tree_k_us = _median_us(functools.partial(tree.retrieve, k=k), Xq, reps_tree)
         flat_us = _median_us(flat.query, Xq, reps_flat)
         flat_mef_us = _median_us(flat_mef.query, Xq, reps_flat)
         exact = flat.batch(Xq)
@@ -260,19 +318,33 @@ def bench_retrieval(ns=(300, 2850, 100_000), n_queries: int = 1000, seed: int = 
         comp = [tree.retrieve(x, k=k) for x in Xq]
         top = np.array([c[0][0] for c in comp])
         pred_k = np.array([tree.interpolate(*c)[0] for c in comp])
-        rows.append({
-            "n": n, "d": int(X.shape[1]), "tree_us": round(tree_us, 2),
-            "tree_k4_us": round(tree_k_us, 2), "flat_image_us": round(flat_us, 2),
-            "flat_mef_us": round(flat_mef_us, 2), "mef_dims": int(m),
-            "speedup_vs_flat_image": round(flat_us / tree_us, 1),
-            "speedup_vs_flat_mef": round(flat_mef_us / tree_us, 1),
-            "recall_at_1": round(float(np.mean(top == exact)), 4),
-            "recall_at_1_single_path": round(float(np.mean(path == exact)), 4),
-            "heading_err_deg_tree": round(float(np.mean(np.abs(pred_k - hq))), 3),
-            "heading_err_deg_tree_single_path": round(float(np.mean(np.abs(h[path] - hq))), 3),
-            "heading_err_deg_exact": round(float(np.mean(np.abs(h[exact] - hq))), 3),
-            "build_s": round(build_s, 2), "depth": tree.tree_.stats()["depth"],
-            "tree_memory_mb": round(tree.tree_.stats()["memory_bytes"] / 2 ** 20, 1),
-            "k": k, "q": q, "queries": n_queries})
-    return {"results": rows, "image_shape": list(bank.image_shape), "feature_dims": 1200,
-            "bank_worlds": sorted(set(bank.world))}
+        rows.append(
+            {
+                "n": n,
+                "d": int(X.shape[1]),
+                "tree_us": round(tree_us, 2),
+                "tree_k4_us": round(tree_k_us, 2),
+                "flat_image_us": round(flat_us, 2),
+                "flat_mef_us": round(flat_mef_us, 2),
+                "mef_dims": int(m),
+                "speedup_vs_flat_image": round(flat_us / tree_us, 1),
+                "speedup_vs_flat_mef": round(flat_mef_us / tree_us, 1),
+                "recall_at_1": round(float(np.mean(top == exact)), 4),
+                "recall_at_1_single_path": round(float(np.mean(path == exact)), 4),
+                "heading_err_deg_tree": round(float(np.mean(np.abs(pred_k - hq))), 3),
+                "heading_err_deg_tree_single_path": round(float(np.mean(np.abs(h[path] - hq))), 3),
+                "heading_err_deg_exact": round(float(np.mean(np.abs(h[exact] - hq))), 3),
+                "build_s": round(build_s, 2),
+                "depth": tree.tree_.stats()["depth"],
+                "tree_memory_mb": round(tree.tree_.stats()["memory_bytes"] / 2**20, 1),
+                "k": k,
+                "q": q,
+                "queries": n_queries,
+            }
+        )
+    return {
+        "results": rows,
+        "image_shape": list(bank.image_shape),
+        "feature_dims": 1200,
+        "bank_worlds": sorted(set(bank.world)),
+    }

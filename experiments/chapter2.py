@@ -28,12 +28,22 @@ from .datasets import open_dataset
 from .report import save_figure, write_json, write_table
 
 THESIS = {
-    "table_2_1": {"mdf": {"nodes_per_level": [1, 2, 4, 8, 10, 14, 22, 8], "nodes": 69,
-                          "leaves": 35},
-                  "mef": {"nodes_per_level": [1, 2, 4, 8, 16, 32, 64, 128, 208, 138, 34],
-                          "nodes": 635, "leaves": 318}},
-    "table_2_4": {"n": 2850, "tree_ms": 27.7, "flat_mef_ms": 738.3, "flat_image_ms": 2853.7,
-                  "speedup_vs_flat_mef": 26.7, "speedup_vs_flat_image": 103.0},
+    "table_2_1": {
+        "mdf": {"nodes_per_level": [1, 2, 4, 8, 10, 14, 22, 8], "nodes": 69, "leaves": 35},
+        "mef": {
+            "nodes_per_level": [1, 2, 4, 8, 16, 32, 64, 128, 208, 138, 34],
+            "nodes": 635,
+            "leaves": 318,
+        },
+    },
+    "table_2_4": {
+        "n": 2850,
+        "tree_ms": 27.7,
+        "flat_mef_ms": 738.3,
+        "flat_image_ms": 2853.7,
+        "speedup_vs_flat_mef": 26.7,
+        "speedup_vs_flat_image": 103.0,
+    },
 }
 CLASS_HEADINGS = {0: 10, 1: 5, 2: 0, 3: -5, 4: -10, 5: "corner"}
 SIZES = {"learn_straight": 210, "learn_corner": 108, "test_straight": 170, "test_corner": 34}
@@ -68,7 +78,9 @@ def _fans(batch: SampleBatch) -> list[np.ndarray]:
     groups, i = [], 0
     st = batch.state
     while i + 5 <= len(batch):
-        if np.all(st[i:i + 5] == 0) and np.allclose(batch.pose[i:i + 5, :2], batch.pose[i, :2]):
+        if np.all(st[i : i + 5] == 0) and np.allclose(
+            batch.pose[i : i + 5, :2], batch.pose[i, :2]
+        ):
             groups.append(np.arange(i, i + 5))
             i += 5
         else:
@@ -80,11 +92,14 @@ def _draw(batch: SampleBatch, n_straight: int, n_corner: int, rng) -> np.ndarray
     fans = _fans(batch)
     corner = np.nonzero(batch.state != 0)[0]
     if len(fans) * 5 < n_straight or len(corner) < n_corner:
-        raise RuntimeError(f"not enough images: {len(fans)} fans and {len(corner)} corner "
-                           f"images for {n_straight} + {n_corner}")
+        raise RuntimeError(
+            f"not enough images: {len(fans)} fans and {len(corner)} corner "
+            f"images for {n_straight} + {n_corner}"
+        )
     pick = rng.choice(len(fans), n_straight // 5, replace=False)
-    idx = np.concatenate([fans[j] for j in sorted(pick)] +
-                         [np.sort(rng.choice(corner, n_corner, replace=False))])
+    idx = np.concatenate(
+        [fans[j] for j in sorted(pick)] + [np.sort(rng.choice(corner, n_corner, replace=False))]
+    )
     return idx
 
 
@@ -101,56 +116,103 @@ def chapter2_data(data_dir: str | Path, seed: int = 0, quick: bool = False) -> C
         sets[name] = open_dataset(path).load()
     rng = np.random.default_rng(seed)
     scale = 0.5 if quick else 1.0
-    li = _draw(sets["learn"], int(SIZES["learn_straight"] * scale) // 5 * 5,
-               int(SIZES["learn_corner"] * scale), rng)
-    ti = _draw(sets["test"], int(SIZES["test_straight"] * scale) // 5 * 5,
-               int(SIZES["test_corner"] * scale), rng)
+    li = _draw(
+        sets["learn"],
+        int(SIZES["learn_straight"] * scale) // 5 * 5,
+        int(SIZES["learn_corner"] * scale),
+        rng,
+    )
+    ti = _draw(
+        sets["test"],
+        int(SIZES["test_straight"] * scale) // 5 * 5,
+        int(SIZES["test_corner"] * scale),
+        rng,
+    )
     learn, test = sets["learn"][li], sets["test"][ti]
     pre = Preprocessor("global", "zscore")
-    return Chapter2Data(learn, fan_classes(learn), test, fan_classes(test),
-                        pre.transform(learn.image), pre.transform(test.image))
+    return Chapter2Data(
+        learn,
+        fan_classes(learn),
+        test,
+        fan_classes(test),
+        pre.transform(learn.image),
+        pre.transform(test.image),
+    )
 
 
 def _trees(d: Chapter2Data, seed: int) -> dict[str, RPTRegressor]:
     y = d.learn.heading_correction_deg.astype(np.float64)
     corner = (d.learn_class == 5).astype(np.int64)
-    hier = np.stack([corner, d.learn_class], axis=1)       # b1 corridor/corner, b2 class
+    hier = np.stack([corner, d.learn_class], axis=1)  # b1 corridor/corner, b2 class
     n = len(y)
     return {
         "mdf": RPTRegressor(feature="mdf", q=n, random_state=seed).fit(
-            d.X_learn, y, labels=d.learn_class),
+            d.X_learn, y, labels=d.learn_class
+        ),
         "mef": RPTRegressor(feature="mef", root_feature="mdf", q=n, random_state=seed).fit(
-            d.X_learn, y, labels=hier),
+            d.X_learn, y, labels=hier
+        ),
     }
 
 
 def table_2_1(d: Chapter2Data, out: Path, seed: int = 0) -> dict[str, Any]:
     trees = _trees(d, seed)
     st = {k: t.tree_.stats() for k, t in trees.items()}
-    levels = max(len(st["mdf"]["nodes_per_level"]), len(st["mef"]["nodes_per_level"]),
-                 len(THESIS["table_2_1"]["mef"]["nodes_per_level"]))
+    levels = max(
+        len(st["mdf"]["nodes_per_level"]),
+        len(st["mef"]["nodes_per_level"]),
+        len(THESIS["table_2_1"]["mef"]["nodes_per_level"]),
+    )
 
     def col(lst, i):
         return lst[i] if i < len(lst) else ""
+
     rows = []
     th = THESIS["table_2_1"]
     for i in range(levels):
-        rows.append([i, col(st["mdf"]["nodes_per_level"], i), col(th["mdf"]["nodes_per_level"], i),
-                     col(st["mef"]["nodes_per_level"], i), col(th["mef"]["nodes_per_level"], i)])
-    rows.append(["total", st["mdf"]["nodes"], th["mdf"]["nodes"], st["mef"]["nodes"],
-                 th["mef"]["nodes"]])
-    rows.append(["leaves", st["mdf"]["leaves"], th["mdf"]["leaves"], st["mef"]["leaves"],
-                 th["mef"]["leaves"]])
+        rows.append(
+            [
+                i,
+                col(st["mdf"]["nodes_per_level"], i),
+                col(th["mdf"]["nodes_per_level"], i),
+                col(st["mef"]["nodes_per_level"], i),
+                col(th["mef"]["nodes_per_level"], i),
+            ]
+        )
+    rows.append(
+        ["total", st["mdf"]["nodes"], th["mdf"]["nodes"], st["mef"]["nodes"], th["mef"]["nodes"]]
+    )
+    rows.append(
+        [
+            "leaves",
+            st["mdf"]["leaves"],
+            th["mdf"]["leaves"],
+            st["mef"]["leaves"],
+            th["mef"]["leaves"],
+        ]
+    )
     n = len(d.learn)
-    files = write_table(out / "table_2_1", ["level", "MDF tree (ours)", "MDF tree (thesis)",
-                                            "MEF tree (ours)", "MEF tree (thesis)"], rows,
-                        title=f"Table 2.1: nodes per level, {n} learning images "
-                              f"({int((d.learn_class < 5).sum())} straight, "
-                              f"{int((d.learn_class == 5).sum())} corner)",
-                        note="The MEF tree splits its root by the MDF (corridor vs corner).")
-    res = {"ours": {k: {kk: v[kk] for kk in ("nodes", "leaves", "depth", "nodes_per_level",
-                                             "leaves_per_level")} for k, v in st.items()},
-           "thesis": th, "learning_images": n, "files": files}
+    files = write_table(
+        out / "table_2_1",
+        ["level", "MDF tree (ours)", "MDF tree (thesis)", "MEF tree (ours)", "MEF tree (thesis)"],
+        rows,
+        title=f"Table 2.1: nodes per level, {n} learning images "
+        f"({int((d.learn_class < 5).sum())} straight, "
+        f"{int((d.learn_class == 5).sum())} corner)",
+        note="The MEF tree splits its root by the MDF (corridor vs corner).",
+    )
+    res = {
+        "ours": {
+            k: {
+                kk: v[kk]
+                for kk in ("nodes", "leaves", "depth", "nodes_per_level", "leaves_per_level")
+            }
+            for k, v in st.items()
+        },
+        "thesis": th,
+        "learning_images": n,
+        "files": files,
+    }
     write_json(out / "table_2_1.json", res)
     return res
 
@@ -161,8 +223,15 @@ def _scatter(ax, Z, cls, title):
         m = cls == c
         ax.scatter(Z[m, 0], Z[m, 1], s=0, c="white")
         for z in Z[m]:
-            ax.text(z[0], z[1], str(int(c)), color=colors[int(c) % 6], fontsize=6,
-                    ha="center", va="center")
+            ax.text(
+                z[0],
+                z[1],
+                str(int(c)),
+                color=colors[int(c) % 6],
+                fontsize=6,
+                ha="center",
+                va="center",
+            )
     ax.set_xlim(Z[:, 0].min() - 0.05 * np.ptp(Z[:, 0]), Z[:, 0].max() + 0.05 * np.ptp(Z[:, 0]))
     ax.set_ylim(Z[:, 1].min() - 0.05 * np.ptp(Z[:, 1]), Z[:, 1].max() + 0.05 * np.ptp(Z[:, 1]))
     ax.set_title(title, fontsize=9)
@@ -177,26 +246,48 @@ def _subspaces(X, cls, tau=0.05):
 def figs_2_10_to_2_13(d: Chapter2Data, out: Path) -> dict[str, Any]:
     """MEF and MDF subspaces: learning and test samples, with the Fisher ratio of each."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     res: dict[str, Any] = {}
     (m1, V), (m2, W), D = _subspaces(d.X_learn, d.learn_class)
     straight = d.learn_class < 5
     (m3, V2), (m4, W2), D2 = _subspaces(d.X_learn[straight], d.learn_class[straight])
     tstraight = d.test_class < 5
     panels = {
-        "fig_2_10": [("learning set, first two MEFs", (d.X_learn - m1) @ V, d.learn_class),
-                     ("learning set, first two MDFs", (d.X_learn - m2) @ W, d.learn_class)],
-        "fig_2_11": [("test set, MEF subspace", (d.X_test - m1) @ V, d.test_class),
-                     ("test set, MDF subspace", (d.X_test - m2) @ W, d.test_class)],
-        "fig_2_12": [("straight learning images, MEFs", (d.X_learn[straight] - m3) @ V2,
-                      d.learn_class[straight]),
-                     ("straight learning images, MDFs", (d.X_learn[straight] - m4) @ W2,
-                      d.learn_class[straight])],
-        "fig_2_13": [("straight test images, MEFs", (d.X_test[tstraight] - m3) @ V2,
-                      d.test_class[tstraight]),
-                     ("straight test images, MDFs", (d.X_test[tstraight] - m4) @ W2,
-                      d.test_class[tstraight])],
+        "fig_2_10": [
+            ("learning set, first two MEFs", (d.X_learn - m1) @ V, d.learn_class),
+            ("learning set, first two MDFs", (d.X_learn - m2) @ W, d.learn_class),
+        ],
+        "fig_2_11": [
+            ("test set, MEF subspace", (d.X_test - m1) @ V, d.test_class),
+            ("test set, MDF subspace", (d.X_test - m2) @ W, d.test_class),
+        ],
+        "fig_2_12": [
+            (
+                "straight learning images, MEFs",
+                (d.X_learn[straight] - m3) @ V2,
+                d.learn_class[straight],
+            ),
+            (
+                "straight learning images, MDFs",
+                (d.X_learn[straight] - m4) @ W2,
+                d.learn_class[straight],
+            ),
+        ],
+        "fig_2_13": [
+            (
+                "straight test images, MEFs",
+                (d.X_test[tstraight] - m3) @ V2,
+                d.test_class[tstraight],
+            ),
+            (
+                "straight test images, MDFs",
+                (d.X_test[tstraight] - m4) @ W2,
+                d.test_class[tstraight],
+            ),
+        ],
     }
     for name, pans in panels.items():
         fig, axs = plt.subplots(1, 2, figsize=(10, 4.4))
@@ -205,14 +296,19 @@ def figs_2_10_to_2_13(d: Chapter2Data, out: Path) -> dict[str, Any]:
             fr = fisher_ratio(Z, cls)
             ratios["mef" if "MEF" in title else "mdf"] = round(fr, 3)
             _scatter(ax, Z, cls, f"{title}\nFisher ratio trace(Sw^-1 Sb) = {fr:.2f}")
-        fig.suptitle(f"Fig. {name[4:].replace('_', '.')} (digits: classes 0-4 "
-                     "= 10, 5, 0, -5, -10 deg; 5 = corner)", fontsize=9)
+        fig.suptitle(
+            f"Fig. {name[4:].replace('_', '.')} (digits: classes 0-4 "
+            "= 10, 5, 0, -5, -10 deg; 5 = corner)",
+            fontsize=9,
+        )
         fig.tight_layout()
         res[name] = {"fisher_ratio": ratios, "png": save_figure(fig, out / f"{name}.png")}
     res["mdf_space_dims"] = {"all_classes_m": int(D.m), "straight_only_m": int(D2.m)}
-    res["thesis"] = ("MDF subspace separates the classes (tighter clusters, farther apart) "
-                     "where the MEF subspace mixes them; fewer classes cluster tighter still "
-                     "(Figs. 2.10-2.13, qualitative)")
+    res["thesis"] = (
+        "MDF subspace separates the classes (tighter clusters, farther apart) "
+        "where the MEF subspace mixes them; fewer classes cluster tighter still "
+        "(Figs. 2.10-2.13, qualitative)"
+    )
     write_json(out / "figs_2_10_to_2_13.json", res)
     return res
 
@@ -220,12 +316,16 @@ def figs_2_10_to_2_13(d: Chapter2Data, out: Path) -> dict[str, Any]:
 def fig_2_14(d: Chapter2Data, out: Path, seed: int = 0) -> dict[str, Any]:
     """Heading-error histograms on the test set: MEF tree k=1, MDF tree k=1, MDF tree k=4."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     trees = _trees(d, seed)
     truth = d.test.heading_correction_deg.astype(np.float64)
-    cases = {"MEF tree, k = 1": trees["mef"].set_params(k=1),
-             "MDF tree, k = 1": trees["mdf"].set_params(k=1)}
+    cases = {
+        "MEF tree, k = 1": trees["mef"].set_params(k=1),
+        "MDF tree, k = 1": trees["mdf"].set_params(k=1),
+    }
     errs = {name: np.abs(t.predict(d.X_test) - truth) for name, t in cases.items()}
     trees["mdf"].set_params(k=4)
     errs["MDF tree, KCDB k = 4"] = np.abs(trees["mdf"].predict(d.X_test) - truth)
@@ -236,19 +336,28 @@ def fig_2_14(d: Chapter2Data, out: Path, seed: int = 0) -> dict[str, Any]:
         ax.hist(np.minimum(e, bins[-1] - 1e-6), bins=bins, color="#4a7bb7", edgecolor="k")
         ax.set_title(f"{name}\nmean {e.mean():.2f} deg, median {np.median(e):.2f}", fontsize=9)
         ax.set_xlabel("|heading error| (deg)")
-        res[name] = {"mean_deg": round(float(e.mean()), 3),
-                     "median_deg": round(float(np.median(e)), 3),
-                     "within_2_5_deg": round(float(np.mean(e <= 2.5)), 3),
-                     "within_5_deg": round(float(np.mean(e <= 5.0)), 3),
-                     "histogram": np.histogram(np.minimum(e, bins[-1] - 1e-6), bins)[0].tolist()}
+        res[name] = {
+            "mean_deg": round(float(e.mean()), 3),
+            "median_deg": round(float(np.median(e)), 3),
+            "within_2_5_deg": round(float(np.mean(e <= 2.5)), 3),
+            "within_5_deg": round(float(np.mean(e <= 5.0)), 3),
+            "histogram": np.histogram(np.minimum(e, bins[-1] - 1e-6), bins)[0].tolist(),
+        }
     axs[0].set_ylabel("test images")
-    fig.suptitle(f"Fig. 2.14: {len(truth)} test images ({int((d.test_class < 5).sum())} "
-                 f"straight, {int((d.test_class == 5).sum())} corner)", fontsize=9)
+    fig.suptitle(
+        f"Fig. 2.14: {len(truth)} test images ({int((d.test_class < 5).sum())} "
+        f"straight, {int((d.test_class == 5).sum())} corner)",
+        fontsize=9,
+    )
     fig.tight_layout()
     out_png = save_figure(fig, out / "fig_2_14.png")
-    result = {"errors": res, "bins_deg": bins.tolist(), "png": out_png,
-              "thesis": "the MDF tree's errors are smaller than the MEF tree's, especially in "
-                        "the 5-degree bin (Fig. 2.14, qualitative)"}
+    result = {
+        "errors": res,
+        "bins_deg": bins.tolist(),
+        "png": out_png,
+        "thesis": "the MDF tree's errors are smaller than the MEF tree's, especially in "
+        "the 5-degree bin (Fig. 2.14, qualitative)",
+    }
     write_json(out / "fig_2_14.json", result)
     return result
 
@@ -256,32 +365,60 @@ def fig_2_14(d: Chapter2Data, out: Path, seed: int = 0) -> dict[str, Any]:
 def table_2_4(out: Path, seed: int = 0, quick: bool = False) -> dict[str, Any]:
     """Tree against flat search timing at n = 2850 (from the retrieval benchmark)."""
     from .bench import bench_retrieval
+
     r = bench_retrieval([2850], n_queries=200 if quick else 1000, seed=seed)["results"][0]
     th = THESIS["table_2_4"]
-    rows = [["time per retrieval (ms)", round(r["tree_us"] / 1e3, 4),
-             round(r["flat_mef_us"] / 1e3, 4), round(r["flat_image_us"] / 1e3, 4),
-             th["tree_ms"], th["flat_mef_ms"], th["flat_image_ms"]],
-            ["ratio to the MEF tree", 1, round(r["flat_mef_us"] / r["tree_us"], 1),
-             round(r["flat_image_us"] / r["tree_us"], 1), 1, th["speedup_vs_flat_mef"],
-             th["speedup_vs_flat_image"]]]
-    files = write_table(out / "table_2_4", ["", "MEF tree (ours)", "flat, MEF space (ours)",
-                                            "flat, image space (ours)", "MEF tree (thesis)",
-                                            "flat, MEF space (thesis)",
-                                            "flat, image space (thesis)"], rows,
-                        title="Table 2.4: retrieval time, 2850 learning images",
-                        note=f"Ours on this machine (single query, median); MEF space of "
-                             f"{r['mef_dims']} dimensions; the thesis on a SPARC-10.")
+    rows = [
+        [
+            "time per retrieval (ms)",
+            round(r["tree_us"] / 1e3, 4),
+            round(r["flat_mef_us"] / 1e3, 4),
+            round(r["flat_image_us"] / 1e3, 4),
+            th["tree_ms"],
+            th["flat_mef_ms"],
+            th["flat_image_ms"],
+        ],
+        [
+            "ratio to the MEF tree",
+            1,
+            round(r["flat_mef_us"] / r["tree_us"], 1),
+            round(r["flat_image_us"] / r["tree_us"], 1),
+            1,
+            th["speedup_vs_flat_mef"],
+            th["speedup_vs_flat_image"],
+        ],
+    ]
+    files = write_table(
+        out / "table_2_4",
+        [
+            "",
+            "MEF tree (ours)",
+            "flat, MEF space (ours)",
+            "flat, image space (ours)",
+            "MEF tree (thesis)",
+            "flat, MEF space (thesis)",
+            "flat, image space (thesis)",
+        ],
+        rows,
+        title="Table 2.4: retrieval time, 2850 learning images",
+        note=f"Ours on this machine (single query, median); MEF space of "
+        f"{r['mef_dims']} dimensions; the thesis on a SPARC-10.",
+    )
     res = {"ours": r, "thesis": th, "files": files}
     write_json(out / "table_2_4.json", res)
     return res
 
 
-ARTEFACTS = ("table-2.1", "fig-2.10", "fig-2.11", "fig-2.12", "fig-2.13", "fig-2.14",
-             "table-2.4")
+ARTEFACTS = ("table-2.1", "fig-2.10", "fig-2.11", "fig-2.12", "fig-2.13", "fig-2.14", "table-2.4")
 
 
-def reproduce_chapter2(out: str | Path, artefacts=ARTEFACTS, seed: int = 0, quick: bool = False,
-                       data_dir: str | Path | None = None) -> dict[str, Any]:
+def reproduce_chapter2(
+    out: str | Path,
+    artefacts=ARTEFACTS,
+    seed: int = 0,
+    quick: bool = False,
+    data_dir: str | Path | None = None,
+) -> dict[str, Any]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     res: dict[str, Any] = {}

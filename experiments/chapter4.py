@@ -2,7 +2,7 @@
 
 One run teaches ``shoslif-state`` (the teacher's lap, with fan shots, then ``teach_rounds``
 laps driven by the learner, the teacher taking the joystick when the robot strays and every
-frame where the learner is wrong learned; the default 1 gives the issue's two laps), trains the stateless
+frame where the learner is wrong learned; the default 1 gives two laps), trains the stateless
 ``shoslif-mdf`` on the frames of the same teacher drive, and lets both drive consecutive laps
 with lighting randomisation and passers-by.  Both see through a 120-degree fish-eye lens, as
 the thesis's robot did.  From the drives and the learned tree:
@@ -31,10 +31,15 @@ from .drive import drive, plot_trajectories
 from .report import save_figure, write_json, write_table
 from .teach import teach
 
-THESIS = {"learned_samples": 272, "learning_time_s": 26.0, "max_learning_s": 1.0,
-          "retrieval_hz": 6.0, "machine": "SUN SPARC-10 (learning), SPARC-1 (driving)",
-          "stateless": "usually failed at corner 4 (the RZ)", "state_based": "ran > 5 h "
-          "without fault"}
+THESIS = {
+    "learned_samples": 272,
+    "learning_time_s": 26.0,
+    "max_learning_s": 1.0,
+    "retrieval_hz": 6.0,
+    "machine": "SUN SPARC-10 (learning), SPARC-1 (driving)",
+    "stateless": "usually failed at corner 4 (the RZ)",
+    "state_based": "ran > 5 h without fault",
+}
 ARTEFACTS = ("closed-loop", "fig-4.8", "fig-4.9", "fig-4.10", "table-b.1", "fig-4.13")
 RANDOM = {"randomize.lighting": True, "randomize.passers_by": True}
 # the thesis's camera had a 3.6 mm fish-eye lens (appendix B); with the default 60-degree
@@ -55,40 +60,81 @@ ENV = {**RANDOM, **CAMERA}
 # the near walls and their doors; without it, the straights were where the robot failed.
 # With it: 589 samples; 10, 10, 10, 10, 10, 5, 10 laps before the first failure on drive
 # seeds 1-7 (seed 6: a wrong-way steer at the LZ's second bend).
-AGENT = {"leaf_size": 32, "k": 8, "tolerance_deg": 8.0, "state_weight": 40.0,
-         "global_taper": 1.0}
-TEACHING = {"fan_every_m": 5.0, "fan_turn_every_m": 0.5, "fan_turn_offsets_deg": (10.0, -10.0),
-            "fan_turn_shift_m": (0.2, -0.2), "recover_every_m": 5.0, "intervene": "safety"}
+AGENT = {"leaf_size": 32, "k": 8, "tolerance_deg": 8.0, "state_weight": 40.0, "global_taper": 1.0}
+TEACHING = {
+    "fan_every_m": 5.0,
+    "fan_turn_every_m": 0.5,
+    "fan_turn_offsets_deg": (10.0, -10.0),
+    "fan_turn_shift_m": (0.2, -0.2),
+    "recover_every_m": 5.0,
+    "intervene": "safety",
+}
 
 
 def _batch(record: list, world: str) -> SampleBatch:
     n = len(record)
     img, prev, st, head, spd, pose = zip(*record)
-    return SampleBatch(image=np.array(img), prev_state=np.array(prev), state=np.array(st),
-                       heading_correction_deg=np.array(head), speed_mps=np.array(spd),
-                       pose=np.array(pose), world=np.full(n, world), episode=np.zeros(n),
-                       step=np.arange(n), t_s=np.arange(n) / 6.0)
+    return SampleBatch(
+        image=np.array(img),
+        prev_state=np.array(prev),
+        state=np.array(st),
+        heading_correction_deg=np.array(head),
+        speed_mps=np.array(spd),
+        pose=np.array(pose),
+        world=np.full(n, world),
+        episode=np.zeros(n),
+        step=np.arange(n),
+        t_s=np.arange(n) / 6.0,
+    )
 
 
-def run_state_experiment(out: Path, seed: int = 0, laps: int = 10, stateless_laps: int = 3,
-                         world: str = "eb3_loop", progress: bool = False,
-                         teach_rounds: int = 1) -> dict[str, Any]:
+def run_state_experiment(
+    out: Path,
+    seed: int = 0,
+    laps: int = 10,
+    stateless_laps: int = 3,
+    world: str = "eb3_loop",
+    progress: bool = False,
+    teach_rounds: int = 1,
+) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     agent = StateAgent(**AGENT, random_state=seed)
     record: list = []
     t0 = time.perf_counter()
-    taught = teach(agent, world, rounds=teach_rounds, seed=seed, env_config=ENV,
-                   check_env_config=ENV, record=record, progress=progress, **TEACHING)
+    taught = teach(
+        agent,
+        world,
+        rounds=teach_rounds,
+        seed=seed,
+        env_config=ENV,
+        check_env_config=ENV,
+        record=record,
+        progress=progress,
+        **TEACHING,
+    )
     teach_s = time.perf_counter() - t0
     agent.save(out / "shoslif_state.shoslif")
     stateless = SHOSLIFAgent("shoslif-mdf", k=4, random_state=seed).fit(_batch(record, world))
-    stateless.camera_ = dict(agent.camera_)              # it learned from the same frames
+    stateless.camera_ = dict(agent.camera_)  # it learned from the same frames
     stateless.save(out / "shoslif_mdf.shoslif")
-    state_drive = drive(agent, world, laps, seed=seed + 1, env_config=ENV, trace=True,
-                        trajectory_png=out / "state_based_laps.png")
-    stateless_drive = drive(stateless, world, stateless_laps, seed=seed + 1,
-                            env_config=ENV, trace=True,
-                            trajectory_png=out / "stateless_laps.png")
+    state_drive = drive(
+        agent,
+        world,
+        laps,
+        seed=seed + 1,
+        env_config=ENV,
+        trace=True,
+        trajectory_png=out / "state_based_laps.png",
+    )
+    stateless_drive = drive(
+        stateless,
+        world,
+        stateless_laps,
+        seed=seed + 1,
+        env_config=ENV,
+        trace=True,
+        trajectory_png=out / "stateless_laps.png",
+    )
     # the retrieval rate: one act per frame, timed on frames of the drive's own kind
     imgs = np.array([r[0] for r in record[:: max(1, len(record) // 300)]])
     agent.reset_state()
@@ -97,38 +143,79 @@ def run_state_experiment(out: Path, seed: int = 0, laps: int = 10, stateless_lap
         t1 = time.perf_counter()
         agent.act(img)
         ts.append(time.perf_counter() - t1)
-    return {"agent": agent, "stateless": stateless, "taught": taught, "teach_s": teach_s,
-            "state_drive": state_drive, "stateless_drive": stateless_drive,
-            "act_ms_median": float(np.median(ts)) * 1e3, "teacher_frames": len(record)}
+    return {
+        "agent": agent,
+        "stateless": stateless,
+        "taught": taught,
+        "teach_s": teach_s,
+        "state_drive": state_drive,
+        "stateless_drive": stateless_drive,
+        "act_ms_median": float(np.median(ts)) * 1e3,
+        "teacher_frames": len(record),
+    }
 
 
 def _summary(d: dict) -> dict:
-    keys = ("laps", "laps_completed", "collisions", "novelty_stops", "route_completion",
-            "mean_abs_lateral_m", "max_abs_lateral_m", "mean_abs_heading_err_deg",
-            "min_correlation", "failures")
+    keys = (
+        "laps",
+        "laps_completed",
+        "collisions",
+        "novelty_stops",
+        "route_completion",
+        "mean_abs_lateral_m",
+        "max_abs_lateral_m",
+        "mean_abs_heading_err_deg",
+        "min_correlation",
+        "failures",
+    )
     return {k: d.get(k) for k in keys}
 
 
 def closed_loop(r: dict, out: Path) -> dict[str, Any]:
-    res = {"state_based": _summary(r["state_drive"]),
-           "stateless": _summary(r["stateless_drive"]),
-           "learned_samples": int(r["agent"].tree_.n_),
-           "laps_taught": r["taught"]["laps_taught"], "thesis": THESIS}
-    rows = [[name, d["laps"], d["laps_completed"], d["collisions"], d["novelty_stops"],
-             round(d["route_completion"], 3),
-             "; ".join(f"lap {f['lap']}: {f['kind']} at corner {f['corner']} "
-                       f"({f['junction_type']})" for f in d["failures"]) or "none"]
-            for name, d in (("shoslif-state", res["state_based"]),
-                            ("shoslif-mdf (stateless)", res["stateless"]))]
-    res["files"] = write_table(out / "closed_loop", ["agent", "laps", "completed", "collisions",
-                                                     "novelty stops", "route completion",
-                                                     "failures"], rows,
-                               title="Closed loop on eb3_loop, lighting randomised, "
-                                     "passers-by on",
-                               note=f"Both learned from the same teacher drive; "
-                                    f"shoslif-state kept {res['learned_samples']} samples. The "
-                                    f"thesis: the stateless robot usually failed at corner 4; "
-                                    f"the state-based one ran for over 5 hours without fault.")
+    res = {
+        "state_based": _summary(r["state_drive"]),
+        "stateless": _summary(r["stateless_drive"]),
+        "learned_samples": int(r["agent"].tree_.n_),
+        "laps_taught": r["taught"]["laps_taught"],
+        "thesis": THESIS,
+    }
+    rows = [
+        [
+            name,
+            d["laps"],
+            d["laps_completed"],
+            d["collisions"],
+            d["novelty_stops"],
+            round(d["route_completion"], 3),
+            "; ".join(
+                f"lap {f['lap']}: {f['kind']} at corner {f['corner']} ({f['junction_type']})"
+                for f in d["failures"]
+            )
+            or "none",
+        ]
+        for name, d in (
+            ("shoslif-state", res["state_based"]),
+            ("shoslif-mdf (stateless)", res["stateless"]),
+        )
+    ]
+    res["files"] = write_table(
+        out / "closed_loop",
+        [
+            "agent",
+            "laps",
+            "completed",
+            "collisions",
+            "novelty stops",
+            "route completion",
+            "failures",
+        ],
+        rows,
+        title="Closed loop on eb3_loop, lighting randomised, passers-by on",
+        note=f"Both learned from the same teacher drive; "
+        f"shoslif-state kept {res['learned_samples']} samples. The "
+        f"thesis: the stateless robot usually failed at corner 4; "
+        f"the state-based one ran for over 5 hours without fault.",
+    )
     write_json(out / "closed_loop.json", res)
     return res
 
@@ -139,8 +226,10 @@ def _corner_entries(lay) -> list[tuple[int, str, float]]:
 
 def fig_4_8(r: dict, out: Path) -> dict[str, Any]:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     tr = r["state_drive"]["trace"]
     fig, ax = plt.subplots(figsize=(14, 3.4))
     ax.step(tr["t_s"] / 60, tr["agent_state"], where="post", lw=0.8, label="agent (voted)")
@@ -156,45 +245,58 @@ def fig_4_8(r: dict, out: Path) -> dict[str, Any]:
     ax.set_title("Fig. 4.8: state sequence over consecutive laps (digits: corners)")
     fig.tight_layout()
     agree = float(np.mean(tr["agent_state"] == tr["teacher_state"]))
-    res = {"png": save_figure(fig, out / "fig_4_8.png"), "steps": int(len(st)),
-           "agreement_with_teacher": round(agree, 4),
-           "laps_shown": r["state_drive"]["laps_completed"]}
+    res = {
+        "png": save_figure(fig, out / "fig_4_8.png"),
+        "steps": int(len(st)),
+        "agreement_with_teacher": round(agree, 4),
+        "laps_shown": r["state_drive"]["laps_completed"],
+    }
     write_json(out / "fig_4_8.json", res)
     return res
 
 
 def fig_4_9(r: dict, out: Path, lay) -> dict[str, Any]:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     tr = r["state_drive"]["trace"]
     entries = _corner_entries(lay)
     picks = [e for e in entries if e[1] in ("L", "RZ", "T")][:3]
-    fig, axs = plt.subplots(1, len(picks) + 1, figsize=(4 * (len(picks) + 1), 3.2),
-                            squeeze=False)
+    fig, axs = plt.subplots(1, len(picks) + 1, figsize=(4 * (len(picks) + 1), 3.2), squeeze=False)
     axs = axs[0]
     res = {}
     for ax, (c, typ, s0) in zip(axs, picks):
         m = (tr["s_m"] > s0 - 6) & (tr["s_m"] < s0 + 8)
         first = np.nonzero(m)[0]
-        if len(first):                                  # the first lap's pass only
+        if len(first):  # the first lap's pass only
             run = first[: np.argmax(np.diff(first, append=first[-1] + 2) > 1) + 1]
             ax.plot(tr["s_m"][run] - s0, tr["heading_cmd_deg"][run], lw=0.8, label="command")
-            ax.plot(tr["s_m"][run] - s0, tr["teacher_correction_deg"][run], lw=0.6, alpha=0.6,
-                    label="teacher")
+            ax.plot(
+                tr["s_m"][run] - s0,
+                tr["teacher_correction_deg"][run],
+                lw=0.6,
+                alpha=0.6,
+                label="teacher",
+            )
             ax2 = ax.twinx()
-            ax2.step(tr["s_m"][run] - s0, tr["agent_state"][run], where="post", color="gray",
-                     lw=0.6)
+            ax2.step(
+                tr["s_m"][run] - s0, tr["agent_state"][run], where="post", color="gray", lw=0.6
+            )
             ax2.set_yticks(range(6), STATE_NAMES, fontsize=6)
-            res[f"corner_{c}"] = {"type": typ, "max_command_deg":
-                                  round(float(np.abs(tr["heading_cmd_deg"][run]).max()), 2)}
+            res[f"corner_{c}"] = {
+                "type": typ,
+                "max_command_deg": round(float(np.abs(tr["heading_cmd_deg"][run]).max()), 2),
+            }
         ax.set_title(f"corner {c} ({typ})", fontsize=9)
         ax.set_xlabel("metres from the junction")
     m = (tr["s_m"] > 20) & (tr["s_m"] < 50)
     axs[-1].plot(tr["s_m"][m], tr["heading_cmd_deg"][m], ",", alpha=0.6)
     axs[-1].set_title("a straight section", fontsize=9)
-    res["straight_std_deg"] = round(float(np.std(tr["heading_cmd_deg"][m])), 3) if m.any() \
-        else None
+    res["straight_std_deg"] = (
+        round(float(np.std(tr["heading_cmd_deg"][m])), 3) if m.any() else None
+    )
     axs[0].legend(fontsize=7)
     axs[0].set_ylabel("heading command (deg)")
     fig.suptitle("Fig. 4.9: heading commands and states (grey) at corners", fontsize=9)
@@ -206,15 +308,23 @@ def fig_4_9(r: dict, out: Path, lay) -> dict[str, Any]:
 
 def fig_4_10(r: dict, out: Path, lay) -> dict[str, Any]:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from .view import draw_plan
+
     z = next(z for z in lay.zones if z.corner == 4)
     cx, cy = z.center
     fig, axs = plt.subplots(1, 2, figsize=(12, 5))
     res = {}
-    for ax, (name, d) in zip(axs, (("stateless shoslif-mdf", r["stateless_drive"]),
-                                   ("state-based shoslif-state", r["state_drive"]))):
+    for ax, (name, d) in zip(
+        axs,
+        (
+            ("stateless shoslif-mdf", r["stateless_drive"]),
+            ("state-based shoslif-state", r["state_drive"]),
+        ),
+    ):
         draw_plan(ax, lay)
         tr = d["trace"]
         ax.plot(tr["x_m"], tr["y_m"], ".", ms=0.8, color="#2060c0")
@@ -223,12 +333,16 @@ def fig_4_10(r: dict, out: Path, lay) -> dict[str, Any]:
         ax.set_xlim(cx - 14, cx + 14)
         ax.set_ylim(cy - 10, cy + 10)
         fails = [f for f in d["failures"] if f["corner"] == 4]
-        at4 = np.asarray(tr["corner"]) == 4          # approaching or passing corner 4
+        at4 = np.asarray(tr["corner"]) == 4  # approaching or passing corner 4
         arrivals = int(at4[0]) + int(np.sum(at4[1:] & ~at4[:-1])) if len(at4) else 0
-        ax.set_title(f"{name}: reached corner 4 {arrivals}x, {len(fails)} failures there",
-                     fontsize=9)
-        res[name] = {"arrivals_at_corner_4": arrivals, "failures_at_corner_4": len(fails),
-                     "failures": len(d["failures"])}
+        ax.set_title(
+            f"{name}: reached corner 4 {arrivals}x, {len(fails)} failures there", fontsize=9
+        )
+        res[name] = {
+            "arrivals_at_corner_4": arrivals,
+            "failures_at_corner_4": len(fails),
+            "failures": len(d["failures"]),
+        }
     fig.suptitle("Fig. 4.10: trajectories around corner 4 (RZ)", fontsize=9)
     fig.tight_layout()
     res["png"] = save_figure(fig, out / "fig_4_10.png")
@@ -240,52 +354,91 @@ def table_b_1(r: dict, out: Path) -> dict[str, Any]:
     tr = r["agent"].transitions_
     rows = [[STATE_NAMES[i]] + tr[i].tolist() + [int(tr[i].sum())] for i in range(6)]
     rows.append(["total"] + tr.sum(0).tolist() + [int(tr.sum())])
-    files = write_table(out / "table_b_1", ["previous \\ current"] + list(STATE_NAMES) +
-                        ["total"], rows,
-                        title=f"Table B.1: state transitions of the {int(tr.sum())} learned "
-                              f"samples (thesis: about {THESIS['learned_samples']})")
-    res = {"transitions": tr.tolist(), "learned": int(tr.sum()), "files": files,
-           "thesis_learned": THESIS["learned_samples"]}
+    files = write_table(
+        out / "table_b_1",
+        ["previous \\ current"] + list(STATE_NAMES) + ["total"],
+        rows,
+        title=f"Table B.1: state transitions of the {int(tr.sum())} learned "
+        f"samples (thesis: about {THESIS['learned_samples']})",
+    )
+    res = {
+        "transitions": tr.tolist(),
+        "learned": int(tr.sum()),
+        "files": files,
+        "thesis_learned": THESIS["learned_samples"],
+    }
     write_json(out / "table_b_1.json", res)
     return res
 
 
 def fig_4_13(r: dict, out: Path) -> dict[str, Any]:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     t = np.array(r["agent"].tree_.times_ms_)
     fig, ax = plt.subplots(figsize=(8, 3.2))
     ax.plot(np.arange(1, len(t) + 1), t, lw=0.6)
     ax.set_xlabel("learned sample")
     ax.set_ylabel("learning time (ms)")
     rate = 1e3 / r["act_ms_median"]
-    ax.set_title(f"Fig. 4.13: {len(t)} samples learned in {t.sum() / 1e3:.1f} s (max "
-                 f"{t.max():.0f} ms); retrieval {rate:.0f} Hz", fontsize=9)
+    ax.set_title(
+        f"Fig. 4.13: {len(t)} samples learned in {t.sum() / 1e3:.1f} s (max "
+        f"{t.max():.0f} ms); retrieval {rate:.0f} Hz",
+        fontsize=9,
+    )
     fig.tight_layout()
-    res = {"png": save_figure(fig, out / "fig_4_13.png"), "samples": int(len(t)),
-           "total_s": round(float(t.sum() / 1e3), 3), "max_ms": round(float(t.max()), 3),
-           "median_ms": round(float(np.median(t)), 3),
-           "retrieval_hz": round(rate, 1), "act_ms_median": round(r["act_ms_median"], 3),
-           "thesis": {k: THESIS[k] for k in ("learned_samples", "learning_time_s",
-                                             "max_learning_s", "retrieval_hz", "machine")}}
+    res = {
+        "png": save_figure(fig, out / "fig_4_13.png"),
+        "samples": int(len(t)),
+        "total_s": round(float(t.sum() / 1e3), 3),
+        "max_ms": round(float(t.max()), 3),
+        "median_ms": round(float(np.median(t)), 3),
+        "retrieval_hz": round(rate, 1),
+        "act_ms_median": round(r["act_ms_median"], 3),
+        "thesis": {
+            k: THESIS[k]
+            for k in (
+                "learned_samples",
+                "learning_time_s",
+                "max_learning_s",
+                "retrieval_hz",
+                "machine",
+            )
+        },
+    }
     write_json(out / "fig_4_13.json", res)
     return res
 
 
-def reproduce_chapter4(out: str | Path, artefacts=ARTEFACTS, seed: int = 0, quick: bool = False,
-                       progress: bool = False) -> dict[str, Any]:
+def reproduce_chapter4(
+    out: str | Path,
+    artefacts=ARTEFACTS,
+    seed: int = 0,
+    quick: bool = False,
+    progress: bool = False,
+) -> dict[str, Any]:
     from shoslif_sim.worlds import load_layout
+
     out = Path(out)
     world = "eb2_corner" if quick else "eb3_loop"
-    r = run_state_experiment(out, seed=seed, laps=1 if quick else 10,
-                             stateless_laps=1 if quick else 3, world=world, progress=progress)
+    r = run_state_experiment(
+        out,
+        seed=seed,
+        laps=1 if quick else 10,
+        stateless_laps=1 if quick else 3,
+        world=world,
+        progress=progress,
+    )
     lay = load_layout(world)
-    res: dict[str, Any] = {"world": world, "settings": {"agent": AGENT, "teaching": TEACHING,
-                                                        "env": ENV},
-                           "teaching": {k: v for k, v in r["taught"].items() if k != "tree"},
-                           "teacher_frames": r["teacher_frames"],
-                           "teach_s": round(r["teach_s"], 1)}
+    res: dict[str, Any] = {
+        "world": world,
+        "settings": {"agent": AGENT, "teaching": TEACHING, "env": ENV},
+        "teaching": {k: v for k, v in r["taught"].items() if k != "tree"},
+        "teacher_frames": r["teacher_frames"],
+        "teach_s": round(r["teach_s"], 1),
+    }
     if "closed-loop" in artefacts:
         res["closed-loop"] = closed_loop(r, out)
     if "fig-4.8" in artefacts:
@@ -293,8 +446,11 @@ def reproduce_chapter4(out: str | Path, artefacts=ARTEFACTS, seed: int = 0, quic
     if "fig-4.9" in artefacts:
         res["fig-4.9"] = fig_4_9(r, out, lay)
     if "fig-4.10" in artefacts:
-        res["fig-4.10"] = fig_4_10(r, out, lay) if any(z.corner == 4 for z in lay.zones) \
+        res["fig-4.10"] = (
+            fig_4_10(r, out, lay)
+            if any(z.corner == 4 for z in lay.zones)
             else {"skipped": f"{world} has no corner 4"}
+        )
     if "table-b.1" in artefacts:
         res["table-b.1"] = table_b_1(r, out)
     if "fig-4.13" in artefacts:

@@ -21,19 +21,25 @@ EXIT_USAGE = 2
 
 
 def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
     import gymnasium
     import numpy
     import pybullet  # noqa: F401
-    from importlib.metadata import PackageNotFoundError, version
 
     def v(name):
         try:
             return version(name)
         except PackageNotFoundError:
             return "?"
-    return {"shoslif-sim": v("shoslif-sim"), "python": platform.python_version(),
-            "numpy": numpy.__version__, "pybullet": v("pybullet"),
-            "gymnasium": gymnasium.__version__}
+
+    return {
+        "shoslif-sim": v("shoslif-sim"),
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "pybullet": v("pybullet"),
+        "gymnasium": gymnasium.__version__,
+    }
 
 
 def emit(result: dict[str, Any], as_json: bool, seed: int | None) -> None:
@@ -48,6 +54,7 @@ def emit(result: dict[str, Any], as_json: bool, seed: int | None) -> None:
 
 def _jsonable(o):
     import numpy as np
+
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):
@@ -57,26 +64,37 @@ def _jsonable(o):
 
 def common(fn):
     """--seed and --json on every command, and user errors as clean messages."""
+
     @click.option("--seed", type=int, default=0, show_default=True, help="random seed")
     @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
     @wraps(fn)
     def wrapper(*args, **kwargs):
         from shoslif_sim.envs.config import ConfigError
-        from shoslif_sim.worlds.spec import WorldSpecError
         from shoslif_sim.io import ModelFormatError
+        from shoslif_sim.worlds.spec import WorldSpecError
+
         from .datasets import DatasetError
+
         try:
             return fn(*args, **kwargs)
-        except (WorldSpecError, ConfigError, DatasetError, ModelFormatError, FileExistsError,
-                ValueError) as exc:
+        except (
+            WorldSpecError,
+            ConfigError,
+            DatasetError,
+            ModelFormatError,
+            FileExistsError,
+            ValueError,
+        ) as exc:
             click.echo(f"error: {exc}", err=True)
             sys.exit(EXIT_USAGE)
+
     return wrapper
 
 
 def parse_sets(items: tuple[str, ...]) -> dict[str, Any]:
     """``--set key=value`` pairs (values parsed as YAML scalars) as a flat override dict."""
     from shoslif_sim.envs.config import parse_value
+
     out = {}
     for item in items:
         if "=" not in item:
@@ -91,6 +109,7 @@ RANDOMIZE = ("lighting", "textures", "passers-by")
 
 def _numbers(unit: str):
     """Click callback: a comma list of finite numbers in ``unit``, e.g. ``-15,15``."""
+
     def parse(ctx, param, text: str | None) -> tuple[float, ...] | None:
         if text is None:
             return None
@@ -101,6 +120,7 @@ def _numbers(unit: str):
         if not out or not all(math.isfinite(v) for v in out):
             raise click.BadParameter(f"expected a comma list of {unit}; got {text!r}")
         return out
+
     return parse
 
 
@@ -113,8 +133,10 @@ def parse_randomize(text: str | None) -> dict[str, bool]:
     parts = [t.strip() for t in text.split(",") if t.strip()]
     bad = [t for t in parts if t not in RANDOMIZE]
     if bad:
-        raise click.BadParameter(f"unknown {bad}; expected a comma list of {', '.join(RANDOMIZE)}",
-                                 param_hint="--randomize")
+        raise click.BadParameter(
+            f"unknown {bad}; expected a comma list of {', '.join(RANDOMIZE)}",
+            param_hint="--randomize",
+        )
     return {f"randomize.{t.replace('-', '_')}": True for t in parts}
 
 
@@ -124,42 +146,79 @@ def main():
 
 
 @main.command()
-@click.option("--world", required=True, help="eb3_loop, eb2_corner, square_road, random:SEED or a .yaml")
+@click.option(
+    "--world", required=True, help="eb3_loop, eb2_corner, square_road, random:SEED or a .yaml"
+)
 @click.option("--laps", type=int, default=1, show_default=True)
-@click.option("--protocol", type=click.Choice(["continuous", "fan"]), default="continuous",
-              show_default=True)
+@click.option(
+    "--protocol", type=click.Choice(["continuous", "fan"]), default="continuous", show_default=True
+)
 @click.option("--out", required=True, help="dataset directory to write")
 @click.option("--overwrite", is_flag=True, help="replace an existing dataset at --out")
-@click.option("--spacing-m", type=float, default=None,
-              help="record a frame every so many metres (default: every frame; fan: 0.4 at turns)")
+@click.option(
+    "--spacing-m",
+    type=float,
+    default=None,
+    help="record a frame every so many metres (default: every frame; fan: 0.4 at turns)",
+)
 @click.option("--include-untrained", is_flag=True, help="also record the route's untrained part")
 @click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
 @click.option("--set", "sets", multiple=True, help="env config override key=value")
 @common
-def collect(world, laps, protocol, out, overwrite, spacing_m, include_untrained, randomize,
-            sets, seed, as_json):
+def collect(
+    world,
+    laps,
+    protocol,
+    out,
+    overwrite,
+    spacing_m,
+    include_untrained,
+    randomize,
+    sets,
+    seed,
+    as_json,
+):
     """Drive teacher laps and record them as a dataset."""
     from .collect import collect as run
+
     cfg = {**parse_sets(sets), **parse_randomize(randomize)}
-    res = run(world, laps, protocol, out, seed=seed, overwrite=overwrite, spacing_m=spacing_m,
-              include_untrained=include_untrained, env_config=cfg, progress=True)
+    res = run(
+        world,
+        laps,
+        protocol,
+        out,
+        seed=seed,
+        overwrite=overwrite,
+        spacing_m=spacing_m,
+        include_untrained=include_untrained,
+        env_config=cfg,
+        progress=True,
+    )
     emit({"world": world, "protocol": protocol, **res.as_dict()}, as_json, seed)
 
 
 @main.command()
-@click.option("--agent", "agent_name", required=True,
-              help="shoslif-mef, shoslif-mdf, shoslif-incremental, shoslif-state, alvinn, "
-                   "robin, elvis")
-@click.option("--data", "data", required=True, multiple=True, help="dataset directory (repeatable)")
+@click.option(
+    "--agent",
+    "agent_name",
+    required=True,
+    help="shoslif-mef, shoslif-mdf, shoslif-incremental, shoslif-state, alvinn, robin, elvis",
+)
+@click.option(
+    "--data", "data", required=True, multiple=True, help="dataset directory (repeatable)"
+)
 @click.option("--out", required=True, help="model file to write")
 @click.option("--set", "sets", multiple=True, help="agent parameter key=value")
 @common
 def train(agent_name, data, out, sets, seed, as_json):
     """Train an agent on recorded teacher drives."""
     import time
+
     from shoslif_sim.data import SampleBatch
+
     from .agents import make_agent
     from .datasets import open_dataset
+
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)
@@ -168,8 +227,14 @@ def train(agent_name, data, out, sets, seed, as_json):
     agent.fit(batch)
     fit_s = time.perf_counter() - t0
     agent.save(out)
-    result = {"agent": agent_name, "samples": len(batch), "data": list(data), "path": out,
-              "fit_s": round(fit_s, 3), "params": agent.get_params()}
+    result = {
+        "agent": agent_name,
+        "samples": len(batch),
+        "data": list(data),
+        "path": out,
+        "fit_s": round(fit_s, 3),
+        "params": agent.get_params(),
+    }
     if hasattr(agent, "tree_"):
         result["tree"] = {k: v for k, v in agent.tree_.tree_.stats().items()}
     emit(result, as_json, seed)
@@ -177,10 +242,13 @@ def train(agent_name, data, out, sets, seed, as_json):
 
 def _chapters():
     from . import baselines_exp, chapter2, chapter3, chapter4
-    return {"chapter2": (chapter2.ARTEFACTS, chapter2.reproduce_chapter2),
-            "chapter3": (chapter3.ARTEFACTS, chapter3.reproduce_chapter3),
-            "chapter4": (chapter4.ARTEFACTS, chapter4.reproduce_chapter4),
-            "baselines": (baselines_exp.ARTEFACTS, baselines_exp.reproduce_baselines)}
+
+    return {
+        "chapter2": (chapter2.ARTEFACTS, chapter2.reproduce_chapter2),
+        "chapter3": (chapter3.ARTEFACTS, chapter3.reproduce_chapter3),
+        "chapter4": (chapter4.ARTEFACTS, chapter4.reproduce_chapter4),
+        "baselines": (baselines_exp.ARTEFACTS, baselines_exp.reproduce_baselines),
+    }
 
 
 @main.command()
@@ -194,13 +262,14 @@ def reproduce(artefacts, quick, out, seed, as_json):
     chapters = _chapters()
     known = [a for arts, _ in chapters.values() for a in arts]
     wanted = []
-    for a in artefacts:                      # a chapter's name stands for all its artefacts
+    for a in artefacts:  # a chapter's name stands for all its artefacts
         wanted += list(chapters[a][0]) if a in chapters else [a]
     wanted = wanted or known
     unknown = [a for a in wanted if a not in known]
     if unknown:
-        raise click.BadParameter(f"unknown artefact(s) {unknown}; available: "
-                                 f"{', '.join(known)}", param_hint="ARTEFACT")
+        raise click.BadParameter(
+            f"unknown artefact(s) {unknown}; available: {', '.join(known)}", param_hint="ARTEFACT"
+        )
     results = {}
     for chapter, (arts, run) in chapters.items():
         mine = [a for a in wanted if a in arts]
@@ -214,8 +283,13 @@ def reproduce(artefacts, quick, out, seed, as_json):
 @click.option("--world", required=True)
 @click.option("--laps", type=int, default=1, show_default=True)
 @click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
-@click.option("--backend", type=click.Choice(["sim"]), default="sim", show_default=True,
-              help="the serial robot backend is not part of this release")
+@click.option(
+    "--backend",
+    type=click.Choice(["sim"]),
+    default="sim",
+    show_default=True,
+    help="the serial robot backend is not part of this release",
+)
 @click.option("--trajectory", default=None, help="write the trajectory over the plan (PNG)")
 @click.option("--set", "sets", multiple=True, help="env config override key=value")
 @common
@@ -223,10 +297,12 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
     """Drive laps with a trained agent; failures by lap, corner and pose."""
     from .agents import load_agent
     from .drive import drive as run
+
     agent = load_agent(model)
     cfg = {**parse_sets(sets), **parse_randomize(randomize)}
-    res = run(agent, world, laps, seed=seed, env_config=cfg, trajectory_png=trajectory,
-              progress=True)
+    res = run(
+        agent, world, laps, seed=seed, env_config=cfg, trajectory_png=trajectory, progress=True
+    )
     emit({"model": model, **res}, as_json, seed)
 
 
@@ -234,56 +310,125 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
 @click.option("--agent", "agent_name", default="shoslif-incremental", show_default=True)
 @click.option("--world", required=True)
 @click.option("--out", required=True, help="model file to write")
-@click.option("--rounds", type=int, default=8, show_default=True,
-              help="learner rounds after the teacher's")
+@click.option(
+    "--rounds", type=int, default=8, show_default=True, help="learner rounds after the teacher's"
+)
 @click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
-@click.option("--intervene", type=click.Choice(["gap", "safety"]), default="gap",
-              show_default=True, help="when the teacher takes the joystick in learner rounds")
-@click.option("--fan-every", "fan_every_m", type=float, default=None,
-              help="fan shots every so many metres of the teacher's drive")
-@click.option("--fan-turn-every", "fan_turn_every_m", type=float, default=None,
-              help="fan shots every so many metres where the state is not S")
-@click.option("--fan-offsets", "fan_offsets_deg", callback=_degrees, default=None,
-              help="comma list of the fan's heading offsets (degrees) in S [default: teach's]")
-@click.option("--fan-turn-offsets", "fan_turn_offsets_deg", callback=_degrees, default=None,
-              help="comma list of the fan's heading offsets (degrees) where the state is not S "
-                   "[default: teach's]")
-@click.option("--fan-turn-shift", "fan_turn_shift_m", callback=_numbers("metres"), default=None,
-              help="comma list, one per turn offset: take each turn view this far left of "
-                   "the centre line (negative: right) instead of at the robot's position")
-@click.option("--fan-shift", "fan_shift_m", callback=_numbers("metres"), default=None,
-              help="comma list, one per straight offset: take each straight view this far "
-                   "left of the centre line (negative: right) instead of at the robot's "
-                   "position")
-@click.option("--recover-every", "recover_every_m", default=None,
-              type=click.FloatRange(min=0.0, min_open=True),
-              help="shoslif-state: every so many metres of straight, the frame also with A "
-                   "as the previous state, labelled S")
+@click.option(
+    "--intervene",
+    type=click.Choice(["gap", "safety"]),
+    default="gap",
+    show_default=True,
+    help="when the teacher takes the joystick in learner rounds",
+)
+@click.option(
+    "--fan-every",
+    "fan_every_m",
+    type=float,
+    default=None,
+    help="fan shots every so many metres of the teacher's drive",
+)
+@click.option(
+    "--fan-turn-every",
+    "fan_turn_every_m",
+    type=float,
+    default=None,
+    help="fan shots every so many metres where the state is not S",
+)
+@click.option(
+    "--fan-offsets",
+    "fan_offsets_deg",
+    callback=_degrees,
+    default=None,
+    help="comma list of the fan's heading offsets (degrees) in S [default: teach's]",
+)
+@click.option(
+    "--fan-turn-offsets",
+    "fan_turn_offsets_deg",
+    callback=_degrees,
+    default=None,
+    help="comma list of the fan's heading offsets (degrees) where the state is not S "
+    "[default: teach's]",
+)
+@click.option(
+    "--fan-turn-shift",
+    "fan_turn_shift_m",
+    callback=_numbers("metres"),
+    default=None,
+    help="comma list, one per turn offset: take each turn view this far left of "
+    "the centre line (negative: right) instead of at the robot's position",
+)
+@click.option(
+    "--fan-shift",
+    "fan_shift_m",
+    callback=_numbers("metres"),
+    default=None,
+    help="comma list, one per straight offset: take each straight view this far "
+    "left of the centre line (negative: right) instead of at the robot's "
+    "position",
+)
+@click.option(
+    "--recover-every",
+    "recover_every_m",
+    default=None,
+    type=click.FloatRange(min=0.0, min_open=True),
+    help="shoslif-state: every so many metres of straight, the frame also with A "
+    "as the previous state, labelled S",
+)
 @click.option("--set", "sets", multiple=True, help="agent parameter key=value")
-@click.option("--env-set", "env_sets", multiple=True,
-              help="env config override key=value, e.g. camera.fisheye=true (the model keeps "
-                   "its camera for later drives)")
+@click.option(
+    "--env-set",
+    "env_sets",
+    multiple=True,
+    help="env config override key=value, e.g. camera.fisheye=true (the model keeps "
+    "its camera for later drives)",
+)
 @common
-def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan_turn_every_m,
-          fan_offsets_deg, fan_turn_offsets_deg, fan_turn_shift_m, fan_shift_m,
-          recover_every_m, sets,
-          env_sets, seed, as_json):
+def teach(
+    agent_name,
+    world,
+    out,
+    rounds,
+    randomize,
+    intervene,
+    fan_every_m,
+    fan_turn_every_m,
+    fan_offsets_deg,
+    fan_turn_offsets_deg,
+    fan_turn_shift_m,
+    fan_shift_m,
+    recover_every_m,
+    sets,
+    env_sets,
+    seed,
+    as_json,
+):
     """On-line incremental learning while the teacher, then the learner, drives."""
     from .agents import make_agent
     from .teach import teach as run
+
     if agent_name not in ("shoslif-incremental", "shoslif-state"):
-        raise click.BadParameter("teach learns on-line: shoslif-incremental or shoslif-state",
-                                 param_hint="--agent")
+        raise click.BadParameter(
+            "teach learns on-line: shoslif-incremental or shoslif-state", param_hint="--agent"
+        )
     if recover_every_m is not None and agent_name != "shoslif-state":
-        raise click.BadParameter("recovery frames are for shoslif-state",
-                                 param_hint="--recover-every")
-    given = {k: v for k, v in (("fan_offsets_deg", fan_offsets_deg),
-                               ("fan_turn_offsets_deg", fan_turn_offsets_deg)) if v is not None}
+        raise click.BadParameter(
+            "recovery frames are for shoslif-state", param_hint="--recover-every"
+        )
+    given = {
+        k: v
+        for k, v in (
+            ("fan_offsets_deg", fan_offsets_deg),
+            ("fan_turn_offsets_deg", fan_turn_offsets_deg),
+        )
+        if v is not None
+    }
     from .teach import FAN_OFFSETS_DEG, TURN_OFFSETS_DEG, fan_shifts
-    for shifts, offsets, hint in ((fan_turn_shift_m, fan_turn_offsets_deg or TURN_OFFSETS_DEG,
-                                   "--fan-turn-shift"),
-                                  (fan_shift_m, fan_offsets_deg or FAN_OFFSETS_DEG,
-                                   "--fan-shift")):
+
+    for shifts, offsets, hint in (
+        (fan_turn_shift_m, fan_turn_offsets_deg or TURN_OFFSETS_DEG, "--fan-turn-shift"),
+        (fan_shift_m, fan_offsets_deg or FAN_OFFSETS_DEG, "--fan-shift"),
+    ):
         if shifts is not None:
             try:
                 fan_shifts(shifts, offsets, "the shifts")
@@ -292,12 +437,21 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)
-    res = run(agent, world, rounds=rounds, seed=seed, progress=not as_json,
-              env_config={**parse_sets(env_sets), **parse_randomize(randomize)},
-              intervene=intervene,
-              fan_every_m=fan_every_m, fan_turn_every_m=fan_turn_every_m,
-              fan_turn_shift_m=fan_turn_shift_m, fan_shift_m=fan_shift_m,
-              recover_every_m=recover_every_m, **given)
+    res = run(
+        agent,
+        world,
+        rounds=rounds,
+        seed=seed,
+        progress=not as_json,
+        env_config={**parse_sets(env_sets), **parse_randomize(randomize)},
+        intervene=intervene,
+        fan_every_m=fan_every_m,
+        fan_turn_every_m=fan_turn_every_m,
+        fan_turn_shift_m=fan_turn_shift_m,
+        fan_shift_m=fan_shift_m,
+        recover_every_m=recover_every_m,
+        **given,
+    )
     agent.save(out)
     emit({"agent": agent_name, "path": out, **res}, as_json, seed)
 
@@ -311,49 +465,92 @@ def teach(agent_name, world, out, rounds, randomize, intervene, fan_every_m, fan
 def view(world, out, steps, sets, seed, as_json):
     """Draw the floor plan with the route and camera views along it."""
     from .view import view_world
-    emit(view_world(world, out, seed=seed, env_config=parse_sets(sets), gif_steps=steps),
-         as_json, seed)
+
+    emit(
+        view_world(world, out, seed=seed, env_config=parse_sets(sets), gif_steps=steps),
+        as_json,
+        seed,
+    )
 
 
 @main.command()
-@click.argument("what", type=click.Choice(["env", "retrieval", "incremental", "baselines",
-                                           "all"]))
+@click.argument("what", type=click.Choice(["env", "retrieval", "incremental", "baselines", "all"]))
 @click.option("--world", default="eb3_loop", show_default=True)
 @click.option("--steps", type=int, default=150, show_default=True, help="steps per block")
 @click.option("--blocks", type=int, default=10, show_default=True)
 @click.option("--workers", type=int, default=2, show_default=True)
-@click.option("--pin/--no-pin", "pin_cpus", default=True, show_default=True,
-              help="env: pin the vector envs' processes to one CPU each")
-@click.option("--sizes", default="300,2850,100000", show_default=True,
-              help="retrieval: training set sizes")
+@click.option(
+    "--pin/--no-pin",
+    "pin_cpus",
+    default=True,
+    show_default=True,
+    help="env: pin the vector envs' processes to one CPU each",
+)
+@click.option(
+    "--sizes", default="300,2850,100000", show_default=True, help="retrieval: training set sizes"
+)
 @click.option("--queries", type=int, default=1000, show_default=True, help="retrieval: queries")
-@click.option("--incr-n", type=int, default=400, show_default=True,
-              help="incremental: always-accepted samples per variant")
-@click.option("--incr-large", type=int, default=10_000, show_default=True,
-              help="incremental: samples of the large ILA2 run")
-@click.option("--figures", default="results/bench", show_default=True,
-              help="where benchmark figures go")
+@click.option(
+    "--incr-n",
+    type=int,
+    default=400,
+    show_default=True,
+    help="incremental: always-accepted samples per variant",
+)
+@click.option(
+    "--incr-large",
+    type=int,
+    default=10_000,
+    show_default=True,
+    help="incremental: samples of the large ILA2 run",
+)
+@click.option(
+    "--figures", default="results/bench", show_default=True, help="where benchmark figures go"
+)
 @click.option("--quick", is_flag=True, help="baselines: tiny budgets, for a smoke test")
 @common
-def bench(what, world, steps, blocks, workers, pin_cpus, sizes, queries, incr_n, incr_large,
-          figures, quick, seed, as_json):
+def bench(
+    what,
+    world,
+    steps,
+    blocks,
+    workers,
+    pin_cpus,
+    sizes,
+    queries,
+    incr_n,
+    incr_large,
+    figures,
+    quick,
+    seed,
+    as_json,
+):
     """Speed figures as JSON, each against a baseline measured in the same run."""
     from .bench import bench_env, bench_retrieval
+
     parts: dict[str, Any] = {}
     if what in ("env", "all"):
-        parts["env"] = bench_env(world, steps=steps, blocks=blocks, workers=workers, seed=seed,
-                                 pin_cpus=pin_cpus)
+        parts["env"] = bench_env(
+            world, steps=steps, blocks=blocks, workers=workers, seed=seed, pin_cpus=pin_cpus
+        )
     if what in ("retrieval", "all"):
         ns = [int(s) for s in sizes.split(",") if s.strip()]
         parts["retrieval"] = bench_retrieval(ns, n_queries=queries, seed=seed, progress=True)
     if what in ("baselines", "all"):
         from .baselines_exp import bench_baselines
+
         parts["baselines"] = bench_baselines(seed=seed, quick=quick)
     if what in ("incremental", "all"):
         from .chapter3 import bench_incremental
+
         parts["incremental"] = bench_incremental(
-            n=incr_n, n_large=incr_large, repeats=3, seed=seed,
-            figure=f"{figures}/incremental_times.png", progress=True)
+            n=incr_n,
+            n_large=incr_large,
+            repeats=3,
+            seed=seed,
+            figure=f"{figures}/incremental_times.png",
+            progress=True,
+        )
     emit(parts[what] if what != "all" else parts, as_json, seed)
 
 

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from shoslif_sim.envs import CorridorEnv, Driver
 from shoslif_sim.data import SampleBatch
+from shoslif_sim.envs import CorridorEnv, Driver
 from shoslif_sim.worlds import Pose2D
 
 from .datasets import DatasetWriter
@@ -43,26 +44,44 @@ class CollectResult:
     junctions_in_order: list[list[int]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"samples": self.samples, "episodes": self.episodes, "laps": self.laps,
-                "collisions": self.collisions, "states": dict(self.states), "path": self.path,
-                "seconds": round(self.seconds, 3),
-                "junctions_in_order": self.junctions_in_order}
+        return {
+            "samples": self.samples,
+            "episodes": self.episodes,
+            "laps": self.laps,
+            "collisions": self.collisions,
+            "states": dict(self.states),
+            "path": self.path,
+            "seconds": round(self.seconds, 3),
+            "junctions_in_order": self.junctions_in_order,
+        }
 
 
 class _Recorder:
     def __init__(self, world: str):
         self.world = world
-        self.rows: dict[str, list] = {k: [] for k in (
-            "image", "prev_state", "state", "heading_correction_deg", "speed_mps", "pose",
-            "episode", "step", "t_s")}
+        self.rows: dict[str, list] = {
+            k: []
+            for k in (
+                "image",
+                "prev_state",
+                "state",
+                "heading_correction_deg",
+                "speed_mps",
+                "pose",
+                "episode",
+                "step",
+                "t_s",
+            )
+        }
 
     def add(self, image, prev_state, info, episode, correction=None, pose=None):
         r = self.rows
         r["image"].append(np.array(image, copy=True))
         r["prev_state"].append(prev_state)
         r["state"].append(info["state"])
-        r["heading_correction_deg"].append(info["teacher_correction_deg"]
-                                           if correction is None else correction)
+        r["heading_correction_deg"].append(
+            info["teacher_correction_deg"] if correction is None else correction
+        )
         r["speed_mps"].append(info["teacher_speed_mps"])
         r["pose"].append(pose if pose is not None else (info["x_m"], info["y_m"], info["yaw_rad"]))
         r["episode"].append(episode)
@@ -73,13 +92,21 @@ class _Recorder:
         n = len(self.rows["image"])
         if n == 0:
             return SampleBatch.empty(image_shape)
-        return SampleBatch(world=np.full(n, self.world), **{k: np.array(v)
-                                                            for k, v in self.rows.items()})
+        return SampleBatch(
+            world=np.full(n, self.world), **{k: np.array(v) for k, v in self.rows.items()}
+        )
 
 
-def _drive_episode(env: CorridorEnv, seed: int, episode: int, protocol: str, spacing_m: float,
-                   include_untrained: bool, rng: np.random.Generator,
-                   on_step: Callable[[], None] | None = None) -> tuple[SampleBatch, dict]:
+def _drive_episode(
+    env: CorridorEnv,
+    seed: int,
+    episode: int,
+    protocol: str,
+    spacing_m: float,
+    include_untrained: bool,
+    rng: np.random.Generator,
+    on_step: Callable[[], None] | None = None,
+) -> tuple[SampleBatch, dict]:
     """One teacher lap: returns the samples and a summary of the drive."""
     obs, info = env.reset(seed=seed)
     lay = env.layout
@@ -102,15 +129,18 @@ def _drive_episode(env: CorridorEnv, seed: int, episode: int, protocol: str, spa
                 if dist - last_rec >= spacing_m - 1e-9:
                     rec.add(obs, prev_state, info, episode)
                     last_rec = dist
-            elif info["state"] != 0:                       # fan protocol, at turns
+            elif info["state"] != 0:  # fan protocol, at turns
                 if dist - last_rec >= spacing_m - 1e-9:
                     rec.add(obs, prev_state, info, episode)
                     last_rec = dist
-            elif dist >= next_fan:                          # fan protocol, straight corridor
+            elif dist >= next_fan:  # fan protocol, straight corridor
                 _fan(env, info, prev_state, episode, rec)
                 next_fan = dist + float(rng.uniform(2.0, 3.0))
-        if info["junction"] >= 0 and info["distance_to_junction_m"] <= 0 and \
-                (not junctions or junctions[-1] != info["junction"]):
+        if (
+            info["junction"] >= 0
+            and info["distance_to_junction_m"] <= 0
+            and (not junctions or junctions[-1] != info["junction"])
+        ):
             junctions.append(info["junction"])
         steer, speed = driver.command(info["teacher_correction_deg"], info["teacher_speed_mps"])
         prev_state = info["state"]
@@ -118,11 +148,20 @@ def _drive_episode(env: CorridorEnv, seed: int, episode: int, protocol: str, spa
         if on_step:
             on_step()
         if terminated or truncated:
-            outcome = "collision" if info["collided"] else (
-                "goal" if info["goal_reached"] else "time_limit")
+            outcome = (
+                "collision"
+                if info["collided"]
+                else ("goal" if info["goal_reached"] else "time_limit")
+            )
             break
-    summary = {"outcome": outcome, "seed": seed, "steps": info["step"],
-               "collided": bool(info["collided"]), "t_s": info["t_s"], "junctions": junctions}
+    summary = {
+        "outcome": outcome,
+        "seed": seed,
+        "steps": info["step"],
+        "collided": bool(info["collided"]),
+        "t_s": info["t_s"],
+        "junctions": junctions,
+    }
     return rec.batch(env.observation_space.shape), summary
 
 
@@ -137,16 +176,28 @@ def _fan(env: CorridorEnv, info: dict, prev_state: int, episode: int, rec: _Reco
         pose = Pose2D(here.x_m, here.y_m, proj.path_yaw_rad + math.radians(off))
         reading = backend.teleport(pose)
         label = env.teacher.label(pose, s_hint=info["s_m"])
-        shot = dict(info, state=label.state, teacher_correction_deg=label.heading_correction_deg,
-                    teacher_speed_mps=label.speed_mps)
+        shot = dict(
+            info,
+            state=label.state,
+            teacher_correction_deg=label.heading_correction_deg,
+            teacher_speed_mps=label.speed_mps,
+        )
         rec.add(reading.image, prev_state, shot, episode, pose=pose.as_tuple())
     backend.teleport(here)
 
 
-def collect(world: str, laps: int, protocol: str, out: str, seed: int = 0,
-            overwrite: bool = False, spacing_m: float | None = None,
-            include_untrained: bool = False, env_config: dict | None = None,
-            progress: bool = False) -> CollectResult:
+def collect(
+    world: str,
+    laps: int,
+    protocol: str,
+    out: str,
+    seed: int = 0,
+    overwrite: bool = False,
+    spacing_m: float | None = None,
+    include_untrained: bool = False,
+    env_config: dict | None = None,
+    progress: bool = False,
+) -> CollectResult:
     """Drive ``laps`` teacher laps of ``world`` and write them to the dataset ``out``."""
     if protocol not in ("continuous", "fan"):
         raise ValueError(f"unknown protocol {protocol!r}; expected 'continuous' or 'fan'")
@@ -162,21 +213,41 @@ def collect(world: str, laps: int, protocol: str, out: str, seed: int = 0,
     bar = None
     if progress:
         from tqdm import tqdm
-        est = int(laps * env.layout.length_m / env.config.robot.nominal_speed_mps
-                  * env.config.physics.control_hz * 1.1)
+
+        est = int(
+            laps
+            * env.layout.length_m
+            / env.config.robot.nominal_speed_mps
+            * env.config.physics.control_hz
+            * 1.1
+        )
         bar = tqdm(total=est, unit="step", desc=f"collect {world}", leave=False, mininterval=1.0)
-    meta = {"world": env.layout.spec.name, "world_source": str(world), "protocol": protocol,
-            "seed": seed, "laps": laps, "spacing_m": spacing,
-            "include_untrained": include_untrained, "env_config": env.config.model_dump(),
-            "route_length_m": env.layout.length_m}
+    meta = {
+        "world": env.layout.spec.name,
+        "world_source": str(world),
+        "protocol": protocol,
+        "seed": seed,
+        "laps": laps,
+        "spacing_m": spacing,
+        "include_untrained": include_untrained,
+        "env_config": env.config.model_dump(),
+        "route_length_m": env.layout.length_m,
+    }
     try:
         writer = DatasetWriter(out, meta, overwrite=overwrite)
         for lap, child in enumerate(ss.spawn(laps)):
             ep_seed = int(child.generate_state(1)[0])
             rng = np.random.default_rng(child.spawn(1)[0])
-            batch, summary = _drive_episode(env, ep_seed, lap, protocol, spacing,
-                                            include_untrained, rng,
-                                            bar.update if bar is not None else None)
+            batch, summary = _drive_episode(
+                env,
+                ep_seed,
+                lap,
+                protocol,
+                spacing,
+                include_untrained,
+                rng,
+                bar.update if bar is not None else None,
+            )
             writer.add_episode(batch, **summary)
             res.samples += len(batch)
             res.episodes += 1
@@ -186,8 +257,9 @@ def collect(world: str, laps: int, protocol: str, out: str, seed: int = 0,
                 res.states[k] += v
             res.junctions_in_order.append(summary["junctions"])
         res.seconds = time.time() - t0
-        writer.close(seconds=round(res.seconds, 3), collisions=res.collisions,
-                     laps_completed=res.laps)
+        writer.close(
+            seconds=round(res.seconds, 3), collisions=res.collisions, laps_completed=res.laps
+        )
     finally:
         if bar is not None:
             bar.close()

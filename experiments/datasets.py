@@ -49,9 +49,10 @@ def _sha256(path: Path) -> str:
 
 
 def _field_spec(batch: SampleBatch) -> dict[str, dict[str, Any]]:
-    return {name: {"dtype": str(arr.dtype) if name != "world" else "str",
-                   "shape": list(arr.shape[1:])}
-            for name, arr in batch.as_dict().items()}
+    return {
+        name: {"dtype": str(arr.dtype) if name != "world" else "str", "shape": list(arr.shape[1:])}
+        for name, arr in batch.as_dict().items()
+    }
 
 
 class DatasetWriter:
@@ -61,27 +62,40 @@ class DatasetWriter:
         self.path = Path(path)
         if self.path.exists() and any(self.path.iterdir()):
             if not overwrite:
-                raise FileExistsError(f"{self.path} exists and is not empty; choose another "
-                                      "--out or pass --overwrite")
-            ours = [c for c in self.path.iterdir() if c.is_file() and (
-                c.name == MANIFEST or c.suffix == ".npz" or c.name.startswith("."))]
+                raise FileExistsError(
+                    f"{self.path} exists and is not empty; choose another "
+                    "--out or pass --overwrite"
+                )
+            ours = [
+                c
+                for c in self.path.iterdir()
+                if c.is_file()
+                and (c.name == MANIFEST or c.suffix == ".npz" or c.name.startswith("."))
+            ]
             foreign = sorted(set(self.path.iterdir()) - set(ours))
-            if foreign:       # check everything before deleting anything
-                raise FileExistsError(f"{self.path} holds {foreign[0].name}, which is not part "
-                                      "of a dataset; refusing to overwrite it")
+            if foreign:  # check everything before deleting anything
+                raise FileExistsError(
+                    f"{self.path} holds {foreign[0].name}, which is not part "
+                    "of a dataset; refusing to overwrite it"
+                )
             for child in ours:
                 child.unlink()
         self.path.mkdir(parents=True, exist_ok=True)
         self.manifest: dict[str, Any] = {
-            "schema": SCHEMA, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "complete": False,
-            **meta, "fields": None, "counts": {"samples": 0, "episodes": 0,
-                                               "states": {str(i): 0 for i in range(6)}},
-            "episodes": []}
+            "schema": SCHEMA,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "complete": False,
+            **meta,
+            "fields": None,
+            "counts": {"samples": 0, "episodes": 0, "states": {str(i): 0 for i in range(6)}},
+            "episodes": [],
+        }
         self._write_manifest()
 
     def _write_manifest(self) -> None:
-        _atomic_write(self.path / MANIFEST,
-                      json.dumps(self.manifest, indent=1, sort_keys=False).encode())
+        _atomic_write(
+            self.path / MANIFEST, json.dumps(self.manifest, indent=1, sort_keys=False).encode()
+        )
 
     def add_episode(self, batch: SampleBatch, **extra: Any) -> None:
         """Write one finished episode (an empty one is recorded with no chunk)."""
@@ -93,8 +107,9 @@ class DatasetWriter:
             if m["fields"] is None:
                 m["fields"] = spec
             elif m["fields"] != spec:
-                raise DatasetError(f"episode {index} has fields {spec}, the dataset has "
-                                   f"{m['fields']}")
+                raise DatasetError(
+                    f"episode {index} has fields {spec}, the dataset has {m['fields']}"
+                )
             name = f"episode-{index:06d}.npz"
             with atomic_file(self.path / name) as f:
                 np.savez_compressed(f, **batch.as_dict())
@@ -157,8 +172,11 @@ class Dataset:
 
     def load_episode(self, entry: dict[str, Any]) -> SampleBatch:
         if not entry.get("file"):
-            return SampleBatch.empty(tuple(self.manifest["fields"]["image"]["shape"])
-                                     if self.manifest["fields"] else (60, 80))
+            return SampleBatch.empty(
+                tuple(self.manifest["fields"]["image"]["shape"])
+                if self.manifest["fields"]
+                else (60, 80)
+            )
         path = self.path / entry["file"]
         if not path.is_file():
             raise DatasetError(f"{path}: chunk listed in the manifest is missing")
@@ -175,8 +193,10 @@ class Dataset:
         spec = self.manifest["fields"]
         for name, arr in arrays.items():
             if name in spec and list(arr.shape[1:]) != spec[name]["shape"]:
-                raise DatasetError(f"{path}: field {name} has shape {arr.shape[1:]}, the "
-                                   f"manifest says {spec[name]['shape']}")
+                raise DatasetError(
+                    f"{path}: field {name} has shape {arr.shape[1:]}, the "
+                    f"manifest says {spec[name]['shape']}"
+                )
         try:
             batch = SampleBatch(**{f.name: arrays[f.name] for f in fields(SampleBatch)})
         except ValueError as exc:
@@ -190,8 +210,11 @@ class Dataset:
         batches = [self.load_episode(e) for e in entries]
         batches = [b for b in batches if len(b)]
         if not batches:
-            shape = tuple(self.manifest["fields"]["image"]["shape"]) if self.manifest["fields"] \
+            shape = (
+                tuple(self.manifest["fields"]["image"]["shape"])
+                if self.manifest["fields"]
                 else (60, 80)
+            )
             return SampleBatch.empty(shape)
         return SampleBatch.concatenate(batches)
 

@@ -29,7 +29,8 @@ CHUNK = 5000
 
 def bank_dir() -> Path:
     root = os.environ.get("SHOSLIF_SIM_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "shoslif-sim")
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "shoslif-sim"
+    )
     return Path(root) / "imagebank"
 
 
@@ -37,9 +38,10 @@ def _render_chunk(args) -> dict:
     world, n, seed, lateral_m, yaw_deg = args
     from shoslif_sim.envs import CorridorEnv
     from shoslif_sim.worlds import Pose2D
+
     env = CorridorEnv(world)
     rng = np.random.default_rng(seed)
-    env.reset(seed=int(seed % 2 ** 31))
+    env.reset(seed=int(seed % 2**31))
     c = env.layout.centre
     imgs = np.empty((n, *env.observation_space.shape), np.uint8)
     head, state, pose = np.empty(n, np.float32), np.empty(n, np.int8), np.empty((n, 3))
@@ -51,18 +53,30 @@ def _render_chunk(args) -> dict:
         p = Pose2D(x - math.sin(yaw) * lat, y + math.cos(yaw) * lat, yaw + dyaw)
         r = env.backend.teleport(p)
         lab = env.teacher.label(p, s_hint=s)
-        imgs[i], head[i], state[i], pose[i] = r.image, lab.heading_correction_deg, lab.state, \
-            p.as_tuple()
+        imgs[i], head[i], state[i], pose[i] = (
+            r.image,
+            lab.heading_correction_deg,
+            lab.state,
+            p.as_tuple(),
+        )
     env.close()
     return {"image": imgs, "heading": head, "state": state, "pose": pose, "world": world}
 
 
-def corridor_images(n: int, seed: int = 0, worlds=DEFAULT_WORLDS, lateral_m: float = 0.35,
-                    yaw_deg: float = 12.0, workers: int | None = None,
-                    cache: bool = True, progress: bool = False) -> SampleBatch:
+def corridor_images(
+    n: int,
+    seed: int = 0,
+    worlds=DEFAULT_WORLDS,
+    lateral_m: float = 0.35,
+    yaw_deg: float = 12.0,
+    workers: int | None = None,
+    cache: bool = True,
+    progress: bool = False,
+) -> SampleBatch:
     """``n`` corridor images at random poses, with the teacher's labels (cached on disk)."""
-    key = hashlib.sha256(json.dumps([n, seed, list(worlds), lateral_m, yaw_deg]).encode()
-                         ).hexdigest()[:16]
+    key = hashlib.sha256(
+        json.dumps([n, seed, list(worlds), lateral_m, yaw_deg]).encode()
+    ).hexdigest()[:16]
     path = bank_dir() / f"bank-{key}"
     if cache and (path / "manifest.json").exists():
         ds = Dataset(path)
@@ -72,13 +86,17 @@ def corridor_images(n: int, seed: int = 0, worlds=DEFAULT_WORLDS, lateral_m: flo
     ss = np.random.SeedSequence(seed)
     for j, child in enumerate(ss.spawn(math.ceil(n / CHUNK))):
         size = min(CHUNK, n - j * CHUNK)
-        chunks.append((worlds[j % len(worlds)], size, int(child.generate_state(1)[0]),
-                       lateral_m, yaw_deg))
-    workers = workers or max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                             else os.cpu_count() or 1)
+        chunks.append(
+            (worlds[j % len(worlds)], size, int(child.generate_state(1)[0]), lateral_m, yaw_deg)
+        )
+    workers = workers or max(
+        1,
+        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1,
+    )
     bar = None
     if progress:
         from tqdm import tqdm
+
         bar = tqdm(total=n, unit="img", desc="image bank", leave=False, mininterval=1.0)
     parts = []
     ctx = mp.get_context("spawn")
@@ -92,17 +110,29 @@ def corridor_images(n: int, seed: int = 0, worlds=DEFAULT_WORLDS, lateral_m: flo
     batches = []
     for j, part in enumerate(parts):
         m = len(part["image"])
-        batches.append(SampleBatch(
-            image=part["image"], prev_state=part["state"], state=part["state"],
-            heading_correction_deg=part["heading"], speed_mps=np.zeros(m),
-            pose=part["pose"], world=np.full(m, part["world"]), episode=np.full(m, j),
-            step=np.arange(m), t_s=np.zeros(m)))
+        batches.append(
+            SampleBatch(
+                image=part["image"],
+                prev_state=part["state"],
+                state=part["state"],
+                heading_correction_deg=part["heading"],
+                speed_mps=np.zeros(m),
+                pose=part["pose"],
+                world=np.full(m, part["world"]),
+                episode=np.full(m, j),
+                step=np.arange(m),
+                t_s=np.zeros(m),
+            )
+        )
     # interleave the worlds, so that any prefix of the bank samples all of them
     bank = SampleBatch.concatenate(batches)
     bank = bank[np.random.default_rng(seed).permutation(len(bank))]
     if cache:
-        with DatasetWriter(path, {"kind": "imagebank", "n": n, "seed": seed,
-                                  "worlds": list(worlds)}, overwrite=True) as w:
+        with DatasetWriter(
+            path,
+            {"kind": "imagebank", "n": n, "seed": seed, "worlds": list(worlds)},
+            overwrite=True,
+        ) as w:
             for a in range(0, n, CHUNK):
                 w.add_episode(bank[np.arange(a, min(a + CHUNK, n))])
     return bank

@@ -5,8 +5,9 @@ from __future__ import annotations
 import csv
 import io
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -33,8 +34,13 @@ def write_json(path: str | Path, data: Any) -> Path:
     return atomic_write_text(path, json.dumps(data, indent=1, default=_plain) + "\n")
 
 
-def write_table(stem: str | Path, header: Sequence[str], rows: Sequence[Sequence[Any]],
-                title: str = "", note: str = "") -> dict[str, str]:
+def write_table(
+    stem: str | Path,
+    header: Sequence[str],
+    rows: Sequence[Sequence[Any]],
+    title: str = "",
+    note: str = "",
+) -> dict[str, str]:
     """``stem``.md and ``stem``.csv for one table; returns both paths."""
     stem = Path(stem)
     fmt = [str(h) for h in header]
@@ -56,6 +62,7 @@ def write_table(stem: str | Path, header: Sequence[str], rows: Sequence[Sequence
 
 def save_figure(fig, path: str | Path, dpi: int = 100) -> str:
     import matplotlib.pyplot as plt
+
     path = Path(path)
     try:
         with atomic_file(path) as f:

@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from shoslif_sim.envs import CorridorEnv, Driver
 from shoslif_sim.data import A, S
+from shoslif_sim.envs import CorridorEnv, Driver
 
 from .drive import drive
 
@@ -43,26 +43,33 @@ def _learn(agent, obs, prev_state: int, info: dict, how: str) -> int:
 
 def _record(record, image, prev_state: int, info: dict) -> None:
     if record is not None:
-        record.append((np.array(image, copy=True), int(prev_state), int(info["state"]),
-                       float(info["teacher_correction_deg"]), float(info["teacher_speed_mps"]),
-                       (float(info["x_m"]), float(info["y_m"]), float(info["yaw_rad"]))))
+        record.append(
+            (
+                np.array(image, copy=True),
+                int(prev_state),
+                int(info["state"]),
+                float(info["teacher_correction_deg"]),
+                float(info["teacher_speed_mps"]),
+                (float(info["x_m"]), float(info["y_m"]), float(info["yaw_rad"])),
+            )
+        )
 
 
-TURN_OFFSETS_DEG = (-20.0, -10.0, 10.0, 20.0)     # teach's default turn-fan offsets
-FAN_OFFSETS_DEG = (-10.0, -5.0, 5.0, 10.0)        # teach's default straight-fan offsets
+TURN_OFFSETS_DEG = (-20.0, -10.0, 10.0, 20.0)  # teach's default turn-fan offsets
+FAN_OFFSETS_DEG = (-10.0, -5.0, 5.0, 10.0)  # teach's default straight-fan offsets
 
 
 def fan_shifts(shifts_m, offsets_deg, name: str) -> tuple[float, ...]:
     """``shifts_m`` as floats, checked: one finite shift per fan offset (``ValueError``)."""
     out = tuple(float(d) for d in shifts_m)
     if len(out) != len(offsets_deg) or not all(np.isfinite(out)):
-        raise ValueError(f"{name} needs one finite shift per fan offset "
-                         f"{tuple(offsets_deg)}; got {out}")
+        raise ValueError(
+            f"{name} needs one finite shift per fan offset {tuple(offsets_deg)}; got {out}"
+        )
     return out
 
 
-def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None,
-               shifts_m=None) -> int:
+def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None, shifts_m=None) -> int:
     """Section 2.6.1's fan: views of the current position at heading offsets, each with the
     teacher's corrected heading, presented to the learner; then back to driving.
 
@@ -71,6 +78,7 @@ def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None,
     the fan also shows the robot off the centre line, as the robot finds itself when it
     turns early or late."""
     from shoslif_sim.worlds import Pose2D
+
     here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
     proj = env.layout.centre.project(here.x_m, here.y_m, s_hint=info["s_m"])
     if shifts_m is not None:
@@ -83,23 +91,41 @@ def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None,
         pose = Pose2D(float(x_m), float(y_m), float(proj.path_yaw_rad + np.radians(off)))
         reading = env.backend.teleport(pose)
         lab = env.teacher.label(pose, s_hint=info["s_m"])
-        shot = dict(info, state=lab.state, teacher_correction_deg=lab.heading_correction_deg,
-                    teacher_speed_mps=lab.speed_mps, x_m=pose.x_m, y_m=pose.y_m,
-                    yaw_rad=pose.yaw_rad)
+        shot = dict(
+            info,
+            state=lab.state,
+            teacher_correction_deg=lab.heading_correction_deg,
+            teacher_speed_mps=lab.speed_mps,
+            x_m=pose.x_m,
+            y_m=pose.y_m,
+            yaw_rad=pose.yaw_rad,
+        )
         n += _learn(agent, reading.image, prev_state, shot, "shot")
         _record(record, reading.image, prev_state, shot)
     env.backend.teleport(here)
     return n
 
 
-def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | None = None,
-          progress: bool = False, check_env_config: dict | None = None,
-          fan_every_m: float | None = None, fan_offsets_deg=FAN_OFFSETS_DEG, fan_shift_m=None,
-          fan_turn_every_m: float | None = None,
-          fan_turn_offsets_deg=TURN_OFFSETS_DEG, fan_turn_shift_m=None,
-          record: list | None = None,
-          intervene: str = "gap", safe_lateral_m: float = 0.35, safe_heading_deg: float = 25.0,
-          recover_every_m: float | None = None) -> dict[str, Any]:
+def teach(
+    agent,
+    world: str,
+    rounds: int = 8,
+    seed: int = 0,
+    env_config: dict | None = None,
+    progress: bool = False,
+    check_env_config: dict | None = None,
+    fan_every_m: float | None = None,
+    fan_offsets_deg=FAN_OFFSETS_DEG,
+    fan_shift_m=None,
+    fan_turn_every_m: float | None = None,
+    fan_turn_offsets_deg=TURN_OFFSETS_DEG,
+    fan_turn_shift_m=None,
+    record: list | None = None,
+    intervene: str = "gap",
+    safe_lateral_m: float = 0.35,
+    safe_heading_deg: float = 25.0,
+    recover_every_m: float | None = None,
+) -> dict[str, Any]:
     """Teach ``agent`` (``shoslif-incremental`` or ``shoslif-state``) on ``world``; after each
     round the learner drives alone under ``check_env_config`` (default: ``env_config``).
 
@@ -131,11 +157,11 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
     if intervene not in ("gap", "safety"):
         raise ValueError(f"intervene must be 'gap' or 'safety'; got {intervene!r}")
     if recover_every_m and agent.name != "shoslif-state":
-        raise ValueError(f"recovery frames (recover_every_m) are for shoslif-state, not "
-                         f"{agent.name}")
+        raise ValueError(
+            f"recovery frames (recover_every_m) are for shoslif-state, not {agent.name}"
+        )
     if fan_turn_shift_m is not None:
-        fan_turn_shift_m = fan_shifts(fan_turn_shift_m, fan_turn_offsets_deg,
-                                      "fan_turn_shift_m")
+        fan_turn_shift_m = fan_shifts(fan_turn_shift_m, fan_turn_offsets_deg, "fan_turn_shift_m")
     if fan_shift_m is not None:
         fan_shift_m = fan_shifts(fan_shift_m, fan_offsets_deg, "fan_shift_m")
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
@@ -148,7 +174,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
     w_speed = float(getattr(agent, "speed_weight", 0.0))
     novelty = getattr(agent, "novelty_stop", None)
     if novelty is not None:
-        agent.novelty_stop = False               # no stops while the teacher is watching
+        agent.novelty_stop = False  # no stops while the teacher is watching
     ss = np.random.SeedSequence(seed)
     history = []
     t0 = time.perf_counter()
@@ -169,25 +195,34 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                     # the teacher drives; the previous state is the teacher's
                     accepted += _learn(agent, obs, teacher_prev, info, "drive")
                     _record(record, obs, teacher_prev, info)
-                    if recover_every_m and info["state"] == S == teacher_prev and \
-                            info["route_progress_m"] - last_recover >= float(recover_every_m):
+                    if (
+                        recover_every_m
+                        and info["state"] == S == teacher_prev
+                        and info["route_progress_m"] - last_recover >= float(recover_every_m)
+                    ):
                         accepted += _learn(agent, obs, A, info, "recovery")
                         last_recover = info["route_progress_m"]
                     in_turn = bool(info["state"] != S and fan_turn_every_m)
                     every = fan_turn_every_m if in_turn else fan_every_m
                     if every and info["route_progress_m"] - last_fan >= float(every):
                         accepted += _fan_shots(
-                            env, agent, info, teacher_prev,
-                            fan_turn_offsets_deg if in_turn else fan_offsets_deg, record,
-                            fan_turn_shift_m if in_turn else fan_shift_m)
+                            env,
+                            agent,
+                            info,
+                            teacher_prev,
+                            fan_turn_offsets_deg if in_turn else fan_offsets_deg,
+                            record,
+                            fan_turn_shift_m if in_turn else fan_shift_m,
+                        )
                         last_fan = info["route_progress_m"]
                     action = driver.command(*c_t)
                 else:
                     # the learner drives; the previous state is the learner's own
                     prev = getattr(agent, "state", teacher_prev)
                     c_l = agent.act(obs)
-                    gap = np.hypot(c_l.heading_correction_deg - c_t[0],
-                                   w_speed * (c_l.speed_mps - c_t[1]))
+                    gap = np.hypot(
+                        c_l.heading_correction_deg - c_t[0], w_speed * (c_l.speed_mps - c_t[1])
+                    )
                     accepted += _learn(agent, obs, prev, info, "correction")
                     if intervene == "safety":
                         lat = abs(info["lateral_m"]) / float(safe_lateral_m)
@@ -195,7 +230,7 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                         taking = max(lat, err) > (0.5 if taking else 1.0)
                     else:
                         taking = gap > tol
-                    if taking:                    # the teacher takes the joystick
+                    if taking:  # the teacher takes the joystick
                         interventions += 1
                         action = c_t
                     else:
@@ -209,23 +244,37 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
                 agent.end_drive()
             if novelty is not None:
                 agent.novelty_stop = novelty
-            check = drive(agent, world, 1, seed=seed + 100 + rnd,
-                          env_config=check_env_config if check_env_config is not None
-                          else env_config)
+            check = drive(
+                agent,
+                world,
+                1,
+                seed=seed + 100 + rnd,
+                env_config=check_env_config if check_env_config is not None else env_config,
+            )
             if novelty is not None:
                 agent.novelty_stop = False
-            history.append({"round": rnd, "driver": "teacher" if rnd == 0 else "learner",
-                            "frames": frames, "accepted": int(accepted),
-                            "interventions": interventions,
-                            "accepted_total": int(agent.tree_.n_), "outcome": outcome,
-                            "learner_completed": check["laps_completed"] == 1,
-                            "learner_route_completion": check["route_completion"],
-                            "learner_failures": check["failures"]})
+            history.append(
+                {
+                    "round": rnd,
+                    "driver": "teacher" if rnd == 0 else "learner",
+                    "frames": frames,
+                    "accepted": int(accepted),
+                    "interventions": interventions,
+                    "accepted_total": int(agent.tree_.n_),
+                    "outcome": outcome,
+                    "learner_completed": check["laps_completed"] == 1,
+                    "learner_route_completion": check["route_completion"],
+                    "learner_failures": check["failures"],
+                }
+            )
             if progress:
-                print(f"round {rnd}: {accepted} of {frames} frames learned "
-                      f"({agent.tree_.n_} in all); learner alone: "
-                      f"{'completed' if check['laps_completed'] else 'failed'} "
-                      f"({check['route_completion']:.0%})", flush=True)
+                print(
+                    f"round {rnd}: {accepted} of {frames} frames learned "
+                    f"({agent.tree_.n_} in all); learner alone: "
+                    f"{'completed' if check['laps_completed'] else 'failed'} "
+                    f"({check['route_completion']:.0%})",
+                    flush=True,
+                )
             if rnd > 0 and accepted == 0 and check["laps_completed"] == 1:
                 break
     finally:
@@ -233,18 +282,26 @@ def teach(agent, world: str, rounds: int = 8, seed: int = 0, env_config: dict | 
         if novelty is not None:
             agent.novelty_stop = novelty
     final = history[-1]
-    return {"world": env.layout.spec.name, "rounds": history,
-            "accepted_samples": int(agent.tree_.n_), "seen_samples": int(agent.tree_.n_seen_),
-            "learner_completed": final["learner_completed"],
-            "converged": final["accepted"] == 0 and final["round"] > 0,
-            "tree": agent.tree_.stats(), "seconds": round(time.perf_counter() - t0, 2),
-            "laps_taught": len(history),
-            "teaching": {"fan_every_m": fan_every_m, "fan_offsets_deg": list(fan_offsets_deg),
-                         "fan_shift_m": None if fan_shift_m is None else list(fan_shift_m),
-                         "fan_turn_every_m": fan_turn_every_m,
-                         "fan_turn_offsets_deg": list(fan_turn_offsets_deg),
-                         "fan_turn_shift_m": None if fan_turn_shift_m is None
-                         else list(fan_turn_shift_m),
-                         "recover_every_m": recover_every_m, "intervene": intervene,
-                         "safe_lateral_m": safe_lateral_m,
-                         "safe_heading_deg": safe_heading_deg}}
+    return {
+        "world": env.layout.spec.name,
+        "rounds": history,
+        "accepted_samples": int(agent.tree_.n_),
+        "seen_samples": int(agent.tree_.n_seen_),
+        "learner_completed": final["learner_completed"],
+        "converged": final["accepted"] == 0 and final["round"] > 0,
+        "tree": agent.tree_.stats(),
+        "seconds": round(time.perf_counter() - t0, 2),
+        "laps_taught": len(history),
+        "teaching": {
+            "fan_every_m": fan_every_m,
+            "fan_offsets_deg": list(fan_offsets_deg),
+            "fan_shift_m": None if fan_shift_m is None else list(fan_shift_m),
+            "fan_turn_every_m": fan_turn_every_m,
+            "fan_turn_offsets_deg": list(fan_turn_offsets_deg),
+            "fan_turn_shift_m": None if fan_turn_shift_m is None else list(fan_turn_shift_m),
+            "recover_every_m": recover_every_m,
+            "intervene": intervene,
+            "safe_lateral_m": safe_lateral_m,
+            "safe_heading_deg": safe_heading_deg,
+        },
+    }

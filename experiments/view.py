@@ -24,15 +24,22 @@ from shoslif_sim.envs import CorridorEnv, Driver  # noqa: E402
 from shoslif_sim.experiments.report import save_figure  # noqa: E402
 from shoslif_sim.worlds import STATE_NAMES, Layout  # noqa: E402
 
-KIND_COLORS = {"corridor": "#e4e4e0", "junction": "#f6cf9a", "connector": "#bcd8f0",
-               "branch": "#cfe8c4"}
+KIND_COLORS = {
+    "corridor": "#e4e4e0",
+    "junction": "#f6cf9a",
+    "connector": "#bcd8f0",
+    "branch": "#cfe8c4",
+}
 
 
 def draw_plan(ax, lay: Layout, trail: np.ndarray | None = None) -> None:
     for c in lay.cells:
         r = c.rect
-        ax.add_patch(plt.Rectangle((r.x0, r.y0), r.x1 - r.x0, r.y1 - r.y0,
-                                   color=KIND_COLORS.get(c.kind, "#ddd"), lw=0))
+        ax.add_patch(
+            plt.Rectangle(
+                (r.x0, r.y0), r.x1 - r.x0, r.y1 - r.y0, color=KIND_COLORS.get(c.kind, "#ddd"), lw=0
+            )
+        )
     for w in lay.walls:
         if w.z0_m < 1e-6:
             ax.plot([w.p0[0], w.p1[0]], [w.p0[1], w.p1[1]], color="k", lw=0.8)
@@ -44,11 +51,22 @@ def draw_plan(ax, lay: Layout, trail: np.ndarray | None = None) -> None:
         if z.type == "S":
             continue
         label = f"{z.corner}: {z.type}" if z.corner else f"{z.type} (S)"
-        ax.annotate(label, z.center, fontsize=8, color="#802000", ha="center", va="center",
-                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="#802000", lw=0.5))
+        ax.annotate(
+            label,
+            z.center,
+            fontsize=8,
+            color="#802000",
+            ha="center",
+            va="center",
+            bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="#802000", lw=0.5),
+        )
     st = lay.start
-    ax.annotate("", (st.x_m + 4 * math.cos(st.yaw_rad), st.y_m + 4 * math.sin(st.yaw_rad)),
-                (st.x_m, st.y_m), arrowprops=dict(arrowstyle="->", color="green", lw=1.5))
+    ax.annotate(
+        "",
+        (st.x_m + 4 * math.cos(st.yaw_rad), st.y_m + 4 * math.sin(st.yaw_rad)),
+        (st.x_m, st.y_m),
+        arrowprops=dict(arrowstyle="->", color="green", lw=1.5),
+    )
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -65,8 +83,13 @@ def view_positions(lay: Layout, n_straight: int = 4) -> list[float]:
     return sorted(set(round(s, 2) for s in out if s < L - 0.5))[:16]
 
 
-def view_world(world: str, out: str | Path, seed: int = 0, env_config: dict | None = None,
-               gif_steps: int = 240) -> dict[str, Any]:
+def view_world(
+    world: str,
+    out: str | Path,
+    seed: int = 0,
+    env_config: dict | None = None,
+    gif_steps: int = 240,
+) -> dict[str, Any]:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     render_mode = "rgb_array" if out.suffix.lower() == ".gif" else None
@@ -88,11 +111,13 @@ def view_world(world: str, out: str | Path, seed: int = 0, env_config: dict | No
         gs = fig.add_gridspec(rows, cols + 3)
         ax = fig.add_subplot(gs[:, :3])
         draw_plan(ax, lay)
-        for s, _, info in views:
+        for _s, _, info in views:
             x, y = info["x_m"], info["y_m"]
             ax.plot(x, y, "o", ms=3, color="#d03020")
-        ax.set_title(f"{lay.spec.name}: route {lay.length_m:.0f} m, "
-                     f"{sum(z.turns for z in lay.zones)} corners")
+        ax.set_title(
+            f"{lay.spec.name}: route {lay.length_m:.0f} m, "
+            f"{sum(z.turns for z in lay.zones)} corners"
+        )
         for k, (s, obs, info) in enumerate(views):
             a = fig.add_subplot(gs[k // cols, 3 + k % cols])
             a.imshow(obs, cmap="gray", vmin=0, vmax=255)
@@ -100,16 +125,29 @@ def view_world(world: str, out: str | Path, seed: int = 0, env_config: dict | No
             a.axis("off")
         fig.tight_layout()
         save_figure(fig, out)
-        return {"path": str(out), "views": len(views), "world": lay.spec.name,
-                "route_length_m": round(lay.length_m, 2), "corners": [
-                    {"corner": z.corner, "type": z.type, "turn": z.turn,
-                     "s_enter_m": round(z.s_enter, 2)} for z in lay.zones if z.turns]}
+        return {
+            "path": str(out),
+            "views": len(views),
+            "world": lay.spec.name,
+            "route_length_m": round(lay.length_m, 2),
+            "corners": [
+                {
+                    "corner": z.corner,
+                    "type": z.type,
+                    "turn": z.turn,
+                    "s_enter_m": round(z.s_enter, 2),
+                }
+                for z in lay.zones
+                if z.turns
+            ],
+        }
     finally:
         env.close()
 
 
 def _gif(env: CorridorEnv, out: Path, seed: int, steps: int) -> dict[str, Any]:
     from PIL import Image
+
     obs, info = env.reset(seed=seed)
     driver = Driver(env.teacher, np.random.default_rng(seed), 1.0 / env.config.physics.control_hz)
     frames = [Image.fromarray(env.render())]
@@ -121,7 +159,12 @@ def _gif(env: CorridorEnv, out: Path, seed: int, steps: int) -> dict[str, Any]:
             break
     fd, tmp = tempfile.mkstemp(suffix=".gif", dir=out.parent)
     os.close(fd)
-    frames[0].save(tmp, save_all=True, append_images=frames[1:],
-                   duration=int(1000 / env.config.physics.control_hz), loop=0)
+    frames[0].save(
+        tmp,
+        save_all=True,
+        append_images=frames[1:],
+        duration=int(1000 / env.config.physics.control_hz),
+        loop=0,
+    )
     os.replace(tmp, out)
     return {"path": str(out), "frames": len(frames), "world": env.layout.spec.name}

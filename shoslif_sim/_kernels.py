@@ -17,14 +17,17 @@ import numpy as np
 
 try:
     from numba import njit
+
     HAVE_NUMBA = True
-except ImportError:                      # pragma: no cover - numpy fallback
+except ImportError:  # pragma: no cover - numpy fallback
     HAVE_NUMBA = False
 
     def njit(*args, **kwargs):
         def wrap(f):
             return f
+
         return wrap(args[0]) if args and callable(args[0]) else wrap
+
 
 MARGIN = 1e-5
 STACK = 64
@@ -70,8 +73,9 @@ def nearest_in_leaf(x, X, leaf_start, leaf_count, leaf_samples, node_leaf, node)
 
 
 @njit(cache=True, fastmath=True)
-def descend(x, proj, thr, proj_row, left, right, X, leaf_start, leaf_count, leaf_samples,
-            node_leaf):
+def descend(
+    x, proj, thr, proj_row, left, right, X, leaf_start, leaf_count, leaf_samples, node_leaf
+):
     """Single-path search (2.2.6): (nearest sample of the leaf reached, squared distance)."""
     stack = np.empty(STACK, np.int64)
     stack[0] = 0
@@ -284,7 +288,7 @@ def mef_subtree(X, rows, depth0, max_depth, iters, median):
             nleaf += 1
             continue
         a_i, b_i = 0, nl
-        for i in range(n):                       # stable partition: left samples first
+        for i in range(n):  # stable partition: left samples first
             if p[i] < t:
                 tmp[a_i] = perm[lo + i]
                 a_i += 1
@@ -306,6 +310,18 @@ def mef_subtree(X, rows, depth0, max_depth, iters, median):
         sp += 1
         st_node[sp], st_lo[sp], st_hi[sp] = a, lo, lo + nl
         sp += 1
-    return (left[:nn], right[:nn], depth[:nn], size[:nn], thr[:nn], proj[:nproj],
-            proj_row[:nn], centers[:nn], node_leaf[:nn], leaf_start[:nleaf],
-            leaf_count[:nleaf], leaf_samples[:nls], nn)
+    return (
+        left[:nn],
+        right[:nn],
+        depth[:nn],
+        size[:nn],
+        thr[:nn],
+        proj[:nproj],
+        proj_row[:nn],
+        centers[:nn],
+        node_leaf[:nn],
+        leaf_start[:nleaf],
+        leaf_count[:nleaf],
+        leaf_samples[:nls],
+        nn,
+    )

@@ -15,7 +15,7 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 
 from .base import not_fitted
-from .data import SampleBatch, S
+from .data import S, SampleBatch
 from .features import bin_labels
 from .io import ModelFormatError, from_params, load_model, save_model
 from .preprocess import Preprocessor
@@ -31,9 +31,9 @@ class Command(NamedTuple):
 
 @runtime_checkable
 class Agent(Protocol):
-    def fit(self, samples: SampleBatch) -> "Agent": ...
+    def fit(self, samples: SampleBatch) -> Agent: ...
 
-    def partial_fit(self, samples: SampleBatch) -> "Agent": ...
+    def partial_fit(self, samples: SampleBatch) -> Agent: ...
 
     def reset_state(self) -> None: ...
 
@@ -42,7 +42,7 @@ class Agent(Protocol):
     def save(self, path) -> None: ...
 
     @classmethod
-    def load(cls, path) -> "Agent": ...
+    def load(cls, path) -> Agent: ...
 
 
 def drive_labels(samples: SampleBatch, bin_width: float = 5.0) -> np.ndarray:
@@ -65,12 +65,13 @@ class ImageAgent:
         names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
         return {n: getattr(self, n) for n in names}
 
-    def set_params(self, **params) -> "ImageAgent":
+    def set_params(self, **params) -> ImageAgent:
         valid = self.get_params()
         for k, v in params.items():
             if k not in valid:
-                raise ValueError(f"unknown parameter {k!r} for {self.name}; valid: "
-                                 f"{sorted(valid)}")
+                raise ValueError(
+                    f"unknown parameter {k!r} for {self.name}; valid: {sorted(valid)}"
+                )
             setattr(self, k, v)
         return self
 
@@ -94,8 +95,10 @@ class ImageAgent:
     def _load_camera(self, header: dict) -> None:
         cam = header["meta"].get("camera")
         if cam is not None and not isinstance(cam, dict):
-            raise ModelFormatError(f"the model's camera must be a mapping of camera settings; "
-                                   f"got {type(cam).__name__}")
+            raise ModelFormatError(
+                f"the model's camera must be a mapping of camera settings; "
+                f"got {type(cam).__name__}"
+            )
         if cam:
             self.camera_ = dict(cam)
 
@@ -107,11 +110,22 @@ class SHOSLIFAgent(ImageAgent):
     ``shoslif-mdf`` (an MDF tree).
     """
 
-    def __init__(self, name: str = "shoslif-mdf", feature: str | None = None,
-                 root_feature: str | None = "default", view: str = "global",
-                 normalize: str = "zscore", q: int = 64, tau: float = 0.05, k: int = 1,
-                 interpolation: str = "distance", kndb_alpha: float = 10.0,
-                 bin_width: float = 5.0, threshold: str = "mean", random_state: int = 0):
+    def __init__(
+        self,
+        name: str = "shoslif-mdf",
+        feature: str | None = None,
+        root_feature: str | None = "default",
+        view: str = "global",
+        normalize: str = "zscore",
+        q: int = 64,
+        tau: float = 0.05,
+        k: int = 1,
+        interpolation: str = "distance",
+        kndb_alpha: float = 10.0,
+        bin_width: float = 5.0,
+        threshold: str = "mean",
+        random_state: int = 0,
+    ):
         self.name = name
         self.feature = feature
         self.root_feature = root_feature
@@ -131,10 +145,18 @@ class SHOSLIFAgent(ImageAgent):
         root = self.root_feature
         if root == "default":
             root = "mdf" if self.name == "shoslif-mef" else None
-        return dict(feature=feature, root_feature=root, q=self.q, tau=self.tau, k=self.k,
-                    interpolation=self.interpolation, kndb_alpha=self.kndb_alpha,
-                    bin_width=self.bin_width, threshold=self.threshold,
-                    random_state=self.random_state)
+        return dict(
+            feature=feature,
+            root_feature=root,
+            q=self.q,
+            tau=self.tau,
+            k=self.k,
+            interpolation=self.interpolation,
+            kndb_alpha=self.kndb_alpha,
+            bin_width=self.bin_width,
+            threshold=self.threshold,
+            random_state=self.random_state,
+        )
 
     # ------------------------------------------------------------------ learning
     def _data(self, samples: SampleBatch):
@@ -144,15 +166,15 @@ class SHOSLIFAgent(ImageAgent):
         y = np.stack([samples.heading_correction_deg, samples.speed_mps], axis=1)
         return X, y, drive_labels(samples, self.bin_width)
 
-    def _fit_arrays(self, X, y, labels) -> "SHOSLIFAgent":
+    def _fit_arrays(self, X, y, labels) -> SHOSLIFAgent:
         self.tree_ = RPTRegressor(**self._tree_params()).fit(X, y, labels=labels)
         self.labels_ = labels
         return self
 
-    def fit(self, samples: SampleBatch) -> "SHOSLIFAgent":
+    def fit(self, samples: SampleBatch) -> SHOSLIFAgent:
         return self._fit_arrays(*self._data(samples))
 
-    def partial_fit(self, samples: SampleBatch) -> "SHOSLIFAgent":
+    def partial_fit(self, samples: SampleBatch) -> SHOSLIFAgent:
         """The batch tree learns more samples by rebuilding over old and new ones (chapter 2's
         tree is a batch method; the incremental tree of chapter 3 is ``shoslif-incremental``)."""
         X, y, labels = self._data(samples)
@@ -178,18 +200,28 @@ class SHOSLIFAgent(ImageAgent):
             raise not_fitted(f"{self.name} agent is not fitted; nothing to save")
         arrays = {f"tree.{k}": v for k, v in self.tree_.state_arrays().items()}
         arrays["labels"] = self.labels_
-        save_model(path, self.KIND_PREFIX + self.name, self.get_params(), arrays,
-                   {"tree_params": self.tree_.json_params(),
-                    "single_output": bool(self.tree_.single_output_), **self._camera_meta()})
+        save_model(
+            path,
+            self.KIND_PREFIX + self.name,
+            self.get_params(),
+            arrays,
+            {
+                "tree_params": self.tree_.json_params(),
+                "single_output": bool(self.tree_.single_output_),
+                **self._camera_meta(),
+            },
+        )
 
     @classmethod
-    def load(cls, path) -> "SHOSLIFAgent":
-        header, arrays = load_model(path, (cls.KIND_PREFIX + "shoslif-mef",
-                                           cls.KIND_PREFIX + "shoslif-mdf"))
+    def load(cls, path) -> SHOSLIFAgent:
+        header, arrays = load_model(
+            path, (cls.KIND_PREFIX + "shoslif-mef", cls.KIND_PREFIX + "shoslif-mdf")
+        )
         agent = from_params(cls, header["params"], path)
         tree_arrays = {k[5:]: v for k, v in arrays.items() if k.startswith("tree.")}
-        agent.tree_ = RPTRegressor.from_state(header["meta"]["tree_params"], tree_arrays,
-                                              header["meta"])
+        agent.tree_ = RPTRegressor.from_state(
+            header["meta"]["tree_params"], tree_arrays, header["meta"]
+        )
         agent.labels_ = arrays["labels"]
         agent._load_camera(header)
         return agent
@@ -213,17 +245,26 @@ class OnlineTreeAgent(ImageAgent):
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing; nothing to save")
         t = self.tree_
-        save_model(path, self.KIND_PREFIX + self.name, self.get_params(),
-                   {**t.state_arrays(), **self._extra_arrays()},
-                   {"tree_params": t.json_params(), "seen": int(t.n_seen_),
-                    "single_output": False, **self._camera_meta()})
+        save_model(
+            path,
+            self.KIND_PREFIX + self.name,
+            self.get_params(),
+            {**t.state_arrays(), **self._extra_arrays()},
+            {
+                "tree_params": t.json_params(),
+                "seen": int(t.n_seen_),
+                "single_output": False,
+                **self._camera_meta(),
+            },
+        )
 
     @classmethod
     def load(cls, path):
         header, arrays = load_model(path, cls.KIND_PREFIX + cls.name)
         agent = from_params(cls, header["params"], path)
-        agent.tree_ = cls._tree_class().from_state(header["meta"]["tree_params"], arrays,
-                                                   header["meta"])
+        agent.tree_ = cls._tree_class().from_state(
+            header["meta"]["tree_params"], arrays, header["meta"]
+        )
         agent._load_extra(arrays)
         agent._load_camera(header)
         return agent
@@ -239,9 +280,18 @@ class IncrementalAgent(OnlineTreeAgent):
 
     name = "shoslif-incremental"
 
-    def __init__(self, P1: int = 50, P2: int = 10, variant: str = "ila2",
-                 tolerance_deg: float = 2.0, speed_weight: float = 10.0, k: int = 1,
-                 view: str = "global", normalize: str = "zscore", random_state: int = 0):
+    def __init__(
+        self,
+        P1: int = 50,
+        P2: int = 10,
+        variant: str = "ila2",
+        tolerance_deg: float = 2.0,
+        speed_weight: float = 10.0,
+        k: int = 1,
+        view: str = "global",
+        normalize: str = "zscore",
+        random_state: int = 0,
+    ):
         self.P1 = P1
         self.P2 = P2
         self.variant = variant
@@ -254,10 +304,16 @@ class IncrementalAgent(OnlineTreeAgent):
 
     def _new_tree(self):
         from .ila import IncrementalRPT
-        return IncrementalRPT(P1=self.P1, P2=self.P2, variant=self.variant,
-                              tolerance=self.tolerance_deg,
-                              tolerance_weights=[1.0, self.speed_weight], k=1,
-                              random_state=self.random_state)
+
+        return IncrementalRPT(
+            P1=self.P1,
+            P2=self.P2,
+            variant=self.variant,
+            tolerance=self.tolerance_deg,
+            tolerance_weights=[1.0, self.speed_weight],
+            k=1,
+            random_state=self.random_state,
+        )
 
     def learn(self, image: np.ndarray, heading_correction_deg: float, speed_mps: float) -> bool:
         """Learn or reject one frame; True when it was learned."""
@@ -265,15 +321,16 @@ class IncrementalAgent(OnlineTreeAgent):
             self.tree_ = self._new_tree()
             self.tree_._init(self.features(image).shape[0], 2)
             self.tree_.single_output_ = False
-        return self.tree_.learn_one(self.features(image),
-                                    np.array([heading_correction_deg, speed_mps]))
+        return self.tree_.learn_one(
+            self.features(image), np.array([heading_correction_deg, speed_mps])
+        )
 
-    def partial_fit(self, samples: SampleBatch) -> "IncrementalAgent":
+    def partial_fit(self, samples: SampleBatch) -> IncrementalAgent:
         for img, h, v in zip(samples.image, samples.heading_correction_deg, samples.speed_mps):
             self.learn(img, float(h), float(v))
         return self
 
-    def fit(self, samples: SampleBatch) -> "IncrementalAgent":
+    def fit(self, samples: SampleBatch) -> IncrementalAgent:
         if len(samples) == 0:
             raise ValueError("cannot fit an agent on an empty set of samples")
         self.__dict__.pop("tree_", None)
@@ -289,4 +346,5 @@ class IncrementalAgent(OnlineTreeAgent):
     @classmethod
     def _tree_class(cls):
         from .ila import IncrementalRPT
+
         return IncrementalRPT

@@ -7,8 +7,8 @@ teacher's corrected heading and speed, the pose, and where the frame came from.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
-from typing import Iterable
 
 import numpy as np
 
@@ -16,24 +16,31 @@ STATE_NAMES = ("S", "A", "L", "LZ", "R", "RZ")
 S, A, L, LZ, R, RZ = range(6)
 
 FIELD_DTYPES = {
-    "image": np.uint8, "prev_state": np.int8, "state": np.int8,
-    "heading_correction_deg": np.float32, "speed_mps": np.float32, "pose": np.float64,
-    "world": np.str_, "episode": np.int32, "step": np.int32, "t_s": np.float64,
+    "image": np.uint8,
+    "prev_state": np.int8,
+    "state": np.int8,
+    "heading_correction_deg": np.float32,
+    "speed_mps": np.float32,
+    "pose": np.float64,
+    "world": np.str_,
+    "episode": np.int32,
+    "step": np.int32,
+    "t_s": np.float64,
 }
 
 
 @dataclass
 class SampleBatch:
-    image: np.ndarray                    # (n, rows, cols) or (n, rows, cols, 3) uint8
-    prev_state: np.ndarray               # (n,) int8
-    state: np.ndarray                    # (n,) int8
-    heading_correction_deg: np.ndarray   # (n,) float32
-    speed_mps: np.ndarray                # (n,) float32
-    pose: np.ndarray                     # (n, 3) float64: x_m, y_m, yaw_rad
-    world: np.ndarray                    # (n,) str
-    episode: np.ndarray                  # (n,) int32
-    step: np.ndarray                     # (n,) int32
-    t_s: np.ndarray                      # (n,) float64
+    image: np.ndarray  # (n, rows, cols) or (n, rows, cols, 3) uint8
+    prev_state: np.ndarray  # (n,) int8
+    state: np.ndarray  # (n,) int8
+    heading_correction_deg: np.ndarray  # (n,) float32
+    speed_mps: np.ndarray  # (n,) float32
+    pose: np.ndarray  # (n, 3) float64: x_m, y_m, yaw_rad
+    world: np.ndarray  # (n,) str
+    episode: np.ndarray  # (n,) int32
+    step: np.ndarray  # (n,) int32
+    t_s: np.ndarray  # (n,) float64
 
     def __post_init__(self):
         for f in fields(self):
@@ -65,7 +72,7 @@ class SampleBatch:
     def __len__(self) -> int:
         return len(self.image)
 
-    def __getitem__(self, idx) -> "SampleBatch":
+    def __getitem__(self, idx) -> SampleBatch:
         idx = np.arange(len(self))[idx] if not isinstance(idx, np.ndarray) else idx
         return SampleBatch(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
 
@@ -77,19 +84,32 @@ class SampleBatch:
         return tuple(self.image.shape[1:])
 
     @staticmethod
-    def concatenate(batches: Iterable["SampleBatch"]) -> "SampleBatch":
+    def concatenate(batches: Iterable[SampleBatch]) -> SampleBatch:
         batches = list(batches)
         if not batches:
             raise ValueError("nothing to concatenate")
-        return SampleBatch(**{f.name: np.concatenate([getattr(b, f.name) for b in batches])
-                              for f in fields(SampleBatch)})
+        return SampleBatch(
+            **{
+                f.name: np.concatenate([getattr(b, f.name) for b in batches])
+                for f in fields(SampleBatch)
+            }
+        )
 
     @staticmethod
-    def empty(image_shape: tuple[int, ...] = (60, 80)) -> "SampleBatch":
+    def empty(image_shape: tuple[int, ...] = (60, 80)) -> SampleBatch:
         n = 0
-        return SampleBatch(np.zeros((n, *image_shape), np.uint8), np.zeros(n), np.zeros(n),
-                           np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros(n, str),
-                           np.zeros(n), np.zeros(n), np.zeros(n))
+        return SampleBatch(
+            np.zeros((n, *image_shape), np.uint8),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros((n, 3)),
+            np.zeros(n, str),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n),
+        )
 
     def state_counts(self) -> dict[str, int]:
         c = np.bincount(self.state.astype(int), minlength=len(STATE_NAMES))

@@ -24,23 +24,28 @@ def _start(n: int, x0, rng) -> np.ndarray:
         if np.linalg.norm(x) > 0:
             return x / np.linalg.norm(x)
     rng = rng if rng is not None else np.random.default_rng(0)
-    x = rng.normal(size=n)                   # random on the unit sphere
+    x = rng.normal(size=n)  # random on the unit sphere
     return x / np.linalg.norm(x)
 
 
-def power_method(A: np.ndarray, x0=None, max_iter: int = 300, tol: float = 1e-10,
-                 rng: np.random.Generator | None = None) -> tuple[np.ndarray, float, int]:
+def power_method(
+    A: np.ndarray,
+    x0=None,
+    max_iter: int = 300,
+    tol: float = 1e-10,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, float, int]:
     """Eqs. (3.1)-(3.4); stops when the iterate changes by less than ``tol``."""
     A = np.asarray(A, dtype=np.float64)
     u = _start(len(A), x0, rng)
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (the count is reported)
         v = A @ u
         nrm = np.linalg.norm(v)
         if nrm == 0.0:
             break
         v /= nrm
-        if v @ u < 0:                        # keep the orientation, for the test on change
+        if v @ u < 0:  # keep the orientation, for the test on change
             v = -v
         change = np.abs(v - u).max()
         u = v
@@ -49,8 +54,13 @@ def power_method(A: np.ndarray, x0=None, max_iter: int = 300, tol: float = 1e-10
     return u, float(u @ A @ u), it
 
 
-def rqcg(A: np.ndarray, x0=None, max_iter: int = 30, tol: float = 1e-12,
-         rng: np.random.Generator | None = None) -> tuple[np.ndarray, float, int]:
+def rqcg(
+    A: np.ndarray,
+    x0=None,
+    max_iter: int = 30,
+    tol: float = 1e-12,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, float, int]:
     """Eqs. (3.5)-(3.7) with the closed-form step and the Polak-Ribiere beta.
 
     Stops after ``max_iter`` iterations (the thesis's K_r) or when R changes by less than
@@ -63,7 +73,7 @@ def rqcg(A: np.ndarray, x0=None, max_iter: int = 30, tol: float = 1e-12,
     g = 2.0 * Ax - 2.0 * R * x
     p = -g
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (the count is reported)
         gg = float(g @ g)
         if gg <= 1e-300 or not np.any(p):
             break
@@ -81,7 +91,7 @@ def rqcg(A: np.ndarray, x0=None, max_iter: int = 30, tol: float = 1e-12,
         else:
             break
         best, best_R = None, R
-        for d in roots:                      # the maximiser of R on the line (3.6)
+        for d in roots:  # the maximiser of R on the line (3.6)
             y = x + d * p
             ny = float(y @ y)
             if ny <= 0:
@@ -97,7 +107,7 @@ def rqcg(A: np.ndarray, x0=None, max_iter: int = 30, tol: float = 1e-12,
         Ax_new = (Ax + best * Ap) / nrm
         R_new = float(x_new @ Ax_new)
         g_new = 2.0 * Ax_new - 2.0 * R_new * x_new
-        beta = max(float((g_new - g) @ g_new) / gg, 0.0)        # Polak-Ribiere (restarted)
+        beta = max(float((g_new - g) @ g_new) / gg, 0.0)  # Polak-Ribiere (restarted)
         p = -g_new + beta * p
         done = abs(R_new - R) <= tol * max(abs(R_new), 1e-300)
         x, Ax, R, g = x_new, Ax_new, R_new, g_new
@@ -109,5 +119,5 @@ def rqcg(A: np.ndarray, x0=None, max_iter: int = 30, tol: float = 1e-12,
 def warm_start(previous: np.ndarray, new_size: int) -> np.ndarray:
     """Section 3.3.3: the previous eigenvector with zeros appended for the new samples."""
     out = np.zeros(new_size)
-    out[:len(previous)] = previous
+    out[: len(previous)] = previous
     return out

@@ -21,10 +21,10 @@ import numpy as np
 
 @dataclass
 class Eigen:
-    mean: np.ndarray          # (d,)
-    vectors: np.ndarray       # (d, k), unit columns, by decreasing eigenvalue
-    values: np.ndarray        # (k,)
-    total_variance: float     # trace of the scatter matrix
+    mean: np.ndarray  # (d,)
+    vectors: np.ndarray  # (d, k), unit columns, by decreasing eigenvalue
+    values: np.ndarray  # (k,)
+    total_variance: float  # trace of the scatter matrix
 
 
 def _sign_fix(v: np.ndarray) -> np.ndarray:
@@ -51,11 +51,11 @@ def mef(X: np.ndarray, n_components: int | None = 1, method: str = "auto") -> Ei
     if method == "auto":
         method = "gram" if n < d else "cov"
     if method == "gram":
-        G = U @ U.T / n                                       # n x n, same non-zero spectrum
+        G = U @ U.T / n  # n x n, same non-zero spectrum
         vals, w = np.linalg.eigh(G)
         order = np.argsort(vals)[::-1][:k]
         vals, w = vals[order], w[:, order]
-        V = U.T @ w                                           # v = U^t w (rows are samples)
+        V = U.T @ w  # v = U^t w (rows are samples)
         norms = np.linalg.norm(V, axis=0)
         keep = norms > 1e-12 * max(1.0, norms.max(initial=0.0))
         V[:, keep] /= norms[keep]
@@ -106,14 +106,15 @@ class DKL:
     """The DKL projection Z = W^t V^t (X - mean): ``directions`` = V W, d x k."""
 
     mean: np.ndarray
-    directions: np.ndarray    # (d, k), columns of unit length in image space
-    values: np.ndarray        # generalised eigenvalues of (S_b, S_w), decreasing
-    m: int                    # dimension of the MEF space used
-    pca: np.ndarray           # (d, m) MEF basis V
+    directions: np.ndarray  # (d, k), columns of unit length in image space
+    values: np.ndarray  # generalised eigenvalues of (S_b, S_w), decreasing
+    m: int  # dimension of the MEF space used
+    pca: np.ndarray  # (d, m) MEF basis V
 
 
-def simultaneous_diagonalisation(Sw: np.ndarray, Sb: np.ndarray, k: int,
-                                 ridge: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+def simultaneous_diagonalisation(
+    Sw: np.ndarray, Sb: np.ndarray, k: int, ridge: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray]:
     """Eigenvectors of S_w^-1 S_b by whitening S_w, then diagonalising the whitened S_b.
 
     Returns (W, values) with ``W^t S_w W = I`` and ``W^t S_b W = diag(values)``.
@@ -121,15 +122,16 @@ def simultaneous_diagonalisation(Sw: np.ndarray, Sb: np.ndarray, k: int,
     vals, Phi = np.linalg.eigh(Sw)
     scale = max(vals.max(initial=0.0), 1e-300)
     vals = np.maximum(vals, ridge * scale)
-    Wh = Phi / np.sqrt(vals)                          # S_w -> I
+    Wh = Phi / np.sqrt(vals)  # S_w -> I
     Sb2 = Wh.T @ Sb @ Wh
     lam, Psi = np.linalg.eigh((Sb2 + Sb2.T) / 2)
     order = np.argsort(lam)[::-1][:k]
     return Wh @ Psi[:, order], np.maximum(lam[order], 0.0)
 
 
-def dkl(X: np.ndarray, labels: np.ndarray, tau: float = 0.05, n_components: int | None = None
-        ) -> DKL | None:
+def dkl(
+    X: np.ndarray, labels: np.ndarray, tau: float = 0.05, n_components: int | None = None
+) -> DKL | None:
     """The most discriminating features of the rows of X with class ``labels``.
 
     m (the MEF dimension) is the variation criterion's choice within [c, s - c] (section
@@ -177,8 +179,9 @@ def bin_labels(heading_deg: np.ndarray, width_deg: float = 5.0) -> np.ndarray:
     return np.round(np.asarray(heading_deg, dtype=np.float64) / width_deg).astype(np.int64)
 
 
-def kmeans(Y: np.ndarray, k: int, seed: int | np.random.Generator | None = 0,
-           iters: int = 100) -> np.ndarray:
+def kmeans(
+    Y: np.ndarray, k: int, seed: int | np.random.Generator | None = 0, iters: int = 100
+) -> np.ndarray:
     """Lloyd's k-means with k-means++ seeding; returns the cluster of each row."""
     Y = np.asarray(Y, dtype=np.float64)
     if Y.ndim == 1:

@@ -14,8 +14,9 @@ from .features import choose_m, mef
 class FlatSearch:
     """Exact nearest neighbour by a linear scan (numpy), in image space or in MEF space."""
 
-    def __init__(self, X: np.ndarray, basis: np.ndarray | None = None,
-                 mean: np.ndarray | None = None):
+    def __init__(
+        self, X: np.ndarray, basis: np.ndarray | None = None, mean: np.ndarray | None = None
+    ):
         self.basis, self.mean = basis, mean
         Y = X if basis is None else (X - mean) @ basis
         self.Y = np.ascontiguousarray(Y, dtype=np.float32)
@@ -29,13 +30,14 @@ class FlatSearch:
         Qy = Q if self.basis is None else (Q - self.mean) @ self.basis
         out = np.empty(len(Q), np.int64)
         for a in range(0, len(Q), block):
-            q = np.ascontiguousarray(Qy[a:a + block], dtype=np.float32)
-            out[a:a + block] = np.argmin(self.sq[:, None] - 2.0 * (self.Y @ q.T), axis=0)
+            q = np.ascontiguousarray(Qy[a : a + block], dtype=np.float32)
+            out[a : a + block] = np.argmin(self.sq[:, None] - 2.0 * (self.Y @ q.T), axis=0)
         return out
 
 
-def mef_basis(X: np.ndarray, tau: float = 0.05, max_m: int = 300, max_rows: int = 20000,
-              seed: int = 0):
+def mef_basis(
+    X: np.ndarray, tau: float = 0.05, max_m: int = 300, max_rows: int = 20000, seed: int = 0
+):
     """The MEF basis (m chosen by criterion 2.5, at most ``max_m``) of the flat MEF search."""
     rng = np.random.default_rng(seed)
     rows = X if len(X) <= max_rows else X[np.sort(rng.choice(len(X), max_rows, replace=False))]

@@ -41,15 +41,15 @@ class Node(TreeNode):
     macro: bool
     depth: int
     samples: list[int] = field(default_factory=list)
-    mean: np.ndarray | None = None          # m_k
-    W: np.ndarray | None = None             # (1/k) U_k U_k^t of the centred samples
-    H: np.ndarray | None = None             # unit dominant eigenvector (image space)
-    M0: np.ndarray | None = None            # mean used by the split
-    offset: float = 0.0                     # H . M0
+    mean: np.ndarray | None = None  # m_k
+    W: np.ndarray | None = None  # (1/k) U_k U_k^t of the centred samples
+    H: np.ndarray | None = None  # unit dominant eigenvector (image space)
+    M0: np.ndarray | None = None  # mean used by the split
+    offset: float = 0.0  # H . M0
     fixed: bool = False
-    left: "Node | None" = None
-    right: "Node | None" = None
-    w_est: np.ndarray | None = None         # ILA2: eigenvector estimate of W (k-space)
+    left: Node | None = None
+    right: Node | None = None
+    w_est: np.ndarray | None = None  # ILA2: eigenvector estimate of W (k-space)
 
     def side(self, u: np.ndarray) -> bool:
         """True for the left child: (u - M0) . H < 0."""
@@ -76,9 +76,23 @@ class IncrementalRPT(OnlineTree):
         K_p, K_r and K_ri of the thesis.
     """
 
-    def __init__(self, P1=50, P2=10, variant="ila2", tolerance=0.0, tolerance_weights=None,
-                 linear_check=True, k=1, interpolation="nearest", kndb_alpha=10.0, eps=1e-6,
-                 power_iter=100, rqcg_iter=30, rqcg_incremental_iter=5, random_state=0):
+    def __init__(
+        self,
+        P1=50,
+        P2=10,
+        variant="ila2",
+        tolerance=0.0,
+        tolerance_weights=None,
+        linear_check=True,
+        k=1,
+        interpolation="nearest",
+        kndb_alpha=10.0,
+        eps=1e-6,
+        power_iter=100,
+        rqcg_iter=30,
+        rqcg_incremental_iter=5,
+        random_state=0,
+    ):
         self.P1 = P1
         self.P2 = P2
         self.variant = variant
@@ -103,8 +117,9 @@ class IncrementalRPT(OnlineTree):
         if int(self.k) < 1 or float(self.tolerance) < 0:
             raise ValueError(f"k must be >= 1 and tolerance >= 0; got {self.k}, {self.tolerance}")
         if self.interpolation not in ("nearest", "distance"):
-            raise ValueError(f"interpolation={self.interpolation!r}; expected 'nearest' or "
-                             "'distance'")
+            raise ValueError(
+                f"interpolation={self.interpolation!r}; expected 'nearest' or 'distance'"
+            )
 
     def _init(self, d: int, n_out: int) -> None:
         self._validate()
@@ -116,8 +131,8 @@ class IncrementalRPT(OnlineTree):
         self.n_ = 0
         self.root_ = Node(macro=True, depth=0)
         self.n_seen_ = 0
-        self.accepted_ = []                  # indices (in the order seen) of accepted samples
-        self.times_ms_ = []                  # learning time of each accepted sample
+        self.accepted_ = []  # indices (in the order seen) of accepted samples
+        self.times_ms_ = []  # learning time of each accepted sample
         w = self.tolerance_weights
         self.tw_ = np.ones(n_out) if w is None else np.asarray(w, dtype=np.float64)
         if self.tw_.shape != (n_out,):
@@ -156,11 +171,11 @@ class IncrementalRPT(OnlineTree):
             node.mean = u.copy()
             node.W = np.zeros((1, 1))
             return
-        z = u - node.mean                              # centred on the old mean
+        z = u - node.mean  # centred on the old mean
         Ubar = self.X_[node.samples] - node.mean
-        Uz = Ubar @ z                                  # (k,)
-        dm = z / (k + 1)                               # delta m = m_{k+1} - m_k
-        r = np.append(Uz / (k + 1), float(z @ dm))     # U_{k+1}^t delta m (old centring)
+        Uz = Ubar @ z  # (k,)
+        dm = z / (k + 1)  # delta m = m_{k+1} - m_k
+        r = np.append(Uz / (k + 1), float(z @ dm))  # U_{k+1}^t delta m (old centring)
         G = np.empty((k + 1, k + 1))
         G[:k, :k] = k * node.W
         G[:k, k] = Uz
@@ -177,9 +192,8 @@ class IncrementalRPT(OnlineTree):
     # ------------------------------------------------------------------ eigenvectors
     def _eigvec(self, node: Node, incremental: bool = False) -> np.ndarray:
         """The node's dominant eigenvector of W (in k-space) by the variant's method."""
-        if self.variant == "ila0":              # a fixed number K_p of iterations (3.2.2)
-            w, _, _ = power_method(node.W, max_iter=int(self.power_iter), tol=0.0,
-                                   rng=self.rng_)
+        if self.variant == "ila0":  # a fixed number K_p of iterations (3.2.2)
+            w, _, _ = power_method(node.W, max_iter=int(self.power_iter), tol=0.0, rng=self.rng_)
         elif incremental and node.w_est is not None:
             w, _, _ = rqcg(node.W, x0=node.w_est, max_iter=int(self.rqcg_incremental_iter))
         else:
@@ -201,7 +215,7 @@ class IncrementalRPT(OnlineTree):
     # ------------------------------------------------------------------ growing
     def _split(self, node: Node, macro_children: bool) -> None:
         """Partition a node's samples by its split into two new children (with their W)."""
-        sides = [node.side(self.X_[s]) for s in node.samples]     # the retrieval's arithmetic
+        sides = [node.side(self.X_[s]) for s in node.samples]  # the retrieval's arithmetic
         left_pos = [i for i, go_left in enumerate(sides) if go_left]
         right_pos = [i for i, go_left in enumerate(sides) if not go_left]
         if not left_pos or not right_pos:
@@ -209,8 +223,9 @@ class IncrementalRPT(OnlineTree):
             return
         kids = []
         for pos in (left_pos, right_pos):
-            child = Node(macro=macro_children, depth=node.depth + 1,
-                         samples=[node.samples[i] for i in pos])
+            child = Node(
+                macro=macro_children, depth=node.depth + 1, samples=[node.samples[i] for i in pos]
+            )
             if self.variant == "ila0":
                 self._scratch_W(child)
             else:
@@ -234,7 +249,7 @@ class IncrementalRPT(OnlineTree):
     def _fix(self, node: Node) -> None:
         """A macro node reaches P1: eigenvector, fixed, children and their micro trees rebuilt."""
         w = self._eigvec(node, incremental=self.variant == "ila2")
-        node.left = node.right = None                  # the old micro tree goes
+        node.left = node.right = None  # the old micro tree goes
         if not self._set_split(node, w):
             return
         self._split(node, macro_children=True)
@@ -255,7 +270,7 @@ class IncrementalRPT(OnlineTree):
         self._insert_stats(inode, idx)
         P1, P2 = int(self.P1), int(self.P2)
         if inode.k >= P1:
-            self._fix(inode)             # ILA2: from the estimate kept since P1/2 (warm start)
+            self._fix(inode)  # ILA2: from the estimate kept since P1/2 (warm start)
             return
         if self.variant == "ila2" and inode.k >= max(2, P1 // 2):
             inode.w_est = self._eigvec(inode, incremental=inode.w_est is not None)
@@ -283,8 +298,9 @@ class IncrementalRPT(OnlineTree):
         j = int(np.argmin(d2))
         return node.samples[j], float(np.sqrt(d2[j]))
 
-    def retrieve(self, u: np.ndarray, k: int | None = None, linear: bool = False
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def retrieve(
+        self, u: np.ndarray, k: int | None = None, linear: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(indices, distances) of the retrieved samples: linear search, the single path, or
         the k competitive leaves (Definition 5 over macro and micro nodes)."""
         if self.n_ == 0:
@@ -292,7 +308,7 @@ class IncrementalRPT(OnlineTree):
         u = np.asarray(u, dtype=np.float64)
         k = int(self.k if k is None else k)
         if linear:
-            d = np.sqrt(((self.X_[:self.n_] - u) ** 2).sum(axis=1))
+            d = np.sqrt(((self.X_[: self.n_] - u) ** 2).sum(axis=1))
             kk = min(k, self.n_)
             idx = np.argsort(d, kind="stable")[:kk]
             return idx, d[idx]
@@ -316,7 +332,7 @@ class IncrementalRPT(OnlineTree):
             return node.M0
         if node.mean is not None:
             return node.mean
-        return self.X_[:self.n_].mean(axis=0)
+        return self.X_[: self.n_].mean(axis=0)
 
     def output(self, idx: np.ndarray, dist: np.ndarray) -> np.ndarray:
         if self.interpolation == "nearest" or len(idx) == 1:
@@ -359,11 +375,18 @@ class IncrementalRPT(OnlineTree):
         depth = max(levels)
         macro = [levels.get(i, [0, 0])[0] for i in range(depth + 1)]
         micro = [levels.get(i, [0, 0])[1] for i in range(depth + 1)]
-        return {"accepted": int(self.n_), "seen": int(self.n_seen_), "levels": depth + 1,
-                "macro_per_level": macro, "micro_per_level": micro,
-                "nodes_per_level": [a + b for a, b in zip(macro, micro)],
-                "macro": sum(macro), "micro": sum(micro), "nodes": sum(macro) + sum(micro),
-                "fixed": sum(1 for n in self.nodes() if n.fixed)}
+        return {
+            "accepted": int(self.n_),
+            "seen": int(self.n_seen_),
+            "levels": depth + 1,
+            "macro_per_level": macro,
+            "micro_per_level": micro,
+            "nodes_per_level": [a + b for a, b in zip(macro, micro)],
+            "macro": sum(macro),
+            "micro": sum(micro),
+            "nodes": sum(macro) + sum(micro),
+            "fixed": sum(1 for n in self.nodes() if n.fixed),
+        }
 
     # ------------------------------------------------------------------ persistence
     KIND = "incremental-rpt"
@@ -375,29 +398,33 @@ class IncrementalRPT(OnlineTree):
         nodes = list(self.nodes())
         ids = {id(n): i for i, n in enumerate(nodes)}
         d = self.n_features_in_
-        out = {"X": self.X_[:self.n_], "y": self.y_[:self.n_],
-               "macro": np.array([n.macro for n in nodes], bool),
-               "fixed": np.array([n.fixed for n in nodes], bool),
-               "depth": np.array([n.depth for n in nodes], np.int64),
-               "left": np.array([ids[id(n.left)] if n.left else -1 for n in nodes], np.int64),
-               "right": np.array([ids[id(n.right)] if n.right else -1 for n in nodes], np.int64),
-               "offset": np.array([n.offset for n in nodes]),
-               "has_split": np.array([n.H is not None for n in nodes], bool),
-               "H": np.array([n.H if n.H is not None else np.zeros(d) for n in nodes]),
-               "M0": np.array([n.M0 if n.M0 is not None else np.zeros(d) for n in nodes]),
-               "has_mean": np.array([n.mean is not None for n in nodes], bool),
-               "mean": np.array([n.mean if n.mean is not None else np.zeros(d) for n in nodes]),
-               "samples_count": np.array([n.k for n in nodes], np.int64),
-               "samples": np.array([s for n in nodes for s in n.samples], np.int64),
-               "W_size": np.array([len(n.W) if n.W is not None else -1 for n in nodes], np.int64),
-               "W": np.concatenate([n.W.ravel() for n in nodes if n.W is not None] or
-                                   [np.zeros(0)]),
-               "w_est_size": np.array([len(n.w_est) if n.w_est is not None else -1
-                                       for n in nodes], np.int64),
-               "w_est": np.concatenate([n.w_est for n in nodes if n.w_est is not None] or
-                                       [np.zeros(0)]),
-               "accepted": np.array(self.accepted_, np.int64),
-               "times_ms": np.array(self.times_ms_)}
+        out = {
+            "X": self.X_[: self.n_],
+            "y": self.y_[: self.n_],
+            "macro": np.array([n.macro for n in nodes], bool),
+            "fixed": np.array([n.fixed for n in nodes], bool),
+            "depth": np.array([n.depth for n in nodes], np.int64),
+            "left": np.array([ids[id(n.left)] if n.left else -1 for n in nodes], np.int64),
+            "right": np.array([ids[id(n.right)] if n.right else -1 for n in nodes], np.int64),
+            "offset": np.array([n.offset for n in nodes]),
+            "has_split": np.array([n.H is not None for n in nodes], bool),
+            "H": np.array([n.H if n.H is not None else np.zeros(d) for n in nodes]),
+            "M0": np.array([n.M0 if n.M0 is not None else np.zeros(d) for n in nodes]),
+            "has_mean": np.array([n.mean is not None for n in nodes], bool),
+            "mean": np.array([n.mean if n.mean is not None else np.zeros(d) for n in nodes]),
+            "samples_count": np.array([n.k for n in nodes], np.int64),
+            "samples": np.array([s for n in nodes for s in n.samples], np.int64),
+            "W_size": np.array([len(n.W) if n.W is not None else -1 for n in nodes], np.int64),
+            "W": np.concatenate([n.W.ravel() for n in nodes if n.W is not None] or [np.zeros(0)]),
+            "w_est_size": np.array(
+                [len(n.w_est) if n.w_est is not None else -1 for n in nodes], np.int64
+            ),
+            "w_est": np.concatenate(
+                [n.w_est for n in nodes if n.w_est is not None] or [np.zeros(0)]
+            ),
+            "accepted": np.array(self.accepted_, np.int64),
+            "times_ms": np.array(self.times_ms_),
+        }
         return out
 
     @classmethod
@@ -424,15 +451,15 @@ class IncrementalRPT(OnlineTree):
             if a["has_mean"][i]:
                 nd.mean = a["mean"][i].copy()
             c = int(a["samples_count"][i])
-            nd.samples = a["samples"][pos:pos + c].tolist()
+            nd.samples = a["samples"][pos : pos + c].tolist()
             pos += c
             ws = int(a["W_size"][i])
             if ws >= 0:
-                nd.W = a["W"][wpos:wpos + ws * ws].reshape(ws, ws).copy()
+                nd.W = a["W"][wpos : wpos + ws * ws].reshape(ws, ws).copy()
                 wpos += ws * ws
             es = int(a["w_est_size"][i])
             if es >= 0:
-                nd.w_est = a["w_est"][epos:epos + es].copy()
+                nd.w_est = a["w_est"][epos : epos + es].copy()
                 epos += es
         for i, nd in enumerate(nodes):
             if a["left"][i] >= 0:
@@ -442,11 +469,18 @@ class IncrementalRPT(OnlineTree):
 
     def save(self, path) -> None:
         from .io import save_model
-        save_model(path, self.KIND, self.json_params(), self.state_arrays(),
-                   {"seen": int(self.n_seen_), "single_output": bool(self.single_output_)})
+
+        save_model(
+            path,
+            self.KIND,
+            self.json_params(),
+            self.state_arrays(),
+            {"seen": int(self.n_seen_), "single_output": bool(self.single_output_)},
+        )
 
     @classmethod
-    def load(cls, path) -> "IncrementalRPT":
+    def load(cls, path) -> IncrementalRPT:
         from .io import load_model
+
         header, arrays = load_model(path, cls.KIND)
         return cls.from_state(header["params"], arrays, header["meta"])

@@ -17,9 +17,10 @@ import json
 import os
 import tempfile
 import zipfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -64,8 +65,13 @@ def _npy_bytes(a: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def save_model(path: str | Path, kind: str, params: dict[str, Any],
-               arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) -> Path:
+def save_model(
+    path: str | Path,
+    kind: str,
+    params: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+    meta: dict[str, Any] | None = None,
+) -> Path:
     """Write a model atomically; returns the path."""
     path = Path(path)
     blobs, index = {}, {}
@@ -75,10 +81,19 @@ def save_model(path: str | Path, kind: str, params: dict[str, Any],
             raise ModelFormatError(f"array {name!r} has dtype object, which needs pickle")
         b = _npy_bytes(a)
         blobs[name] = b
-        index[name] = {"dtype": a.dtype.str, "shape": list(a.shape),
-                       "sha256": hashlib.sha256(b).hexdigest()}
-    header = {"format": FORMAT, "version": VERSION, "kind": kind, "params": params,
-              "meta": meta or {}, "arrays": index}
+        index[name] = {
+            "dtype": a.dtype.str,
+            "shape": list(a.shape),
+            "sha256": hashlib.sha256(b).hexdigest(),
+        }
+    header = {
+        "format": FORMAT,
+        "version": VERSION,
+        "kind": kind,
+        "params": params,
+        "meta": meta or {},
+        "arrays": index,
+    }
     try:
         header_bytes = json.dumps(header, indent=1, sort_keys=True).encode()
     except TypeError as exc:
@@ -97,8 +112,9 @@ def _open(path: Path) -> zipfile.ZipFile:
     try:
         return zipfile.ZipFile(path)
     except (zipfile.BadZipFile, OSError) as exc:
-        raise ModelFormatError(f"{path}: not a shoslif-sim model (truncated or corrupted: "
-                               f"{exc})") from None
+        raise ModelFormatError(
+            f"{path}: not a shoslif-sim model (truncated or corrupted: {exc})"
+        ) from None
 
 
 def _header(z: zipfile.ZipFile, path: Path, kind) -> dict[str, Any]:
@@ -112,12 +128,15 @@ def _header(z: zipfile.ZipFile, path: Path, kind) -> dict[str, Any]:
     if fmt != FORMAT:
         raise ModelFormatError(f"{path}: format {fmt!r}; expected {FORMAT!r}")
     if header.get("version") != VERSION:
-        raise ModelFormatError(f"{path}: model format version {header.get('version')!r}; "
-                               f"this version of shoslif-sim reads version {VERSION}")
+        raise ModelFormatError(
+            f"{path}: model format version {header.get('version')!r}; "
+            f"this version of shoslif-sim reads version {VERSION}"
+        )
     kinds = (kind,) if isinstance(kind, str) else kind
     if kinds is not None and header.get("kind") not in kinds:
-        raise ModelFormatError(f"{path}: a {header.get('kind')!r} model; expected "
-                               f"{' or '.join(map(repr, kinds))}")
+        raise ModelFormatError(
+            f"{path}: a {header.get('kind')!r} model; expected {' or '.join(map(repr, kinds))}"
+        )
     return header
 
 
@@ -132,17 +151,21 @@ def from_params(cls, params: dict[str, Any], path: str | Path):
     """``cls(**params)`` for the parameters in a model file's header; a parameter that
     ``cls`` does not take (a file written by another version) is a clear error."""
     import inspect
+
     names = set(inspect.signature(cls.__init__).parameters) - {"self"}
     unknown = sorted(set(params) - names)
     if unknown:
-        raise ModelFormatError(f"{path}: the model's parameters {unknown} are not parameters "
-                               f"of {cls.__name__}; it was written by another version of "
-                               f"shoslif-sim")
+        raise ModelFormatError(
+            f"{path}: the model's parameters {unknown} are not parameters "
+            f"of {cls.__name__}; it was written by another version of "
+            f"shoslif-sim"
+        )
     return cls(**params)
 
 
-def load_model(path: str | Path, kind: str | tuple[str, ...] | None = None
-               ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+def load_model(
+    path: str | Path, kind: str | tuple[str, ...] | None = None
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """(header, arrays) of a model file, every check passed."""
     path = Path(path)
     with _open(path) as z:
@@ -163,12 +186,15 @@ def load_model(path: str | Path, kind: str | tuple[str, ...] | None = None
             except ValueError as exc:
                 raise ModelFormatError(f"{path}: array {name!r} refused ({exc})") from None
             if a.dtype.str != spec.get("dtype") or list(a.shape) != spec.get("shape"):
-                raise ModelFormatError(f"{path}: array {name!r} is {a.dtype.str} {list(a.shape)}, "
-                                       f"the header says {spec.get('dtype')} {spec.get('shape')}")
+                raise ModelFormatError(
+                    f"{path}: array {name!r} is {a.dtype.str} {list(a.shape)}, "
+                    f"the header says {spec.get('dtype')} {spec.get('shape')}"
+                )
             arrays[name] = a
     return header, arrays
 
 
 def zlib_error():
     import zlib
+
     return zlib.error

@@ -32,11 +32,12 @@ class OnlineTree(Estimator):
             self._init(X.shape[1], y2.shape[1])
             self.single_output_ = y.ndim == 1
         elif X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
+            raise ValueError(
+                f"X has {X.shape[1]} features, but {type(self).__name__} is "
+                f"expecting {self.n_features_in_} features as input."
+            )
         elif y2.shape[1] != self.n_outputs_:
-            raise ValueError(f"y has {y2.shape[1]} outputs; the model learned "
-                             f"{self.n_outputs_}")
+            raise ValueError(f"y has {y2.shape[1]} outputs; the model learned {self.n_outputs_}")
         for x, c in zip(X, y2):
             self.learn_one(x, c)
         return self
@@ -51,8 +52,10 @@ class OnlineTree(Estimator):
         self._check_fitted()
         X = check_X(X, estimator=self, dtype=np.float64)
         if X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
+            raise ValueError(
+                f"X has {X.shape[1]} features, but {type(self).__name__} is "
+                f"expecting {self.n_features_in_} features as input."
+            )
         out = np.array([self.output(*self.retrieve(x)) for x in X])
         return out[:, 0] if self.single_output_ else out
 

@@ -26,11 +26,13 @@ def _as_stack(images) -> np.ndarray:
     a = np.asarray(images)
     if a.ndim == 2:
         a = a[None]
-    if a.ndim == 4:                      # colour: ITU-R 601 grey, as the frame grabber
+    if a.ndim == 4:  # colour: ITU-R 601 grey, as the frame grabber
         a = a[..., 0] * 0.299 + a[..., 1] * 0.587 + a[..., 2] * 0.114
     if a.ndim != 3:
-        raise ValueError(f"expected images of shape (rows, cols) or (n, rows, cols[, 3]); "
-                         f"got {np.shape(images)}")
+        raise ValueError(
+            f"expected images of shape (rows, cols) or (n, rows, cols[, 3]); "
+            f"got {np.shape(images)}"
+        )
     return a.astype(np.float32, copy=False)
 
 
@@ -43,9 +45,9 @@ def gaussian_smooth(images: np.ndarray, sigma: float) -> np.ndarray:
     k = np.exp(-0.5 * (x / sigma) ** 2)
     k /= k.sum()
     out = np.pad(images, ((0, 0), (r, r), (0, 0)), mode="edge")
-    out = sum(k[i] * out[:, i:i + images.shape[1]] for i in range(2 * r + 1))
+    out = sum(k[i] * out[:, i : i + images.shape[1]] for i in range(2 * r + 1))
     out = np.pad(out, ((0, 0), (0, 0), (r, r)), mode="edge")
-    out = sum(k[i] * out[:, :, i:i + images.shape[2]] for i in range(2 * r + 1))
+    out = sum(k[i] * out[:, :, i : i + images.shape[2]] for i in range(2 * r + 1))
     return out.astype(np.float32)
 
 
@@ -54,7 +56,7 @@ def block_average(images, factor: int = 2) -> np.ndarray:
     a = _as_stack(images)
     n, r, c = a.shape
     r2, c2 = r // factor, c // factor
-    a = a[:, :r2 * factor, :c2 * factor]
+    a = a[:, : r2 * factor, : c2 * factor]
     return a.reshape(n, r2, factor, c2, factor).mean(axis=(2, 4), dtype=np.float32)
 
 
@@ -77,9 +79,10 @@ def window(images, centre: tuple[int, int], shape: tuple[int, int] = WINDOW_SHAP
     h, w = shape
     r0, c0 = centre[0] - h // 2, centre[1] - w // 2
     if r0 < 0 or c0 < 0 or r0 + h > a.shape[1] or c0 + w > a.shape[2]:
-        raise ValueError(f"window {shape} at {centre} does not fit in images of shape "
-                         f"{a.shape[1:]}")
-    return a[:, r0:r0 + h, c0:c0 + w]
+        raise ValueError(
+            f"window {shape} at {centre} does not fit in images of shape {a.shape[1:]}"
+        )
+    return a[:, r0 : r0 + h, c0 : c0 + w]
 
 
 def attention_windows(images) -> tuple[np.ndarray, np.ndarray]:
@@ -112,24 +115,36 @@ class Preprocessor:
 
     VIEWS = ("global", "downsample", "left", "right", "attention", "raw")
 
-    def __init__(self, view: str = "global", normalize: str = "zscore", factor: int = 2,
-                 smooth_sigma: float = 0.0):
+    def __init__(
+        self,
+        view: str = "global",
+        normalize: str = "zscore",
+        factor: int = 2,
+        smooth_sigma: float = 0.0,
+    ):
         self.view = view
         self.normalize = normalize
         self.factor = factor
         self.smooth_sigma = smooth_sigma
 
     def get_params(self, deep: bool = True) -> dict:
-        return {"view": self.view, "normalize": self.normalize, "factor": self.factor,
-                "smooth_sigma": self.smooth_sigma}
+        return {
+            "view": self.view,
+            "normalize": self.normalize,
+            "factor": self.factor,
+            "smooth_sigma": self.smooth_sigma,
+        }
 
     def images(self, images) -> np.ndarray:
         """The view as images (n, rows, cols), before normalisation."""
         if self.view not in self.VIEWS:
             raise ValueError(f"view {self.view!r}; expected one of {self.VIEWS}")
         if self.view == "global":
-            return global_view(images) if self.smooth_sigma <= 0 else \
-                downsample(images, 2, self.smooth_sigma)
+            return (
+                global_view(images)
+                if self.smooth_sigma <= 0
+                else downsample(images, 2, self.smooth_sigma)
+            )
         if self.view == "downsample":
             return downsample(images, self.factor, self.smooth_sigma)
         if self.view == "left":
@@ -145,7 +160,7 @@ class Preprocessor:
         v = self.images(images)
         return normalise(v.reshape(len(v), -1), self.normalize)
 
-    def fit(self, images=None, y=None) -> "Preprocessor":
+    def fit(self, images=None, y=None) -> Preprocessor:
         return self
 
     def fit_transform(self, images, y=None) -> np.ndarray:

@@ -32,22 +32,35 @@ FEATURES = ("mef", "mdf")
 class Tree:
     """The tree as flat arrays (node 0 is the root; a leaf has ``left == -1``)."""
 
-    left: np.ndarray          # (nodes,) int64
-    right: np.ndarray         # (nodes,) int64
-    depth: np.ndarray         # (nodes,) int64
-    proj_row: np.ndarray      # (nodes,) int64: row of ``proj`` for internal nodes, else -1
-    thr: np.ndarray           # (nodes,) float64: split threshold on the projection
-    feature: np.ndarray       # (nodes,) int8: 0 MEF, 1 MDF, -1 leaf
-    size: np.ndarray          # (nodes,) int64: samples that reached the node
-    proj: np.ndarray          # (internal, d) float32 unit split directions
-    centers: np.ndarray       # (nodes, d) float32: mean of the node's samples
-    node_leaf: np.ndarray     # (nodes,) int64: leaf number, or -1
-    leaf_start: np.ndarray    # (leaves,) int64 into leaf_samples
-    leaf_count: np.ndarray    # (leaves,) int64
+    left: np.ndarray  # (nodes,) int64
+    right: np.ndarray  # (nodes,) int64
+    depth: np.ndarray  # (nodes,) int64
+    proj_row: np.ndarray  # (nodes,) int64: row of ``proj`` for internal nodes, else -1
+    thr: np.ndarray  # (nodes,) float64: split threshold on the projection
+    feature: np.ndarray  # (nodes,) int8: 0 MEF, 1 MDF, -1 leaf
+    size: np.ndarray  # (nodes,) int64: samples that reached the node
+    proj: np.ndarray  # (internal, d) float32 unit split directions
+    centers: np.ndarray  # (nodes, d) float32: mean of the node's samples
+    node_leaf: np.ndarray  # (nodes,) int64: leaf number, or -1
+    leaf_start: np.ndarray  # (leaves,) int64 into leaf_samples
+    leaf_count: np.ndarray  # (leaves,) int64
     leaf_samples: np.ndarray  # (n,) int64
 
-    ARRAYS = ("left", "right", "depth", "proj_row", "thr", "feature", "size", "proj", "centers",
-              "node_leaf", "leaf_start", "leaf_count", "leaf_samples")
+    ARRAYS = (
+        "left",
+        "right",
+        "depth",
+        "proj_row",
+        "thr",
+        "feature",
+        "size",
+        "proj",
+        "centers",
+        "node_leaf",
+        "leaf_start",
+        "leaf_count",
+        "leaf_samples",
+    )
 
     @property
     def n_nodes(self) -> int:
@@ -63,16 +76,29 @@ class Tree:
         nodes = np.bincount(self.depth, minlength=levels)
         leaves = np.bincount(self.depth[self.left < 0], minlength=levels)
         mem = sum(getattr(self, a).nbytes for a in self.ARRAYS)
-        return {"nodes": int(self.n_nodes), "leaves": int(self.n_leaves), "depth": levels - 1,
-                "nodes_per_level": nodes.tolist(), "leaves_per_level": leaves.tolist(),
-                "mdf_nodes": int((self.feature == 1).sum()),
-                "mef_nodes": int((self.feature == 0).sum()), "memory_bytes": int(mem)}
+        return {
+            "nodes": int(self.n_nodes),
+            "leaves": int(self.n_leaves),
+            "depth": levels - 1,
+            "nodes_per_level": nodes.tolist(),
+            "leaves_per_level": leaves.tolist(),
+            "mdf_nodes": int((self.feature == 1).sum()),
+            "mef_nodes": int((self.feature == 0).sum()),
+            "memory_bytes": int(mem),
+        }
 
 
-def build_tree(X: np.ndarray, labels: np.ndarray | None, feature: str = "mef",
-               root_feature: str | None = None, q: int = 64, threshold: str = "mean",
-               tau: float = 0.05, max_depth: int = 512,
-               rng: np.random.Generator | None = None) -> Tree:
+def build_tree(
+    X: np.ndarray,
+    labels: np.ndarray | None,
+    feature: str = "mef",
+    root_feature: str | None = None,
+    q: int = 64,
+    threshold: str = "mean",
+    tau: float = 0.05,
+    max_depth: int = 512,
+    rng: np.random.Generator | None = None,
+) -> Tree:
     """Build an RPT over the rows of X (float32, n x d).
 
     ``labels`` (n, t) are the hierarchical class labels the MDF splits use (column
@@ -94,8 +120,16 @@ def build_tree(X: np.ndarray, labels: np.ndarray | None, feature: str = "mef",
     node_leaf: list[int] = []
 
     def new_node(dep: int) -> int:
-        for lst, v in ((left, -1), (right, -1), (depth, dep), (proj_row, -1), (thr, 0.0),
-                       (feat, -1), (size, 0), (node_leaf, -1)):
+        for lst, v in (
+            (left, -1),
+            (right, -1),
+            (depth, dep),
+            (proj_row, -1),
+            (thr, 0.0),
+            (feat, -1),
+            (size, 0),
+            (node_leaf, -1),
+        ):
             lst.append(v)
         centers.append(None)
         return len(left) - 1
@@ -107,8 +141,21 @@ def build_tree(X: np.ndarray, labels: np.ndarray | None, feature: str = "mef",
         dep = depth[node]
         kind = root_feature if (dep == 0 and root_feature) else feature
         if kind == "mef" and len(idx) <= q and len(idx) > 1:
-            _splice_subtree(K.mef_subtree(X, idx, dep, max_depth, 500, threshold == "median"), node, left, right,
-                            depth, proj_row, thr, feat, size, centers, projs, leaves, node_leaf)
+            _splice_subtree(
+                K.mef_subtree(X, idx, dep, max_depth, 500, threshold == "median"),
+                node,
+                left,
+                right,
+                depth,
+                proj_row,
+                thr,
+                feat,
+                size,
+                centers,
+                projs,
+                leaves,
+                node_leaf,
+            )
             continue
         Xi = X[idx]
         centers[node] = Xi.mean(axis=0, dtype=np.float64).astype(np.float32)
@@ -132,21 +179,29 @@ def build_tree(X: np.ndarray, labels: np.ndarray | None, feature: str = "mef",
         stack.append((b, idx[~go_left]))
         stack.append((a, idx[go_left]))
     starts = np.cumsum([0] + [len(x) for x in leaves[:-1]]).astype(np.int64)
-    return Tree(np.array(left, np.int64), np.array(right, np.int64), np.array(depth, np.int64),
-                np.array(proj_row, np.int64), np.array(thr, np.float64),
-                np.array(feat, np.int8), np.array(size, np.int64),
-                np.array(projs, np.float32).reshape(len(projs), d),
-                np.array(centers, np.float32).reshape(len(centers), d),
-                np.array(node_leaf, np.int64), starts,
-                np.array([len(x) for x in leaves], np.int64),
-                np.concatenate(leaves).astype(np.int64) if leaves else np.zeros(0, np.int64))
+    return Tree(
+        np.array(left, np.int64),
+        np.array(right, np.int64),
+        np.array(depth, np.int64),
+        np.array(proj_row, np.int64),
+        np.array(thr, np.float64),
+        np.array(feat, np.int8),
+        np.array(size, np.int64),
+        np.array(projs, np.float32).reshape(len(projs), d),
+        np.array(centers, np.float32).reshape(len(centers), d),
+        np.array(node_leaf, np.int64),
+        starts,
+        np.array([len(x) for x in leaves], np.int64),
+        np.concatenate(leaves).astype(np.int64) if leaves else np.zeros(0, np.int64),
+    )
 
 
-def _splice_subtree(sub, node, left, right, depth, proj_row, thr, feat, size, centers, projs,
-                    leaves, node_leaf) -> None:
+def _splice_subtree(
+    sub, node, left, right, depth, proj_row, thr, feat, size, centers, projs, leaves, node_leaf
+) -> None:
     """Graft a subtree grown by the compiled builder onto ``node`` (its local root)."""
     (l_, r_, d_, s_, t_, p_, pr_, c_, nl_, ls_, lc_, lsm_, nn) = sub
-    base = len(left) - 1                 # local node 0 is ``node`` itself
+    base = len(left) - 1  # local node 0 is ``node`` itself
     ids = np.arange(nn)
     glob = np.where(ids == 0, node, base + ids)
     proj0, leaf0 = len(projs), len(leaves)
@@ -167,7 +222,7 @@ def _splice_subtree(sub, node, left, right, depth, proj_row, thr, feat, size, ce
         centers[g] = c_[j]
     projs.extend(p_)
     for a, c in zip(ls_, lc_):
-        leaves.append(lsm_[a:a + c])
+        leaves.append(lsm_[a : a + c])
 
 
 def _split(X, Xi, idx, labels, kind, dep, q, threshold, tau, rng):
@@ -186,14 +241,14 @@ def _split(X, Xi, idx, labels, kind, dep, q, threshold, tau, rng):
         used = "mef"
         _, v = dominant_mef(Xs)
         if not np.any(v):
-            return None                      # all samples identical along every direction
+            return None  # all samples identical along every direction
     v = np.ascontiguousarray(v, dtype=np.float32)
-    p = K.project_rows(X, idx, v)            # the same arithmetic as at query time
+    p = K.project_rows(X, idx, v)  # the same arithmetic as at query time
     ps = p[sub]
     th = float(ps.mean()) if threshold == "mean" else float(np.median(ps))
     go_left = p < th
     if go_left.all() or not go_left.any():
-        th = float(np.median(p))             # a subset can miss the spread: use all samples
+        th = float(np.median(p))  # a subset can miss the spread: use all samples
         go_left = p < th
         if go_left.all() or not go_left.any():
             return None
@@ -241,10 +296,25 @@ class RPTRegressor(Estimator):
         ``label_output`` of width ``bin_width``, or k-means clusters of the outputs.
     """
 
-    def __init__(self, feature="mef", root_feature=None, q=64, threshold="mean", tau=0.05,
-                 k=1, search="tree", interpolation="distance", kndb_alpha=10.0, eps=1e-6,
-                 labels="bin", bin_width=5.0, n_clusters=8, label_output=0, max_depth=512,
-                 random_state=0):
+    def __init__(
+        self,
+        feature="mef",
+        root_feature=None,
+        q=64,
+        threshold="mean",
+        tau=0.05,
+        k=1,
+        search="tree",
+        interpolation="distance",
+        kndb_alpha=10.0,
+        eps=1e-6,
+        labels="bin",
+        bin_width=5.0,
+        n_clusters=8,
+        label_output=0,
+        max_depth=512,
+        random_state=0,
+    ):
         self.feature = feature
         self.root_feature = root_feature
         self.q = q
@@ -290,8 +360,17 @@ class RPTRegressor(Estimator):
                 raise ValueError(f"labels has {len(lab)} rows, X has {len(X)}")
         elif needs_labels:
             lab = self._class_labels(y2, rng)[:, None]
-        self.tree_ = build_tree(X, lab, self.feature, self.root_feature, int(self.q),
-                                self.threshold, float(self.tau), int(self.max_depth), rng)
+        self.tree_ = build_tree(
+            X,
+            lab,
+            self.feature,
+            self.root_feature,
+            int(self.q),
+            self.threshold,
+            float(self.tau),
+            int(self.max_depth),
+            rng,
+        )
         self.X_ = X
         self.y_ = y2
         self.single_output_ = y.ndim == 1
@@ -301,32 +380,41 @@ class RPTRegressor(Estimator):
         return self
 
     def _validate_params(self):
-        checks = [(self.feature in FEATURES, "feature", FEATURES),
-                  (self.root_feature in (None, *FEATURES), "root_feature", (None, *FEATURES)),
-                  (self.search in ("tree", "exact"), "search", ("tree", "exact")),
-                  (self.interpolation in ("distance", "nearest"), "interpolation",
-                   ("distance", "nearest")),
-                  (self.threshold in ("mean", "median"), "threshold", ("mean", "median"))]
+        checks = [
+            (self.feature in FEATURES, "feature", FEATURES),
+            (self.root_feature in (None, *FEATURES), "root_feature", (None, *FEATURES)),
+            (self.search in ("tree", "exact"), "search", ("tree", "exact")),
+            (
+                self.interpolation in ("distance", "nearest"),
+                "interpolation",
+                ("distance", "nearest"),
+            ),
+            (self.threshold in ("mean", "median"), "threshold", ("mean", "median")),
+        ]
         for ok, name, allowed in checks:
             if not ok:
                 raise ValueError(f"{name}={getattr(self, name)!r}; expected one of {allowed}")
         if int(self.k) < 1 or int(self.q) < 2:
             raise ValueError(f"k must be >= 1 and q >= 2; got k={self.k}, q={self.q}")
         if not float(self.kndb_alpha) > 1.0:
-            raise ValueError(f"kndb_alpha must be > 1 (weights fall with distance); got "
-                             f"{self.kndb_alpha}")
+            raise ValueError(
+                f"kndb_alpha must be > 1 (weights fall with distance); got {self.kndb_alpha}"
+            )
 
     # ------------------------------------------------------------------ retrieval
     def _checked(self, X) -> np.ndarray:
         self._check_fitted()
         X = check_X(X, estimator=self)
         if X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X has {X.shape[1]} features, but {type(self).__name__} is "
-                             f"expecting {self.n_features_in_} features as input.")
+            raise ValueError(
+                f"X has {X.shape[1]} features, but {type(self).__name__} is "
+                f"expecting {self.n_features_in_} features as input."
+            )
         return X
 
-    def retrieve(self, x: np.ndarray, k: int | None = None, search: str | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def retrieve(
+        self, x: np.ndarray, k: int | None = None, search: str | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Candidate samples for one query vector: (indices, distances), nearest first.
 
         The lean path a robot uses once per frame (no input validation beyond the shape).
@@ -342,12 +430,24 @@ class RPTRegressor(Estimator):
             idx = idx[np.argsort(d2[idx], kind="stable")]
             return idx, np.sqrt(np.maximum(d2[idx], 0.0))
         if k == 1:
-            s, d2 = K.descend(x, t.proj, t.thr, t.proj_row, t.left, t.right, self.X_,
-                              t.leaf_start, t.leaf_count, t.leaf_samples, t.node_leaf)
+            s, d2 = K.descend(
+                x,
+                t.proj,
+                t.thr,
+                t.proj_row,
+                t.left,
+                t.right,
+                self.X_,
+                t.leaf_start,
+                t.leaf_count,
+                t.leaf_samples,
+                t.node_leaf,
+            )
             return np.array([s]), np.array([np.sqrt(d2)])
         leaves = K.competitive(x, k, t.centers, t.left, t.right)
-        idx, d2 = K.leaf_candidates(x, leaves, self.X_, t.leaf_start, t.leaf_count,
-                                    t.leaf_samples, t.node_leaf)
+        idx, d2 = K.leaf_candidates(
+            x, leaves, self.X_, t.leaf_start, t.leaf_count, t.leaf_samples, t.node_leaf
+        )
         order = np.argsort(d2, kind="stable")
         return idx[order], np.sqrt(d2[order])
 
@@ -376,7 +476,7 @@ class RPTRegressor(Estimator):
         dist = np.full((len(X), k), np.inf)
         for i, x in enumerate(X):
             ii, dd = self.retrieve(x, k=k)
-            idx[i, :len(ii)], dist[i, :len(dd)] = ii, dd
+            idx[i, : len(ii)], dist[i, : len(dd)] = ii, dd
         return (dist, idx) if return_distance else idx
 
     # ------------------------------------------------------------------ persistence
@@ -411,11 +511,18 @@ class RPTRegressor(Estimator):
 
     def save(self, path) -> None:
         from .io import save_model
-        save_model(path, self.KIND, self.json_params(), self.state_arrays(),
-                   {"single_output": bool(self.single_output_)})
+
+        save_model(
+            path,
+            self.KIND,
+            self.json_params(),
+            self.state_arrays(),
+            {"single_output": bool(self.single_output_)},
+        )
 
     @classmethod
-    def load(cls, path) -> "RPTRegressor":
+    def load(cls, path) -> RPTRegressor:
         from .io import load_model
+
         header, arrays = load_model(path, cls.KIND)
         return cls.from_state(header["params"], arrays, header["meta"])

@@ -38,13 +38,13 @@ UPDATES = ("oja", "ccipca")
 class SNode(TreeNode):
     depth: int
     samples: list[int] = field(default_factory=list)
-    sum: np.ndarray | None = None           # sum of the samples (the mean is sum / k)
-    u: np.ndarray | None = None             # unit eigenvector estimate (internal nodes)
-    v: np.ndarray | None = None             # CCIPCA's unnormalised estimate
-    t: int = 0                              # updates so far (the k of mu_k)
-    scale: float = 1.0                      # running mean of ||x - m||^2
-    left: "SNode | None" = None
-    right: "SNode | None" = None
+    sum: np.ndarray | None = None  # sum of the samples (the mean is sum / k)
+    u: np.ndarray | None = None  # unit eigenvector estimate (internal nodes)
+    v: np.ndarray | None = None  # CCIPCA's unnormalised estimate
+    t: int = 0  # updates so far (the k of mu_k)
+    scale: float = 1.0  # running mean of ||x - m||^2
+    left: SNode | None = None
+    right: SNode | None = None
 
     @property
     def mean(self) -> np.ndarray:
@@ -58,9 +58,22 @@ class SRPTRegressor(OnlineTree):
     it (``||(c - c_r) * tolerance_weights||``); None learns every sample.
     """
 
-    def __init__(self, leaf_size=8, update="oja", lr_c=2.0, lr_k0=10.0, amnesia=2.0, k=1,
-                 interpolation="nearest", kndb_alpha=10.0, eps=1e-6, tolerance=None,
-                 tolerance_weights=None, init_power_iter=50, random_state=0):
+    def __init__(
+        self,
+        leaf_size=8,
+        update="oja",
+        lr_c=2.0,
+        lr_k0=10.0,
+        amnesia=2.0,
+        k=1,
+        interpolation="nearest",
+        kndb_alpha=10.0,
+        eps=1e-6,
+        tolerance=None,
+        tolerance_weights=None,
+        init_power_iter=50,
+        random_state=0,
+    ):
         self.leaf_size = leaf_size
         self.update = update
         self.lr_c = lr_c
@@ -106,20 +119,20 @@ class SRPTRegressor(OnlineTree):
         xc = x - node.mean
         q = float(xc @ xc)
         node.scale += (q - node.scale) / max(node.t + 1, 1)
-        if self.update == "oja":                         # (4.4), (4.5)
+        if self.update == "oja":  # (4.4), (4.5)
             mu = sign * self._mu(node) / max(node.scale, 1e-12)
             u = node.u + mu * xc * float(xc @ node.u)
             nrm = np.linalg.norm(u)
             if nrm > 0:
                 node.u = u / nrm
-        else:                                            # CCIPCA
+        else:  # CCIPCA
             n = node.t + 2.0
-            l = float(self.amnesia)
+            amn = float(self.amnesia)
             v = node.v
             vn = np.linalg.norm(v)
             if vn > 0:
-                w_old = (n - 1 - l) / n
-                w_new = (1 + l) / n
+                w_old = (n - 1 - amn) / n
+                w_new = (1 + amn) / n
                 v = v + sign * (w_new * xc * float(xc @ v) / vn - (1 - w_old) * v)
                 if np.linalg.norm(v) > 0:
                     node.v = v
@@ -127,7 +140,7 @@ class SRPTRegressor(OnlineTree):
         node.t += 1
 
     def _add(self, node: SNode, idxs: list[int]) -> None:
-        for i in idxs:                                   # step 4: insert, update m and H
+        for i in idxs:  # step 4: insert, update m and H
             node.samples.append(i)
             node.sum = node.sum + self.X_[i]
             self._step(node, self.X_[i], +1.0)
@@ -137,7 +150,7 @@ class SRPTRegressor(OnlineTree):
             return
         gone = set(idxs)
         node.samples = [s for s in node.samples if s not in gone]
-        for i in idxs:                                   # step 3: delete, update m and H
+        for i in idxs:  # step 3: delete, update m and H
             node.sum = node.sum - self.X_[i]
             self._step(node, self.X_[i], -1.0)
 
@@ -155,7 +168,7 @@ class SRPTRegressor(OnlineTree):
         u = C.T @ w
         nrm = np.linalg.norm(u)
         if nrm <= 1e-12:
-            return                                       # identical samples: stay a leaf
+            return  # identical samples: stay a leaf
         node.u = u / nrm
         node.v = node.u * float(np.mean((C @ node.u) ** 2))
         node.t = node.k
@@ -178,15 +191,17 @@ class SRPTRegressor(OnlineTree):
                 self._split_leaf(node)
             return
         go = self._sides(node)
-        new = {id(node.left): set(s for s, m in zip(node.samples, go) if m),
-               id(node.right): set(s for s, m in zip(node.samples, go) if not m)}
+        new = {
+            id(node.left): set(s for s, m in zip(node.samples, go) if m),
+            id(node.right): set(s for s, m in zip(node.samples, go) if not m),
+        }
         for child in (node.left, node.right):
             old = set(child.samples)
-            d_list = sorted(old - new[id(child)])        # samples that leave
-            i_list = sorted(new[id(child)] - old)        # samples that enter
+            d_list = sorted(old - new[id(child)])  # samples that leave
+            i_list = sorted(new[id(child)] - old)  # samples that enter
             self._remove(child, d_list)
             self._add(child, i_list)
-        if node.left.k == 0 or node.right.k == 0:        # a side emptied: back to a leaf
+        if node.left.k == 0 or node.right.k == 0:  # a side emptied: back to a leaf
             node.left = node.right = None
             node.u = node.v = None
             self._rebalance(node)
@@ -205,7 +220,7 @@ class SRPTRegressor(OnlineTree):
             return np.zeros(0, np.int64), np.zeros(0)
         x = np.asarray(x, dtype=np.float64)
         k = int(self.k if k is None else k)
-        if k == 1:                      # one path; a near-tie explores both sides
+        if k == 1:  # one path; a near-tie explores both sides
             found, stack = [], [self.root_]
             while stack:
                 node = stack.pop()
@@ -266,10 +281,14 @@ class SRPTRegressor(OnlineTree):
         for n in self.nodes():
             depth[n.depth] = depth.get(n.depth, 0) + 1
         levels = max(depth) + 1
-        return {"samples": int(self.n_), "seen": int(self.n_seen_),
-                "nodes_per_level": [depth.get(i, 0) for i in range(levels)],
-                "nodes": sum(depth.values()),
-                "leaves": sum(1 for n in self.nodes() if n.is_leaf), "depth": levels - 1}
+        return {
+            "samples": int(self.n_),
+            "seen": int(self.n_seen_),
+            "nodes_per_level": [depth.get(i, 0) for i in range(levels)],
+            "nodes": sum(depth.values()),
+            "leaves": sum(1 for n in self.nodes() if n.is_leaf),
+            "depth": levels - 1,
+        }
 
     KIND = "srpt-regressor"
 
@@ -277,20 +296,22 @@ class SRPTRegressor(OnlineTree):
         nodes = list(self.nodes())
         ids = {id(n): i for i, n in enumerate(nodes)}
         d = self.n_features_in_
-        return {"X": self.X_[:self.n_], "y": self.y_[:self.n_],
-                "depth": np.array([n.depth for n in nodes], np.int64),
-                "left": np.array([ids[id(n.left)] if n.left else -1 for n in nodes], np.int64),
-                "right": np.array([ids[id(n.right)] if n.right else -1 for n in nodes],
-                                  np.int64),
-                "t": np.array([n.t for n in nodes], np.int64),
-                "scale": np.array([n.scale for n in nodes]),
-                "has_u": np.array([n.u is not None for n in nodes], bool),
-                "u": np.array([n.u if n.u is not None else np.zeros(d) for n in nodes]),
-                "v": np.array([n.v if n.v is not None else np.zeros(d) for n in nodes]),
-                "sum": np.array([n.sum for n in nodes]),
-                "count": np.array([n.k for n in nodes], np.int64),
-                "samples": np.array([s for n in nodes for s in n.samples], np.int64),
-                "times_ms": np.array(self.times_ms_)}
+        return {
+            "X": self.X_[: self.n_],
+            "y": self.y_[: self.n_],
+            "depth": np.array([n.depth for n in nodes], np.int64),
+            "left": np.array([ids[id(n.left)] if n.left else -1 for n in nodes], np.int64),
+            "right": np.array([ids[id(n.right)] if n.right else -1 for n in nodes], np.int64),
+            "t": np.array([n.t for n in nodes], np.int64),
+            "scale": np.array([n.scale for n in nodes]),
+            "has_u": np.array([n.u is not None for n in nodes], bool),
+            "u": np.array([n.u if n.u is not None else np.zeros(d) for n in nodes]),
+            "v": np.array([n.v if n.v is not None else np.zeros(d) for n in nodes]),
+            "sum": np.array([n.sum for n in nodes]),
+            "count": np.array([n.k for n in nodes], np.int64),
+            "samples": np.array([s for n in nodes for s in n.samples], np.int64),
+            "times_ms": np.array(self.times_ms_),
+        }
 
     @classmethod
     def from_state(cls, params: dict, a: dict[str, np.ndarray], meta: dict):
@@ -311,7 +332,7 @@ class SRPTRegressor(OnlineTree):
             if a["has_u"][i]:
                 nd.u, nd.v = a["u"][i].copy(), a["v"][i].copy()
             c = int(a["count"][i])
-            nd.samples = a["samples"][pos:pos + c].tolist()
+            nd.samples = a["samples"][pos : pos + c].tolist()
             pos += c
         for i, nd in enumerate(nodes):
             if a["left"][i] >= 0:

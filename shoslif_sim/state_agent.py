@@ -38,8 +38,8 @@ import numpy as np
 
 from .agent import Command, OnlineTreeAgent
 from .base import not_fitted
-from .data import A, S, STATE_NAMES, SampleBatch
-from .preprocess import GLOBAL_SHAPE, global_view, normalise, attention_windows
+from .data import STATE_NAMES, A, S, SampleBatch
+from .preprocess import GLOBAL_SHAPE, attention_windows, global_view, normalise
 from .srpt import SRPTRegressor
 
 N_STATES = len(STATE_NAMES)
@@ -72,14 +72,27 @@ class StateAgent(OnlineTreeAgent):
 
     name = "shoslif-state"
 
-    def __init__(self, state_weight: float = 20.0, tolerance_deg: float = 3.0,
-                 leaf_size: int = 8, update: str = "oja", k: int = 1,
-                 vote_window: int = 5, vote_min: int = 3, nominal_speed_mps: float = 0.40,
-                 slow_speed_mps: float = 0.25, slow_correction_deg: float = 10.0,
-                 novelty_correlation: float = 0.05, novelty_stop: bool = True,
-                 transition_lag: int = 30, normalize: str = "zscore",
-                 straight_tolerance_deg: float | None = None, discard_by: str = "nearest",
-                 global_taper: float = 0.0, random_state: int = 0):
+    def __init__(
+        self,
+        state_weight: float = 20.0,
+        tolerance_deg: float = 3.0,
+        leaf_size: int = 8,
+        update: str = "oja",
+        k: int = 1,
+        vote_window: int = 5,
+        vote_min: int = 3,
+        nominal_speed_mps: float = 0.40,
+        slow_speed_mps: float = 0.25,
+        slow_correction_deg: float = 10.0,
+        novelty_correlation: float = 0.05,
+        novelty_stop: bool = True,
+        transition_lag: int = 30,
+        normalize: str = "zscore",
+        straight_tolerance_deg: float | None = None,
+        discard_by: str = "nearest",
+        global_taper: float = 0.0,
+        random_state: int = 0,
+    ):
         self.state_weight = state_weight
         self.tolerance_deg = tolerance_deg
         self.straight_tolerance_deg = straight_tolerance_deg
@@ -105,15 +118,20 @@ class StateAgent(OnlineTreeAgent):
     def input_vector(self, image: np.ndarray, prev_state: int) -> np.ndarray:
         """Fig. 4.5: the view chosen by the attention signal, then the previous-state fields."""
         img = np.asarray(image)
-        if int(prev_state) == A:                       # a = 1: the two attention windows
+        if int(prev_state) == A:  # a = 1: the two attention windows
             left, right = attention_windows(img)
-            part = np.concatenate([normalise(left.reshape(1, -1), self.normalize)[0],
-                                   normalise(right.reshape(1, -1), self.normalize)[0]])
-        else:                                          # the global view, then zeros
+            part = np.concatenate(
+                [
+                    normalise(left.reshape(1, -1), self.normalize)[0],
+                    normalise(right.reshape(1, -1), self.normalize)[0],
+                ]
+            )
+        else:  # the global view, then zeros
             g = normalise(global_view(img).reshape(1, -1), self.normalize)[0]
             if self.global_taper:
-                g = normalise((g.reshape(GLOBAL_SHAPE) * self._taper()).reshape(1, -1),
-                              self.normalize)[0]
+                g = normalise(
+                    (g.reshape(GLOBAL_SHAPE) * self._taper()).reshape(1, -1), self.normalize
+                )[0]
             part = np.concatenate([g, np.zeros_like(g)])
         fields = np.zeros(N_STATES)
         fields[int(prev_state)] = float(self.state_weight)
@@ -129,8 +147,9 @@ class StateAgent(OnlineTreeAgent):
     def _tree(self) -> SRPTRegressor:
         # outputs: [state, heading]; learn-or-reject is decided by learn() (same state and a
         # heading within tolerance), so the tree learns what it is given
-        return SRPTRegressor(leaf_size=self.leaf_size, update=self.update, k=1,
-                             random_state=self.random_state)
+        return SRPTRegressor(
+            leaf_size=self.leaf_size, update=self.update, k=1, random_state=self.random_state
+        )
 
     # ------------------------------------------------------------------ learning
     def tolerance_for(self, state: int) -> float:
@@ -145,15 +164,16 @@ class StateAgent(OnlineTreeAgent):
             return float(self.straight_tolerance_deg)
         return float(self.tolerance_deg)
 
-    def _answer(self, x: np.ndarray, k: int | None = None
-                ) -> tuple[np.ndarray, np.ndarray, int, float]:
+    def _answer(
+        self, x: np.ndarray, k: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, int, float]:
         """The tree's answer to ``x``: the nearest found over ``k`` competitive paths (default
         the agent's ``k``, as driving uses it; indices and distances, nearest first), its state
         and heading."""
         idx, dist = self.tree_.retrieve(x, k=self.k if k is None else k)
         state = self.tree_.y_[idx[0], 0]
-        heading = self.tree_.output(idx, dist)[1]      # the nearest's: the tree's
-        return idx, dist, int(state), float(heading)   # interpolation is "nearest"
+        heading = self.tree_.output(idx, dist)[1]  # the nearest's: the tree's
+        return idx, dist, int(state), float(heading)  # interpolation is "nearest"
 
     def learn(self, image, prev_state: int, state: int, heading_correction_deg: float) -> bool:
         """Section 4.5: discard the sample when the retrieved one has the same current state
@@ -167,8 +187,7 @@ class StateAgent(OnlineTreeAgent):
         after a false A in the corridor before it): the one path's extra samples keep the
         views before a junction dense, so chapter 4 keeps "nearest"."""
         if self.discard_by not in ("nearest", "output"):
-            raise ValueError(f"discard_by must be 'nearest' or 'output'; got "
-                             f"{self.discard_by!r}")
+            raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
         x = self.input_vector(image, prev_state)
         c = np.array([float(state), float(heading_correction_deg)])
         if not hasattr(self, "tree_"):
@@ -179,16 +198,18 @@ class StateAgent(OnlineTreeAgent):
         t = self.tree_
         if t.n_ > 0:
             _, _, r_state, r_head = self._answer(x, None if self.discard_by == "output" else 1)
-            if int(r_state) == int(state) and abs(r_head - heading_correction_deg) <= \
-                    self.tolerance_for(state):
-                t.n_seen_ += 1                          # seen, and discarded
+            if int(r_state) == int(state) and abs(
+                r_head - heading_correction_deg
+            ) <= self.tolerance_for(state):
+                t.n_seen_ += 1  # seen, and discarded
                 return False
-        t.learn_one(x, c, force=True)                   # counts it as seen
+        t.learn_one(x, c, force=True)  # counts it as seen
         self.transitions_[int(prev_state), int(state)] += 1
         return True
 
-    def learn_drive_frame(self, image, prev_state: int, state: int,
-                          heading_correction_deg: float) -> int:
+    def learn_drive_frame(
+        self, image, prev_state: int, state: int, heading_correction_deg: float
+    ) -> int:
         """Learn a frame of a teacher drive, in driving order; returns how many were learned.
 
         Besides (I_t, s_{t-1}, s_t, c_t), for ``transition_lag`` frames after each of the
@@ -210,15 +231,18 @@ class StateAgent(OnlineTreeAgent):
                 self._trace = None
         return n
 
-    def learn_shot(self, image, prev_state: int, state: int,
-                   heading_correction_deg: float) -> int:
+    def learn_shot(self, image, prev_state: int, state: int, heading_correction_deg: float) -> int:
         """Learn an extra view of the drive's current position (a fan shot): like the drive's
         own frame, it is also presented with the old state while a transition is recent."""
         n = int(self.learn(image, prev_state, state, heading_correction_deg))
         trace = getattr(self, "_trace", None)
         # the drive frame of this position has already advanced the trace's age
-        if trace is not None and int(state) == trace[1] and \
-                1 <= trace[2] <= int(self.transition_lag) and int(prev_state) != trace[0]:
+        if (
+            trace is not None
+            and int(state) == trace[1]
+            and 1 <= trace[2] <= int(self.transition_lag)
+            and int(prev_state) != trace[0]
+        ):
             n += int(self.learn(image, trace[0], state, heading_correction_deg))
         return n
 
@@ -226,11 +250,16 @@ class StateAgent(OnlineTreeAgent):
         """The end of a teacher drive (no transition carries over to the next)."""
         self._trace = None
 
-    def partial_fit(self, samples: SampleBatch) -> "StateAgent":
+    def partial_fit(self, samples: SampleBatch) -> StateAgent:
         last = None
-        for img, ps, st, h, ep, step in zip(samples.image, samples.prev_state, samples.state,
-                                            samples.heading_correction_deg, samples.episode,
-                                            samples.step):
+        for img, ps, st, h, ep, step in zip(
+            samples.image,
+            samples.prev_state,
+            samples.state,
+            samples.heading_correction_deg,
+            samples.episode,
+            samples.step,
+        ):
             if last is not None and (ep != last[0] or step != last[1] + 1):
                 self.end_drive()
             self.learn_drive_frame(img, int(ps), int(st), float(h))
@@ -238,7 +267,7 @@ class StateAgent(OnlineTreeAgent):
         self.end_drive()
         return self
 
-    def fit(self, samples: SampleBatch) -> "StateAgent":
+    def fit(self, samples: SampleBatch) -> StateAgent:
         if len(samples) == 0:
             raise ValueError("cannot fit an agent on an empty set of samples")
         for a in ("tree_", "transitions_"):
@@ -269,9 +298,13 @@ class StateAgent(OnlineTreeAgent):
         self.novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
         self.history.append(int(predicted))
         self.state = vote(self.history, self.state, int(self.vote_min))
-        self.last = {"predicted_state": int(predicted), "state": int(self.state),
-                     "distance": float(dist[0]), "correlation": corr,
-                     "attention": int(self.state == A)}
+        self.last = {
+            "predicted_state": int(predicted),
+            "state": int(self.state),
+            "distance": float(dist[0]),
+            "correlation": corr,
+            "attention": int(self.state == A),
+        }
         if self.novel:
             return Command(0.0, 0.0)
         slow = self.state != S or abs(heading) > float(self.slow_correction_deg)

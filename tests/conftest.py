@@ -14,11 +14,14 @@ TINY_WORLD = {
     "name": "tiny",
     "seed": 5,
     "start": {"x_m": 0.0, "y_m": 0.0, "yaw_deg": 0},
-    "route": {"closed": False, "segments": [
-        {"corridor": {"length_m": 8.0, "width_m": 2.4}},
-        {"junction": {"type": "L"}},
-        {"corridor": {"length_m": 6.0, "width_m": 2.4}},
-    ]},
+    "route": {
+        "closed": False,
+        "segments": [
+            {"corridor": {"length_m": 8.0, "width_m": 2.4}},
+            {"junction": {"type": "L"}},
+            {"corridor": {"length_m": 6.0, "width_m": 2.4}},
+        ],
+    },
 }
 
 
@@ -51,12 +54,16 @@ def write_world(tmp_path: Path, data: dict, name: str = "w.yaml") -> Path:
 def teacher_drive(env, seed: int = 0, max_steps: int = 50_000, wander: bool = True):
     """Drive the env with the teacher (plus the human wobble); returns the infos."""
     from shoslif_sim.envs import Driver
+
     obs, info = env.reset(seed=seed)
     drv = Driver(env.teacher, np.random.default_rng(seed), 1.0 / env.config.physics.control_hz)
     infos = [info]
     for _ in range(max_steps):
-        a = drv.command(info["teacher_correction_deg"], info["teacher_speed_mps"]) if wander \
+        a = (
+            drv.command(info["teacher_correction_deg"], info["teacher_speed_mps"])
+            if wander
             else (info["teacher_correction_deg"], info["teacher_speed_mps"])
+        )
         obs, r, term, trunc, info = env.step(np.array(a, np.float32))
         infos.append(info)
         if term or trunc:

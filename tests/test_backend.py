@@ -1,4 +1,4 @@
-"""The PyBullet backend: rates, drive kinematics and limits, collisions, camera, client isolation."""
+"""The PyBullet backend: rates, drive kinematics and limits, collisions, camera, isolation."""
 
 from __future__ import annotations
 
@@ -11,7 +11,13 @@ import pytest
 from shoslif_sim.envs.backends.base import Command, RobotBackend, as_command
 from shoslif_sim.envs.backends.camera import view_matrix
 from shoslif_sim.envs.backends.pybullet_backend import PyBulletBackend
-from shoslif_sim.envs.config import CameraConfig, ConfigError, EnvConfig, PhysicsConfig, RobotConfig
+from shoslif_sim.envs.config import (
+    CameraConfig,
+    ConfigError,
+    EnvConfig,
+    PhysicsConfig,
+    RobotConfig,
+)
 from shoslif_sim.worlds import Pose2D
 
 
@@ -47,7 +53,7 @@ def test_command_to_wheel_speeds_is_the_differential_drive_of_design_md(backend)
     assert omega == pytest.approx(math.radians(3.0) * backend.control_hz)
     assert left == pytest.approx((0.4 - omega * rc.wheel_base_m / 2) / rc.wheel_radius_m)
     assert right == pytest.approx((0.4 + omega * rc.wheel_base_m / 2) / rc.wheel_radius_m)
-    _, omega, _, _ = backend.wheel_targets(Command(90.0, 0.4))      # clipped to the limit
+    _, omega, _, _ = backend.wheel_targets(Command(90.0, 0.4))  # clipped to the limit
     assert omega == pytest.approx(math.radians(rc.max_yaw_rate_dps))
     v, _, _, _ = backend.wheel_targets(Command(0.0, 5.0))
     assert v == rc.max_speed_mps
@@ -55,7 +61,7 @@ def test_command_to_wheel_speeds_is_the_differential_drive_of_design_md(backend)
 
 def test_the_robot_drives_at_the_commanded_speed_and_turn_rate(backend):
     backend.reset(Pose2D(0.5, 0.0, 0.0))
-    for _ in range(12):                              # 2 s at 0.4 m/s
+    for _ in range(12):  # 2 s at 0.4 m/s
         r = backend.apply(Command(0.0, 0.4))
     speed, yaw_rate = backend.base_speed()
     assert speed == pytest.approx(0.4, abs=0.02)
@@ -72,7 +78,7 @@ def test_the_robot_drives_at_the_commanded_speed_and_turn_rate(backend):
 
 
 def test_driving_into_a_wall_is_reported_as_a_collision(backend):
-    r = backend.reset(Pose2D(4.0, 0.0, math.pi / 2))    # facing the side wall, 1.2 m away
+    r = backend.reset(Pose2D(4.0, 0.0, math.pi / 2))  # facing the side wall, 1.2 m away
     assert not r.collided
     hit = False
     for _ in range(30):
@@ -88,18 +94,19 @@ def test_driving_into_a_wall_is_reported_as_a_collision(backend):
 def test_camera_images(backend, tiny_world_file):
     r = backend.reset()
     assert r.image.shape == (60, 80) and r.image.dtype == np.uint8
-    assert 20 < r.image.mean() < 235 and r.image.std() > 5       # a scene, not a blank
+    assert 20 < r.image.mean() < 235 and r.image.std() > 5  # a scene, not a blank
     colour = PyBulletBackend(str(tiny_world_file), camera=CameraConfig(color=True, noise_std=0))
-    fish = PyBulletBackend(str(tiny_world_file),
-                           camera=CameraConfig(fisheye=True, fov_deg=120, noise_std=0))
+    fish = PyBulletBackend(
+        str(tiny_world_file), camera=CameraConfig(fisheye=True, fov_deg=120, noise_std=0)
+    )
     plain = PyBulletBackend(str(tiny_world_file), camera=CameraConfig(noise_std=0))
     try:
         c = colour.reset().image
         assert c.shape == (60, 80, 3)
-        assert np.abs(c[..., 0].astype(int) - c[..., 2]).mean() > 1     # really colour
+        assert np.abs(c[..., 0].astype(int) - c[..., 2]).mean() > 1  # really colour
         f, g = fish.reset().image, plain.reset().image
         assert f.shape == g.shape == (60, 80)
-        assert np.abs(f.astype(int) - g).mean() > 5                     # a different lens
+        assert np.abs(f.astype(int) - g).mean() > 5  # a different lens
         # noise-free rendering is deterministic
         assert np.array_equal(plain.reset().image, g)
     finally:
@@ -129,12 +136,13 @@ def test_two_backends_do_not_share_a_client(tiny_world_file):
     finally:
         a.close()
         b.close()
-    a.close()                                   # idempotent
+    a.close()  # idempotent
     assert a.client == -1
 
 
-@pytest.mark.parametrize("bad", [[float("nan"), 0.4], [0.0, float("inf")], [1.0], "left",
-                                 [[1.0, 2.0]], None])
+@pytest.mark.parametrize(
+    "bad", [[float("nan"), 0.4], [0.0, float("inf")], [1.0], "left", [[1.0, 2.0]], None]
+)
 def test_bad_commands_are_refused(bad):
     with pytest.raises(ValueError):
         as_command(bad)
@@ -161,8 +169,9 @@ def test_every_wall_has_a_collision_box(world):
             ends.append([mx - nx * 0.05, my - ny * 0.05, 0.3])
         hits = []
         for i in range(0, len(starts), 256):
-            hits += p.rayTestBatch(starts[i:i + 256], ends[i:i + 256],
-                                   physicsClientId=b.client)
+            hits += p.rayTestBatch(
+                starts[i : i + 256], ends[i : i + 256], physicsClientId=b.client
+            )
         missed = [walls[i].p0 for i, h in enumerate(hits) if h[0] not in b.world.wall_bodies]
         assert missed == []
     finally:
@@ -174,7 +183,7 @@ def test_driving_into_the_end_of_a_branch_is_a_collision():
     b = PyBulletBackend("eb3_loop")
     try:
         b.reset(Pose2D(-66.2, -5.0, -math.pi / 2))
-        for _ in range(120):                         # 20 s at 0.4 m/s: 8 m, the cap at 4 m
+        for _ in range(120):  # 20 s at 0.4 m/s: 8 m, the cap at 4 m
             r = b.apply(Command(0.0, 0.4))
             if r.collided:
                 break

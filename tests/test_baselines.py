@@ -8,14 +8,19 @@ import json
 import numpy as np
 import pytest
 
+from shoslif_sim.base import NotFittedError
 from shoslif_sim.baselines import AGENTS, LOADERS, ALVINNAgent, ELVISAgent, ROBINAgent
 from shoslif_sim.baselines.coding import GaussianCode
 from shoslif_sim.baselines.elvis import ELVIS
 from shoslif_sim.baselines.mlp import MLPStateClassifier, Perceptron, pcr_layers, random_layers
-from shoslif_sim.baselines.rbf import (RBFNetwork, RBFStateClassifier, normalised_responses, ols_select,
-                           sq_distances)
+from shoslif_sim.baselines.rbf import (
+    RBFNetwork,
+    RBFStateClassifier,
+    normalised_responses,
+    ols_select,
+    sq_distances,
+)
 from shoslif_sim.baselines.train import trainbpx
-from shoslif_sim.base import NotFittedError
 from shoslif_sim.io import ModelFormatError
 
 
@@ -23,6 +28,7 @@ from shoslif_sim.io import ModelFormatError
 def ch2(tmp_path_factory):
     """Chapter 2's quick sets from the simulator (collected once for this module)."""
     from shoslif_sim.experiments.chapter2 import chapter2_data
+
     path = tmp_path_factory.mktemp("ch2data")
     return path, chapter2_data(path, seed=0, quick=True)
 
@@ -30,11 +36,11 @@ def ch2(tmp_path_factory):
 # ------------------------------------------------------------------ output coding
 def test_gaussian_code_targets_follow_alvinn_formula():
     code = GaussianCode(21, 2.0, 10.0)
-    assert np.allclose(code.centres_deg, (np.arange(1, 22) - 11) * 2.0)   # (i - 11) * 2 deg
+    assert np.allclose(code.centres_deg, (np.arange(1, 22) - 11) * 2.0)  # (i - 11) * 2 deg
     t = code.encode([3.0])[0]
     d = (3.0 - code.centres_deg) / 2.0
-    assert np.allclose(t, np.exp(-d ** 2 / 10.0))
-    assert np.allclose(code.encode([35.0]), code.encode([20.0]))       # clipped to the range
+    assert np.allclose(t, np.exp(-(d**2) / 10.0))
+    assert np.allclose(code.encode([35.0]), code.encode([20.0]))  # clipped to the range
     with pytest.raises(ValueError):
         code.encode([np.nan])
 
@@ -46,7 +52,7 @@ def test_gaussian_code_round_trip_within_half_a_degree(n_outputs):
     h = np.linspace(lo, hi, 1601)
     err = np.abs(code.decode(code.encode(h)) - h)
     assert err.max() < 0.5
-    assert err.max() < 0.05                       # in fact much better than required
+    assert err.max() < 0.05  # in fact much better than required
     # amplitude does not move the peak; the single-vector path agrees with the batch path
     assert np.allclose(code.decode(0.3 * code.encode(h)), code.decode(code.encode(h)))
     one = np.array([code.decode_one(t) for t in code.encode(h[::40])])
@@ -55,27 +61,32 @@ def test_gaussian_code_round_trip_within_half_a_degree(n_outputs):
 
 def test_gaussian_decode_matches_scipy_curve_fit_on_noisy_outputs():
     from scipy.optimize import curve_fit
+
     code = GaussianCode(21)
     rng = np.random.default_rng(3)
     x = code.units
     for h in rng.uniform(-16, 16, 12):
         o = 0.8 * code.encode([h])[0] + 0.05 * rng.standard_normal(21)
-        (a, mu), _ = curve_fit(lambda u, a, mu: a * np.exp(-(u - mu) ** 2 / 10.0), x, o,
-                               p0=[1.0, x[np.argmax(o)]])
+        (a, mu), _ = curve_fit(
+            lambda u, a, mu: a * np.exp(-((u - mu) ** 2) / 10.0), x, o, p0=[1.0, x[np.argmax(o)]]
+        )
         assert abs(code.decode(o) - mu * 2.0) < 0.05
 
 
 # ------------------------------------------------------------------ trainbpx
-def _reference_trainbpx(X, T, W1, b1, W2, b2, epochs, lr=0.01, mc=0.9, lr_inc=1.05,
-                        lr_dec=0.7, er=1.04):
+def _reference_trainbpx(
+    X, T, W1, b1, W2, b2, epochs, lr=0.01, mc=0.9, lr_inc=1.05, lr_dec=0.7, er=1.04
+):
     """MATLAB's trainbpx written out plainly for one network (full input space, float64)."""
+
     def fwd(W1, b1, W2, b2):
         A1 = np.tanh(X @ W1 + b1)
         E = T - (A1 @ W2 + b2)
         return A1, E, float((E * E).sum())
+
     A1, E, sse = fwd(W1, b1, W2, b2)
     D2 = E
-    D1 = (D2 @ W2.T) * (1 - A1 ** 2)
+    D1 = (D2 @ W2.T) * (1 - A1**2)
     dW1, db1, dW2, db2 = (np.zeros_like(a) for a in (W1, b1, W2, b2))
     MC = mc
     record, lrs = [sse], []
@@ -95,7 +106,7 @@ def _reference_trainbpx(X, T, W1, b1, W2, b2, epochs, lr=0.01, mc=0.9, lr_inc=1.
             MC = mc
             W1, b1, W2, b2, A1, E, sse = nW1, nb1, nW2, nb2, nA1, nE, nsse
             D2 = E
-            D1 = (D2 @ W2.T) * (1 - A1 ** 2)
+            D1 = (D2 @ W2.T) * (1 - A1**2)
         record.append(sse)
         lrs.append(lr)
     return W1, W2, np.array(record), lr
@@ -104,7 +115,7 @@ def _reference_trainbpx(X, T, W1, b1, W2, b2, epochs, lr=0.01, mc=0.9, lr_inc=1.
 @pytest.fixture(scope="module")
 def small_problem():
     rng = np.random.default_rng(0)
-    X = rng.standard_normal((40, 60))              # n < d: training runs in the input span
+    X = rng.standard_normal((40, 60))  # n < d: training runs in the input span
     code = GaussianCode(9)
     T = code.encode(rng.uniform(-8, 8, 40))
     return X, T
@@ -114,11 +125,12 @@ def test_trainbpx_matches_a_plain_reference(small_problem):
     X, T = small_problem
     layers = random_layers([60, 3, 9], 5, [0], init_scale=2.0)
     res = trainbpx(X, T, layers, 120, dtype="float64", n_threads=1)
-    W1, W2, record, lr = _reference_trainbpx(X, T, layers[0][0][0], layers[0][1][0],
-                                             layers[1][0][0], layers[1][1][0], 120)
+    W1, W2, record, lr = _reference_trainbpx(
+        X, T, layers[0][0][0], layers[0][1][0], layers[1][0][0], layers[1][1][0], 120
+    )
     assert np.allclose(res.history[:, 0], record, rtol=1e-9)
     assert np.isclose(res.lr[0], lr) and record[-1] < record[0]
-    assert np.allclose(res.layers[0][0][0], W1, atol=1e-9)     # back in the full input space
+    assert np.allclose(res.layers[0][0][0], W1, atol=1e-9)  # back in the full input space
     assert np.allclose(res.layers[1][0][0], W2, atol=1e-9)
     # rejected steps happened (lr went down at least once), so the rule was exercised
     assert np.any(np.diff(record) == 0)
@@ -133,18 +145,21 @@ def test_batched_restarts_equal_each_restart_alone(small_problem):
         assert np.allclose(batch.history[:, j], alone.history[:, 0], rtol=1e-9)
         for (Wb, bb), (Wa, ba) in zip(batch.layers, alone.layers):
             assert np.allclose(Wb[j], Wa[0], atol=1e-9) and np.allclose(bb[j], ba[0], atol=1e-9)
-    full = trainbpx(X, T, random_layers(sizes, 11, range(4)), 150, dtype="float64",
-                    reduce_input=False)
+    full = trainbpx(
+        X, T, random_layers(sizes, 11, range(4)), 150, dtype="float64", reduce_input=False
+    )
     assert batch.rank == 40 and full.rank == 60
     assert np.allclose(batch.history, full.history, rtol=1e-8)
     # the SSE and output gradient from A'T, A'A, A'1 equal the explicit errors' (the general
     # path, which deeper networks take)
-    explicit = trainbpx(X, T, random_layers(sizes, 11, range(4)), 150, dtype="float64",
-                        expand_sse=False)
+    explicit = trainbpx(
+        X, T, random_layers(sizes, 11, range(4)), 150, dtype="float64", expand_sse=False
+    )
     assert np.allclose(batch.history, explicit.history, rtol=1e-9)
     deep = trainbpx(X, T, random_layers([60, 5, 3, 9], 2, range(2)), 60, dtype="float64")
-    assert deep.history[-1].max() < deep.history[0].min() or \
-        np.all(deep.history[-1] < deep.history[0])
+    assert deep.history[-1].max() < deep.history[0].min() or np.all(
+        deep.history[-1] < deep.history[0]
+    )
     # float32 (the default) follows the same trajectory closely
     f32 = trainbpx(X, T, random_layers(sizes, 11, range(4)), 150)
     assert np.allclose(f32.sse, batch.sse, rtol=1e-3)
@@ -205,16 +220,17 @@ def test_ols_matches_least_squares_at_each_step():
     for k, j in enumerate(sel["selected"]):
         rest = [i for i in range(12) if i not in chosen]
         greedy = min(rest, key=lambda i: _lstsq_residual(P, D, chosen + [i]))
-        assert j == greedy                                     # the largest error reduction
+        assert j == greedy  # the largest error reduction
         chosen.append(int(j))
-        assert np.isclose((1 - sel["err"][:k + 1].sum()) * total,
-                          _lstsq_residual(P, D, chosen), rtol=1e-9)
+        assert np.isclose(
+            (1 - sel["err"][: k + 1].sum()) * total, _lstsq_residual(P, D, chosen), rtol=1e-9
+        )
     ref = np.linalg.lstsq(P[:, chosen], D, rcond=None)[0]
     assert np.allclose(sel["theta"], ref, atol=1e-9)
     # the stopping rule: the first k with 1 - sum(err) < rho
     stop = ols_select(P, D, rho=0.3)
     k = len(stop["selected"])
-    assert 1 - stop["err"].sum() < 0.3 <= 1 - stop["err"][:k - 1].sum()
+    assert 1 - stop["err"].sum() < 0.3 <= 1 - stop["err"][: k - 1].sum()
 
 
 def test_normalised_rbf_with_every_sample_as_centre_interpolates():
@@ -223,9 +239,9 @@ def test_normalised_rbf_with_every_sample_as_centre_interpolates():
     Y = rng.standard_normal((40, 3))
     sigma = 0.6
     Phi = normalised_responses(X, X, sigma)
-    ref = np.exp(-((X[:, None] - X[None]) ** 2).sum(-1) / (2 * sigma ** 2))
+    ref = np.exp(-((X[:, None] - X[None]) ** 2).sum(-1) / (2 * sigma**2))
     assert np.allclose(Phi, ref / ref.sum(1, keepdims=True))
-    assert (1 - np.diag(Phi)).mean() > 0.2                     # a real interpolation problem
+    assert (1 - np.diag(Phi)).mean() > 0.2  # a real interpolation problem
     net = RBFNetwork("all", sigma=sigma).fit(X, Y)
     assert len(net.centres_) == 40
     assert np.abs(net.predict(X) - Y).max() < 1e-6
@@ -295,11 +311,12 @@ def test_state_classifiers_use_image_and_previous_state():
     n = 120
     prev = rng.integers(0, 6, n)
     X = rng.standard_normal((n, 20))
-    state = np.where(X[:, 0] > 0, prev, (prev + 1) % 6)        # needs both inputs
+    state = np.where(X[:, 0] > 0, prev, (prev + 1) % 6)  # needs both inputs
     rbf = RBFStateClassifier("all", n_centres=n, state_weight=3.0).fit(X, prev, state)
     assert rbf.score(X, prev, state) == 1.0
-    mlp = MLPStateClassifier(hidden=(12, 8), n_restarts=3, epochs=400,
-                             state_weight=3.0).fit(X, prev, state)
+    mlp = MLPStateClassifier(hidden=(12, 8), n_restarts=3, epochs=400, state_weight=3.0).fit(
+        X, prev, state
+    )
     assert mlp.score(X, prev, state) > 0.6 > 1 / 6
     assert mlp.predict(X[:4], prev[:4]).shape == (4,)
 
@@ -319,17 +336,20 @@ def test_agent_fit_act_save_load_round_trip(name, ch2, tmp_path):
     agent.fit(d.learn)
     cmds = [agent.act(img) for img in d.test.image[:20]]
     assert all(np.isfinite(c.heading_correction_deg) for c in cmds)
-    assert {c.speed_mps for c in cmds} <= set(np.round(d.learn.speed_mps.astype(float), 2).tolist())
+    assert {c.speed_mps for c in cmds} <= set(
+        np.round(d.learn.speed_mps.astype(float), 2).tolist()
+    )
     err = np.abs(agent.predict_heading(d.test.image) - d.test.heading_correction_deg)
-    assert err.mean() < 4.0                                     # it learned something
+    assert err.mean() < 4.0  # it learned something
     path = tmp_path / f"{name}.model"
     agent.save(path)
     loaded = LOADERS[f"agent/{name}"].load(path)
-    assert loaded.get_params() == {k: (list(v) if isinstance(v, tuple) else v)
-                                   for k, v in agent.get_params().items()}
+    assert loaded.get_params() == {
+        k: (list(v) if isinstance(v, tuple) else v) for k, v in agent.get_params().items()
+    }
     assert [loaded.act(img) for img in d.test.image[:20]] == cmds
     bad = tmp_path / "bad.model"
-    bad.write_bytes(path.read_bytes()[:len(path.read_bytes()) // 2])
+    bad.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
     with pytest.raises(ModelFormatError):
         LOADERS[f"agent/{name}"].load(bad)
     other = {"alvinn": ROBINAgent, "robin": ELVISAgent, "elvis": ALVINNAgent}[name]
@@ -343,7 +363,7 @@ def test_agent_fit_act_save_load_round_trip(name, ch2, tmp_path):
         agent.act(d.test.image[0][:, :40])
     with pytest.raises(ValueError, match="empty"):
         AGENTS[name]().fit(d.learn[np.zeros(0, np.int64)])
-    agent.partial_fit(d.test[:10])                              # learns on line, still acts
+    agent.partial_fit(d.test[:10])  # learns on line, still acts
     assert np.isfinite(agent.act(d.test.image[0]).heading_correction_deg)
 
 
@@ -363,7 +383,12 @@ def test_agents_are_deterministic_with_a_seed(ch2):
 
 # ------------------------------------------------------------------ experiments
 def test_bench_and_reproduce_smoke(ch2, tmp_path):
-    from shoslif_sim.experiments.baselines_exp import ARTEFACTS, bench_baselines, reproduce_baselines
+    from shoslif_sim.experiments.baselines_exp import (
+        ARTEFACTS,
+        bench_baselines,
+        reproduce_baselines,
+    )
+
     data_dir, d = ch2
     r = bench_baselines(seed=0, quick=True, data_dir=data_dir)
     for k in ("restarts", "epochs", "n", "seconds", "sse_min", "sse_median", "sse_max"):
@@ -380,8 +405,9 @@ def test_bench_and_reproduce_smoke(ch2, tmp_path):
         assert json.loads((out / f"{stem}.json").read_text())
     for stem in ("table_4_1", "table_4_2"):
         assert (out / f"{stem}.md").exists() and (out / f"{stem}.csv").exists()
-    assert all(0 <= v <= 100 for acc in res["table-4.1"]["ours_percent"].values()
-               for v in acc.values())
+    assert all(
+        0 <= v <= 100 for acc in res["table-4.1"]["ours_percent"].values() for v in acc.values()
+    )
     assert res["fig-2.22"]["errors"]["SHOSLIF-N"]["train"]["mean_deg"] == 0.0
     assert res["fig-4.16"]["sse_final"] < res["fig-4.16"]["sse_initial"]
     with pytest.raises(ValueError, match="unknown artefact"):
@@ -390,6 +416,7 @@ def test_bench_and_reproduce_smoke(ch2, tmp_path):
 
 def test_drive_lap_reports_a_closed_loop_drive(ch2):
     from shoslif_sim.experiments.baselines_exp import drive_lap
+
     _, d = ch2
     agent = ELVISAgent(n_components=20).fit(d.learn)
     r = drive_lap(agent, "eb2_corner", seed=0, max_steps=40)

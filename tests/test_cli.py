@@ -12,8 +12,13 @@ import pytest
 
 
 def run(*args, ok=True):
-    proc = subprocess.run([sys.executable, "-m", "shoslif_sim.experiments.cli", *args], capture_output=True,
-                          text=True, env={**os.environ}, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "shoslif_sim.experiments.cli", *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ},
+        timeout=600,
+    )
     if ok:
         assert proc.returncode == 0, proc.stderr[-2000:]
     return proc
@@ -25,10 +30,23 @@ def last_json(proc) -> dict:
 
 def test_collect(tmp_path, tiny_world_file):
     out = tmp_path / "ds"
-    res = last_json(run("collect", "--world", str(tiny_world_file), "--laps", "2", "--protocol",
-                        "continuous", "--out", str(out), "--seed", "3", "--json"))
-    for key in ("samples", "episodes", "laps", "collisions", "states", "path", "seed",
-                "versions"):
+    res = last_json(
+        run(
+            "collect",
+            "--world",
+            str(tiny_world_file),
+            "--laps",
+            "2",
+            "--protocol",
+            "continuous",
+            "--out",
+            str(out),
+            "--seed",
+            "3",
+            "--json",
+        )
+    )
+    for key in ("samples", "episodes", "laps", "collisions", "states", "path", "seed", "versions"):
         assert key in res
     assert res["episodes"] == 2 and res["laps"] == 2 and res["collisions"] == 0
     assert res["samples"] == sum(res["states"].values()) > 100
@@ -40,57 +58,112 @@ def test_collect(tmp_path, tiny_world_file):
 
 
 def test_view_png_and_gif(tmp_path, tiny_world_file):
-    res = last_json(run("view", "--world", str(tiny_world_file), "--out",
-                        str(tmp_path / "v.png"), "--json"))
+    res = last_json(
+        run("view", "--world", str(tiny_world_file), "--out", str(tmp_path / "v.png"), "--json")
+    )
     assert res["views"] >= 3 and (tmp_path / "v.png").stat().st_size > 10_000
-    res = last_json(run("view", "--world", str(tiny_world_file), "--out",
-                        str(tmp_path / "v.gif"), "--steps", "12", "--json"))
+    res = last_json(
+        run(
+            "view",
+            "--world",
+            str(tiny_world_file),
+            "--out",
+            str(tmp_path / "v.gif"),
+            "--steps",
+            "12",
+            "--json",
+        )
+    )
     assert res["frames"] == 13 and (tmp_path / "v.gif").exists()
 
 
 def test_bench_env_tiny(tiny_world_file):
-    res = last_json(run("bench", "env", "--world", str(tiny_world_file), "--steps", "20",
-                        "--blocks", "1", "--workers", "2", "--json"))
-    for key in ("env_steps_per_s", "raw_steps_per_s", "ratio", "vector_steps_per_s",
-                "image_shape"):
+    res = last_json(
+        run(
+            "bench",
+            "env",
+            "--world",
+            str(tiny_world_file),
+            "--steps",
+            "20",
+            "--blocks",
+            "1",
+            "--workers",
+            "2",
+            "--json",
+        )
+    )
+    for key in (
+        "env_steps_per_s",
+        "raw_steps_per_s",
+        "ratio",
+        "vector_steps_per_s",
+        "image_shape",
+    ):
         assert key in res
     assert res["image_shape"] == [60, 80]
     assert 0 < res["ratio"] < 5 and res["vector_steps_per_s"] > 0
     # one block: the efficiency is that block's speedup over that block's bare ceiling
     assert res["raw_parallel_speedup"] > 0
     assert res["vector_efficiency"] == pytest.approx(
-        res["vector_speedup"] / res["raw_parallel_speedup"], abs=0.01)
+        res["vector_speedup"] / res["raw_parallel_speedup"], abs=0.01
+    )
 
 
 def test_user_errors_exit_2_with_a_message(tmp_path):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("schema: shoslif-sim/world-1\nname: x\nroute: {segments: [{corridor: "
-                   "{length_m: -1}}]}\n")
+    bad.write_text(
+        "schema: shoslif-sim/world-1\nname: x\nroute: {segments: [{corridor: {length_m: -1}}]}\n"
+    )
     proc = run("collect", "--world", str(bad), "--out", str(tmp_path / "o"), ok=False)
     assert proc.returncode == 2
     assert "route.segments[0].corridor.length_m" in proc.stderr
-    proc = run("collect", "--world", "eb2_corner", "--out", str(tmp_path / "o2"), "--set",
-               "camera.fovv_deg=3", ok=False)
+    proc = run(
+        "collect",
+        "--world",
+        "eb2_corner",
+        "--out",
+        str(tmp_path / "o2"),
+        "--set",
+        "camera.fovv_deg=3",
+        ok=False,
+    )
     assert proc.returncode == 2 and "did you mean 'camera.fov_deg'" in proc.stderr
 
 
 def test_train_then_reproduce_quick(tmp_path, tiny_world_file):
     data = tmp_path / "ds"
     run("collect", "--world", str(tiny_world_file), "--out", str(data), "--laps", "2")
-    res = last_json(run("train", "--agent", "shoslif-mdf", "--data", str(data), "--out",
-                        str(tmp_path / "m.shoslif"), "--set", "k=4", "--json"))
+    res = last_json(
+        run(
+            "train",
+            "--agent",
+            "shoslif-mdf",
+            "--data",
+            str(data),
+            "--out",
+            str(tmp_path / "m.shoslif"),
+            "--set",
+            "k=4",
+            "--json",
+        )
+    )
     assert res["samples"] > 100 and res["params"]["k"] == 4 and res["tree"]["leaves"] >= 2
     assert (tmp_path / "m.shoslif").stat().st_size > 1000
-    proc = run("train", "--agent", "nope", "--data", str(data), "--out", str(tmp_path / "x"),
-               ok=False)
+    proc = run(
+        "train", "--agent", "nope", "--data", str(data), "--out", str(tmp_path / "x"), ok=False
+    )
     assert proc.returncode == 2 and "unknown agent" in proc.stderr
     out = tmp_path / "rep"
-    res = last_json(run("reproduce", "--quick", "table-2.1", "fig-2.14", "--out", str(out),
-                        "--json"))
+    res = last_json(
+        run("reproduce", "--quick", "table-2.1", "fig-2.14", "--out", str(out), "--json")
+    )
     t21 = res["results"]["chapter2"]["table-2.1"]["ours"]
     assert t21["mef"]["leaves"] == res["results"]["chapter2"]["table-2.1"]["learning_images"]
     assert t21["mdf"]["nodes"] < t21["mef"]["nodes"]
-    assert (out / "chapter2" / "table_2_1.md").exists() and (out / "chapter2" / "fig_2_14.png").exists()
+    assert (out / "chapter2" / "table_2_1.md").exists() and (
+        out / "chapter2" / "fig_2_14.png"
+    ).exists()
     assert "MDF tree (thesis)" in (out / "chapter2" / "table_2_1.md").read_text()
 
 
@@ -99,41 +172,109 @@ def test_bench_retrieval_tiny():
     rows = res["results"]
     assert [r["n"] for r in rows] == [50, 200]
     for r in rows:
-        for key in ("n", "tree_us", "tree_k4_us", "flat_image_us", "flat_mef_us",
-                    "speedup_vs_flat_image", "speedup_vs_flat_mef", "recall_at_1",
-                    "heading_err_deg_tree", "heading_err_deg_exact"):
+        for key in (
+            "n",
+            "tree_us",
+            "tree_k4_us",
+            "flat_image_us",
+            "flat_mef_us",
+            "speedup_vs_flat_image",
+            "speedup_vs_flat_mef",
+            "recall_at_1",
+            "heading_err_deg_tree",
+            "heading_err_deg_exact",
+        ):
             assert key in r
         assert 0 <= r["recall_at_1"] <= 1 and r["d"] == 1200
 
 
 def test_teach_then_drive(tmp_path, tiny_world_file):
     model = tmp_path / "inc.shoslif"
-    res = last_json(run("teach", "--world", str(tiny_world_file), "--out", str(model),
-                        "--rounds", "1", "--set", "tolerance_deg=3", "--json"))
+    res = last_json(
+        run(
+            "teach",
+            "--world",
+            str(tiny_world_file),
+            "--out",
+            str(model),
+            "--rounds",
+            "1",
+            "--set",
+            "tolerance_deg=3",
+            "--json",
+        )
+    )
     assert res["rounds"][0]["driver"] == "teacher" and res["rounds"][1]["driver"] == "learner"
     assert 0 < res["rounds"][0]["accepted"] <= res["rounds"][0]["frames"]
     assert res["accepted_samples"] == sum(r["accepted"] for r in res["rounds"])
-    out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file),
-                        "--laps", "2", "--trajectory", str(tmp_path / "t.png"), "--json"))
-    for key in ("laps", "laps_completed", "collisions", "route_completion",
-                "mean_abs_lateral_m", "max_abs_lateral_m", "mean_abs_heading_err_deg",
-                "novelty_stops", "failures"):
+    out = last_json(
+        run(
+            "drive",
+            "--model",
+            str(model),
+            "--world",
+            str(tiny_world_file),
+            "--laps",
+            "2",
+            "--trajectory",
+            str(tmp_path / "t.png"),
+            "--json",
+        )
+    )
+    for key in (
+        "laps",
+        "laps_completed",
+        "collisions",
+        "route_completion",
+        "mean_abs_lateral_m",
+        "max_abs_lateral_m",
+        "mean_abs_heading_err_deg",
+        "novelty_stops",
+        "failures",
+    ):
         assert key in out
     assert out["laps"] == 2 and out["laps_completed"] + len(out["failures"]) == 2
     assert 0 < out["route_completion"] <= 1 and (tmp_path / "t.png").exists()
 
 
-def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
-                                                                       tiny_world_file):
+def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path, tiny_world_file):
     model = tmp_path / "state.shoslif"
-    res = last_json(run("teach", "--agent", "shoslif-state", "--world", str(tiny_world_file),
-                        "--out", str(model), "--rounds", "1", "--intervene", "safety",
-                        "--fan-every", "1.0", "--fan-turn-every", "0.5",
-                        "--fan-turn-offsets", "-15,15", "--fan-turn-shift", "0.2,-0.2",
-                        "--fan-offsets", "-10,25", "--fan-shift", "0,0.3",
-                        "--recover-every", "2",
-                        "--randomize", "lighting", "--env-set", "camera.fisheye=true",
-                        "--env-set", "camera.fov_deg=120", "--json"))
+    res = last_json(
+        run(
+            "teach",
+            "--agent",
+            "shoslif-state",
+            "--world",
+            str(tiny_world_file),
+            "--out",
+            str(model),
+            "--rounds",
+            "1",
+            "--intervene",
+            "safety",
+            "--fan-every",
+            "1.0",
+            "--fan-turn-every",
+            "0.5",
+            "--fan-turn-offsets",
+            "-15,15",
+            "--fan-turn-shift",
+            "0.2,-0.2",
+            "--fan-offsets",
+            "-10,25",
+            "--fan-shift",
+            "0,0.3",
+            "--recover-every",
+            "2",
+            "--randomize",
+            "lighting",
+            "--env-set",
+            "camera.fisheye=true",
+            "--env-set",
+            "camera.fov_deg=120",
+            "--json",
+        )
+    )
     r0, r1 = res["rounds"]
     assert res["accepted_samples"] == r0["accepted"] + r1["accepted"]
     assert res["teaching"]["fan_turn_offsets_deg"] == [-15.0, 15.0]
@@ -144,26 +285,60 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     assert 0 <= r1["interventions"] < r1["frames"]
     # the model keeps the camera it learned with, and a drive uses it unless overridden
     from shoslif_sim.experiments.agents import load_agent
+
     taught = load_agent(model)
     cam = taught.camera_
     assert cam["fisheye"] is True and cam["fov_deg"] == 120
-    assert taught.transitions_[1, 0] >= 1           # recovery frames: A -> S
-    out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file),
-                        "--json"))
+    assert taught.transitions_[1, 0] >= 1  # recovery frames: A -> S
+    out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file), "--json"))
     assert out["laps_completed"] + len(out["failures"]) == 1
     assert out["camera"]["fisheye"] is True and out["camera"]["fov_deg"] == 120
-    out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file),
-                        "--set", "camera.fov_deg=100", "--json"))
+    out = last_json(
+        run(
+            "drive",
+            "--model",
+            str(model),
+            "--world",
+            str(tiny_world_file),
+            "--set",
+            "camera.fov_deg=100",
+            "--json",
+        )
+    )
     assert out["camera"]["fisheye"] is True and out["camera"]["fov_deg"] == 100
 
 
 def test_bench_incremental_and_chapter3_quick(tmp_path):
-    res = last_json(run("bench", "incremental", "--incr-n", "120", "--incr-large", "300",
-                        "--figures", str(tmp_path), "--json"))
-    for key in ("n", "P1", "P2", "ila0_max_ms", "ila1_max_ms", "ila2_max_ms", "ila0_median_ms",
-                "ila1_median_ms", "ila2_median_ms", "n_large", "ila2_median_ms_large"):
+    res = last_json(
+        run(
+            "bench",
+            "incremental",
+            "--incr-n",
+            "120",
+            "--incr-large",
+            "300",
+            "--figures",
+            str(tmp_path),
+            "--json",
+        )
+    )
+    for key in (
+        "n",
+        "P1",
+        "P2",
+        "ila0_max_ms",
+        "ila1_max_ms",
+        "ila2_max_ms",
+        "ila0_median_ms",
+        "ila1_median_ms",
+        "ila2_median_ms",
+        "n_large",
+        "ila2_median_ms_large",
+    ):
         assert key in res
-    assert res["n"] == 120 and res["n_large"] == 300 and (tmp_path / "incremental_times.png").exists()
+    assert (
+        res["n"] == 120 and res["n_large"] == 300 and (tmp_path / "incremental_times.png").exists()
+    )
     out = tmp_path / "rep"
     res = last_json(run("reproduce", "--quick", "table-3.1", "--out", str(out), "--json"))
     t = res["results"]["chapter3"]["table-3.1"]["ours"]
@@ -174,39 +349,61 @@ def test_bench_incremental_and_chapter3_quick(tmp_path):
 def test_reproduce_chapter4_quick(tmp_path):
     out = tmp_path / "rep"
     res = last_json(run("reproduce", "--quick", "chapter4", "--out", str(out), "--json"))
-    assert res["artefacts"] == ["closed-loop", "fig-4.8", "fig-4.9", "fig-4.10", "table-b.1",
-                                "fig-4.13"]                # a chapter's name: all of them
+    assert res["artefacts"] == [
+        "closed-loop",
+        "fig-4.8",
+        "fig-4.9",
+        "fig-4.10",
+        "table-b.1",
+        "fig-4.13",
+    ]  # a chapter's name: all of them
     ch4 = res["results"]["chapter4"]
     cl = ch4["closed-loop"]
     for agent in ("state_based", "stateless"):
         assert cl[agent]["laps"] == 1 and 0 < cl[agent]["route_completion"] <= 1
     assert cl["laps_taught"] == 2 and cl["learned_samples"] == ch4["table-b.1"]["learned"]
     tr = np.array(ch4["table-b.1"]["transitions"])
-    assert tr[0, 1] > 0 and tr[1, 2] > 0                   # S -> A -> L on eb2_corner
+    assert tr[0, 1] > 0 and tr[1, 2] > 0  # S -> A -> L on eb2_corner
     assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
-    from shoslif_sim.experiments.chapter4 import TEACHING               # the settings it ran with, recorded
+    from shoslif_sim.experiments.chapter4 import TEACHING  # the settings it ran with, recorded
+
     saved = json.loads((out / "chapter4" / "results.json").read_text())["settings"]["teaching"]
     assert saved == json.loads(json.dumps(TEACHING))
     for f in ("closed_loop.md", "table_b_1.md", "fig_4_8.png", "fig_4_9.png", "fig_4_13.png"):
         assert (out / "chapter4" / f).exists()
     # both agents learned, and keep, the thesis's fish-eye camera
     from shoslif_sim.experiments.agents import load_agent
+
     for f in ("shoslif_state.shoslif", "shoslif_mdf.shoslif"):
         cam = load_agent(out / "chapter4" / f).camera_
         assert cam["fisheye"] is True and cam["fov_deg"] == 120
 
 
-@pytest.mark.parametrize("args, hint", [
-    (("--agent", "shoslif-incremental", "--recover-every", "5"), "--recover-every"),
-    (("--agent", "shoslif-state", "--recover-every", "0"), "--recover-every"),
-    (("--agent", "shoslif-state", "--fan-turn-offsets", "-15,x"), "--fan-turn-offsets"),
-    (("--agent", "shoslif-state", "--fan-turn-offsets", "-15,15", "--fan-turn-shift", "0.2"),
-     "--fan-turn-shift"),
-    (("--agent", "shoslif-state", "--fan-turn-shift", "0.2,nan,0,0"), "--fan-turn-shift"),
-    (("--agent", "shoslif-state", "--fan-offsets", "-10,25", "--fan-shift", "0.3"),
-     "--fan-shift"),
-    (("--agent", "shoslif-state", "--fan-shift", "0,0,inf,0"), "--fan-shift"),
-])
+@pytest.mark.parametrize(
+    "args, hint",
+    [
+        (("--agent", "shoslif-incremental", "--recover-every", "5"), "--recover-every"),
+        (("--agent", "shoslif-state", "--recover-every", "0"), "--recover-every"),
+        (("--agent", "shoslif-state", "--fan-turn-offsets", "-15,x"), "--fan-turn-offsets"),
+        (
+            (
+                "--agent",
+                "shoslif-state",
+                "--fan-turn-offsets",
+                "-15,15",
+                "--fan-turn-shift",
+                "0.2",
+            ),
+            "--fan-turn-shift",
+        ),
+        (("--agent", "shoslif-state", "--fan-turn-shift", "0.2,nan,0,0"), "--fan-turn-shift"),
+        (
+            ("--agent", "shoslif-state", "--fan-offsets", "-10,25", "--fan-shift", "0.3"),
+            "--fan-shift",
+        ),
+        (("--agent", "shoslif-state", "--fan-shift", "0,0,inf,0"), "--fan-shift"),
+    ],
+)
 def test_teach_refuses_bad_teaching_options_before_writing(tmp_path, tiny_world_file, args, hint):
     model = tmp_path / "m.shoslif"
     proc = run("teach", "--world", str(tiny_world_file), "--out", str(model), *args, ok=False)

@@ -12,19 +12,25 @@ import time
 import numpy as np
 import pytest
 
+from shoslif_sim.data import SampleBatch
 from shoslif_sim.experiments.collect import FAN_OFFSETS_DEG, collect
 from shoslif_sim.experiments.datasets import DatasetError, DatasetWriter, _sha256, open_dataset
-from shoslif_sim.data import SampleBatch
 
 
 def _batch(n=7, seed=0, episode=0):
     rng = np.random.default_rng(seed)
     return SampleBatch(
         image=rng.integers(0, 256, (n, 60, 80), dtype=np.uint8),
-        prev_state=rng.integers(0, 6, n), state=rng.integers(0, 6, n),
-        heading_correction_deg=rng.normal(0, 5, n), speed_mps=np.full(n, 0.4),
-        pose=rng.normal(0, 3, (n, 3)), world=np.full(n, "tiny"), episode=np.full(n, episode),
-        step=np.arange(n), t_s=np.arange(n) / 6.0)
+        prev_state=rng.integers(0, 6, n),
+        state=rng.integers(0, 6, n),
+        heading_correction_deg=rng.normal(0, 5, n),
+        speed_mps=np.full(n, 0.4),
+        pose=rng.normal(0, 3, (n, 3)),
+        world=np.full(n, "tiny"),
+        episode=np.full(n, episode),
+        step=np.arange(n),
+        t_s=np.arange(n) / 6.0,
+    )
 
 
 def test_round_trip(tmp_path):
@@ -50,7 +56,7 @@ def test_existing_output_is_not_overwritten_silently(tmp_path):
     (tmp_path / "ds" / "notes.txt").write_text("mine")
     with pytest.raises(FileExistsError, match="notes.txt"):
         DatasetWriter(tmp_path / "ds", {}, overwrite=True)
-    assert (tmp_path / "ds" / "episode-000000.npz").exists()     # nothing was lost
+    assert (tmp_path / "ds" / "episode-000000.npz").exists()  # nothing was lost
 
 
 def test_corrupted_truncated_and_wrong_version_are_refused(tmp_path):
@@ -86,7 +92,7 @@ def test_a_chunk_needing_pickle_is_refused(tmp_path):
     with open(chunk, "wb") as f:
         np.savez(f, **arrays)
     ds = open_dataset(tmp_path / "ds")
-    ds.manifest["episodes"][0]["sha256"] = _sha256(chunk)     # consistent, but malicious
+    ds.manifest["episodes"][0]["sha256"] = _sha256(chunk)  # consistent, but malicious
     with pytest.raises(DatasetError, match="unreadable chunk"):
         ds.load()
 
@@ -100,18 +106,18 @@ def test_fan_protocol_shoots_five_headings_on_straights(tmp_path):
     groups = 0
     i = 0
     while i + 5 <= len(b):
-        if straight[i] and np.allclose(xy[i:i + 5], xy[i], atol=1e-9):
+        if straight[i] and np.allclose(xy[i : i + 5], xy[i], atol=1e-9):
             yaw0 = b.pose[i + 2, 2]
-            offs = np.degrees(b.pose[i:i + 5, 2] - yaw0)
+            offs = np.degrees(b.pose[i : i + 5, 2] - yaw0)
             assert np.allclose(offs - offs[2], np.array(FAN_OFFSETS_DEG), atol=0.5)
             # corrected headings undo the offsets
-            corr = b.heading_correction_deg[i:i + 5]
+            corr = b.heading_correction_deg[i : i + 5]
             assert np.allclose(np.diff(corr), -5.0, atol=1.0)
             groups += 1
             i += 5
         else:
             i += 1
-    assert groups >= 15                                  # 2-3 m apart along ~55 m
+    assert groups >= 15  # 2-3 m apart along ~55 m
     turn_pts = xy[~straight]
     gaps = np.hypot(*np.diff(turn_pts, axis=0).T)
     assert len(turn_pts) > 8 and np.median(gaps) < 0.5
@@ -126,16 +132,23 @@ def test_continuous_protocol_keeps_every_frame_with_teacher_labels(tmp_path):
     assert np.array_equal(b.prev_state[1:], b.state[:-1])
     # recording stops where the untrained part of the route begins
     from shoslif_sim.worlds import load_layout
+
     lay = load_layout("eb2_corner")
     assert all(lay.train_at(lay.centre.project(x, y).s_m) for x, y in b.pose[::25, :2])
 
 
 def test_a_killed_collection_keeps_its_finished_episodes(tmp_path):
     out = tmp_path / "killed"
-    code = ("from shoslif_sim.experiments.collect import collect\n"
-            f"collect('eb2_corner', 50, 'continuous', {str(out)!r}, seed=0)\n")
-    proc = subprocess.Popen([sys.executable, "-c", code], env={**os.environ},
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    code = (
+        "from shoslif_sim.experiments.collect import collect\n"
+        f"collect('eb2_corner', 50, 'continuous', {str(out)!r}, seed=0)\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        env={**os.environ},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.time() + 300
         while time.time() < deadline:
@@ -154,5 +167,5 @@ def test_a_killed_collection_keeps_its_finished_episodes(tmp_path):
     assert not ds.complete
     n = len(ds.episodes)
     assert n >= 1
-    batch = ds.load()                                  # every listed episode is whole
+    batch = ds.load()  # every listed episode is whole
     assert len(batch) == sum(e["samples"] for e in ds.episodes) > 0

@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from shoslif_sim import envs
-from shoslif_sim.envs import CorridorEnv, ConfigError, time_limit_steps
+from shoslif_sim.envs import ConfigError, CorridorEnv, time_limit_steps
 from shoslif_sim.worlds import Pose2D
 
 # The one warning check_env gives, by design: the action is the Command of DESIGN.md in
@@ -28,8 +28,9 @@ def test_every_registered_id_passes_check_env(env_id):
             check_env(env.unwrapped)
         finally:
             env.close()
-    unexpected = [str(w.message) for w in caught
-                  if not any(a in str(w.message) for a in ALLOWED_WARNINGS)]
+    unexpected = [
+        str(w.message) for w in caught if not any(a in str(w.message) for a in ALLOWED_WARNINGS)
+    ]
     assert unexpected == []
 
 
@@ -43,8 +44,10 @@ def _rollout(env, seed, n=200):
     obs, info = env.reset(seed=seed)
     out_obs, rewards, infos = [obs.copy()], [], [info]
     for i in range(n):
-        a = np.array([info["teacher_correction_deg"] + 3 * math.sin(i / 9),
-                      info["teacher_speed_mps"]], np.float32)
+        a = np.array(
+            [info["teacher_correction_deg"] + 3 * math.sin(i / 9), info["teacher_speed_mps"]],
+            np.float32,
+        )
         obs, r, term, trunc, info = env.step(a)
         out_obs.append(obs.copy())
         rewards.append(r)
@@ -54,8 +57,9 @@ def _rollout(env, seed, n=200):
     return np.array(out_obs), np.array(rewards), infos
 
 
-RANDOM = {"randomize": {"lighting": True, "textures": True, "passers_by": True,
-                        "texture_variants": 3}}
+RANDOM = {
+    "randomize": {"lighting": True, "textures": True, "passers_by": True, "texture_variants": 3}
+}
 
 
 def test_same_seed_same_rollout_bit_for_bit_and_different_seeds_differ():
@@ -63,8 +67,8 @@ def test_same_seed_same_rollout_bit_for_bit_and_different_seeds_differ():
     e2 = CorridorEnv("eb3_loop", RANDOM)
     try:
         a = _rollout(e1, 11)
-        b = _rollout(e1, 11)          # same env again
-        c = _rollout(e2, 11)          # another instance (another physics client)
+        b = _rollout(e1, 11)  # same env again
+        c = _rollout(e2, 11)  # another instance (another physics client)
         d = _rollout(e2, 12)
         assert len(a[0]) == 201
         for x in (b, c):
@@ -82,16 +86,17 @@ def test_randomisation_changes_the_view():
     try:
         views = [env.reset(seed=s, options={"pose": (5.0, 0.0, 0.0)})[0] for s in range(4)]
         diffs = [np.abs(views[0].astype(int) - v).mean() for v in views[1:]]
-        assert min(diffs) > 3                              # lighting/textures really vary
+        assert min(diffs) > 3  # lighting/textures really vary
         base = [plain.reset(seed=s, options={"pose": (5.0, 0.0, 0.0)})[0] for s in range(2)]
-        assert np.array_equal(base[0], base[1])            # off: the same view
+        assert np.array_equal(base[0], base[1])  # off: the same view
     finally:
         env.close()
         plain.close()
 
 
-@pytest.mark.parametrize("bad", [[float("nan"), 0.3], [0.0, float("-inf")], [1.0, 2.0, 3.0],
-                                 "fast", [[0.0, 0.3]]])
+@pytest.mark.parametrize(
+    "bad", [[float("nan"), 0.3], [0.0, float("-inf")], [1.0, 2.0, 3.0], "fast", [[0.0, 0.3]]]
+)
 def test_bad_actions_never_reach_the_physics(bad):
     env = CorridorEnv("eb2_corner")
     try:
@@ -101,7 +106,7 @@ def test_bad_actions_never_reach_the_physics(bad):
         with pytest.raises(ValueError):
             env.step(bad)
         assert env.backend.pose() == before and env._reading.t_s == t_before
-        env.step(np.array([0.0, 0.3], np.float32))         # still usable afterwards
+        env.step(np.array([0.0, 0.3], np.float32))  # still usable afterwards
     finally:
         env.close()
 
@@ -144,10 +149,27 @@ def test_info_and_render():
     env = CorridorEnv("eb3_loop", render_mode="rgb_array")
     try:
         obs, info = env.reset(seed=0)
-        for key in ("x_m", "y_m", "yaw_rad", "s_m", "lateral_m", "heading_error_deg",
-                    "teacher_correction_deg", "teacher_speed_mps", "state", "prev_state",
-                    "junction", "junction_type", "corner", "distance_to_junction_m",
-                    "lap", "lap_progress", "route_progress_m", "rewards", "t_s"):
+        for key in (
+            "x_m",
+            "y_m",
+            "yaw_rad",
+            "s_m",
+            "lateral_m",
+            "heading_error_deg",
+            "teacher_correction_deg",
+            "teacher_speed_mps",
+            "state",
+            "prev_state",
+            "junction",
+            "junction_type",
+            "corner",
+            "distance_to_junction_m",
+            "lap",
+            "lap_progress",
+            "route_progress_m",
+            "rewards",
+            "t_s",
+        ):
             assert key in info
         assert info["junction_type"] == "T" and info["corner"] == 1
         frame = env.render()
@@ -204,7 +226,9 @@ def test_hybrid_vector_env_matches_sync_vector_env(tiny_world_file, pin_cpus):
     and this process gets its CPUs back on close."""
     import functools
     import os
+
     from shoslif_sim.envs.vector import HybridVectorEnv
+
     before = os.sched_getaffinity(0)
     fns = [functools.partial(_tiny_env, tiny_world_file) for _ in range(2)]
     hyb, ref = HybridVectorEnv(fns, pin_cpus=pin_cpus), gym.vector.SyncVectorEnv(fns)
@@ -217,9 +241,8 @@ def test_hybrid_vector_env_matches_sync_vector_env(tiny_world_file, pin_cpus):
         _assert_same_infos(i1, i2)
         rng = np.random.default_rng(0)
         dones, kept = 0, []
-        for _ in range(160):                 # long enough for episodes to end and autoreset
-            a = np.stack([[rng.uniform(-8, 8), 0.5], [rng.uniform(-8, 8), 0.5]]).astype(
-                np.float32)
+        for _ in range(160):  # long enough for episodes to end and autoreset
+            a = np.stack([[rng.uniform(-8, 8), 0.5], [rng.uniform(-8, 8), 0.5]]).astype(np.float32)
             r1, r2 = hyb.step(a), ref.step(a)
             assert np.array_equal(r1[0], r2[0])
             kept.append((r1[0], r2[0]))
@@ -241,9 +264,12 @@ def test_hybrid_vector_env_reports_a_dead_worker(tiny_world_file, pin_cpus):
     """A killed worker is a clear error, not a hang or a bare EOFError (also while the
     parent polls its pipe)."""
     import functools
+
     from shoslif_sim.envs.vector import HybridVectorEnv
-    hyb = HybridVectorEnv([functools.partial(_tiny_env, tiny_world_file) for _ in range(2)],
-                          pin_cpus=pin_cpus)
+
+    hyb = HybridVectorEnv(
+        [functools.partial(_tiny_env, tiny_world_file) for _ in range(2)], pin_cpus=pin_cpus
+    )
     try:
         hyb.reset(seed=0)
         hyb.procs[0].kill()

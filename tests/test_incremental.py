@@ -22,8 +22,10 @@ def _spd(n, gap, rng):
 def images():
     """Simulator images along eb2_corner (d = 1200), in driving order."""
     import tempfile
+
     from shoslif_sim.experiments.collect import collect
     from shoslif_sim.experiments.datasets import open_dataset
+
     with tempfile.TemporaryDirectory() as d:
         collect("eb2_corner", 1, "continuous", f"{d}/ds", seed=11, spacing_m=0.1)
         b = open_dataset(f"{d}/ds").load()
@@ -44,7 +46,7 @@ def test_solvers_find_eighs_dominant_eigenvector(solver):
 
 def test_rqcg_converges_faster_than_the_power_method():
     rng = np.random.default_rng(2)
-    A, _, lam = _spd(120, 0.02, rng)                      # a small gap: slow power method
+    A, _, lam = _spd(120, 0.02, rng)  # a small gap: slow power method
     x0 = np.random.default_rng(3).normal(size=120)
     _, Rp, _ = power_method(A, x0=x0, max_iter=30, tol=0.0)
     _, Rr, _ = rqcg(A, x0=x0, max_iter=30, tol=0.0)
@@ -78,8 +80,8 @@ def test_mean_and_w_updates_equal_scratch(images):
     node = Node(macro=True, depth=0)
     for i in range(40):
         t.X_[i] = X[i]
-        t._insert_stats(node, i)                           # (3.8), (3.9)
-        U = X[:i + 1]
+        t._insert_stats(node, i)  # (3.8), (3.9)
+        U = X[: i + 1]
         C = U - U.mean(0)
         assert np.allclose(node.mean, U.mean(0), atol=1e-12)
         assert np.allclose(node.W, C @ C.T / (i + 1), atol=1e-9)
@@ -121,9 +123,9 @@ def test_incremental_matrices_and_eigenvectors_match_eigh(images, variant):
     X, _ = images
     t = _Audited(P1=40, P2=8, variant=variant, tolerance=0.0)
     t.eig_ratios_, t.w_errors_, t.est_ratios_ = {}, [], []
-    t.fit(X[:260], np.arange(260.0))                       # distinct outputs: all accepted
+    t.fit(X[:260], np.arange(260.0))  # distinct outputs: all accepted
     assert t.n_ == 260
-    assert max(t.w_errors_) < 1e-9                         # W == scratch after every insertion
+    assert max(t.w_errors_) < 1e-9  # W == scratch after every insertion
     ratios = np.array(t.eig_ratios_[variant])
     assert len(ratios) > 10
     # the Rayleigh quotient of every eigenvector used, relative to eigh's largest eigenvalue:
@@ -154,15 +156,16 @@ def test_learn_or_reject(images, monkeypatch):
     def spy(u, k=None, linear=False):
         calls.append(linear)
         return orig(u, k=k, linear=linear)
+
     monkeypatch.setattr(t, "retrieve", spy)
     t.partial_fit(X[:200], y[:200])
-    assert 0 < t.n_ < 200                                  # some learned, some rejected
-    first = calls[:t.accepted_[19]]                        # checks before the P1-th acceptance
-    assert all(first) and not any(calls[t.accepted_[19] + 1:])
+    assert 0 < t.n_ < 200  # some learned, some rejected
+    first = calls[: t.accepted_[19]]  # checks before the P1-th acceptance
+    assert all(first) and not any(calls[t.accepted_[19] + 1 :])
     n = t.n_
-    t.partial_fit(X[:1], y[:1])                            # seen before, same output: rejected
+    t.partial_fit(X[:1], y[:1])  # seen before, same output: rejected
     assert t.n_ == n
-    t.partial_fit(X[:1], y[:1] + 5.0)                      # same image, new output: learned
+    t.partial_fit(X[:1], y[:1] + 5.0)  # same image, new output: learned
     assert t.n_ == n + 1
     # every rejected sample's retrieval was within the tolerance when it was presented
     accepted = set(t.accepted_)
@@ -171,8 +174,12 @@ def test_learn_or_reject(images, monkeypatch):
 
 def test_check_estimator_and_persistence(tmp_path, images):
     from sklearn.utils.estimator_checks import check_estimator
-    for est in (IncrementalRPT(), IncrementalRPT(variant="ila0", k=3, interpolation="distance"),
-                IncrementalRPT(variant="ila1", P1=8, P2=3)):
+
+    for est in (
+        IncrementalRPT(),
+        IncrementalRPT(variant="ila0", k=3, interpolation="distance"),
+        IncrementalRPT(variant="ila1", P1=8, P2=3),
+    ):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = check_estimator(est, on_fail=None)
@@ -185,20 +192,22 @@ def test_check_estimator_and_persistence(tmp_path, images):
     assert np.array_equal(t.predict(X[250:]), u.predict(X[250:]))
     assert u.stats() == t.stats()
     t.partial_fit(X[250:], y[250:])
-    u.partial_fit(X[250:], y[250:])                        # learning goes on identically
+    u.partial_fit(X[250:], y[250:])  # learning goes on identically
     assert t.n_ == u.n_ and np.array_equal(t.predict(X[::5]), u.predict(X[::5]))
 
 
 def test_incremental_agent(tmp_path, images):
     from shoslif_sim.experiments.agents import load_agent, make_agent
+
     _, b = images
     agent = make_agent("shoslif-incremental", {"tolerance_deg": 2.0})
     agent.fit(b[np.arange(0, len(b), 2)])
     assert 0 < agent.tree_.n_ < len(b) // 2
     held = b[np.arange(1, len(b), 2)]
     cmds = [agent.act(img) for img in held.image[:40]]
-    err = np.mean([abs(c.heading_correction_deg - h) for c, h in
-                   zip(cmds, held.heading_correction_deg[:40])])
+    err = np.mean(
+        [abs(c.heading_correction_deg - h) for c, h in zip(cmds, held.heading_correction_deg[:40])]
+    )
     assert err < 5.0
     agent.save(tmp_path / "a.shoslif")
     again = load_agent(tmp_path / "a.shoslif")

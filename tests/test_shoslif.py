@@ -10,8 +10,17 @@ import scipy.linalg
 
 from shoslif_sim import preprocess as pp
 from shoslif_sim.base import NotFittedError
-from shoslif_sim.features import (bin_labels, choose_m, det_ratio, dkl, fisher_ratio,
-                                  hierarchical_labels, kmeans, mef, scatter_matrices)
+from shoslif_sim.features import (
+    bin_labels,
+    choose_m,
+    det_ratio,
+    dkl,
+    fisher_ratio,
+    hierarchical_labels,
+    kmeans,
+    mef,
+    scatter_matrices,
+)
 from shoslif_sim.flat import FlatSearch, mef_basis
 from shoslif_sim.io import ModelFormatError
 from shoslif_sim.rpt import RPTRegressor, kndb_weights
@@ -20,9 +29,11 @@ from shoslif_sim.rpt import RPTRegressor, kndb_weights
 @pytest.fixture(scope="module")
 def corridor():
     """Real simulator images: a teacher drive of eb2_corner, preprocessed (d = 1200)."""
+    import tempfile
+
     from shoslif_sim.experiments.collect import collect
     from shoslif_sim.experiments.datasets import open_dataset
-    import tempfile
+
     with tempfile.TemporaryDirectory() as d:
         collect("eb2_corner", 1, "continuous", f"{d}/ds", seed=7, spacing_m=0.1)
         b = open_dataset(f"{d}/ds").load()
@@ -35,8 +46,9 @@ def test_global_view_is_two_by_two_averaging():
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, (60, 80)).astype(np.uint8)
     g = pp.global_view(img)[0]
-    ref = np.array([[img[2 * r:2 * r + 2, 2 * c:2 * c + 2].mean() for c in range(40)]
-                    for r in range(30)])
+    ref = np.array(
+        [[img[2 * r : 2 * r + 2, 2 * c : 2 * c + 2].mean() for c in range(40)] for r in range(30)]
+    )
     assert g.shape == (30, 40) and np.allclose(g, ref)
 
 
@@ -44,8 +56,8 @@ def test_attention_windows_take_the_right_pixels():
     img = np.arange(60 * 80, dtype=np.float32).reshape(60, 80)
     left, right = pp.attention_windows(img)
     assert left.shape == right.shape == (1, 30, 40)
-    assert np.array_equal(left[0], img[0:30, 2:42])          # centred at (15, 22)
-    assert np.array_equal(right[0], img[0:30, 35:75])        # centred at (15, 55)
+    assert np.array_equal(left[0], img[0:30, 2:42])  # centred at (15, 22)
+    assert np.array_equal(right[0], img[0:30, 35:75])  # centred at (15, 55)
     with pytest.raises(ValueError, match="does not fit"):
         pp.window(img, (5, 5))
 
@@ -66,22 +78,22 @@ def test_normalisations():
 # ------------------------------------------------------------------ features
 def test_gram_mef_equals_eigh_of_the_covariance():
     rng = np.random.default_rng(2)
-    X = rng.normal(size=(40, 300)) @ np.diag(np.linspace(3, 0.1, 300))   # n < d
+    X = rng.normal(size=(40, 300)) @ np.diag(np.linspace(3, 0.1, 300))  # n < d
     e = mef(X, 5, method="gram")
     C = np.cov(X.T, bias=True)
     vals, vecs = np.linalg.eigh(C)
     vals, vecs = vals[::-1][:5], vecs[:, ::-1][:, :5]
     assert np.allclose(e.values, vals, rtol=1e-8)
-    assert np.allclose(np.abs((e.vectors * vecs).sum(0)), 1.0, atol=1e-8)    # up to sign
+    assert np.allclose(np.abs((e.vectors * vecs).sum(0)), 1.0, atol=1e-8)  # up to sign
     assert np.allclose(mef(X, 5, method="cov").values, vals, rtol=1e-8)
 
 
 def test_variation_criterion_picks_m():
     vals = np.array([50.0, 30, 10, 5, 3, 2])
     total = vals.sum()
-    assert choose_m(vals, total, 0.05, 1, 6) == 4          # residual (3 + 2) / 100 = 5 %
+    assert choose_m(vals, total, 0.05, 1, 6) == 4  # residual (3 + 2) / 100 = 5 %
     assert choose_m(vals, total, 0.20, 1, 6) == 2
-    assert choose_m(vals, total, 0.05, 5, 6) == 5          # clipped into [c, s - c]
+    assert choose_m(vals, total, 0.05, 5, 6) == 5  # clipped into [c, s - c]
     assert choose_m(vals, total, 0.05, 1, 3) == 3
 
 
@@ -93,7 +105,7 @@ def test_dkl_maximises_the_criterion_on_data_with_a_known_answer():
     scales = np.array([10.0, 6.0, 4.0, 3.0, 2.0, 1.0])
     X = rng.normal(size=(n, d)) * scales
     y = np.repeat([0, 1], n // 2)
-    X[y == 1, 5] += 4.0                                  # separated along the smallest axis
+    X[y == 1, 5] += 4.0  # separated along the smallest axis
     D = dkl(X, y, tau=0.0)
     w = D.directions[:, 0]
     # independent reference: the generalised eigenproblem S_b w = lambda S_w w (scipy)
@@ -101,13 +113,13 @@ def test_dkl_maximises_the_criterion_on_data_with_a_known_answer():
     lam, vecs = scipy.linalg.eigh(Sb, Sw)
     ref = vecs[:, -1] / np.linalg.norm(vecs[:, -1])
     assert abs(w @ ref) > 0.999
-    assert abs(w[5]) > 0.9                               # the discriminating axis
+    assert abs(w[5]) > 0.9  # the discriminating axis
     best = det_ratio(w[:, None], Sw, Sb)
     for _ in range(300):
         r = rng.normal(size=(d, 1))
         assert det_ratio(r, Sw, Sb) <= best * (1 + 1e-9)
     e = mef(X, 1)
-    assert abs(e.vectors[5, 0]) < 0.1                    # the MEF is the big-variance axis
+    assert abs(e.vectors[5, 0]) < 0.1  # the MEF is the big-variance axis
     assert fisher_ratio(X @ w, y) > 10 * fisher_ratio(X @ e.vectors[:, 0], y)
 
 
@@ -120,25 +132,38 @@ def test_dkl_in_high_dimension_uses_the_mef_space(corridor):
     Z = (X[:300] - D.mean) @ D.directions
     E = (X[:300] - D.mean) @ mef(X[:300], Z.shape[1]).vectors
     assert fisher_ratio(Z, cls) > fisher_ratio(E, cls)
-    assert dkl(X[:5], np.zeros(5)) is None                # one class: no MDF
+    assert dkl(X[:5], np.zeros(5)) is None  # one class: no MDF
 
 
 def test_labels():
-    assert bin_labels(np.array([-10.2, -5, -2.4, 0, 2.6, 5, 10])).tolist() == \
-        [-2, -1, 0, 0, 1, 1, 2]
+    assert bin_labels(np.array([-10.2, -5, -2.4, 0, 2.6, 5, 10])).tolist() == [
+        -2,
+        -1,
+        0,
+        0,
+        1,
+        1,
+        2,
+    ]
     rng = np.random.default_rng(4)
     centres = np.array([[-20.0], [0.0], [25.0]])
     Y = np.concatenate([c + rng.normal(0, 1, (50, 1)) for c in centres])
     lab = kmeans(Y, 3, seed=0)
     assert len(np.unique(lab)) == 3
-    assert all(len(np.unique(lab[i * 50:(i + 1) * 50])) == 1 for i in range(3))
+    assert all(len(np.unique(lab[i * 50 : (i + 1) * 50])) == 1 for i in range(3))
     assert hierarchical_labels(np.array(["1.3", "0.2", "1"])).tolist() == [[1, 3], [0, 2], [1, 1]]
 
 
 # ------------------------------------------------------------------ the tree
-@pytest.mark.parametrize("params", [dict(feature="mef"), dict(feature="mdf"),
-                                    dict(feature="mef", root_feature="mdf"),
-                                    dict(feature="mef", threshold="median", q=16)])
+@pytest.mark.parametrize(
+    "params",
+    [
+        dict(feature="mef"),
+        dict(feature="mdf"),
+        dict(feature="mef", root_feature="mdf"),
+        dict(feature="mef", threshold="median", q=16),
+    ],
+)
 def test_a_tree_retrieves_each_learned_sample_exactly(corridor, params):
     b, X = corridor
     y = b.heading_correction_deg.astype(np.float64)
@@ -154,16 +179,16 @@ def test_tree_shapes_and_statistics(corridor):
     n = len(X)
     mef_tree = RPTRegressor(feature="mef").fit(X, b.heading_correction_deg)
     st = mef_tree.tree_.stats()
-    assert st["leaves"] == n and st["nodes"] == 2 * n - 1       # one sample per leaf
+    assert st["leaves"] == n and st["nodes"] == 2 * n - 1  # one sample per leaf
     assert sum(st["nodes_per_level"]) == st["nodes"] and st["nodes_per_level"][0] == 1
     assert sum(st["leaves_per_level"]) == st["leaves"] and st["memory_bytes"] > X.nbytes
     mdf_tree = RPTRegressor(feature="mdf").fit(X, b.heading_correction_deg)
     lab = mdf_tree.class_labels_[:, -1]
     t = mdf_tree.tree_
-    for lf in range(t.n_leaves):                                 # one label per leaf
-        members = t.leaf_samples[t.leaf_start[lf]:t.leaf_start[lf] + t.leaf_count[lf]]
+    for lf in range(t.n_leaves):  # one label per leaf
+        members = t.leaf_samples[t.leaf_start[lf] : t.leaf_start[lf] + t.leaf_count[lf]]
         assert len(np.unique(lab[members])) == 1
-    assert mdf_tree.tree_.stats()["nodes"] < st["nodes"] / 3     # MDF trees are smaller
+    assert mdf_tree.tree_.stats()["nodes"] < st["nodes"] / 3  # MDF trees are smaller
     # a median split at the root halves the samples
     med = RPTRegressor(threshold="median", q=10_000).fit(X, b.heading_correction_deg).tree_
     assert abs(med.size[med.left[0]] - med.size[med.right[0]]) <= 1
@@ -184,6 +209,7 @@ def test_kcdb_with_k_equal_n_is_kndb(corridor):
 
 def test_exact_search_is_the_brute_force_nearest_neighbours(corridor):
     from sklearn.neighbors import NearestNeighbors
+
     b, X = corridor
     est = RPTRegressor(search="exact", k=5).fit(X, b.heading_correction_deg)
     rng = np.random.default_rng(6)
@@ -202,8 +228,10 @@ def test_competitive_paths_find_more_true_neighbours_than_one_path(corridor):
     tree = RPTRegressor(feature="mef").fit(X[::2], b.heading_correction_deg[::2])
     Q = X[1::2]
     exact = FlatSearch(X[::2]).batch(Q)
-    hits = {k: np.mean([tree.retrieve(q, k=k)[0][0] == e for q, e in zip(Q, exact)])
-            for k in (1, 4, 16)}
+    hits = {
+        k: np.mean([tree.retrieve(q, k=k)[0][0] == e for q, e in zip(Q, exact)])
+        for k in (1, 4, 16)
+    }
     assert hits[1] < hits[4] <= hits[16] and hits[16] > 0.8
 
 
@@ -212,7 +240,7 @@ def test_kndb_weights_follow_definition_3():
     w = kndb_weights(d, 10.0, 0.0)
     ref = 10.0 ** (-d / d[0])
     assert np.allclose(w / w.sum(), ref / ref.sum())
-    assert w[1] / w[0] == pytest.approx(0.1)              # twice as far: a tenth of the weight
+    assert w[1] / w[0] == pytest.approx(0.1)  # twice as far: a tenth of the weight
     assert np.all(np.isfinite(kndb_weights(np.array([0.0, 1.0]), 10.0, 1e-6)))
 
 
@@ -223,14 +251,18 @@ def test_deterministic_given_random_state(corridor):
     c = RPTRegressor(q=8, random_state=3).fit(X, y).tree_
     e = RPTRegressor(q=8, random_state=4).fit(X, y).tree_
     assert all(np.array_equal(getattr(a, f), getattr(c, f)) for f in a.ARRAYS)
-    assert not np.array_equal(a.proj, e.proj)             # other subsets, other features
+    assert not np.array_equal(a.proj, e.proj)  # other subsets, other features
 
 
 def test_check_estimator():
     from sklearn.utils.estimator_checks import check_estimator
-    for est in (RPTRegressor(), RPTRegressor(feature="mdf", k=3),
-                RPTRegressor(root_feature="mdf", labels="cluster", k=4),
-                RPTRegressor(search="exact", k=4)):
+
+    for est in (
+        RPTRegressor(),
+        RPTRegressor(feature="mdf", k=3),
+        RPTRegressor(root_feature="mdf", labels="cluster", k=4),
+        RPTRegressor(search="exact", k=4),
+    ):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             results = check_estimator(est, on_fail=None)
@@ -252,8 +284,9 @@ def test_predict_before_fit_and_bad_params():
 # ------------------------------------------------------------------ the model file
 def test_save_load_round_trip_and_refused_files(tmp_path, corridor):
     b, X = corridor
-    t = RPTRegressor(root_feature="mdf", k=4).fit(X, np.stack(
-        [b.heading_correction_deg, b.speed_mps], 1))
+    t = RPTRegressor(root_feature="mdf", k=4).fit(
+        X, np.stack([b.heading_correction_deg, b.speed_mps], 1)
+    )
     path = tmp_path / "tree.shoslif"
     t.save(path)
     u = RPTRegressor.load(path)
@@ -264,14 +297,18 @@ def test_save_load_round_trip_and_refused_files(tmp_path, corridor):
     (tmp_path / "trunc.shoslif").write_bytes(raw[: len(raw) // 2])
     with pytest.raises(ModelFormatError, match="truncated or corrupted"):
         RPTRegressor.load(tmp_path / "trunc.shoslif")
-    import zipfile, json
+    import json
+    import zipfile
+
     with zipfile.ZipFile(path) as z:
         members = {n: z.read(n) for n in z.namelist()}
+
     def rewrite(name, members):
         with zipfile.ZipFile(tmp_path / name, "w") as z:
             for k, v in members.items():
                 z.writestr(k, v)
         return tmp_path / name
+
     bad = dict(members)
     key = "arrays/X.npy"
     blob = bytearray(bad[key])
@@ -282,29 +319,45 @@ def test_save_load_round_trip_and_refused_files(tmp_path, corridor):
     hdr = json.loads(members["header.json"])
     hdr["version"] = 99
     with pytest.raises(ModelFormatError, match="version 99"):
-        RPTRegressor.load(rewrite("v99.shoslif", {**members,
-                                                  "header.json": json.dumps(hdr).encode()}))
+        RPTRegressor.load(
+            rewrite("v99.shoslif", {**members, "header.json": json.dumps(hdr).encode()})
+        )
     hdr["version"], hdr["kind"] = 1, "something-else"
     with pytest.raises(ModelFormatError, match="something-else"):
-        RPTRegressor.load(rewrite("kind.shoslif", {**members,
-                                                   "header.json": json.dumps(hdr).encode()}))
+        RPTRegressor.load(
+            rewrite("kind.shoslif", {**members, "header.json": json.dumps(hdr).encode()})
+        )
     import io as _io
+
     evil = _io.BytesIO()
     np.lib.format.write_array(evil, np.array([{"x": 1}], dtype=object), allow_pickle=True)
     hdr = json.loads(members["header.json"])
     import hashlib
-    hdr["arrays"]["y"] = {"dtype": "|O", "shape": [1],
-                          "sha256": hashlib.sha256(evil.getvalue()).hexdigest()}
+
+    hdr["arrays"]["y"] = {
+        "dtype": "|O",
+        "shape": [1],
+        "sha256": hashlib.sha256(evil.getvalue()).hexdigest(),
+    }
     with pytest.raises(ModelFormatError, match="refused"):
-        RPTRegressor.load(rewrite("evil.shoslif", {**members, "arrays/y.npy": evil.getvalue(),
-                                                   "header.json": json.dumps(hdr).encode()}))
+        RPTRegressor.load(
+            rewrite(
+                "evil.shoslif",
+                {
+                    **members,
+                    "arrays/y.npy": evil.getvalue(),
+                    "header.json": json.dumps(hdr).encode(),
+                },
+            )
+        )
 
 
 # ------------------------------------------------------------------ the agents
 @pytest.mark.parametrize("name", ["shoslif-mef", "shoslif-mdf"])
 def test_agents_act_save_and_load(tmp_path, corridor, name):
-    from shoslif_sim.experiments.agents import load_agent, make_agent
     from shoslif_sim.agent import Agent, Command
+    from shoslif_sim.experiments.agents import load_agent, make_agent
+
     b, _ = corridor
     agent = make_agent(name, {"k": 4})
     with pytest.raises(NotFittedError):
@@ -314,11 +367,15 @@ def test_agents_act_save_and_load(tmp_path, corridor, name):
     held_out = b[np.arange(1, len(b), 2)]
     cmds = [agent.act(img) for img in held_out.image[:60]]
     assert all(isinstance(c, Command) and c.speed_mps >= 0 for c in cmds)
-    err = np.mean([abs(c.heading_correction_deg - h)
-                   for c, h in zip(cmds, held_out.heading_correction_deg[:60])])
-    assert err < 4.0                                        # neighbours in time look alike
+    err = np.mean(
+        [
+            abs(c.heading_correction_deg - h)
+            for c, h in zip(cmds, held_out.heading_correction_deg[:60])
+        ]
+    )
+    assert err < 4.0  # neighbours in time look alike
     agent.save(tmp_path / "a.shoslif")
     again = load_agent(tmp_path / "a.shoslif")
     assert [again.act(img) for img in held_out.image[:60]] == cmds
-    grown = again.partial_fit(held_out)                      # batch tree: rebuilt with more
+    grown = again.partial_fit(held_out)  # batch tree: rebuilt with more
     assert len(grown.tree_.X_) == len(b) and grown.act(held_out.image[0]).speed_mps >= 0

@@ -5,14 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shoslif_sim.data import A, L, LZ, R, RZ, S
-from shoslif_sim.state_agent import StateAgent, vote
+from shoslif_sim.data import LZ, RZ, A, L, R, S
 from shoslif_sim.srpt import SNode, SRPTRegressor
+from shoslif_sim.state_agent import StateAgent, vote
 
 
 # ------------------------------------------------------------------ voting
 def _run(preds, start=S):
     from collections import deque
+
     hist, state, out = deque(maxlen=5), start, []
     for p in preds:
         hist.append(p)
@@ -32,7 +33,7 @@ def test_voting_confirms_a_transition_only_with_more_than_two_votes():
     # back from A to a turn state needs three votes too, then holds
     seq = _run([A, A, A, L, L, A, L, S, S, S, S, S], start=S)
     assert seq[:3] == [S, S, A] and seq[5] == A and seq[6] == L
-    assert seq[-1] == S and seq[8] == L                       # S needs three votes again
+    assert seq[-1] == S and seq[8] == L  # S needs three votes again
     # with the votes split among others nothing changes
     assert _run([LZ, RZ, R, LZ, RZ], start=A) == [A] * 5
 
@@ -44,9 +45,9 @@ def test_the_input_uses_the_attention_windows_in_state_a():
     x_a = ag.input_vector(img, A)
     x_s = ag.input_vector(img, S)
     assert x_a.shape == x_s.shape == (2 * 1200 + 6,)
-    assert np.array_equal(x_a[:1200], img[0:30, 2:42].ravel())       # left window, (15, 22)
+    assert np.array_equal(x_a[:1200], img[0:30, 2:42].ravel())  # left window, (15, 22)
     assert np.array_equal(x_a[1200:2400], img[0:30, 35:75].ravel())  # right window, (15, 55)
-    g = img.reshape(30, 2, 40, 2).mean(axis=(1, 3))                   # 2 x 2 averaging
+    g = img.reshape(30, 2, 40, 2).mean(axis=(1, 3))  # 2 x 2 averaging
     assert np.allclose(x_s[:1200], g.ravel()) and np.all(x_s[1200:2400] == 0)
     assert x_a[2400 + A] == 20.0 and x_a[2400:].sum() == 20.0
     assert x_s[2400 + S] == 20.0 and x_s[2400:].sum() == 20.0
@@ -67,13 +68,19 @@ def test_the_global_taper_weights_the_columns_of_the_global_view():
         x = StateAgent(global_taper=t).input_vector(img, S)
         assert np.allclose(x[:1200], want.ravel(), atol=1e-5)
         assert np.array_equal(x[:2400], StateAgent().input_vector(img, S)[:2400]) == (t == 0)
-        assert np.array_equal(StateAgent(global_taper=t).input_vector(img, A),
-                              StateAgent().input_vector(img, A))
+        assert np.array_equal(
+            StateAgent(global_taper=t).input_vector(img, A), StateAgent().input_vector(img, A)
+        )
     # a dark door passing at the edge moves the tapered input far less than the plain one
     door = img.copy()
     door[:, :6] = 0
-    moved = [np.linalg.norm(StateAgent(global_taper=t).input_vector(door, S)
-                            - StateAgent(global_taper=t).input_vector(img, S)) for t in (0, 1)]
+    moved = [
+        np.linalg.norm(
+            StateAgent(global_taper=t).input_vector(door, S)
+            - StateAgent(global_taper=t).input_vector(img, S)
+        )
+        for t in (0, 1)
+    ]
     assert moved[1] < 0.3 * moved[0]
     with pytest.raises(ValueError, match="global_taper"):
         StateAgent(global_taper=1.5).input_vector(img, S)
@@ -85,7 +92,7 @@ def test_stochastic_updates_converge_to_eighs_dominant_eigenvector(update):
     rng = np.random.default_rng(0)
     d = 20
     q, _ = np.linalg.qr(rng.normal(size=(d, d)))
-    spectrum = np.array([9.0, 3.0] + [1.0] * (d - 2))          # a known spectrum
+    spectrum = np.array([9.0, 3.0] + [1.0] * (d - 2))  # a known spectrum
     C = q @ np.diag(spectrum) @ q.T
     X = rng.multivariate_normal(np.zeros(d), C, size=20000)
     t = SRPTRegressor(update=update, lr_c=2.0, lr_k0=10.0)
@@ -101,9 +108,9 @@ def test_stochastic_updates_converge_to_eighs_dominant_eigenvector(update):
     e1 = np.linalg.eigh(C)[1][:, -1]
     assert abs(node.u @ e1) > 0.99
     # the learning rate meets Theorem 1: sum mu diverges, sum mu^2 converges
-    k = np.arange(1, 10 ** 6)
+    k = np.arange(1, 10**6)
     mu = 2.0 / (k + 10.0)
-    assert mu.sum() > 20 and (mu ** 2).sum() < 1.0
+    assert mu.sum() > 20 and (mu**2).sum() < 1.0
 
 
 def test_srpt_keeps_every_sample_in_the_leaf_its_path_reaches():
@@ -125,9 +132,11 @@ def test_srpt_keeps_every_sample_in_the_leaf_its_path_reaches():
 # ------------------------------------------------------------------ the agent
 def test_agent_learns_drives_and_round_trips(tmp_path):
     import tempfile
+
     from shoslif_sim.experiments.agents import load_agent
     from shoslif_sim.experiments.collect import collect
     from shoslif_sim.experiments.datasets import open_dataset
+
     with tempfile.TemporaryDirectory() as d:
         collect("eb2_corner", 1, "continuous", f"{d}/ds", seed=3, spacing_m=0.1)
         b = open_dataset(f"{d}/ds").load()
@@ -139,8 +148,8 @@ def test_agent_learns_drives_and_round_trips(tmp_path):
     assert len(b) <= ag.tree_.n_seen_ <= len(b) + ag.transition_lag * n_trans
     assert 0 < ag.tree_.n_ < ag.tree_.n_seen_ and ag.transitions_.sum() == ag.tree_.n_
     tr = ag.transitions_
-    assert tr[S, A] > 0 and tr[A, L] > 0                           # the corner's transitions
-    seen = np.zeros((6, 6), int)                                    # those of the teacher
+    assert tr[S, A] > 0 and tr[A, L] > 0  # the corner's transitions
+    seen = np.zeros((6, 6), int)  # those of the teacher
     np.add.at(seen, (b.prev_state.astype(int), b.state.astype(int)), 1)
     assert np.all((tr > 0) <= (seen > 0)) and tr[S, L] == 0
     ag.reset_state()
@@ -164,14 +173,14 @@ def test_shots_of_a_recent_transition_are_also_learned_with_the_old_state():
     """A fan shot within ``transition_lag`` frames of a transition is presented with the
     state before the transition too (the driving agent is still there); later, only once."""
     rng = np.random.default_rng(1)
-    img = lambda: rng.integers(0, 255, (60, 80)).astype(np.uint8)     # noqa: E731
+    img = lambda: rng.integers(0, 255, (60, 80)).astype(np.uint8)  # noqa: E731
     ag = StateAgent(tolerance_deg=1.0, transition_lag=3)
-    heading = iter(range(0, 1000, 10))          # every label differs: nothing is rejected
+    heading = iter(range(0, 1000, 10))  # every label differs: nothing is rejected
     assert ag.learn_drive_frame(img(), S, S, next(heading)) == 1
-    assert ag.learn_drive_frame(img(), S, A, next(heading)) == 1          # the transition
-    assert ag.learn_shot(img(), A, A, next(heading)) == 2                  # with S and A
+    assert ag.learn_drive_frame(img(), S, A, next(heading)) == 1  # the transition
+    assert ag.learn_shot(img(), A, A, next(heading)) == 2  # with S and A
     assert ag.transitions_[S, A] == 2 and ag.transitions_[A, A] == 1
-    for _ in range(3):                                                    # the lag runs out
+    for _ in range(3):  # the lag runs out
         ag.learn_drive_frame(img(), A, A, next(heading))
     assert ag.learn_shot(img(), A, A, next(heading)) == 1
     ag.end_drive()
@@ -180,6 +189,7 @@ def test_shots_of_a_recent_transition_are_also_learned_with_the_old_state():
 
 def test_teach_refuses_an_unknown_intervention_rule():
     from shoslif_sim.experiments.teach import teach
+
     with pytest.raises(ValueError, match="intervene"):
         teach(StateAgent(), "eb2_corner", rounds=1, intervene="sometimes")
 
@@ -187,10 +197,11 @@ def test_teach_refuses_an_unknown_intervention_rule():
 def test_teach_refuses_recovery_frames_for_a_stateless_learner():
     from shoslif_sim.experiments.agents import make_agent
     from shoslif_sim.experiments.teach import teach
+
     agent = make_agent("shoslif-incremental", {})
     with pytest.raises(ValueError, match="recover_every_m"):
         teach(agent, "eb2_corner", rounds=1, recover_every_m=5.0)
-    assert not hasattr(agent, "tree_")                  # refused before learning anything
+    assert not hasattr(agent, "tree_")  # refused before learning anything
 
 
 def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_world_file):
@@ -199,17 +210,26 @@ def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_wo
     from shoslif_sim.envs import Teacher
     from shoslif_sim.experiments.teach import teach
     from shoslif_sim.worlds import Pose2D, load_layout
+
     record: list = []
-    teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), rounds=0, seed=2,
-          fan_every_m=2.0, fan_offsets_deg=(-10.0, 10.0), fan_turn_every_m=0.5,
-          fan_turn_offsets_deg=(-20.0, 20.0), record=record)
+    teach(
+        StateAgent(tolerance_deg=3.0),
+        str(tiny_world_file),
+        rounds=0,
+        seed=2,
+        fan_every_m=2.0,
+        fan_offsets_deg=(-10.0, 10.0),
+        fan_turn_every_m=0.5,
+        fan_turn_offsets_deg=(-20.0, 20.0),
+        record=record,
+    )
     lay = load_layout(str(tiny_world_file))
     teacher = Teacher(lay)
     by_place: dict = {}
-    for img, prev, state, head, speed, (x, y, yaw) in record:
+    for _img, _prev, state, head, _speed, (x, y, yaw) in record:
         by_place.setdefault((round(x, 6), round(y, 6)), []).append((yaw, state, head))
-    fans = {k: v for k, v in by_place.items() if len(v) == 3}    # the drive frame + 2 shots
-    turning = {k for k, v in fans.items() if v[0][1] != S}       # by the drive frame's state
+    fans = {k: v for k, v in by_place.items() if len(v) == 3}  # the drive frame + 2 shots
+    turning = {k for k, v in fans.items() if v[0][1] != S}  # by the drive frame's state
     assert len(fans) - len(turning) >= 3 and len(turning) >= 2  # 8 m + 6 m; ~2 m of turn
     for (x, y), views in fans.items():
         path_yaw = lay.centre.project(x, y).path_yaw_rad
@@ -217,7 +237,9 @@ def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_wo
         assert offs == ([-20.0, 20.0] if (x, y) in turning else [-10.0, 10.0])
         for yaw, state, head in views[1:]:
             lab = teacher.label(Pose2D(x, y, yaw))
-            assert lab.heading_correction_deg == pytest.approx(head, abs=1e-3) and lab.state == state
+            assert (
+                lab.heading_correction_deg == pytest.approx(head, abs=1e-3) and lab.state == state
+            )
 
 
 def _shifted_pair(record, proj, i, shift_m):
@@ -228,8 +250,9 @@ def _shifted_pair(record, proj, i, shift_m):
     if abs(a.lateral_m - shift_m) >= 1e-6 or abs(b.lateral_m + shift_m) >= 1e-6:
         return None
     assert abs(a.s_m - b.s_m) < 1e-6 and abs(a.s_m - proj[i].s_m) < 1e-6
-    return [float(np.degrees(record[j][5][2] - p.path_yaw_rad))
-            for j, p in ((i + 1, a), (i + 2, b))]
+    return [
+        float(np.degrees(record[j][5][2] - p.path_yaw_rad)) for j, p in ((i + 1, a), (i + 2, b))
+    ]
 
 
 def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file):
@@ -240,10 +263,20 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
     from shoslif_sim.envs import Teacher
     from shoslif_sim.experiments.teach import teach
     from shoslif_sim.worlds import Pose2D, load_layout
+
     record: list = []
-    teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), rounds=0, seed=2,
-          fan_every_m=2.0, fan_offsets_deg=(-10.0, 10.0), fan_turn_every_m=0.5,
-          fan_turn_offsets_deg=(10.0, -10.0), fan_turn_shift_m=(0.2, -0.2), record=record)
+    teach(
+        StateAgent(tolerance_deg=3.0),
+        str(tiny_world_file),
+        rounds=0,
+        seed=2,
+        fan_every_m=2.0,
+        fan_offsets_deg=(-10.0, 10.0),
+        fan_turn_every_m=0.5,
+        fan_turn_offsets_deg=(10.0, -10.0),
+        fan_turn_shift_m=(0.2, -0.2),
+        record=record,
+    )
     lay = load_layout(str(tiny_world_file))
     teacher = Teacher(lay)
     proj = [lay.centre.project(x, y) for *_, (x, y, _) in record]
@@ -252,7 +285,7 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
         offs = _shifted_pair(record, proj, i, 0.2)
         if offs is not None:
             turn_fans += 1
-            assert record[i][2] != S                       # fanned where the drive turns
+            assert record[i][2] != S  # fanned where the drive turns
             assert offs == pytest.approx([10.0, -10.0], abs=1e-4)
             for j in (i + 1, i + 2):
                 lab = teacher.label(Pose2D(*record[j][5]))
@@ -260,16 +293,29 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
                 assert lab.heading_correction_deg == pytest.approx(record[j][3], abs=1e-3)
         elif record[i + 1][5][:2] == record[i][5][:2] == record[i + 2][5][:2]:
             straight_fans += 1
-            offs = [float(np.degrees(record[j][5][2] - proj[j].path_yaw_rad))
-                    for j in (i + 1, i + 2)]
+            offs = [
+                float(np.degrees(record[j][5][2] - proj[j].path_yaw_rad)) for j in (i + 1, i + 2)
+            ]
             assert sorted(offs) == pytest.approx([-10.0, 10.0], abs=1e-4)
     assert turn_fans >= 3 and straight_fans >= 3
     with pytest.raises(ValueError, match="fan_turn_shift_m needs one finite shift per fan"):
-        teach(StateAgent(), str(tiny_world_file), rounds=0, fan_turn_every_m=0.5,
-              fan_turn_offsets_deg=(10.0, -10.0), fan_turn_shift_m=(0.2,))
+        teach(
+            StateAgent(),
+            str(tiny_world_file),
+            rounds=0,
+            fan_turn_every_m=0.5,
+            fan_turn_offsets_deg=(10.0, -10.0),
+            fan_turn_shift_m=(0.2,),
+        )
     with pytest.raises(ValueError, match="fan_shift_m needs one finite shift per fan"):
-        teach(StateAgent(), str(tiny_world_file), rounds=0, fan_every_m=2.0,
-              fan_offsets_deg=(10.0, -10.0), fan_shift_m=(0.2, np.nan))
+        teach(
+            StateAgent(),
+            str(tiny_world_file),
+            rounds=0,
+            fan_every_m=2.0,
+            fan_offsets_deg=(10.0, -10.0),
+            fan_shift_m=(0.2, np.nan),
+        )
 
 
 def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_file):
@@ -278,10 +324,20 @@ def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_f
     from shoslif_sim.envs import Teacher
     from shoslif_sim.experiments.teach import teach
     from shoslif_sim.worlds import Pose2D, load_layout
+
     record: list = []
-    res = teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), rounds=0, seed=2,
-                fan_every_m=2.0, fan_offsets_deg=(25.0, -25.0), fan_shift_m=(0.3, -0.3),
-                fan_turn_every_m=1.0, fan_turn_offsets_deg=(10.0, -10.0), record=record)
+    res = teach(
+        StateAgent(tolerance_deg=3.0),
+        str(tiny_world_file),
+        rounds=0,
+        seed=2,
+        fan_every_m=2.0,
+        fan_offsets_deg=(25.0, -25.0),
+        fan_shift_m=(0.3, -0.3),
+        fan_turn_every_m=1.0,
+        fan_turn_offsets_deg=(10.0, -10.0),
+        record=record,
+    )
     assert res["teaching"]["fan_shift_m"] == [0.3, -0.3]
     lay = load_layout(str(tiny_world_file))
     teacher = Teacher(lay)
@@ -306,8 +362,15 @@ class _Logged(StateAgent):
 
     def learn(self, image, prev_state, state, heading_correction_deg):
         kept = super().learn(image, prev_state, state, heading_correction_deg)
-        self.log.append((np.array(image, copy=True), int(prev_state), int(state),
-                         float(heading_correction_deg), bool(kept)))
+        self.log.append(
+            (
+                np.array(image, copy=True),
+                int(prev_state),
+                int(state),
+                float(heading_correction_deg),
+                bool(kept),
+            )
+        )
         return kept
 
 
@@ -316,12 +379,14 @@ def test_recovery_frames_are_straight_views_presented_after_a(tiny_world_file):
     more with A as the previous state, labelled S with the frame's own heading; everything
     else presented is as without it (the tiny world's lap has no A -> S of its own)."""
     from shoslif_sim.experiments.teach import teach
+
     logs, records, agents = [], [], []
     for every_m in (None, 2.0):
         agent = _Logged(tolerance_deg=3.0)
         agent.log, record = [], []
-        teach(agent, str(tiny_world_file), rounds=0, seed=2, record=record,
-              recover_every_m=every_m)
+        teach(
+            agent, str(tiny_world_file), rounds=0, seed=2, record=record, recover_every_m=every_m
+        )
         logs.append(agent.log), records.append(record), agents.append(agent)
     plain, log = logs
     assert not any(p == A and st == S for _, p, st, _, _ in plain)
@@ -338,50 +403,65 @@ def test_recovery_frames_are_straight_views_presented_after_a(tiny_world_file):
     xy = []
     for i in rec:
         img, _, _, head, _ = log[i]
-        j = max(j for j in range(i) if log[j][1:3] == (S, S))   # the drive frame it repeats
+        j = max(j for j in range(i) if log[j][1:3] == (S, S))  # the drive frame it repeats
         assert np.array_equal(img, log[j][0]) and head == log[j][3]
         # in between, at most that frame's presentation with a recent transition's old state
         assert all(np.array_equal(img, log[m][0]) for m in range(j, i))
         xy.append(next(r[5][:2] for r in straight if np.array_equal(r[0], img)))
     gaps = np.hypot(*np.diff(np.array(xy), axis=0).T)
-    assert gaps.min() >= 2.0 - 0.1      # at least every_m of driving apart
+    assert gaps.min() >= 2.0 - 0.1  # at least every_m of driving apart
     assert agents[1].transitions_[A, S] == sum(log[i][4] for i in rec) >= 1
 
 
 def test_fig_4_10_counts_arrivals_and_failures_at_corner_4(tmp_path):
     from shoslif_sim.experiments.chapter4 import fig_4_10
     from shoslif_sim.worlds import load_layout
+
     lay = load_layout("eb3_loop")
     z = next(z for z in lay.zones if z.corner == 4)
 
     def drive(corners, fails):
         n = len(corners)
-        return {"trace": {"x_m": np.full(n, z.center[0]), "y_m": np.full(n, z.center[1]),
-                          "corner": np.array(corners)},
-                "failures": [{"corner": c, "pose": [z.center[0], z.center[1], 0.0]}
-                             for c in fails]}
-    r = {"stateless_drive": drive([1, 1, 1], [1]),
-         "state_drive": drive([3, 4, 4, 5, 6, 1, 2, 3, 4, 4], [4])}
+        return {
+            "trace": {
+                "x_m": np.full(n, z.center[0]),
+                "y_m": np.full(n, z.center[1]),
+                "corner": np.array(corners),
+            },
+            "failures": [{"corner": c, "pose": [z.center[0], z.center[1], 0.0]} for c in fails],
+        }
+
+    r = {
+        "stateless_drive": drive([1, 1, 1], [1]),
+        "state_drive": drive([3, 4, 4, 5, 6, 1, 2, 3, 4, 4], [4]),
+    }
     res = fig_4_10(r, tmp_path, lay)
-    assert res["stateless shoslif-mdf"] == {"arrivals_at_corner_4": 0,
-                                            "failures_at_corner_4": 0, "failures": 1}
-    assert res["state-based shoslif-state"] == {"arrivals_at_corner_4": 2,
-                                                "failures_at_corner_4": 1, "failures": 1}
+    assert res["stateless shoslif-mdf"] == {
+        "arrivals_at_corner_4": 0,
+        "failures_at_corner_4": 0,
+        "failures": 1,
+    }
+    assert res["state-based shoslif-state"] == {
+        "arrivals_at_corner_4": 2,
+        "failures_at_corner_4": 1,
+        "failures": 1,
+    }
     assert (tmp_path / "fig_4_10.png").exists()
 
 
 def test_a_model_with_parameters_of_another_version_is_a_clear_error(tmp_path):
     from shoslif_sim.io import ModelFormatError, from_params
+
     assert from_params(StateAgent, {"k": 4}, "m.shoslif").k == 4
     with pytest.raises(ModelFormatError, match=r"novelty_factor.*another version"):
         from_params(StateAgent, {"k": 4, "novelty_factor": 2.0}, "m.shoslif")
 
 
-@pytest.mark.parametrize("straight_tol,discard_by,leaf_size",
-                         [(None, "nearest", 10_000), (6.0, "nearest", 10_000),
-                          (None, "output", 8)])
-def test_learn_or_discard_follows_the_nearest_learned_sample(straight_tol, discard_by,
-                                                             leaf_size):
+@pytest.mark.parametrize(
+    "straight_tol,discard_by,leaf_size",
+    [(None, "nearest", 10_000), (6.0, "nearest", 10_000), (None, "output", 8)],
+)
+def test_learn_or_discard_follows_the_nearest_learned_sample(straight_tol, discard_by, leaf_size):
     """Section 4.5's rule against a brute-force reference: a sample is discarded exactly when
     the nearest learned (I, s_{t-1}) has the same current state and a heading within tolerance
     (with ``straight_tolerance_deg``, a wider one when that state is S).  The tree's retrieval
@@ -389,8 +469,13 @@ def test_learn_or_discard_follows_the_nearest_learned_sample(straight_tol, disca
     tree of many leaves when k is at least their number."""
     rng = np.random.default_rng(4)
     bases = rng.integers(0, 255, (12, 60, 80)).astype(np.float64)
-    ag = StateAgent(tolerance_deg=3.0, leaf_size=leaf_size, k=4 if discard_by == "nearest"
-                    else 300, straight_tolerance_deg=straight_tol, discard_by=discard_by)
+    ag = StateAgent(
+        tolerance_deg=3.0,
+        leaf_size=leaf_size,
+        k=4 if discard_by == "nearest" else 300,
+        straight_tolerance_deg=straight_tol,
+        discard_by=discard_by,
+    )
     X, Y = [], []
     for _ in range(300):
         b = int(rng.integers(12))
@@ -410,8 +495,8 @@ def test_learn_or_discard_follows_the_nearest_learned_sample(straight_tol, disca
             X.append(x)
             Y.append((state, head))
     assert len(X) == ag.tree_.n_ and ag.tree_.n_seen_ == 300
-    assert 20 < len(X) < 280                          # both branches of the rule were taken
+    assert 20 < len(X) < 280  # both branches of the rule were taken
     if leaf_size < 300:
-        assert ag.tree_.stats()["leaves"] > 4         # the search did cross many leaves
+        assert ag.tree_.stats()["leaves"] > 4  # the search did cross many leaves
     with pytest.raises(ValueError, match="discard_by must be"):
         StateAgent(discard_by="closest").learn(bases[0].astype(np.uint8), 0, 0, 0.0)

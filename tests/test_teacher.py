@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from shoslif_sim.envs import CorridorEnv, Teacher
-from tests.conftest import teacher_drive
 from shoslif_sim.worlds import Pose2D, load_layout
-from shoslif_sim.worlds.layout import A, L, LZ, R, RZ, S, STATE_NAMES
+from shoslif_sim.worlds.layout import LZ, RZ, STATE_NAMES, A, L, R, S
+from tests.conftest import teacher_drive
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +27,9 @@ def test_corrected_heading_of_known_poses(teacher):
     assert lab.heading_error_deg == pytest.approx(10.0, abs=1e-6)
     # 0.1 m left of the centre line, heading along it: steer right by atan(0.1 / lookahead)
     lab = teacher.label(Pose2D(20.0, 0.1, 0.0))
-    assert lab.heading_correction_deg == pytest.approx(-math.degrees(math.atan(0.1 / look)),
-                                                       abs=0.01)
+    assert lab.heading_correction_deg == pytest.approx(
+        -math.degrees(math.atan(0.1 / look)), abs=0.01
+    )
     assert lab.lateral_m == pytest.approx(0.1)
     assert lab.speed_mps == teacher.robot.nominal_speed_mps
     # a big correction slows the robot down
@@ -38,15 +39,15 @@ def test_corrected_heading_of_known_poses(teacher):
 
 def test_states_and_speed_around_a_corner(teacher):
     lay = teacher.layout
-    z = lay.zones[0]                                  # corner 1, a T turning left
+    z = lay.zones[0]  # corner 1, a T turning left
     x, y, yaw = lay.centre.at(z.s_enter - 1.0)
     lab = teacher.label(Pose2D(x, y, yaw))
     assert lab.state == A and lab.speed_mps == teacher.cfg.slow_speed_mps
     assert lab.corner == 1 and lab.junction_type == "T"
     x, y, yaw = lay.centre.at((z.s_enter + z.s_exit) / 2)
     lab = teacher.label(Pose2D(x, y, yaw))
-    assert lab.state == L and lab.heading_correction_deg > 5      # still turning left
-    x, y, yaw = lay.centre.at(lay.zones[3].s_enter + 1.0)          # inside the RZ
+    assert lab.state == L and lab.heading_correction_deg > 5  # still turning left
+    x, y, yaw = lay.centre.at(lay.zones[3].s_enter + 1.0)  # inside the RZ
     assert teacher.label(Pose2D(x, y, yaw)).state == RZ
 
 
@@ -90,8 +91,27 @@ def test_teacher_lap_of_eb3_loop_labels_every_junction_in_order():
             corners.append(i["corner"])
     assert corners == [1, 2, 3, 4, 5, 6]
     runs = [STATE_NAMES[s] for s in _state_runs(infos)]
-    assert runs == ["S", "A", "L", "S", "A", "L", "S", "A", "LZ", "S", "A", "RZ", "S",
-                    "A", "L", "S", "A", "L", "S"]
+    assert runs == [
+        "S",
+        "A",
+        "L",
+        "S",
+        "A",
+        "L",
+        "S",
+        "A",
+        "LZ",
+        "S",
+        "A",
+        "RZ",
+        "S",
+        "A",
+        "L",
+        "S",
+        "A",
+        "L",
+        "S",
+    ]
     counts = np.bincount([i["state"] for i in infos], minlength=6)
     # every state of the loop is there; R cannot be: a simple loop with one L and three T
     # junctions must turn left at all four of them (#left - #right turns = 4)
@@ -107,14 +127,26 @@ def test_teacher_lap_of_square_road_stays_on_the_road():
 def test_right_turns_and_a_t_taken_right_are_labelled_r(tmp_path):
     """The state that eb3_loop cannot have: a right corner and a T junction turned right."""
     from tests.conftest import write_world
-    path = write_world(tmp_path, {
-        "schema": "shoslif-sim/world-1", "name": "rights", "seed": 2,
-        "start": {"x_m": 0.0, "y_m": 0.0, "yaw_deg": 0},
-        "route": {"closed": False, "segments": [
-            {"corridor": {"length_m": 7.0}}, {"junction": {"type": "R"}},
-            {"corridor": {"length_m": 7.0}}, {"junction": {"type": "T", "turn": "R",
-                                                           "branch": "S"}},
-            {"corridor": {"length_m": 6.0}}]}})
+
+    path = write_world(
+        tmp_path,
+        {
+            "schema": "shoslif-sim/world-1",
+            "name": "rights",
+            "seed": 2,
+            "start": {"x_m": 0.0, "y_m": 0.0, "yaw_deg": 0},
+            "route": {
+                "closed": False,
+                "segments": [
+                    {"corridor": {"length_m": 7.0}},
+                    {"junction": {"type": "R"}},
+                    {"corridor": {"length_m": 7.0}},
+                    {"junction": {"type": "T", "turn": "R", "branch": "S"}},
+                    {"corridor": {"length_m": 6.0}},
+                ],
+            },
+        },
+    )
     env, infos = _laps(str(path))
     assert infos[-1]["goal_reached"] and not any(i["collided"] for i in infos)
     assert [STATE_NAMES[s] for s in _state_runs(infos)] == ["S", "A", "R", "S", "A", "R", "S"]

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from tests.conftest import TINY_WORLD, write_world
 from shoslif_sim.worlds import SHIPPED, WorldSpecError, load_layout, load_world
-from shoslif_sim.worlds.layout import A, L, LZ, RZ, S, STATE_NAMES, layout
+from shoslif_sim.worlds.layout import LZ, RZ, STATE_NAMES, A, L, S, layout
 from shoslif_sim.worlds.spec import load_world_file, parse_world
+from tests.conftest import TINY_WORLD, write_world
 
 
 def _err(tmp_path, data) -> WorldSpecError:
@@ -72,8 +72,12 @@ def test_t_junction_without_turn_and_overlap_and_bad_segment(tmp_path):
     d["route"]["segments"][1]["junction"] = {"type": "T"}
     assert "needs 'turn'" in str(_err(tmp_path, d))
     d = _tiny()
-    d["route"]["segments"] += [{"junction": {"type": "L"}}, {"corridor": {"length_m": 6.0}},
-                               {"junction": {"type": "L"}}, {"corridor": {"length_m": 12.0}}]
+    d["route"]["segments"] += [
+        {"junction": {"type": "L"}},
+        {"corridor": {"length_m": 6.0}},
+        {"junction": {"type": "L"}},
+        {"corridor": {"length_m": 12.0}},
+    ]
     e = _err(tmp_path, d)
     assert "overlaps" in str(e)
     d = _tiny()
@@ -105,8 +109,11 @@ def test_eb3_loop_matches_the_thesis_test_loop():
     assert [z.type for z in corners] == ["T", "L", "LZ", "RZ", "T", "T"]
     assert [z.corner for z in corners] == [1, 2, 3, 4, 5, 6]
     assert corners[3].type == "RZ"
-    widths = {round(c.rect.y1 - c.rect.y0 if c.axis % 2 == 0 else c.rect.x1 - c.rect.x0, 2)
-              for c in lay.cells if c.kind == "corridor"}
+    widths = {
+        round(c.rect.y1 - c.rect.y0 if c.axis % 2 == 0 else c.rect.x1 - c.rect.x0, 2)
+        for c in lay.cells
+        if c.kind == "corridor"
+    }
     assert len(widths) >= 4
     x0, y0, x1, y1 = lay.bounds
     assert 100 < x1 - x0 < 160 and 80 < y1 - y0 < 130
@@ -147,7 +154,7 @@ def test_centre_line_is_smooth_and_projects_back(name):
     c = load_layout(name).centre
     steps = np.diff(c.xy, axis=0)
     gaps = np.hypot(steps[:, 0], steps[:, 1])
-    assert np.allclose(gaps, c.ds_m, atol=1e-6)            # continuous, arc-length sampled
+    assert np.allclose(gaps, c.ds_m, atol=1e-6)  # continuous, arc-length sampled
     rng = np.random.default_rng(0)
     for s in rng.uniform(0, c.length_m, 50):
         x, y, yaw = c.at(s)
@@ -155,8 +162,10 @@ def test_centre_line_is_smooth_and_projects_back(name):
         assert abs(proj.s_m - s) < 2e-3 or abs(abs(proj.s_m - s) - c.length_m) < 2e-3
         # tangent = derivative of position
         x2, y2, _ = c.at(s + 1e-4)
-        assert abs(math.atan2(y2 - y, x2 - x) - yaw) < 1e-2 or \
-            abs(abs(math.atan2(y2 - y, x2 - x) - yaw) - 2 * math.pi) < 1e-2
+        assert (
+            abs(math.atan2(y2 - y, x2 - x) - yaw) < 1e-2
+            or abs(abs(math.atan2(y2 - y, x2 - x) - yaw) - 2 * math.pi) < 1e-2
+        )
 
 
 def test_state_zones_run_s_a_turn_s():
@@ -167,8 +176,27 @@ def test_state_zones_run_s_a_turn_s():
         if not seq or seq[-1] != st:
             seq.append(st)
     names = [STATE_NAMES[s] for s in seq]
-    assert names == ["S", "A", "L", "S", "A", "L", "S", "A", "LZ", "S", "A", "RZ", "S",
-                     "A", "L", "S", "A", "L", "S"]
+    assert names == [
+        "S",
+        "A",
+        "L",
+        "S",
+        "A",
+        "L",
+        "S",
+        "A",
+        "LZ",
+        "S",
+        "A",
+        "RZ",
+        "S",
+        "A",
+        "L",
+        "S",
+        "A",
+        "L",
+        "S",
+    ]
     z = lay.zones[2]
     assert lay.state_at(z.s_enter - 0.1) == A and lay.state_at(z.s_enter + 0.1) == LZ
     assert lay.state_at(lay.zones[3].s_exit) == RZ and lay.state_at(lay.zones[3].s_clear) == S

@@ -17,8 +17,19 @@ from .spec import WorldSpec, WorldSpecError, load_world_file, parse_world
 
 SHIPPED = ("eb3_loop", "eb2_corner", "square_road")
 
-__all__ = ["Pose2D", "Layout", "WorldSpec", "WorldSpecError", "SHIPPED", "STATE_NAMES",
-           "load_world", "load_layout", "layout", "parse_world", "world_path"]
+__all__ = [
+    "Pose2D",
+    "Layout",
+    "WorldSpec",
+    "WorldSpecError",
+    "SHIPPED",
+    "STATE_NAMES",
+    "load_world",
+    "load_layout",
+    "layout",
+    "parse_world",
+    "world_path",
+]
 
 
 def world_path(name: str) -> Path:
@@ -31,19 +42,24 @@ def load_world(name_or_file: str | Path) -> WorldSpec:
     key = str(name_or_file)
     if key.startswith("random:"):
         from .generator import random_world
+
         try:
             seed = int(key.split(":", 1)[1])
         except ValueError:
-            raise WorldSpecError(key, "(name)", "expected random:SEED with an integer SEED") \
-                from None
+            raise WorldSpecError(
+                key, "(name)", "expected random:SEED with an integer SEED"
+            ) from None
         return random_world(seed)
     if key in SHIPPED:
         return load_world_file(world_path(key))
     path = Path(key)
     if path.suffix in (".yaml", ".yml") or path.exists():
         return load_world_file(path)
-    raise WorldSpecError(key, "(name)", f"unknown world; expected one of {', '.join(SHIPPED)}, "
-                                        "random:SEED or a .yaml file")
+    raise WorldSpecError(
+        key,
+        "(name)",
+        f"unknown world; expected one of {', '.join(SHIPPED)}, random:SEED or a .yaml file",
+    )
 
 
 @lru_cache(maxsize=16)

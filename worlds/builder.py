@@ -20,7 +20,7 @@ from .textures import atlas_files
 
 MAX_MESH_VERTICES = 4000
 WALL_THICKNESS_M = 0.10
-PERSON_PARTS = 2          # clothes (torso and legs) and head, as two bodies
+PERSON_PARTS = 2  # clothes (torso and legs) and head, as two bodies
 
 
 @dataclass
@@ -29,10 +29,10 @@ class World:
 
     layout: Layout
     client: int
-    wall_bodies: tuple[int, ...]      # static bodies holding the walls' collision boxes
-    floor_body: int                   # the ground plane
-    meshes: dict[str, list[int]]      # surface -> visual bodies
-    people: list[tuple[int, int]]     # (clothes body, head body)
+    wall_bodies: tuple[int, ...]  # static bodies holding the walls' collision boxes
+    floor_body: int  # the ground plane
+    meshes: dict[str, list[int]]  # surface -> visual bodies
+    people: list[tuple[int, int]]  # (clothes body, head body)
     person_heights_m: np.ndarray
     variant: int = 0
     _textures: dict[int, dict[str, int]] = field(default_factory=dict)
@@ -44,8 +44,10 @@ class World:
         tex = self._textures.get(variant)
         if tex is None:
             files = files or atlas_files(self.layout, variant)
-            tex = {k: p.loadTexture(str(path), physicsClientId=self.client)
-                   for k, (_, path, _) in files.items()}
+            tex = {
+                k: p.loadTexture(str(path), physicsClientId=self.client)
+                for k, (_, path, _) in files.items()
+            }
             if any(t < 0 for t in tex.values()):
                 raise RuntimeError(f"PyBullet could not load the texture atlases {files}")
             self._textures[variant] = tex
@@ -60,7 +62,7 @@ def _mesh_bodies(panels, uvs: np.ndarray, client: int) -> list[int]:
     bodies = []
     per = MAX_MESH_VERTICES // 4
     for start in range(0, len(panels), per):
-        chunk = panels[start:start + per]
+        chunk = panels[start : start + per]
         verts, idx, uv, nrm = [], [], [], []
         for j, pnl in enumerate(chunk):
             b = 4 * j
@@ -68,9 +70,16 @@ def _mesh_bodies(panels, uvs: np.ndarray, client: int) -> list[int]:
             uv.extend(uvs[start + j].tolist())
             nrm.extend([pnl.normal.tolist()] * 4)
             idx.extend([b, b + 1, b + 2, b, b + 2, b + 3])
-        vs = p.createVisualShape(p.GEOM_MESH, vertices=verts, indices=idx, uvs=uv, normals=nrm,
-                                 rgbaColor=[1, 1, 1, 1], specularColor=[0.05, 0.05, 0.05],
-                                 physicsClientId=client)
+        vs = p.createVisualShape(
+            p.GEOM_MESH,
+            vertices=verts,
+            indices=idx,
+            uvs=uv,
+            normals=nrm,
+            rgbaColor=[1, 1, 1, 1],
+            specularColor=[0.05, 0.05, 0.05],
+            physicsClientId=client,
+        )
         if vs < 0:
             raise RuntimeError("PyBullet refused a mesh visual shape")
         bodies.append(p.createMultiBody(0, -1, vs, physicsClientId=client))
@@ -87,12 +96,22 @@ def _ground_quad(lay: Layout, client: int, color) -> int:
     """A large dark quad under a road world (the non-road area of Fig. 2.19)."""
     x0, y0, x1, y1 = lay.bounds
     m = 60.0
-    verts = [[x0 - m, y0 - m, -0.03], [x1 + m, y0 - m, -0.03], [x1 + m, y1 + m, -0.03],
-             [x0 - m, y1 + m, -0.03]]
+    verts = [
+        [x0 - m, y0 - m, -0.03],
+        [x1 + m, y0 - m, -0.03],
+        [x1 + m, y1 + m, -0.03],
+        [x0 - m, y1 + m, -0.03],
+    ]
     rgba = [c / 255.0 for c in color] + [1.0]
-    vs = p.createVisualShape(p.GEOM_MESH, vertices=verts, indices=[0, 1, 2, 0, 2, 3],
-                             normals=[[0, 0, 1]] * 4, uvs=[[0, 0], [1, 0], [1, 1], [0, 1]],
-                             rgbaColor=rgba, physicsClientId=client)
+    vs = p.createVisualShape(
+        p.GEOM_MESH,
+        vertices=verts,
+        indices=[0, 1, 2, 0, 2, 3],
+        normals=[[0, 0, 1]] * 4,
+        uvs=[[0, 0], [1, 0], [1, 1], [0, 1]],
+        rgbaColor=rgba,
+        physicsClientId=client,
+    )
     return p.createMultiBody(0, -1, vs, physicsClientId=client)
 
 
@@ -111,16 +130,20 @@ def _wall_collision(lay: Layout, client: int) -> tuple[int, ...]:
         nx, ny = w.normal
         half_len = w.length_m / 2 + WALL_THICKNESS_M / 2
         h = (w.z1_m - w.z0_m) / 2
-        if abs(nx) > 0.5:        # wall runs along y
+        if abs(nx) > 0.5:  # wall runs along y
             boxes.append([WALL_THICKNESS_M / 2, half_len, h])
         else:
             boxes.append([half_len, WALL_THICKNESS_M / 2, h])
         frames.append([mx - nx * WALL_THICKNESS_M / 2, my - ny * WALL_THICKNESS_M / 2, h])
     bodies = []
     for i in range(0, len(boxes), MAX_COMPOUND_SHAPES):
-        b, f = boxes[i:i + MAX_COMPOUND_SHAPES], frames[i:i + MAX_COMPOUND_SHAPES]
-        col = p.createCollisionShapeArray(shapeTypes=[p.GEOM_BOX] * len(b), halfExtents=b,
-                                          collisionFramePositions=f, physicsClientId=client)
+        b, f = boxes[i : i + MAX_COMPOUND_SHAPES], frames[i : i + MAX_COMPOUND_SHAPES]
+        col = p.createCollisionShapeArray(
+            shapeTypes=[p.GEOM_BOX] * len(b),
+            halfExtents=b,
+            collisionFramePositions=f,
+            physicsClientId=client,
+        )
         body = p.createMultiBody(0, col, -1, physicsClientId=client)
         hide_collision_geometry(body, client)
         bodies.append(body)
@@ -138,14 +161,20 @@ def _person(height_m: float, client: int) -> tuple[int, int]:
         shapeTypes=[p.GEOM_BOX, p.GEOM_BOX, p.GEOM_BOX],
         halfExtents=[[0.12, 0.21, torso / 2], [0.08, 0.07, leg / 2], [0.08, 0.07, leg / 2]],
         visualFramePositions=[[0, 0, leg + torso / 2], [0, 0.1, leg / 2], [0, -0.1, leg / 2]],
-        physicsClientId=client)
-    head = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.1, 0.09, 0.115],
-                               rgbaColor=[0.85, 0.7, 0.58, 1],
-                               visualFramePosition=[0, 0, height_m - 0.115],
-                               physicsClientId=client)
+        physicsClientId=client,
+    )
+    head = p.createVisualShape(
+        p.GEOM_BOX,
+        halfExtents=[0.1, 0.09, 0.115],
+        rgbaColor=[0.85, 0.7, 0.58, 1],
+        visualFramePosition=[0, 0, height_m - 0.115],
+        physicsClientId=client,
+    )
     park = [0, 0, -50.0]
-    return (p.createMultiBody(0, -1, clothes, basePosition=park, physicsClientId=client),
-            p.createMultiBody(0, -1, head, basePosition=park, physicsClientId=client))
+    return (
+        p.createMultiBody(0, -1, clothes, basePosition=park, physicsClientId=client),
+        p.createMultiBody(0, -1, head, basePosition=park, physicsClientId=client),
+    )
 
 
 def build(lay: Layout, client: int, variant: int = 0, n_people: int | None = None) -> World:

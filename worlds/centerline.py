@@ -18,10 +18,10 @@ from .geometry import wrap_angle
 class Projection:
     """Where a point lies relative to the centre line."""
 
-    s_m: float            # arc length of the closest point, in [0, length) for a loop
-    lateral_m: float      # signed distance, positive = left of the direction of travel
-    path_yaw_rad: float   # direction of travel at the closest point
-    distance_m: float     # unsigned distance to the closest point
+    s_m: float  # arc length of the closest point, in [0, length) for a loop
+    lateral_m: float  # signed distance, positive = left of the direction of travel
+    path_yaw_rad: float  # direction of travel at the closest point
+    distance_m: float  # unsigned distance to the closest point
 
 
 class CentreLine:
@@ -36,7 +36,7 @@ class CentreLine:
         if len(v) < 2:
             raise ValueError("a centre line needs at least two vertices")
         self.closed = bool(closed)
-        self.pieces: list[tuple] = []   # (kind, s0, length, params)
+        self.pieces: list[tuple] = []  # (kind, s0, length, params)
         s = 0.0
         prev = v[0]
         for i in range(1, len(v)):
@@ -45,7 +45,7 @@ class CentreLine:
                 a, b = np.subtract(p, v[i - 1]), np.subtract(v[i + 1], p)
                 ua, ub = a / np.linalg.norm(a), b / np.linalg.norm(b)
                 cross = ua[0] * ub[1] - ua[1] * ub[0]
-                theta = math.atan2(cross, float(ua @ ub))          # signed turn angle
+                theta = math.atan2(cross, float(ua @ ub))  # signed turn angle
                 t = radii[i] * math.tan(abs(theta) / 2)
                 t_in = (p[0] - ua[0] * t, p[1] - ua[1] * t)
                 t_out = (p[0] + ub[0] * t, p[1] + ub[1] * t)
@@ -87,18 +87,23 @@ class CentreLine:
         centre, r, a0, dtheta = prm
         sign = 1.0 if dtheta > 0 else -1.0
         ang = a0 + sign * u / r
-        return (centre[0] + r * math.cos(ang), centre[1] + r * math.sin(ang),
-                wrap_angle(ang + sign * math.pi / 2))
+        return (
+            centre[0] + r * math.cos(ang),
+            centre[1] + r * math.sin(ang),
+            wrap_angle(ang + sign * math.pi / 2),
+        )
 
     def wrap_s(self, s: float) -> float:
         return s % self.length_m if self.closed else min(max(s, 0.0), self.length_m)
 
     def at(self, s: float) -> tuple[float, float, float]:
-        """(x, y, yaw) of the centre line at arc length ``s`` (wrapped on a loop, clamped on a path)."""
+        """(x, y, yaw) of the centre line at arc length ``s`` (wrapped on a loop, clamped on a
+        path)."""
         return self._eval(self.wrap_s(s))
 
-    def project(self, x: float, y: float, s_hint: float | None = None,
-                window_m: float = 8.0) -> Projection:
+    def project(
+        self, x: float, y: float, s_hint: float | None = None, window_m: float = 8.0
+    ) -> Projection:
         """Closest point of the centre line to (x, y); searched near ``s_hint`` when given."""
         n = len(self.s)
         j = -1
@@ -117,7 +122,7 @@ class CentreLine:
             k = int(d2.argmin())
             if d2[k] <= (window_m / 2) ** 2:
                 j = int(idx[k]) if idx is not None else lo + k
-        if j < 0:                                   # no hint, or lost: search everywhere
+        if j < 0:  # no hint, or lost: search everywhere
             dx, dy = self._x - x, self._y - y
             j = int((dx * dx + dy * dy).argmin())
         s = self._refine(x, y, float(self.s[j]))
@@ -136,7 +141,7 @@ class CentreLine:
             centre, r, a0, dtheta = prm
             ang = math.atan2(y - centre[1], x - centre[0])
             u = ((ang - a0) * (1 if dtheta > 0 else -1)) % (2 * math.pi) * r
-            if u > length:   # beyond the arc's end: the nearer end
+            if u > length:  # beyond the arc's end: the nearer end
                 u = length if (u - length) < (2 * math.pi * r - u) else 0.0
         at_start, at_end = u <= 0.0, u >= length
         u = min(max(u, 0.0), length)

@@ -47,8 +47,8 @@ class Rect:
     y1: float
 
     @staticmethod
-    def from_entry(p, k: int, length: float, width: float) -> "Rect":
-        """Rectangle entered at the midpoint ``p`` of one side, extending ``length`` along ``k``."""
+    def from_entry(p, k: int, length: float, width: float) -> Rect:
+        """Rectangle entered at the midpoint ``p`` of a side, extending ``length`` along ``k``."""
         q = add(p, k, length)
         perp = (k + 1) % 4
         a, b = add(p, perp, width / 2), add(q, perp, -width / 2)
@@ -58,14 +58,15 @@ class Rect:
     def area(self) -> float:
         return (self.x1 - self.x0) * (self.y1 - self.y0)
 
-    def overlap_area(self, o: "Rect") -> float:
+    def overlap_area(self, o: Rect) -> float:
         w = min(self.x1, o.x1) - max(self.x0, o.x0)
         h = min(self.y1, o.y1) - max(self.y0, o.y0)
         return w * h if (w > EPS and h > EPS) else 0.0
 
     def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
-        return (self.x0 - margin <= x <= self.x1 + margin) and \
-               (self.y0 - margin <= y <= self.y1 + margin)
+        return (self.x0 - margin <= x <= self.x1 + margin) and (
+            self.y0 - margin <= y <= self.y1 + margin
+        )
 
     @property
     def center(self) -> tuple[float, float]:

@@ -19,14 +19,21 @@ from pydantic import ValidationError
 
 from .centerline import CentreLine
 from .geometry import DIRS, EPS, Pose2D, Rect, add, turn_dir
-from .spec import (CeilingAppearance, Corridor, FloorAppearance, Junction, WallAppearance,
-                   WorldSpec, WorldSpecError)
+from .spec import (
+    CeilingAppearance,
+    Corridor,
+    FloorAppearance,
+    Junction,
+    WallAppearance,
+    WorldSpec,
+    WorldSpecError,
+)
 
 # state codes of the six-state model (thesis Fig. 4.4, Table B.1)
 S, A, L, LZ, R, RZ = 0, 1, 2, 3, 4, 5
 STATE_NAMES = ("S", "A", "L", "LZ", "R", "RZ")
-ROBOT_CLEARANCE_M = 0.60     # centre line to wall, at least: half the robot's width plus margin
-END_ROOM_M = 2.0             # floor kept behind the start and beyond the end of an open route
+ROBOT_CLEARANCE_M = 0.60  # centre line to wall, at least: half the robot's width plus margin
+END_ROOM_M = 2.0  # floor kept behind the start and beyond the end of an open route
 
 
 @dataclass(frozen=True)
@@ -41,11 +48,11 @@ class Cell:
     """One rectangle of floor: a corridor piece, a junction, a Z connector or a branch stub."""
 
     rect: Rect
-    kind: str                 # corridor | junction | connector | branch
-    segment: int              # index in route.segments
+    kind: str  # corridor | junction | connector | branch
+    segment: int  # index in route.segments
     wall_height_m: float
     appearance: CellAppearance
-    axis: int                 # heading index along which the cell runs
+    axis: int  # heading index along which the cell runs
     train: bool = True
 
 
@@ -69,16 +76,16 @@ class Wall:
 class JunctionZone:
     """A junction along the route, with the arc-length intervals used for state labels."""
 
-    index: int                # 0-based among junctions, in driving order
+    index: int  # 0-based among junctions, in driving order
     segment: int
-    type: str                 # S L R LZ RZ T X
-    turn: str                 # the way the route leaves: L R S
-    corner: int | None        # 1-based corner number (junctions that turn), else None
-    s_approach: float         # start of state A
-    s_enter: float            # entering the junction: start of the turn state
-    s_exit: float             # leaving the junction
-    s_clear: float            # end of the turn state (back to S)
-    state: int                # state while turning (L, LZ, R, RZ) or S when going straight
+    type: str  # S L R LZ RZ T X
+    turn: str  # the way the route leaves: L R S
+    corner: int | None  # 1-based corner number (junctions that turn), else None
+    s_approach: float  # start of state A
+    s_enter: float  # entering the junction: start of the turn state
+    s_exit: float  # leaving the junction
+    s_clear: float  # end of the turn state (back to S)
+    state: int  # state while turning (L, LZ, R, RZ) or S when going straight
     center: tuple[float, float]
     train: bool = True
 
@@ -124,7 +131,7 @@ class Layout:
             for a, b, st in spans:
                 if st == S or b <= a:
                     continue
-                if self.closed:     # split at the loop's seam
+                if self.closed:  # split at the loop's seam
                     a0 = a % L
                     b0 = a0 + (b - a)
                     if b0 > L:
@@ -149,7 +156,7 @@ class Layout:
         """The junction being approached or passed at ``s`` and the distance to its entry."""
         best, best_d = None, math.inf
         for z in self.zones:
-            for shift in ((0.0, self.length_m) if self.closed else (0.0,)):
+            for shift in (0.0, self.length_m) if self.closed else (0.0,):
                 if z.s_clear + shift > s:
                     d = z.s_enter + shift - s
                     if d < best_d:
@@ -184,8 +191,11 @@ def _merge(base, override: dict | None, model, field_name: str, source: str):
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err["loc"])
-        raise WorldSpecError(source, f"{field_name}.{loc}" if loc else field_name,
-                             err["msg"].removeprefix("Value error, ")) from None
+        raise WorldSpecError(
+            source,
+            f"{field_name}.{loc}" if loc else field_name,
+            err["msg"].removeprefix("Value error, "),
+        ) from None
 
 
 def _appearance(spec: WorldSpec, item, fname: str, source: str) -> CellAppearance:
@@ -196,7 +206,8 @@ def _appearance(spec: WorldSpec, item, fname: str, source: str) -> CellAppearanc
     return CellAppearance(
         _merge(ap.wall, ov.wall, WallAppearance, f"{fname}.appearance.wall", source),
         _merge(ap.floor, ov.floor, FloorAppearance, f"{fname}.appearance.floor", source),
-        _merge(ap.ceiling, ov.ceiling, CeilingAppearance, f"{fname}.appearance.ceiling", source))
+        _merge(ap.ceiling, ov.ceiling, CeilingAppearance, f"{fname}.appearance.ceiling", source),
+    )
 
 
 def _seg_name(i: int, item) -> str:
@@ -214,7 +225,7 @@ class _Turtle:
         self.cells: list[Cell] = []
         self.vertices: list[tuple[float, float]] = [self.p]
         self.radii: list[float] = [0.0]
-        self.events: list[dict] = []       # per junction: entry/exit points, for the zones
+        self.events: list[dict] = []  # per junction: entry/exit points, for the zones
         self.auto_dirs: dict[int, int] = {}
 
     def widths(self, i: int) -> tuple[float, float]:
@@ -273,7 +284,9 @@ class _Turtle:
         if c.length_m == "auto":
             self.auto_dirs[i] = self.k
         if length > EPS:
-            self.cell(Rect.from_entry(self.p, self.k, length, w), "corridor", i, ap, self.k, c.train)
+            self.cell(
+                Rect.from_entry(self.p, self.k, length, w), "corridor", i, ap, self.k, c.train
+            )
         self.p = add(self.p, self.k, length)
 
     def _stub(self, i, j: Junction, ap, side_k: int, start, width: float):
@@ -292,9 +305,12 @@ class _Turtle:
             wj = j.jog_width_m or w_in
             lc = j.offset_m - w_in / 2 - w_out / 2
             if lc < -EPS:
-                raise WorldSpecError(self.source, f"{fname}.offset_m",
-                                     f"must be at least (width in + width out) / 2 = "
-                                     f"{(w_in + w_out) / 2:.3f} m; got {j.offset_m} m")
+                raise WorldSpecError(
+                    self.source,
+                    f"{fname}.offset_m",
+                    f"must be at least (width in + width out) / 2 = "
+                    f"{(w_in + w_out) / 2:.3f} m; got {j.offset_m} m",
+                )
             self.cell(Rect.from_entry(p0, k0, wj, w_in), "junction", i, ap, k0, j.train)
             c1 = add(p0, k0, wj / 2)
             k1 = turn_dir(k0, t1)
@@ -337,47 +353,75 @@ class _Turtle:
     def run(self):
         segs = self.spec.route.segments
         open_route = not self.spec.route.closed
-        if open_route:     # room behind the start, so the robot does not start against a wall
-            w0 = self.widths(0)[1] if hasattr(segs[0], "junction") else \
-                (segs[0].corridor.width_m or self.spec.defaults.width_m)
+        if open_route:  # room behind the start, so the robot does not start against a wall
+            w0 = (
+                self.widths(0)[1]
+                if hasattr(segs[0], "junction")
+                else (segs[0].corridor.width_m or self.spec.defaults.width_m)
+            )
             back = (self.k + 2) % 4
-            ap = _appearance(self.spec, segs[0].corridor if hasattr(segs[0], "corridor")
-                             else segs[0].junction, _seg_name(0, segs[0]), self.source)
-            self.cell(Rect.from_entry(self.p, back, END_ROOM_M, w0), "corridor", 0, ap, self.k,
-                      False)
+            ap = _appearance(
+                self.spec,
+                segs[0].corridor if hasattr(segs[0], "corridor") else segs[0].junction,
+                _seg_name(0, segs[0]),
+                self.source,
+            )
+            self.cell(
+                Rect.from_entry(self.p, back, END_ROOM_M, w0), "corridor", 0, ap, self.k, False
+            )
         for i, item in enumerate(segs):
             fname = _seg_name(i, item)
             if hasattr(item, "corridor"):
-                self.corridor(i, item.corridor, _appearance(self.spec, item.corridor, fname,
-                                                            self.source))
+                self.corridor(
+                    i, item.corridor, _appearance(self.spec, item.corridor, fname, self.source)
+                )
             else:
-                self.junction(i, item.junction, _appearance(self.spec, item.junction, fname,
-                                                            self.source))
-        if open_route:     # and beyond the end
+                self.junction(
+                    i, item.junction, _appearance(self.spec, item.junction, fname, self.source)
+                )
+        if open_route:  # and beyond the end
             last = len(segs) - 1
-            w1 = self.widths(last)[0] if hasattr(segs[last], "junction") else \
-                (segs[last].corridor.width_m or self.spec.defaults.width_m)
-            self.cell(Rect.from_entry(self.p, self.k, END_ROOM_M, w1), "corridor", last,
-                      self.cells[-1].appearance, self.k, False)
+            w1 = (
+                self.widths(last)[0]
+                if hasattr(segs[last], "junction")
+                else (segs[last].corridor.width_m or self.spec.defaults.width_m)
+            )
+            self.cell(
+                Rect.from_entry(self.p, self.k, END_ROOM_M, w1),
+                "corridor",
+                last,
+                self.cells[-1].appearance,
+                self.k,
+                False,
+            )
         return self
 
 
 def _solve_auto(spec: WorldSpec, source: str) -> dict[int, float]:
     """Lengths of the ``auto`` corridors that close a loop (at most one per axis)."""
     segs = spec.route.segments
-    autos = [i for i, it in enumerate(segs)
-             if hasattr(it, "corridor") and it.corridor.length_m == "auto"]
+    autos = [
+        i
+        for i, it in enumerate(segs)
+        if hasattr(it, "corridor") and it.corridor.length_m == "auto"
+    ]
     if not autos:
         return {}
     if not spec.route.closed:
-        raise WorldSpecError(source, f"route.segments[{autos[0]}].corridor.length_m",
-                             "'auto' closes a loop; an open route needs explicit lengths")
+        raise WorldSpecError(
+            source,
+            f"route.segments[{autos[0]}].corridor.length_m",
+            "'auto' closes a loop; an open route needs explicit lengths",
+        )
     t = _Turtle(spec, source, {}).run()
     dirs = [t.auto_dirs[i] for i in autos]
     axes = [d % 2 for d in dirs]
     if len(autos) > 2 or len(set(axes)) != len(axes):
-        raise WorldSpecError(source, f"route.segments[{autos[-1]}].corridor.length_m",
-                             "at most two 'auto' lengths, on perpendicular corridors")
+        raise WorldSpecError(
+            source,
+            f"route.segments[{autos[-1]}].corridor.length_m",
+            "at most two 'auto' lengths, on perpendicular corridors",
+        )
     st = spec.start
     resid = np.array([st.x_m - t.p[0], st.y_m - t.p[1]])
     mat = np.array([DIRS[d] for d in dirs]).T
@@ -385,10 +429,13 @@ def _solve_auto(spec: WorldSpec, source: str) -> dict[int, float]:
     out = {}
     for i, length in zip(autos, sol):
         if length <= 0.5:
-            raise WorldSpecError(source, f"route.segments[{i}].corridor.length_m",
-                                 f"'auto' would need length {length:.2f} m to close the loop; "
-                                 "expected a positive length (> 0.5 m): lengthen the other "
-                                 "corridors")
+            raise WorldSpecError(
+                source,
+                f"route.segments[{i}].corridor.length_m",
+                f"'auto' would need length {length:.2f} m to close the loop; "
+                "expected a positive length (> 0.5 m): lengthen the other "
+                "corridors",
+            )
         out[i] = float(length)
     return out
 
@@ -400,8 +447,10 @@ def _boundary_walls(cells: list[Cell]) -> list[Wall]:
         r = c.rect
         # (fixed coordinate, axis of the edge, range, inward normal, neighbour test)
         edges = (
-            ("x", r.x0, (r.y0, r.y1), (1.0, 0.0)), ("x", r.x1, (r.y0, r.y1), (-1.0, 0.0)),
-            ("y", r.y0, (r.x0, r.x1), (0.0, 1.0)), ("y", r.y1, (r.x0, r.x1), (0.0, -1.0)),
+            ("x", r.x0, (r.y0, r.y1), (1.0, 0.0)),
+            ("x", r.x1, (r.y0, r.y1), (-1.0, 0.0)),
+            ("y", r.y0, (r.x0, r.x1), (0.0, 1.0)),
+            ("y", r.y1, (r.x0, r.x1), (0.0, -1.0)),
         )
         for axis, fixed, (a, b), normal in edges:
             covered: list[tuple[float, float, float]] = []
@@ -419,11 +468,11 @@ def _boundary_walls(cells: list[Cell]) -> list[Wall]:
                     covered.append((lo, hi, o.wall_height_m))
             covered.sort()
             pos = a
-            pieces: list[tuple[float, float, float, float]] = []   # (lo, hi, z0, z1)
+            pieces: list[tuple[float, float, float, float]] = []  # (lo, hi, z0, z1)
             for lo, hi, h in covered:
                 if lo > pos + 1e-6:
                     pieces.append((pos, lo, 0.0, c.wall_height_m))
-                if h < c.wall_height_m - 1e-6:          # soffit above a lower neighbour
+                if h < c.wall_height_m - 1e-6:  # soffit above a lower neighbour
                     pieces.append((max(lo, pos), hi, h, c.wall_height_m))
                 pos = max(pos, hi)
             if b > pos + 1e-6:
@@ -466,7 +515,7 @@ def _wall_clearance(centre: CentreLine, walls: list[Wall]) -> tuple[float, float
     p0 = np.array([w.p0 for w in walls if w.z0_m < 0.5])
     p1 = np.array([w.p1 for w in walls if w.z0_m < 0.5])
     d = p1 - p0
-    L2 = np.maximum((d ** 2).sum(1), 1e-12)
+    L2 = np.maximum((d**2).sum(1), 1e-12)
     t = np.clip(((pts[:, None, :] - p0[None]) * d[None]).sum(-1) / L2, 0, 1)
     q = p0[None] + t[..., None] * d[None]
     dist = np.sqrt(((pts[:, None, :] - q) ** 2).sum(-1)).min(1)
@@ -485,19 +534,23 @@ def layout(spec: WorldSpec, source: str = "<world>") -> Layout:
         gap = math.dist(t.p, (st.x_m, st.y_m))
         if gap > 1e-6 or t.k != k0:
             raise WorldSpecError(
-                source, "route.segments",
+                source,
+                "route.segments",
                 f"a closed route must end where it starts, facing the start direction: it ends at "
                 f"({t.p[0]:.2f}, {t.p[1]:.2f}) heading {t.k * 90} deg, {gap:.2f} m from the start "
-                f"({st.x_m:.2f}, {st.y_m:.2f}) heading {k0 * 90} deg")
+                f"({st.x_m:.2f}, {st.y_m:.2f}) heading {k0 * 90} deg",
+            )
     # cells must not overlap (a corridor crossing another needs an X junction)
     for a in range(len(t.cells)):
         for b in range(a + 1, len(t.cells)):
             if t.cells[a].rect.overlap_area(t.cells[b].rect) > 1e-6:
                 ia, ib = t.cells[a].segment, t.cells[b].segment
                 raise WorldSpecError(
-                    source, _seg_name(ib, segs[ib]),
+                    source,
+                    _seg_name(ib, segs[ib]),
                     f"overlaps {_seg_name(ia, segs[ia])} ({t.cells[a].kind} and {t.cells[b].kind}"
-                    f" cells); expected corridors that meet only at junctions")
+                    f" cells); expected corridors that meet only at junctions",
+                )
     verts, radii = list(t.vertices), list(t.radii)
     if spec.route.closed:
         verts.append(verts[0])
@@ -511,17 +564,21 @@ def layout(spec: WorldSpec, source: str = "<world>") -> Layout:
             v2.append(v)
             r2.append(r)
     if len(v2) < 2:
-        raise WorldSpecError(source, "route.segments", "the route has no length; expected at "
-                                                       "least one corridor")
+        raise WorldSpecError(
+            source, "route.segments", "the route has no length; expected at least one corridor"
+        )
     centre = CentreLine(v2, r2, closed=spec.route.closed)
     walls = _boundary_walls(t.cells)
     if spec.surface == "walls":
         clear, s_at = _wall_clearance(centre, walls)
         if clear < ROBOT_CLEARANCE_M:
-            raise WorldSpecError(source, "route.segments",
-                                 f"the centre line passes {clear:.2f} m from a wall at s = "
-                                 f"{s_at:.1f} m; the robot needs {ROBOT_CLEARANCE_M} m: widen "
-                                 "the corridors there")
+            raise WorldSpecError(
+                source,
+                "route.segments",
+                f"the centre line passes {clear:.2f} m from a wall at s = "
+                f"{s_at:.1f} m; the robot needs {ROBOT_CLEARANCE_M} m: widen "
+                "the corridors there",
+            )
     zones = _zones(spec, t.events, centre)
     start = Pose2D(st.x_m, st.y_m, math.radians(k0 * 90.0))
     return Layout(spec, source, t.cells, walls, centre, zones, start, _lights(t.cells))
@@ -547,10 +604,20 @@ def _zones(spec: WorldSpec, events: list[dict], centre: CentreLine) -> list[Junc
             state = S
         if state != S:
             corner += 1
-        zones.append(dict(index=n, segment=ev["i"], type=j.type,
-                          turn=j.type if j.type in ("LZ", "RZ") else (j.turn or "S"),
-                          corner=corner if state != S else None, s_enter=s_enter, s_exit=s_exit,
-                          state=state, center=ev["center"], train=j.train))
+        zones.append(
+            dict(
+                index=n,
+                segment=ev["i"],
+                type=j.type,
+                turn=j.type if j.type in ("LZ", "RZ") else (j.turn or "S"),
+                corner=corner if state != S else None,
+                s_enter=s_enter,
+                s_exit=s_exit,
+                state=state,
+                center=ev["center"],
+                train=j.train,
+            )
+        )
     out = []
     for n, z in enumerate(zones):
         prev = zones[n - 1] if n > 0 else (zones[-1] if centre.closed and len(zones) > 1 else None)
@@ -563,7 +630,20 @@ def _zones(spec: WorldSpec, events: list[dict], centre: CentreLine) -> list[Junc
         s_clear = z["s_exit"] + spec.route.exit_m
         if not centre.closed:
             s_clear = min(s_clear, centre.length_m)
-        out.append(JunctionZone(z["index"], z["segment"], z["type"], z["turn"], z["corner"],
-                                s_app if z["state"] != S else z["s_enter"], z["s_enter"],
-                                z["s_exit"], s_clear, z["state"], z["center"], z["train"]))
+        out.append(
+            JunctionZone(
+                z["index"],
+                z["segment"],
+                z["type"],
+                z["turn"],
+                z["corner"],
+                s_app if z["state"] != S else z["s_enter"],
+                z["s_enter"],
+                z["s_exit"],
+                s_clear,
+                z["state"],
+                z["center"],
+                z["train"],
+            )
+        )
     return out

@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
@@ -32,8 +32,11 @@ SCHEMA = "shoslif-sim/world-1"
 JUNCTION_TYPES = ("S", "L", "R", "LZ", "RZ", "T", "X")
 TURNS = ("L", "R", "S")
 
-RGB = tuple[Annotated[int, Field(ge=0, le=255)], Annotated[int, Field(ge=0, le=255)],
-            Annotated[int, Field(ge=0, le=255)]]
+RGB = tuple[
+    Annotated[int, Field(ge=0, le=255)],
+    Annotated[int, Field(ge=0, le=255)],
+    Annotated[int, Field(ge=0, le=255)],
+]
 
 
 class WorldSpecError(ValueError):
@@ -49,7 +52,7 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-def _check_texture_file(value: Optional[str], info: ValidationInfo) -> Optional[str]:
+def _check_texture_file(value: str | None, info: ValidationInfo) -> str | None:
     """Resolve a texture file relative to the world file; refuse a missing one."""
     if value is None:
         return None
@@ -58,8 +61,10 @@ def _check_texture_file(value: Optional[str], info: ValidationInfo) -> Optional[
     if not path.is_absolute() and base is not None:
         path = Path(base) / path
     if not path.is_file():
-        raise ValueError(f"texture file not found: {str(path)!r} (expected an image file "
-                         "relative to the world file)")
+        raise ValueError(
+            f"texture file not found: {str(path)!r} (expected an image file "
+            "relative to the world file)"
+        )
     return str(path.resolve())
 
 
@@ -68,7 +73,7 @@ class WallAppearance(_Model):
 
     style: Literal["painted", "panels", "brick", "file"] = "painted"
     color: RGB = (196, 192, 180)
-    file: Optional[str] = None
+    file: str | None = None
     baseboard_m: float = Field(0.12, ge=0.0, le=0.5)
     baseboard_color: RGB = (60, 56, 52)
     doors_per_10m: float = Field(1.0, ge=0.0, le=5.0)
@@ -93,7 +98,7 @@ class FloorAppearance(_Model):
     colors: tuple[RGB, RGB] = ((150, 148, 140), (118, 116, 110))
     road_color: RGB = (235, 235, 235)
     ground_color: RGB = (40, 40, 40)
-    file: Optional[str] = None
+    file: str | None = None
 
     _file = field_validator("file")(_check_texture_file)
 
@@ -110,7 +115,7 @@ class CeilingAppearance(_Model):
     style: Literal["acoustic", "plain", "file", "none"] = "acoustic"
     color: RGB = (215, 215, 210)
     light_spacing_m: float = Field(4.0, gt=0.5, le=50.0)
-    file: Optional[str] = None
+    file: str | None = None
 
     _file = field_validator("file")(_check_texture_file)
 
@@ -130,9 +135,9 @@ class Appearance(_Model):
 class AppearanceOverride(_Model):
     """Per-segment changes to the world's appearance (only the keys given are changed)."""
 
-    wall: Optional[dict[str, Any]] = None
-    floor: Optional[dict[str, Any]] = None
-    ceiling: Optional[dict[str, Any]] = None
+    wall: dict[str, Any] | None = None
+    floor: dict[str, Any] | None = None
+    ceiling: dict[str, Any] | None = None
 
 
 class Lighting(_Model):
@@ -190,10 +195,10 @@ class Defaults(_Model):
 class Corridor(_Model):
     """A straight corridor piece; ``length_m: auto`` lets the layout close a loop."""
 
-    length_m: Union[Annotated[float, Field(gt=0)], Literal["auto"]]
-    width_m: Optional[Annotated[float, Field(gt=0)]] = None
-    wall_height_m: Optional[Annotated[float, Field(gt=0)]] = None
-    appearance: Optional[AppearanceOverride] = None
+    length_m: Annotated[float, Field(gt=0)] | Literal["auto"]
+    width_m: Annotated[float, Field(gt=0)] | None = None
+    wall_height_m: Annotated[float, Field(gt=0)] | None = None
+    appearance: AppearanceOverride | None = None
     train: bool = True
 
 
@@ -206,13 +211,13 @@ class Junction(_Model):
     """
 
     type: Literal["S", "L", "R", "LZ", "RZ", "T", "X"]
-    turn: Optional[Literal["L", "R", "S"]] = None
-    branch: Optional[Literal["L", "R", "S"]] = None
-    branch_length_m: Optional[Annotated[float, Field(gt=0)]] = None
-    branch_width_m: Optional[Annotated[float, Field(gt=0)]] = None
-    offset_m: Optional[Annotated[float, Field(gt=0)]] = None
-    jog_width_m: Optional[Annotated[float, Field(gt=0)]] = None
-    appearance: Optional[AppearanceOverride] = None
+    turn: Literal["L", "R", "S"] | None = None
+    branch: Literal["L", "R", "S"] | None = None
+    branch_length_m: Annotated[float, Field(gt=0)] | None = None
+    branch_width_m: Annotated[float, Field(gt=0)] | None = None
+    offset_m: Annotated[float, Field(gt=0)] | None = None
+    jog_width_m: Annotated[float, Field(gt=0)] | None = None
+    appearance: AppearanceOverride | None = None
     train: bool = True
 
     @model_validator(mode="after")
@@ -230,8 +235,9 @@ class Junction(_Model):
             if branch is None:
                 branch = {"L": "R", "R": "L"}.get(turn)
                 if branch is None:
-                    raise ValueError("a T passed straight through needs 'branch': L or R "
-                                     "(the side of the stem)")
+                    raise ValueError(
+                        "a T passed straight through needs 'branch': L or R (the side of the stem)"
+                    )
             if branch == turn:
                 raise ValueError("'branch' must be the exit the route does not take")
         elif t == "X":
@@ -261,7 +267,7 @@ class JunctionItem(_Model):
     junction: Junction
 
 
-def _segment_kind(v: Any) -> Optional[str]:
+def _segment_kind(v: Any) -> str | None:
     if isinstance(v, dict):
         keys = set(v)
         if keys == {"corridor"}:
@@ -277,10 +283,12 @@ def _segment_kind(v: Any) -> Optional[str]:
 
 
 Segment = Annotated[
-    Union[Annotated[CorridorItem, Tag("corridor")], Annotated[JunctionItem, Tag("junction")]],
-    Discriminator(_segment_kind, custom_error_type="segment_kind",
-                  custom_error_message="expected a mapping with exactly one key, "
-                                       "'corridor' or 'junction'"),
+    Annotated[CorridorItem, Tag("corridor")] | Annotated[JunctionItem, Tag("junction")],
+    Discriminator(
+        _segment_kind,
+        custom_error_type="segment_kind",
+        custom_error_message="expected a mapping with exactly one key, 'corridor' or 'junction'",
+    ),
 ]
 
 
@@ -314,6 +322,7 @@ class WorldSpec(_Model):
 
 # ---------------------------------------------------------------------------------------------
 # loading and error reporting
+
 
 def _loc_to_field(loc: tuple) -> str:
     out = ""
@@ -357,29 +366,49 @@ def _explain(err: dict, fields: list[str]) -> str:
     if kind == "missing":
         return "required field is missing"
     if kind in ("literal_error", "enum"):
-        return f"expected {err.get('ctx', {}).get('expected', 'one of the allowed values')}; " \
-               f"got {err.get('input')!r}"
+        return (
+            f"expected {err.get('ctx', {}).get('expected', 'one of the allowed values')}; "
+            f"got {err.get('input')!r}"
+        )
     msg = err.get("msg", "invalid value")
     msg = msg.removeprefix("Value error, ")
-    return f"{msg}; got {err.get('input')!r}" if kind not in ("value_error", "segment_kind") \
-        else msg
+    return (
+        f"{msg}; got {err.get('input')!r}" if kind not in ("value_error", "segment_kind") else msg
+    )
 
 
 def _model_fields() -> list[str]:
     names: set[str] = set()
-    for model in (WorldSpec, Route, Corridor, Junction, WallAppearance, FloorAppearance,
-                  CeilingAppearance, Lighting, PassersBy, Pose, Defaults, Appearance):
+    for model in (
+        WorldSpec,
+        Route,
+        Corridor,
+        Junction,
+        WallAppearance,
+        FloorAppearance,
+        CeilingAppearance,
+        Lighting,
+        PassersBy,
+        Pose,
+        Defaults,
+        Appearance,
+    ):
         names.update(model.model_fields)
     names.add("schema")
     return sorted(names)
 
 
-def parse_world(data: Any, source: str = "<world>", node: yaml.Node | None = None,
-                base_dir: str | Path | None = None) -> WorldSpec:
+def parse_world(
+    data: Any,
+    source: str = "<world>",
+    node: yaml.Node | None = None,
+    base_dir: str | Path | None = None,
+) -> WorldSpec:
     """Validate a parsed YAML mapping into a :class:`WorldSpec` (errors name field and line)."""
     if not isinstance(data, dict):
-        raise WorldSpecError(source, "(top level)",
-                             f"expected a mapping of world fields; got {type(data).__name__}")
+        raise WorldSpecError(
+            source, "(top level)", f"expected a mapping of world fields; got {type(data).__name__}"
+        )
     try:
         return WorldSpec.model_validate(data, context={"base_dir": base_dir})
     except ValidationError as exc:
@@ -388,8 +417,9 @@ def parse_world(data: Any, source: str = "<world>", node: yaml.Node | None = Non
         err = max(errs, key=lambda e: len(e["loc"]))
         loc = _strip_tags(err["loc"])
         field = _loc_to_field(loc)
-        raise WorldSpecError(source, field, _explain(err, _model_fields()),
-                             _line_of(node, loc)) from None
+        raise WorldSpecError(
+            source, field, _explain(err, _model_fields()), _line_of(node, loc)
+        ) from None
 
 
 def _strip_tags(loc: tuple) -> tuple:
@@ -416,6 +446,7 @@ def load_world_file(path: str | Path) -> WorldSpec:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
-        raise WorldSpecError(source, "(syntax)", f"not valid YAML: {getattr(exc, 'problem', exc)}",
-                             line) from None
+        raise WorldSpecError(
+            source, "(syntax)", f"not valid YAML: {getattr(exc, 'problem', exc)}", line
+        ) from None
     return parse_world(data, source, node, base_dir=path.parent)

@@ -25,7 +25,7 @@ import numpy as np
 from .layout import Cell, Layout
 
 PANEL_M = 2.0
-WALL_PPM = 32.0       # texels per metre
+WALL_PPM = 32.0  # texels per metre
 FLOOR_PPM = 20.0
 CEIL_PPM = 12.0
 ATLAS_W = 2048
@@ -36,16 +36,16 @@ LIGHT_RANGE_M = 12.0
 class Panel:
     """One textured quad: four corners (counter-clockwise as seen from its front), normal."""
 
-    corners: np.ndarray      # (4, 3): bottom-left, bottom-right, top-right, top-left
-    normal: np.ndarray       # (3,)
+    corners: np.ndarray  # (4, 3): bottom-left, bottom-right, top-right, top-left
+    normal: np.ndarray  # (3,)
     cell: int
-    size_m: tuple[float, float]   # (width, height) in metres, along u and v
+    size_m: tuple[float, float]  # (width, height) in metres, along u and v
 
 
 @dataclass
 class Atlas:
-    image: np.ndarray        # (H, W, 3) uint8, RGB
-    uvs: np.ndarray          # (n_panels, 4, 2)
+    image: np.ndarray  # (H, W, 3) uint8, RGB
+    uvs: np.ndarray  # (n_panels, 4, 2)
 
 
 def _cell_grid(n: int, cw: int, ch: int) -> tuple[int, int]:
@@ -62,10 +62,22 @@ def wall_panels(lay: Layout) -> list[Panel]:
         for i in range(n):
             a = p0 + (p1 - p0) * (i / n)
             b = p0 + (p1 - p0) * ((i + 1) / n)
-            corners = np.array([[a[0], a[1], w.z0_m], [b[0], b[1], w.z0_m],
-                                [b[0], b[1], w.z1_m], [a[0], a[1], w.z1_m]])
-            out.append(Panel(corners, np.array([w.normal[0], w.normal[1], 0.0]), w.cell,
-                             (w.length_m / n, w.z1_m - w.z0_m)))
+            corners = np.array(
+                [
+                    [a[0], a[1], w.z0_m],
+                    [b[0], b[1], w.z0_m],
+                    [b[0], b[1], w.z1_m],
+                    [a[0], a[1], w.z1_m],
+                ]
+            )
+            out.append(
+                Panel(
+                    corners,
+                    np.array([w.normal[0], w.normal[1], 0.0]),
+                    w.cell,
+                    (w.length_m / n, w.z1_m - w.z0_m),
+                )
+            )
     return out
 
 
@@ -91,7 +103,7 @@ def floor_panels(lay: Layout, ceiling: bool = False) -> list[Panel]:
             continue
         z = c.wall_height_m if ceiling else 0.0
         for x0, y0, x1, y1 in _pieces(c):
-            if ceiling:   # seen from below: mirror the winding; u runs along -x
+            if ceiling:  # seen from below: mirror the winding; u runs along -x
                 corners = np.array([[x1, y0, z], [x0, y0, z], [x0, y1, z], [x1, y1, z]])
                 normal = np.array([0.0, 0.0, -1.0])
             else:
@@ -117,8 +129,12 @@ def _neighbours(lay: Layout) -> list[set[int]]:
         a = lay.cells[i].rect
         for j in range(i + 1, n):
             b = lay.cells[j].rect
-            if a.x0 <= b.x1 + 1e-6 and b.x0 <= a.x1 + 1e-6 and a.y0 <= b.y1 + 1e-6 \
-                    and b.y0 <= a.y1 + 1e-6:
+            if (
+                a.x0 <= b.x1 + 1e-6
+                and b.x0 <= a.x1 + 1e-6
+                and a.y0 <= b.y1 + 1e-6
+                and b.y0 <= a.y1 + 1e-6
+            ):
                 out[i].add(j)
                 out[j].add(i)
     return out
@@ -144,7 +160,7 @@ class _Baker:
         self.nbrs = _neighbours(lay)
         self.strength = strength
         h = float(np.median([c.wall_height_m for c in lay.cells]))
-        self.norm = 1.0 / (h * h)          # a point right under a light at floor level
+        self.norm = 1.0 / (h * h)  # a point right under a light at floor level
 
     def __call__(self, p: Panel, shape: tuple[int, int]) -> np.ndarray:
         """Brightness factor (h, w) of a panel's texels.
@@ -156,18 +172,19 @@ class _Baker:
         if self.strength <= 0 or len(self.lights) == 0:
             return np.ones((h, w), np.float32)
         centre = p.corners.mean(axis=0)
-        sel = np.isin(self.cells, list(self.nbrs[p.cell])) & \
-            (np.abs(self.lights[:, :2] - centre[:2]).max(axis=1) < LIGHT_RANGE_M)
+        sel = np.isin(self.cells, list(self.nbrs[p.cell])) & (
+            np.abs(self.lights[:, :2] - centre[:2]).max(axis=1) < LIGHT_RANGE_M
+        )
         L = self.lights[sel]
         if len(L) == 0:
             return np.full((h, w), 0.55, np.float32)
         hc, wc = max(2, h // 4), max(2, w // 4)
         pos = _texel_positions(p, hc, wc)
-        d = L[None, None, :, :] - pos[:, :, None, :]               # (hc, wc, n, 3)
-        dist2 = np.maximum((d ** 2).sum(-1), 0.05)
+        d = L[None, None, :, :] - pos[:, :, None, :]  # (hc, wc, n, 3)
+        dist2 = np.maximum((d**2).sum(-1), 0.05)
         dist = np.sqrt(dist2)
-        cos_r = np.clip((d * p.normal).sum(-1) / dist, 0.0, 1.0)    # receiver
-        cos_e = np.clip(d[..., 2] / dist, 0.0, 1.0)                # emitter faces down
+        cos_r = np.clip((d * p.normal).sum(-1) / dist, 0.0, 1.0)  # receiver
+        cos_e = np.clip(d[..., 2] / dist, 0.0, 1.0)  # emitter faces down
         e = (cos_r * cos_e / dist2).sum(-1) / self.norm
         b = (0.55 + 0.6 * self.strength * np.minimum(e, 1.6)).astype(np.float32)
         return cv2.resize(b, (w, h), interpolation=cv2.INTER_LINEAR)
@@ -177,8 +194,17 @@ def _noise(rng: np.random.Generator, h: int, w: int, amp: float) -> np.ndarray:
     return rng.normal(0.0, amp, (h, w, 1))
 
 
-def _rect(img: np.ndarray, x0: float, y0: float, x1: float, y1: float, color, ppm_x, ppm_y,
-          height_m: float):
+def _rect(
+    img: np.ndarray,
+    x0: float,
+    y0: float,
+    x1: float,
+    y1: float,
+    color,
+    ppm_x,
+    ppm_y,
+    height_m: float,
+):
     """Fill a rectangle given in metres (x from the left, y up from the floor)."""
     h = img.shape[0]
     c0, c1 = int(round(x0 * ppm_x)), int(round(x1 * ppm_x))
@@ -189,8 +215,9 @@ def _rect(img: np.ndarray, x0: float, y0: float, x1: float, y1: float, color, pp
         img[r0:r1, c0:c1] = color
 
 
-def paint_wall(p: Panel, ap, rng: np.random.Generator, h: int, w: int,
-               user: np.ndarray | None) -> np.ndarray:
+def paint_wall(
+    p: Panel, ap, rng: np.random.Generator, h: int, w: int, user: np.ndarray | None
+) -> np.ndarray:
     """Albedo of a wall panel: paint, baseboard, and at most one door, poster or notice board."""
     width_m, height_m = p.size_m
     if ap.style == "file" and user is not None:
@@ -210,7 +237,7 @@ def paint_wall(p: Panel, ap, rng: np.random.Generator, h: int, w: int,
             for x in np.arange(off, width_m, 0.22):
                 _rect(img, x, y, x + 0.012, y + 0.075, base * 0.75, ppx, ppy, height_m)
     z0 = p.corners[0, 2]
-    if z0 > 1e-6:          # a soffit strip: plain paint only
+    if z0 > 1e-6:  # a soffit strip: plain paint only
         return img
     # one feature per panel at most, chosen by the densities per 10 m
     dens = np.array([ap.doors_per_10m, ap.posters_per_10m, ap.notice_boards_per_10m])
@@ -227,7 +254,7 @@ def paint_wall(p: Panel, ap, rng: np.random.Generator, h: int, w: int,
             _rect(img, x0 + 0.12, 0.3, x0 + dw - 0.12, 1.8, door * 0.92, ppx, ppy, height_m)
             hx = x0 + dw - 0.12 if rng.random() < 0.5 else x0 + 0.06
             _rect(img, hx, 0.95, hx + 0.06, 1.02, (225, 220, 200), ppx, ppy, height_m)
-            if rng.random() < 0.7:     # a window in the door
+            if rng.random() < 0.7:  # a window in the door
                 _rect(img, x0 + 0.3, 1.3, x0 + dw - 0.3, 1.8, (70, 80, 90), ppx, ppy, height_m)
             px = x0 + dw + 0.12 if x0 + dw + 0.3 < width_m else x0 - 0.27
             _rect(img, px, 1.45, px + 0.15, 1.6, (235, 235, 230), ppx, ppy, height_m)
@@ -235,14 +262,24 @@ def paint_wall(p: Panel, ap, rng: np.random.Generator, h: int, w: int,
             bw, bh = rng.uniform(0.9, min(1.4, width_m - 0.2)), rng.uniform(0.7, 1.0)
             x0 = rng.uniform(0.1, width_m - bw - 0.1)
             y0 = rng.uniform(0.9, 1.1)
-            _rect(img, x0 - 0.03, y0 - 0.03, x0 + bw + 0.03, y0 + bh + 0.03, (90, 70, 50),
-                  ppx, ppy, height_m)
+            _rect(
+                img,
+                x0 - 0.03,
+                y0 - 0.03,
+                x0 + bw + 0.03,
+                y0 + bh + 0.03,
+                (90, 70, 50),
+                ppx,
+                ppy,
+                height_m,
+            )
             _rect(img, x0, y0, x0 + bw, y0 + bh, (176, 136, 92), ppx, ppy, height_m)
             for _ in range(int(rng.integers(4, 10))):
                 pw, ph = rng.uniform(0.15, 0.3), rng.uniform(0.2, 0.3)
                 px, py = rng.uniform(x0, x0 + bw - pw), rng.uniform(y0, y0 + bh - ph)
-                col = rng.choice([(240, 240, 235), (245, 240, 160), (200, 225, 245),
-                                  (245, 200, 200)])
+                col = rng.choice(
+                    [(240, 240, 235), (245, 240, 160), (200, 225, 245), (245, 200, 200)]
+                )
                 _rect(img, px, py, px + pw, py + ph, col, ppx, ppy, height_m)
         else:
             pw, ph = rng.uniform(0.45, min(0.8, width_m - 0.2)), rng.uniform(0.6, 1.0)
@@ -251,17 +288,19 @@ def paint_wall(p: Panel, ap, rng: np.random.Generator, h: int, w: int,
             _rect(img, x0, y0, x0 + pw, y0 + ph, (235, 235, 230), ppx, ppy, height_m)
             for _ in range(int(rng.integers(2, 5))):
                 bw, bh = rng.uniform(0.1, pw - 0.06), rng.uniform(0.1, ph * 0.6)
-                bx, by = rng.uniform(x0 + 0.03, x0 + pw - bw - 0.03), \
-                    rng.uniform(y0 + 0.03, y0 + ph - bh - 0.03)
-                _rect(img, bx, by, bx + bw, by + bh, rng.integers(20, 235, 3), ppx, ppy,
-                      height_m)
+                bx, by = (
+                    rng.uniform(x0 + 0.03, x0 + pw - bw - 0.03),
+                    rng.uniform(y0 + 0.03, y0 + ph - bh - 0.03),
+                )
+                _rect(img, bx, by, bx + bw, by + bh, rng.integers(20, 235, 3), ppx, ppy, height_m)
     if ap.baseboard_m > 0:
         _rect(img, 0, 0, width_m, ap.baseboard_m, ap.baseboard_color, ppx, ppy, height_m)
     return img
 
 
-def paint_floor(p: Panel, pos: np.ndarray, ap, rng: np.random.Generator,
-                user: np.ndarray | None) -> np.ndarray:
+def paint_floor(
+    p: Panel, pos: np.ndarray, ap, rng: np.random.Generator, user: np.ndarray | None
+) -> np.ndarray:
     """Albedo of a floor panel, drawn in world coordinates so tiles line up across panels."""
     h, w = pos.shape[:2]
     if ap.style == "file" and user is not None:
@@ -286,8 +325,14 @@ def paint_floor(p: Panel, pos: np.ndarray, ap, rng: np.random.Generator,
     return img + _noise(rng, h, w, 3.0)
 
 
-def paint_ceiling(p: Panel, pos: np.ndarray, ap, lights: np.ndarray, across_y: np.ndarray,
-                  user: np.ndarray | None) -> np.ndarray:
+def paint_ceiling(
+    p: Panel,
+    pos: np.ndarray,
+    ap,
+    lights: np.ndarray,
+    across_y: np.ndarray,
+    user: np.ndarray | None,
+) -> np.ndarray:
     """Ceiling tiles with 0.6 x 1.2 m light panels, the long side across the corridor."""
     h, w = pos.shape[:2]
     if ap.style == "file" and user is not None:
@@ -324,7 +369,7 @@ def _atlas(panels: list[Panel], cw: int, ch: int, paint) -> Atlas:
     uvs = np.zeros((len(panels), 4, 2))
     for i, p in enumerate(panels):
         r, c = divmod(i, cols)
-        img[r * ch:(r + 1) * ch, c * cw:(c + 1) * cw] = np.clip(paint(i, p), 0, 255)
+        img[r * ch : (r + 1) * ch, c * cw : (c + 1) * cw] = np.clip(paint(i, p), 0, 255)
         u0, u1 = (c * cw + 0.5) / W, ((c + 1) * cw - 0.5) / W
         v_top, v_bot = 1.0 - (r * ch + 0.5) / H, 1.0 - ((r + 1) * ch - 0.5) / H
         uvs[i] = [(u0, v_bot), (u1, v_bot), (u1, v_top), (u0, v_top)]
@@ -349,7 +394,7 @@ def build_atlases(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel],
     on = np.ones(len(lay.lights), bool)
     if not lit.ceiling_lights:
         on[:] = False
-    elif variant:                  # a texture variant also has a few lights out
+    elif variant:  # a texture variant also has a few lights out
         on = r_light.random(len(lay.lights)) > 0.12
     bake = _Baker(lay, lit.light_strength if lit.ceiling_lights else 0.0, on)
     out = {}
@@ -369,6 +414,7 @@ def build_atlases(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel],
             ap = lay.cells[p.cell].appearance.wall
             alb = paint_wall(p, ap, r_wall, ch, cw, user(ap.file))
             return alb * bake(p, (ch, cw))[..., None]
+
         out["walls"] = (wp, _atlas(wp, cw, ch, paint_w))
     fp = floor_panels(lay)
     wmax = max(max(p.size_m) for p in fp)
@@ -379,6 +425,7 @@ def build_atlases(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel],
         pos = _texel_positions(p, ch, cw)
         alb = paint_floor(p, pos, ap, r_floor, user(ap.file))
         return alb * bake(p, (ch, cw))[..., None]
+
     out["floor"] = (fp, _atlas(fp, cw, ch, paint_f))
     cp = floor_panels(lay, ceiling=True)
     if cp:
@@ -391,13 +438,15 @@ def build_atlases(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel],
             ap = lay.cells[p.cell].appearance.ceiling
             pos = _texel_positions(p, ch2, cw2)
             return paint_ceiling(p, pos, ap, lights, across_y, user(ap.file)) * 0.9
+
         out["ceiling"] = (cp, _atlas(cp, cw2, ch2, paint_c))
     return out
 
 
 def cache_dir() -> Path:
     root = os.environ.get("SHOSLIF_SIM_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "shoslif-sim")
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "shoslif-sim"
+    )
     return Path(root) / "textures"
 
 
@@ -414,8 +463,11 @@ def atlas_files(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel], P
     if built is None:
         with np.load(root / "uvs.npz", allow_pickle=False) as z:
             uvs = {k: z[k] for k in z.files}
-        panels = {"walls": wall_panels(lay) if lay.spec.surface == "walls" else [],
-                  "floor": floor_panels(lay), "ceiling": floor_panels(lay, ceiling=True)}
+        panels = {
+            "walls": wall_panels(lay) if lay.spec.surface == "walls" else [],
+            "floor": floor_panels(lay),
+            "ceiling": floor_panels(lay, ceiling=True),
+        }
         ok = all((root / f"{k}.png").is_file() and len(panels[k]) == len(uvs[k]) for k in uvs)
         if ok:
             return {k: (panels[k], root / f"{k}.png", uvs[k]) for k in uvs}

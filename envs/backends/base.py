@@ -31,26 +31,31 @@ class Command(NamedTuple):
 def as_command(action: Any) -> Command:
     """A Command from a Command-like object or a length-2 array; refuses NaN, inf and junk."""
     if isinstance(action, np.ndarray) and action.shape == (2,) and action.dtype.kind == "f":
-        vals = (action[0], action[1])            # the common case, without conversions
+        vals = (action[0], action[1])  # the common case, without conversions
     elif hasattr(action, "heading_correction_deg") and hasattr(action, "speed_mps"):
         vals = (action.heading_correction_deg, action.speed_mps)
     else:
         try:
             arr = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"malformed action {action!r}: expected [heading_correction_deg, "
-                             "speed_mps] or a Command") from None
+            raise ValueError(
+                f"malformed action {action!r}: expected [heading_correction_deg, "
+                "speed_mps] or a Command"
+            ) from None
         if arr.shape != (2,):
-            raise ValueError(f"malformed action of shape {arr.shape}: expected shape (2,) = "
-                             "[heading_correction_deg, speed_mps]")
+            raise ValueError(
+                f"malformed action of shape {arr.shape}: expected shape (2,) = "
+                "[heading_correction_deg, speed_mps]"
+            )
         vals = (arr[0], arr[1])
     try:
         h, v = float(vals[0]), float(vals[1])
     except (TypeError, ValueError):
         raise ValueError(f"malformed action {action!r}: its fields must be numbers") from None
     if not (math.isfinite(h) and math.isfinite(v)):
-        raise ValueError(f"refused action with a non-finite value: heading_correction_deg={h}, "
-                         f"speed_mps={v}")
+        raise ValueError(
+            f"refused action with a non-finite value: heading_correction_deg={h}, speed_mps={v}"
+        )
     return Command(h, v)
 
 
@@ -58,10 +63,10 @@ def as_command(action: Any) -> Command:
 class Reading:
     """What a backend reports after a reset or a control period."""
 
-    image: np.ndarray                 # uint8, (rows, cols) grayscale or (rows, cols, 3) colour
-    pose: Pose2D | None               # ground truth in simulation; None when not known
-    collided: bool                    # contact with a wall (or off the road) in this period
-    t_s: float                        # time since the reset
+    image: np.ndarray  # uint8, (rows, cols) grayscale or (rows, cols, 3) colour
+    pose: Pose2D | None  # ground truth in simulation; None when not known
+    collided: bool  # contact with a wall (or off the road) in this period
+    t_s: float  # time since the reset
     detail: dict[str, Any] = field(default_factory=dict)
 
 

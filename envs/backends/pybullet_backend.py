@@ -48,16 +48,23 @@ def urdf_path() -> str:
 class PyBulletBackend:
     """A :class:`~envs.backends.base.RobotBackend` in simulation."""
 
-    def __init__(self, world: str | WorldSpec | Layout, robot: RobotConfig | None = None,
-                 camera: CameraConfig | None = None, physics: PhysicsConfig | None = None,
-                 n_people: int | None = None):
+    def __init__(
+        self,
+        world: str | WorldSpec | Layout,
+        robot: RobotConfig | None = None,
+        camera: CameraConfig | None = None,
+        physics: PhysicsConfig | None = None,
+        n_people: int | None = None,
+    ):
         self.robot_cfg = robot or RobotConfig()
         self.camera_cfg = camera or CameraConfig()
         self.physics_cfg = physics or PhysicsConfig()
         ratio = self.physics_cfg.physics_hz / self.physics_cfg.control_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(f"physics_hz ({self.physics_cfg.physics_hz}) must be a whole multiple "
-                             f"of control_hz ({self.physics_cfg.control_hz})")
+            raise ValueError(
+                f"physics_hz ({self.physics_cfg.physics_hz}) must be a whole multiple "
+                f"of control_hz ({self.physics_cfg.control_hz})"
+            )
         self.substeps = int(round(ratio))
         self.control_hz = float(self.physics_cfg.control_hz)
         self.dt_s = 1.0 / self.control_hz
@@ -79,29 +86,46 @@ class PyBulletBackend:
         p.resetSimulation(physicsClientId=cid)
         p.setTimeStep(1.0 / self.physics_cfg.physics_hz, physicsClientId=cid)
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
-        p.setPhysicsEngineParameter(numSolverIterations=self.physics_cfg.solver_iterations,
-                                    deterministicOverlappingPairs=1, physicsClientId=cid)
+        p.setPhysicsEngineParameter(
+            numSolverIterations=self.physics_cfg.solver_iterations,
+            deterministicOverlappingPairs=1,
+            physicsClientId=cid,
+        )
         self.world: World = build(self.layout, cid, n_people=n_people)
         start = self.layout.start
-        self.robot = p.loadURDF(urdf_path(), [start.x_m, start.y_m, AXLE_HEIGHT_M],
-                                p.getQuaternionFromEuler([0, 0, start.yaw_rad]),
-                                flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
-        names = {p.getJointInfo(self.robot, j, physicsClientId=cid)[1].decode(): j
-                 for j in range(p.getNumJoints(self.robot, physicsClientId=cid))}
+        self.robot = p.loadURDF(
+            urdf_path(),
+            [start.x_m, start.y_m, AXLE_HEIGHT_M],
+            p.getQuaternionFromEuler([0, 0, start.yaw_rad]),
+            flags=p.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=cid,
+        )
+        names = {
+            p.getJointInfo(self.robot, j, physicsClientId=cid)[1].decode(): j
+            for j in range(p.getNumJoints(self.robot, physicsClientId=cid))
+        }
         self.wheels = [names["left_wheel"], names["right_wheel"]]
         self.casters = [names["caster_front_mount"], names["caster_back_mount"]]
         for j in self.casters:
-            p.changeDynamics(self.robot, j, lateralFriction=0.0, rollingFriction=0.0,
-                             spinningFriction=0.0, physicsClientId=cid)
+            p.changeDynamics(
+                self.robot,
+                j,
+                lateralFriction=0.0,
+                rollingFriction=0.0,
+                spinningFriction=0.0,
+                physicsClientId=cid,
+            )
         for j in self.wheels:
             p.changeDynamics(self.robot, j, lateralFriction=1.0, physicsClientId=cid)
-        for j in self.wheels + self.casters:      # links with no visual shape
+        for j in self.wheels + self.casters:  # links with no visual shape
             hide_collision_geometry(self.robot, cid, j)
         self.people = PassersBy(self.world)
-        self.lighting = Lighting(tuple(self.layout.spec.lighting.direction),
-                                 self.layout.spec.lighting.ambient,
-                                 self.layout.spec.lighting.diffuse,
-                                 self.layout.spec.lighting.specular)
+        self.lighting = Lighting(
+            tuple(self.layout.spec.lighting.direction),
+            self.layout.spec.lighting.ambient,
+            self.layout.spec.lighting.diffuse,
+            self.layout.spec.lighting.specular,
+        )
         self._noise_rng: np.random.Generator | None = None
         self._people_rng: np.random.Generator | None = None
         self._t_s = 0.0
@@ -109,9 +133,14 @@ class PyBulletBackend:
         self._base_lighting = self.lighting
 
     # ------------------------------------------------------------------ episode
-    def configure_episode(self, rng: np.random.Generator | None = None, *,
-                          lighting: Lighting | None = None, texture_variant: int = 0,
-                          passers_by: bool = False) -> None:
+    def configure_episode(
+        self,
+        rng: np.random.Generator | None = None,
+        *,
+        lighting: Lighting | None = None,
+        texture_variant: int = 0,
+        passers_by: bool = False,
+    ) -> None:
         """Appearance of the next episode; ``rng`` drives the sensor noise and the people."""
         self.lighting = lighting or self._base_lighting
         self.world.set_texture_variant(int(texture_variant))
@@ -122,7 +151,7 @@ class PyBulletBackend:
         """Put the robot at ``pose`` (default: the route's start), at rest, and look."""
         pose = pose or self.layout.start
         self._place(pose)
-        for _ in range(SETTLE_STEPS):          # let the wheels settle onto the floor
+        for _ in range(SETTLE_STEPS):  # let the wheels settle onto the floor
             self._hold(0.0, 0.0)
             p.stepSimulation(physicsClientId=self.client)
         self._t_s = 0.0
@@ -140,17 +169,25 @@ class PyBulletBackend:
     def _place(self, pose: Pose2D) -> None:
         cid = self.client
         p.resetBasePositionAndOrientation(
-            self.robot, [pose.x_m, pose.y_m, AXLE_HEIGHT_M],
-            p.getQuaternionFromEuler([0, 0, pose.yaw_rad]), physicsClientId=cid)
+            self.robot,
+            [pose.x_m, pose.y_m, AXLE_HEIGHT_M],
+            p.getQuaternionFromEuler([0, 0, pose.yaw_rad]),
+            physicsClientId=cid,
+        )
         p.resetBaseVelocity(self.robot, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
         for j in self.wheels:
             p.resetJointState(self.robot, j, 0.0, 0.0, physicsClientId=cid)
 
     def _hold(self, left: float, right: float) -> None:
         f = self.robot_cfg.max_wheel_torque_nm
-        p.setJointMotorControlArray(self.robot, self.wheels, p.VELOCITY_CONTROL,
-                                    targetVelocities=[left, right], forces=[f, f],
-                                    physicsClientId=self.client)
+        p.setJointMotorControlArray(
+            self.robot,
+            self.wheels,
+            p.VELOCITY_CONTROL,
+            targetVelocities=[left, right],
+            forces=[f, f],
+            physicsClientId=self.client,
+        )
 
     def wheel_targets(self, command: Command) -> tuple[float, float, float, float]:
         """(v, omega, left, right): the command as body and wheel speeds, within the limits."""
@@ -186,8 +223,9 @@ class PyBulletBackend:
         walls = self.world.wall_bodies
         if not walls:
             return False
-        return any(c[2] in walls for c in p.getContactPoints(self.robot,
-                                                              physicsClientId=self.client))
+        return any(
+            c[2] in walls for c in p.getContactPoints(self.robot, physicsClientId=self.client)
+        )
 
     @staticmethod
     def _pose(pos, q) -> Pose2D:
@@ -215,11 +253,20 @@ class PyBulletBackend:
         view = self.camera.view(pos, p.getMatrixFromQuaternion(q))
         lt = self.lighting
         _, _, rgba, _, _ = p.getCameraImage(
-            self.camera.render_w, self.camera.render_h, view, self.camera.proj,
-            lightDirection=list(lt.direction), lightColor=[1, 1, 1],
-            lightAmbientCoeff=lt.ambient, lightDiffuseCoeff=lt.diffuse,
-            lightSpecularCoeff=lt.specular, shadow=int(self.camera_cfg.shadows),
-            renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=cid)
+            self.camera.render_w,
+            self.camera.render_h,
+            view,
+            self.camera.proj,
+            lightDirection=list(lt.direction),
+            lightColor=[1, 1, 1],
+            lightAmbientCoeff=lt.ambient,
+            lightDiffuseCoeff=lt.diffuse,
+            lightSpecularCoeff=lt.specular,
+            shadow=int(self.camera_cfg.shadows),
+            renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=cid,
+        )
         return self.camera.form_image(rgba, lt.exposure, self._noise_rng)
 
     def _reading(self, collided: bool) -> Reading:

@@ -17,9 +17,9 @@ import pybullet as p
 from shoslif_sim.worlds.builder import World
 from shoslif_sim.worlds.geometry import wrap_angle
 
-CLEAR_AHEAD_M = 5.0     # start stepping aside when the robot is this close along the corridor
-PASS_GAP_M = 0.95       # centre-to-centre sideways gap kept while passing
-WALL_GAP_M = 0.30       # a person's centre stays this far from a wall
+CLEAR_AHEAD_M = 5.0  # start stepping aside when the robot is this close along the corridor
+PASS_GAP_M = 0.95  # centre-to-centre sideways gap kept while passing
+WALL_GAP_M = 0.30  # a person's centre stays this far from a wall
 SIDE_SPEED_MPS = 0.8
 PARK = [0.0, 0.0, -50.0]
 
@@ -31,8 +31,12 @@ def corridor_half_width(world: World) -> np.ndarray:
     half = np.full(len(xy), np.inf)
     for c in lay.cells:
         r = c.rect
-        inside = (xy[:, 0] >= r.x0 - 1e-6) & (xy[:, 0] <= r.x1 + 1e-6) & \
-                 (xy[:, 1] >= r.y0 - 1e-6) & (xy[:, 1] <= r.y1 + 1e-6)
+        inside = (
+            (xy[:, 0] >= r.x0 - 1e-6)
+            & (xy[:, 0] <= r.x1 + 1e-6)
+            & (xy[:, 1] >= r.y0 - 1e-6)
+            & (xy[:, 1] <= r.y1 + 1e-6)
+        )
         if c.kind == "junction":
             width = min(r.x1 - r.x0, r.y1 - r.y0)
         else:
@@ -65,8 +69,9 @@ class PassersBy:
         if not self.active:
             for pair in self.world.people:
                 for b in pair:
-                    p.resetBasePositionAndOrientation(b, PARK, [0, 0, 0, 1],
-                                                      physicsClientId=self.world.client)
+                    p.resetBasePositionAndOrientation(
+                        b, PARK, [0, 0, 0, 1], physicsClientId=self.world.client
+                    )
             return
         c = self.world.layout.centre
         lo, hi = self.world.layout.spec.passers_by.speed_mps
@@ -78,8 +83,12 @@ class PassersBy:
             self.speed[i] = rng.uniform(lo, hi)
             self.lat[i] = -self.direction[i] * 0.35 * self._half_at(self.s[i])
             rgb = rng.uniform(0.1, 0.9, 3)
-            p.changeVisualShape(self.world.people[i][0], -1, rgbaColor=list(rgb) + [1.0],
-                                physicsClientId=self.world.client)
+            p.changeVisualShape(
+                self.world.people[i][0],
+                -1,
+                rgbaColor=list(rgb) + [1.0],
+                physicsClientId=self.world.client,
+            )
         self._place()
 
     def step(self, dt_s: float, robot_s: float, robot_lat: float) -> None:
@@ -91,17 +100,20 @@ class PassersBy:
             ds = self.s[i] - robot_s
             if c.closed:
                 ds = (ds + length / 2) % length - length / 2
-            ahead = ds * self.direction[i] < 0          # walking towards the robot
+            ahead = ds * self.direction[i] < 0  # walking towards the robot
             half = self._half_at(self.s[i])
             side_max = max(half - WALL_GAP_M, 0.0)
-            want = -self.direction[i] * 0.35 * half      # keep right
+            want = -self.direction[i] * 0.35 * half  # keep right
             move = True
             if abs(ds) < CLEAR_AHEAD_M:
                 away = -1.0 if robot_lat > 0 else 1.0
                 want = away * side_max
-                if abs(self.lat[i] - robot_lat) < PASS_GAP_M and abs(ds) < 1.6 and \
-                        (ahead or abs(ds) < 1.0):
-                    move = False                         # wait for the robot to pass
+                if (
+                    abs(self.lat[i] - robot_lat) < PASS_GAP_M
+                    and abs(ds) < 1.6
+                    and (ahead or abs(ds) < 1.0)
+                ):
+                    move = False  # wait for the robot to pass
             step = np.clip(want - self.lat[i], -SIDE_SPEED_MPS * dt_s, SIDE_SPEED_MPS * dt_s)
             self.lat[i] += step
             if move:
@@ -126,8 +138,9 @@ class PassersBy:
             heading = wrap_angle(yaw + (0.0 if self.direction[i] > 0 else math.pi))
             q = p.getQuaternionFromEuler([0, 0, heading])
             for b in self.world.people[i]:
-                p.resetBasePositionAndOrientation(b, [px, py, 0.0], q,
-                                                  physicsClientId=self.world.client)
+                p.resetBasePositionAndOrientation(
+                    b, [px, py, 0.0], q, physicsClientId=self.world.client
+                )
 
     def positions(self) -> np.ndarray:
         """(n, 2) world positions of the active people (empty when parked)."""
