@@ -21,17 +21,15 @@ centres stay), ELVIS merges the new samples into its eigenspace.
 
 from __future__ import annotations
 
-import inspect
 from typing import Any
 
 import numpy as np
 
-from shoslif_sim.agent import Command, drive_labels
-from shoslif_sim.base import not_fitted
+from shoslif_sim.agent import ImageAgent, drive_labels
 from shoslif_sim.data import SampleBatch
 from shoslif_sim.features import kmeans
-from shoslif_sim.io import from_params, load_model, save_model
-from shoslif_sim.preprocess import Preprocessor
+from shoslif_sim.io import ModelFormatError, json_values
+from shoslif_sim.vocabulary import Command
 
 from .coding import GaussianCode
 from .elvis import ELVIS
@@ -49,34 +47,10 @@ def speed_levels(speed_mps: np.ndarray, max_levels: int = 8) -> np.ndarray:
     return levels
 
 
-class BaselineAgent:
-    """Shared plumbing; subclasses define NAME, MODEL and ``_model_params``."""
+class BaselineAgent(ImageAgent):
+    """Shared plumbing; subclasses define ``name``, ``MODEL`` and ``_model_params``."""
 
-    NAME = ""
     MODEL: type = object
-
-    # ------------------------------------------------------------------ configuration
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
-        return {n: getattr(self, n) for n in names}
-
-    def set_params(self, **params) -> BaselineAgent:
-        valid = self.get_params()
-        for k, v in params.items():
-            if k not in valid:
-                raise ValueError(
-                    f"unknown parameter {k!r} for {self.NAME}; valid: {sorted(valid)}"
-                )
-            setattr(self, k, v)
-        return self
-
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"{type(self).__name__}({args})"
-
-    @property
-    def preprocessor(self) -> Preprocessor:
-        return Preprocessor(view=self.view, normalize=self.normalize)
 
     @property
     def code(self) -> GaussianCode:
@@ -87,19 +61,12 @@ class BaselineAgent:
             self._code = cached
         return cached[1]
 
-    @property
-    def kind(self) -> str:
-        return f"agent/{self.NAME}"
-
     def _model_params(self) -> dict[str, Any]:
         raise NotImplementedError
 
     # ------------------------------------------------------------------ learning
     def _inputs(self, samples: SampleBatch) -> np.ndarray:
-        if not isinstance(samples, SampleBatch):
-            raise TypeError(f"expected a SampleBatch; got {type(samples).__name__}")
-        if len(samples) == 0:
-            raise ValueError(f"cannot fit {self.NAME} on an empty set of samples")
+        self._learned_images(samples)
         return self.preprocessor.transform(samples.image)
 
     def _targets(self, samples: SampleBatch) -> np.ndarray:
@@ -114,11 +81,11 @@ class BaselineAgent:
         return model.fit(X, Y)
 
     def fit(self, samples: SampleBatch) -> BaselineAgent:
+        self.__dict__.pop("image_shape_", None)
         X = self._inputs(samples)
         self.speed_levels_ = speed_levels(samples.speed_mps, int(self.max_speed_levels))
         Y = self._targets(samples)
         self.model_ = self._fit_model(self.MODEL(**self._model_params()), X, Y, samples)
-        self.image_shape_ = tuple(int(v) for v in samples.image_shape)
         self.n_samples_ = len(samples)
         return self
 
@@ -130,29 +97,10 @@ class BaselineAgent:
         self.n_samples_ += len(samples)
         return self
 
-    def reset_state(self) -> None:
-        """Stateless: nothing to reset at the start of a drive."""
-
     # ------------------------------------------------------------------ acting
-    def _check_fitted(self):
-        if not hasattr(self, "model_"):
-            raise not_fitted(f"{self.NAME} agent is not fitted; call fit() first")
-
-    def features(self, image: np.ndarray) -> np.ndarray:
-        img = np.asarray(image)
-        if img.dtype.kind not in "uif":
-            raise ValueError(f"image must be numeric; got dtype {img.dtype}")
-        if tuple(img.shape) != self.image_shape_:
-            raise ValueError(
-                f"image of shape {img.shape}; the agent was trained on {self.image_shape_}"
-            )
-        if img.dtype.kind == "f" and not np.all(np.isfinite(img)):
-            raise ValueError("image contains NaN or infinite values")
-        return self.preprocessor.transform(img[None])[0]
-
     def outputs(self, image: np.ndarray) -> np.ndarray:
         """The model's raw output vector for one image (heading units, then speed units)."""
-        self._check_fitted()
+        self._check_fitted("model_")
         return self.model_.output_one(self.features(image))
 
     def command_from_outputs(self, out: np.ndarray) -> Command:
@@ -166,55 +114,36 @@ class BaselineAgent:
 
     def predict_heading(self, images) -> np.ndarray:
         """Headings (deg) for a stack of images (evaluation)."""
-        self._check_fitted()
+        self._check_fitted("model_")
         X = self.preprocessor.transform(images)
         return self.code.decode(self.model_.predict(X)[:, : int(self.n_outputs)])
 
     # ------------------------------------------------------------------ persistence
     def save(self, path) -> None:
-        self._check_fitted()
+        self._check_fitted("model_")
         arrays = {f"model.{k}": v for k, v in self.model_.state_arrays().items()}
         arrays["speed_levels"] = self.speed_levels_
-        meta = {
-            "model_params": _json_params(self.model_),
-            "image_shape": list(self.image_shape_),
-            "n_samples": int(self.n_samples_),
-        }
-        save_model(path, self.kind, _jsonable(self.get_params()), arrays, meta)
+        meta = {"model_params": _json_params(self.model_), "n_samples": int(self.n_samples_)}
+        self._save(path, arrays, meta)
 
     @classmethod
     def load(cls, path) -> BaselineAgent:
-        header, arrays = load_model(path, f"agent/{cls.NAME}")
-        agent = from_params(cls, header["params"], path)
+        agent, header, arrays = cls._open(path)
         meta = header["meta"]
         model_arrays = {k[6:]: v for k, v in arrays.items() if k.startswith("model.")}
         try:
             agent.model_ = cls.MODEL.from_state(meta["model_params"], model_arrays)
             agent.speed_levels_ = arrays["speed_levels"]
-            agent.image_shape_ = tuple(int(v) for v in meta["image_shape"])
             agent.n_samples_ = int(meta["n_samples"])
         except (KeyError, TypeError, ValueError, IndexError) as exc:
-            from shoslif_sim.io import ModelFormatError
-
-            raise ModelFormatError(f"{path}: incomplete {cls.NAME} model ({exc!r})") from None
+            raise ModelFormatError(f"{path}: incomplete {cls.name} model ({exc!r})") from None
         return agent
-
-
-def _jsonable(p: dict[str, Any]) -> dict[str, Any]:
-    out = {}
-    for k, v in p.items():
-        if isinstance(v, tuple):
-            v = list(v)
-        if isinstance(v, np.generic):
-            v = v.item()
-        out[k] = v
-    return out
 
 
 def _json_params(model) -> dict[str, Any]:
     if hasattr(model, "json_params"):
-        return _jsonable(model.json_params())
-    return _jsonable(model.get_params(deep=False))
+        return json_values(model.json_params())
+    return json_values(model.get_params(deep=False))
 
 
 class ALVINNAgent(BaselineAgent):
@@ -222,7 +151,9 @@ class ALVINNAgent(BaselineAgent):
     9; 4 as ALVINN), linear outputs, trained by trainbpx from a PCR initialisation (the
     thesis's remedy for random starts) or the best of ``n_restarts`` random ones."""
 
-    NAME = "alvinn"
+    name = "alvinn"
+    summary = "ALVINN-style perceptron over the global view (sections 2.7.1, 4.6.1)"
+    check_params = {"epochs": 60}
     MODEL = Perceptron
 
     def __init__(
@@ -278,7 +209,9 @@ class ROBINAgent(BaselineAgent):
     (default), ``forced`` (a stratified choice of typical views per heading class / state),
     ``kmeans`` or ``all``; output weights by least squares."""
 
-    NAME = "robin"
+    name = "robin"
+    summary = "ROBIN-style normalised RBF network (sections 2.7.2, 4.6.2)"
+    check_params = {"n_centres": 12}
     MODEL = RBFNetwork
 
     def __init__(
@@ -334,7 +267,9 @@ class ROBINAgent(BaselineAgent):
 class ELVISAgent(BaselineAgent):
     """ELVIS (Hancock and Thorpe): the eigenspace of [image, coded outputs] (section 2.4.6)."""
 
-    NAME = "elvis"
+    name = "elvis"
+    summary = "ELVIS: the eigenspace of images and coded outputs (section 2.4.6)"
+    check_params = {"n_components": 10}
     MODEL = ELVIS
 
     def __init__(

@@ -25,10 +25,9 @@ import numpy as np
 
 from shoslif_sim.base import Estimator, check_X, check_y
 from shoslif_sim.features import mef
+from shoslif_sim.vocabulary import N_STATES
 
 from .train import forward_numpy, trainbpx
-
-N_STATES = 6
 
 
 def restart_rng(random_state: int, restart: int) -> np.random.Generator:

@@ -3,14 +3,14 @@
 Importing this package registers ``ShoslifSim/Eb3Loop-v0``, ``ShoslifSim/Eb2Corner-v0``,
 ``ShoslifSim/SquareRoad-v0`` (the shipped worlds) and ``ShoslifSim/Corridor-v0`` (any world,
 given as ``gym.make("ShoslifSim/Corridor-v0", world="random:7")``).  Each shipped world's time
-limit is three times the time a lap takes at the nominal 0.40 m/s.
+limit is ``TIME_LIMIT_LAPS`` (three) times the time a lap takes at the nominal 0.40 m/s.
 """
 
 from __future__ import annotations
 
-import math
-
 import gymnasium as gym
+
+from shoslif_sim.vocabulary import time_limit_steps as _limit
 
 from .config import ConfigError, EnvConfig
 from .corridor_env import CorridorEnv
@@ -42,15 +42,14 @@ __all__ = [
 ]
 
 
-def time_limit_steps(world: str, laps: int = 1) -> int:
-    """Three times the nominal lap (or route) time, in control steps."""
-    from shoslif_sim.worlds import load_layout
+def time_limit_steps(world, laps: int = 1, config: EnvConfig | None = None) -> int:
+    """The time limit of ``laps`` laps of ``world`` (a name, a file or a Layout) in control
+    periods: ``TIME_LIMIT_LAPS`` times the nominal lap (or route) time."""
+    from shoslif_sim.worlds import Layout, load_layout
 
-    cfg = EnvConfig()
-    lay = load_layout(world)
-    return int(
-        math.ceil(3 * laps * lay.length_m / cfg.robot.nominal_speed_mps * cfg.physics.control_hz)
-    )
+    cfg = config or EnvConfig()
+    lay = world if isinstance(world, Layout) else load_layout(world)
+    return _limit(lay.length_m, laps, cfg.robot.nominal_speed_mps, cfg.physics.control_hz)
 
 
 def register_envs() -> None:

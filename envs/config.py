@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from shoslif_sim import vocabulary as V
+
 
 class ConfigError(ValueError):
     """A configuration key or value that cannot be used."""
@@ -24,11 +26,11 @@ class _Cfg(BaseModel):
 class RobotConfig(_Cfg):
     """Labmate-like differential drive (thesis section 1.6; DESIGN.md, Robot)."""
 
-    wheel_base_m: float = Field(0.60, gt=0)
-    wheel_radius_m: float = Field(0.10, gt=0)
-    nominal_speed_mps: float = Field(0.40, gt=0)
-    max_speed_mps: float = Field(0.60, gt=0)
-    max_yaw_rate_dps: float = Field(45.0, gt=0)
+    wheel_base_m: float = Field(V.WHEEL_BASE_M, gt=0)
+    wheel_radius_m: float = Field(V.WHEEL_RADIUS_M, gt=0)
+    nominal_speed_mps: float = Field(V.NOMINAL_SPEED_MPS, gt=0)
+    max_speed_mps: float = Field(V.MAX_SPEED_MPS, gt=0)
+    max_yaw_rate_dps: float = Field(V.MAX_YAW_RATE_DPS, gt=0)
     max_wheel_torque_nm: float = Field(40.0, gt=0)
 
     @model_validator(mode="after")
@@ -41,8 +43,8 @@ class RobotConfig(_Cfg):
 class CameraConfig(_Cfg):
     """Mast camera: pinhole (or equidistant fish-eye) rendered with TinyRenderer."""
 
-    width_px: int = Field(80, ge=8, le=1280)
-    height_px: int = Field(60, ge=6, le=960)
+    width_px: int = Field(V.IMAGE_SHAPE[1], ge=8, le=1280)
+    height_px: int = Field(V.IMAGE_SHAPE[0], ge=6, le=960)
     fov_deg: float = Field(60.0, gt=5, lt=170, description="horizontal field of view")
     height_m: float = Field(1.22, gt=0.1, lt=3.0, description="lens above the floor")
     forward_m: float = Field(0.10, ge=-0.5, le=0.5, description="lens ahead of the axle")
@@ -57,7 +59,7 @@ class CameraConfig(_Cfg):
 
 
 class PhysicsConfig(_Cfg):
-    control_hz: float = Field(6.0, gt=0, le=100, description="the thesis retrieved at 6 Hz")
+    control_hz: float = Field(V.CONTROL_HZ, gt=0, le=100, description="the thesis: about 6 Hz")
     physics_hz: float = Field(120.0, gt=0, le=2000)
     solver_iterations: int = Field(20, ge=1, le=500)
     gui: bool = False
@@ -77,8 +79,10 @@ class TeacherConfig(_Cfg):
     """The teacher that drives like the human with the joystick did (sections 2.6.1, 4.5)."""
 
     lookahead_m: float = Field(1.0, gt=0.1, le=10)
-    slow_speed_mps: float = Field(0.25, gt=0)
-    slow_correction_deg: float = Field(10.0, ge=0, description="slow down above this |correction|")
+    slow_speed_mps: float = Field(V.SLOW_SPEED_MPS, gt=0)
+    slow_correction_deg: float = Field(
+        V.SLOW_CORRECTION_DEG, ge=0, description="slow down above this |correction|"
+    )
     max_correction_deg: float = Field(45.0, gt=0, le=180)
     wander_deg: float = Field(3.0, ge=0, le=30, description="std of the human's steering wobble")
     wander_tau_s: float = Field(2.0, gt=0)

@@ -25,6 +25,16 @@ Randomness
     ``reset(seed=...)`` draws the start pose, and (when enabled in ``config.randomize``) the
     lighting, the texture variant and the passers-by, plus the sensor noise stream, all from
     ``self.np_random``: the same seed gives the same episode, bit for bit.
+Backend
+    ``backend``: a :class:`~shoslif_sim.envs.backends.RobotBackend`, or the name of a
+    registered one (default ``"sim"``, the PyBullet simulation).  Randomisation that needs a
+    capability the backend lacks (per-episode appearance, passers-by) is refused by name.
+    Without a pose from the backend there is no teacher label and no progress: the info then
+    holds the time, the collision flag and the step only.
+Image libraries
+    Libraries that expect a channel axis on images (Stable-Baselines3's ``CnnPolicy``) take
+    the grey observation through Gymnasium's own wrapper,
+    ``gymnasium.wrappers.ReshapeObservation(env, (rows, cols, 1))``.
 """
 
 from __future__ import annotations
@@ -36,13 +46,20 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from shoslif_sim.worlds import Layout, Pose2D, WorldSpec, load_layout
-from shoslif_sim.worlds.layout import S
+from shoslif_sim.vocabulary import Pose2D, S, as_command
+from shoslif_sim.worlds import Layout, WorldSpec, load_layout
 
-from .backends.base import Reading, RobotBackend, as_command
+from .backends import make_backend
+from .backends.base import (
+    EpisodeRandomizing,
+    Lighting,
+    Reading,
+    RobotBackend,
+    WithPassersBy,
+    require,
+)
 from .backends.camera import Exposure
-from .backends.pybullet_backend import Lighting, PyBulletBackend
-from .config import EnvConfig
+from .config import ConfigError, EnvConfig
 from .render import FloorPlan, caption, compose
 from .teacher import Label, Teacher
 
@@ -57,7 +74,7 @@ class CorridorEnv(gym.Env):
         world: str | WorldSpec | Layout = "eb2_corner",
         config: dict[str, Any] | EnvConfig | None = None,
         render_mode: str | None = None,
-        backend: RobotBackend | None = None,
+        backend: RobotBackend | str = "sim",
         **overrides: Any,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -72,11 +89,21 @@ class CorridorEnv(gym.Env):
         self.render_mode = render_mode
         cfg = self.config
         self.metadata = {**self.metadata, "render_fps": cfg.physics.control_hz}
-        self.backend = (
-            backend
-            if backend is not None
-            else PyBulletBackend(self.layout, cfg.robot, cfg.camera, cfg.physics)
-        )
+        # a backend given, or one built from the registry by name; what the config asks of it
+        # is checked before anything is built
+        rz = cfg.randomize
+        wanted = [k for k in ("lighting", "textures", "passers_by") if getattr(rz, k)]
+        made = isinstance(backend, str)
+        self.backend = make_backend(backend, self.layout, cfg) if made else backend
+        try:
+            for key in wanted:
+                require(self.backend, "per-episode randomisation", f"randomize.{key}")
+            if rz.passers_by:
+                require(self.backend, "passers-by", "randomize.passers_by")
+        except ValueError as exc:
+            if made:
+                self.backend.close()
+            raise ConfigError(str(exc)) from None
         self.teacher = Teacher(self.layout, cfg.teacher, cfg.robot)
         cam = cfg.camera
         shape = (cam.height_px, cam.width_px, 3) if cam.color else (cam.height_px, cam.width_px)
@@ -154,7 +181,7 @@ class CorridorEnv(gym.Env):
         lighting = self._lighting()
         variant = int(self.np_random.integers(rz.texture_variants)) if rz.textures else 0
         stream = np.random.default_rng(int(self.np_random.integers(2**63)))
-        if hasattr(self.backend, "configure_episode"):
+        if isinstance(self.backend, EpisodeRandomizing):
             self.backend.configure_episode(
                 stream, lighting=lighting, texture_variant=variant, passers_by=rz.passers_by
             )
@@ -260,7 +287,9 @@ class CorridorEnv(gym.Env):
             return None
         if self._plan is None:
             self._plan = FloorPlan(self.layout)
-        people = self.backend.people.positions() if hasattr(self.backend, "people") else None
+        people = (
+            self.backend.people_positions() if isinstance(self.backend, WithPassersBy) else None
+        )
         pose = self._reading.pose.as_tuple() if self._reading.pose else None
         plan = self._plan.draw(np.array(self._trail), pose, people)
         return compose(self._reading.image, plan, caption(self._info))

@@ -7,8 +7,8 @@ import math
 import cv2
 import numpy as np
 
+from shoslif_sim.vocabulary import N_STATES, STATE_NAMES
 from shoslif_sim.worlds import Layout
-from shoslif_sim.worlds.layout import STATE_NAMES
 
 FLOOR = (205, 205, 200)
 WALL = (40, 40, 40)
@@ -90,7 +90,7 @@ def compose(camera: np.ndarray, plan: np.ndarray, text: str) -> np.ndarray:
 
 def caption(info: dict) -> str:
     st = info.get("state")
-    name = STATE_NAMES[st] if isinstance(st, (int, np.integer)) and 0 <= st < 6 else "?"
+    name = STATE_NAMES[st] if isinstance(st, (int, np.integer)) and 0 <= st < N_STATES else "?"
     return (
         f"t={info.get('t_s', 0):.1f}s  state={name}  "
         f"teacher={info.get('teacher_correction_deg', float('nan')):+.1f}deg  "

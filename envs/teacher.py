@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shoslif_sim.worlds import Layout, Pose2D
+from shoslif_sim.vocabulary import Pose2D, speed_for
+from shoslif_sim.worlds import Layout
 from shoslif_sim.worlds.geometry import wrap_angle
-from shoslif_sim.worlds.layout import S
 
 from .config import RobotConfig, TeacherConfig
 
@@ -63,8 +63,13 @@ class Teacher:
         lim = self.cfg.max_correction_deg
         corr = min(max(corr, -lim), lim)
         state = lay.state_at(proj.s_m)
-        slow = state != S or abs(corr) > self.cfg.slow_correction_deg
-        speed = self.cfg.slow_speed_mps if slow else self.robot.nominal_speed_mps
+        speed = speed_for(
+            state,
+            corr,
+            self.robot.nominal_speed_mps,
+            self.cfg.slow_speed_mps,
+            self.cfg.slow_correction_deg,
+        )
         zone, dist = lay.next_zone(proj.s_m)
         return Label(
             corr,

@@ -4,6 +4,10 @@ Every command takes ``--seed``, shows a progress bar on long work (on standard e
 ``--json`` prints one JSON object as the last line of standard output: the figures, the paths
 written, the versions and the seed.  Errors in what the user gave (a bad world file, a bad
 config key, an existing output) end with a one-line message and exit status 2.
+
+The choices come from the registries: agents (:mod:`shoslif_sim.registry`), robot backends
+(:mod:`shoslif_sim.envs.backends`), artefacts (:mod:`.chapters`) and benchmarks
+(:mod:`.benchmarks`); a newly registered one is a choice here with no other edit.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import platform
+import re
 import sys
 from functools import wraps
 from typing import Any
@@ -18,6 +23,7 @@ from typing import Any
 import click
 
 EXIT_USAGE = 2
+RANDOMIZE = ("lighting", "textures", "passers-by")
 
 
 def versions() -> dict[str, str]:
@@ -25,7 +31,6 @@ def versions() -> dict[str, str]:
 
     import gymnasium
     import numpy
-    import pybullet  # noqa: F401
 
     def v(name):
         try:
@@ -69,42 +74,58 @@ def common(fn):
     @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
     @wraps(fn)
     def wrapper(*args, **kwargs):
-        from shoslif_sim.envs.config import ConfigError
-        from shoslif_sim.io import ModelFormatError
-        from shoslif_sim.worlds.spec import WorldSpecError
-
-        from .datasets import DatasetError
-
         try:
             return fn(*args, **kwargs)
-        except (
-            WorldSpecError,
-            ConfigError,
-            DatasetError,
-            ModelFormatError,
-            FileExistsError,
-            ValueError,
-        ) as exc:
+        except (FileExistsError, ValueError) as exc:  # every error of what the user gave
             click.echo(f"error: {exc}", err=True)
             sys.exit(EXIT_USAGE)
 
     return wrapper
 
 
-def parse_sets(items: tuple[str, ...]) -> dict[str, Any]:
-    """``--set key=value`` pairs (values parsed as YAML scalars) as a flat override dict."""
+class RegistryChoice(click.Choice):
+    """A choice among the names of a registry, read when the command runs (so a name
+    registered after this module was imported is a choice too)."""
+
+    def __init__(self, names):
+        self._names = names
+        super().__init__([], case_sensitive=True)
+
+    @property
+    def choices(self):
+        return tuple(self._names())
+
+    @choices.setter
+    def choices(self, value):
+        pass
+
+
+def _agents(capability: str | None = None):
+    def names():
+        from shoslif_sim.registry import agent_names
+
+        return agent_names(capability)
+
+    return RegistryChoice(names)
+
+
+def _backends():
+    from shoslif_sim.envs.backends import backend_names
+
+    return RegistryChoice(backend_names)
+
+
+def parse_sets(items: tuple[str, ...], hint: str = "--set") -> dict[str, Any]:
+    """``key=value`` pairs (values parsed as YAML scalars) as a flat override dict."""
     from shoslif_sim.envs.config import parse_value
 
     out = {}
     for item in items:
         if "=" not in item:
-            raise click.BadParameter(f"expected key=value; got {item!r}", param_hint="--set")
+            raise click.BadParameter(f"expected key=value; got {item!r}", param_hint=hint)
         k, v = item.split("=", 1)
         out[k.strip()] = parse_value(v)
     return out
-
-
-RANDOMIZE = ("lighting", "textures", "passers-by")
 
 
 def _numbers(unit: str):
@@ -124,9 +145,6 @@ def _numbers(unit: str):
     return parse
 
 
-_degrees = _numbers("degrees")
-
-
 def parse_randomize(text: str | None) -> dict[str, bool]:
     if not text:
         return {}
@@ -140,18 +158,22 @@ def parse_randomize(text: str | None) -> dict[str, bool]:
     return {f"randomize.{t.replace('-', '_')}": True for t in parts}
 
 
+WORLD_HELP = "eb3_loop, eb2_corner, square_road, random:SEED or a .yaml file"
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 def main():
     """shoslif-sim: learning-based vision navigation (SHOSLIF-N and baselines) in simulation."""
 
 
 @main.command()
+@click.option("--world", required=True, help=WORLD_HELP)
+@click.option("--laps", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option(
-    "--world", required=True, help="eb3_loop, eb2_corner, square_road, random:SEED or a .yaml"
-)
-@click.option("--laps", type=int, default=1, show_default=True)
-@click.option(
-    "--protocol", type=click.Choice(["continuous", "fan"]), default="continuous", show_default=True
+    "--protocol",
+    type=click.Choice(["continuous", "fan"]),
+    default="continuous",
+    show_default=True,
 )
 @click.option("--out", required=True, help="dataset directory to write")
 @click.option("--overwrite", is_flag=True, help="replace an existing dataset at --out")
@@ -198,12 +220,7 @@ def collect(
 
 
 @main.command()
-@click.option(
-    "--agent",
-    "agent_name",
-    required=True,
-    help="shoslif-mef, shoslif-mdf, shoslif-incremental, shoslif-state, alvinn, robin, elvis",
-)
+@click.option("--agent", "agent_name", required=True, type=_agents("datasets"))
 @click.option(
     "--data", "data", required=True, multiple=True, help="dataset directory (repeatable)"
 )
@@ -215,8 +232,9 @@ def train(agent_name, data, out, sets, seed, as_json):
     import time
 
     from shoslif_sim.data import SampleBatch
+    from shoslif_sim.protocols import Summarized
+    from shoslif_sim.registry import make_agent
 
-    from .agents import make_agent
     from .datasets import open_dataset
 
     params = parse_sets(sets)
@@ -235,20 +253,9 @@ def train(agent_name, data, out, sets, seed, as_json):
         "fit_s": round(fit_s, 3),
         "params": agent.get_params(),
     }
-    if hasattr(agent, "tree_"):
-        result["tree"] = {k: v for k, v in agent.tree_.tree_.stats().items()}
+    if isinstance(agent, Summarized):
+        result["learned"] = agent.learning_stats()
     emit(result, as_json, seed)
-
-
-def _chapters():
-    from . import baselines_exp, chapter2, chapter3, chapter4
-
-    return {
-        "chapter2": (chapter2.ARTEFACTS, chapter2.reproduce_chapter2),
-        "chapter3": (chapter3.ARTEFACTS, chapter3.reproduce_chapter3),
-        "chapter4": (chapter4.ARTEFACTS, chapter4.reproduce_chapter4),
-        "baselines": (baselines_exp.ARTEFACTS, baselines_exp.reproduce_baselines),
-    }
 
 
 @main.command()
@@ -258,130 +265,187 @@ def _chapters():
 @common
 def reproduce(artefacts, quick, out, seed, as_json):
     """Regenerate the thesis's tables and figures, ours beside the thesis's numbers
-    (ARTEFACT: an artefact's name, or chapter2, chapter3, chapter4, baselines for all of one)."""
-    chapters = _chapters()
-    known = [a for arts, _ in chapters.values() for a in arts]
-    wanted = []
-    for a in artefacts:  # a chapter's name stands for all its artefacts
-        wanted += list(chapters[a][0]) if a in chapters else [a]
-    wanted = wanted or known
-    unknown = [a for a in wanted if a not in known]
-    if unknown:
-        raise click.BadParameter(
-            f"unknown artefact(s) {unknown}; available: {', '.join(known)}", param_hint="ARTEFACT"
-        )
-    results = {}
-    for chapter, (arts, run) in chapters.items():
-        mine = [a for a in wanted if a in arts]
-        if mine:
-            results[chapter] = run(f"{out}/{chapter}", mine, seed=seed, quick=quick)
+    (ARTEFACT: an artefact's name, or a chapter's name for all of its artefacts)."""
+    from .chapters import reproduce as run
+    from .chapters import resolve
+
+    try:
+        wanted = resolve(artefacts)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="ARTEFACT") from None
+    results = run(out, wanted, seed=seed, quick=quick)
     emit({"out": out, "artefacts": wanted, "results": results}, as_json, seed)
 
 
 @main.command()
 @click.option("--model", required=True, help="a model file written by train or teach")
-@click.option("--world", required=True)
-@click.option("--laps", type=int, default=1, show_default=True)
+@click.option("--world", required=True, help=WORLD_HELP)
+@click.option("--laps", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
-@click.option(
-    "--backend",
-    type=click.Choice(["sim"]),
-    default="sim",
-    show_default=True,
-    help="the serial robot backend is not part of this release",
-)
+@click.option("--backend", type=_backends(), default="sim", show_default=True)
 @click.option("--trajectory", default=None, help="write the trajectory over the plan (PNG)")
 @click.option("--set", "sets", multiple=True, help="env config override key=value")
 @common
 def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_json):
     """Drive laps with a trained agent; failures by lap, corner and pose."""
-    from .agents import load_agent
+    from shoslif_sim.registry import load_agent
+
     from .drive import drive as run
 
     agent = load_agent(model)
     cfg = {**parse_sets(sets), **parse_randomize(randomize)}
     res = run(
-        agent, world, laps, seed=seed, env_config=cfg, trajectory_png=trajectory, progress=True
+        agent,
+        world,
+        laps,
+        seed=seed,
+        env_config=cfg,
+        trajectory_png=trajectory,
+        progress=True,
+        backend=backend,
     )
     emit({"model": model, **res}, as_json, seed)
 
 
+# the teach options and the teaching settings they set
+TEACH_OPTIONS = {
+    "rounds": "--rounds",
+    "intervention.mode": "--intervene",
+    "fan.every_m": "--fan-every",
+    "fan.turn_every_m": "--fan-turn-every",
+    "fan.offsets_deg": "--fan-offsets",
+    "fan.turn_offsets_deg": "--fan-turn-offsets",
+    "fan.turn_shift_m": "--fan-turn-shift",
+    "fan.shift_m": "--fan-shift",
+    "recover_every_m": "--recover-every",
+}
+
+
+def _teaching(
+    rounds,
+    intervene,
+    fan_every_m,
+    fan_turn_every_m,
+    fan_offsets_deg,
+    fan_turn_offsets_deg,
+    fan_turn_shift_m,
+    fan_shift_m,
+    recover_every_m,
+    teach_sets,
+):
+    """The teaching settings the options ask for (given options only; the rest default)."""
+    from .teach import TeachingSettings
+
+    values = (
+        rounds,
+        intervene,
+        fan_every_m,
+        fan_turn_every_m,
+        fan_offsets_deg,
+        fan_turn_offsets_deg,
+        fan_turn_shift_m,
+        fan_shift_m,
+        recover_every_m,
+    )
+    given = dict(zip(TEACH_OPTIONS, values, strict=True))
+    overrides = {k: v for k, v in given.items() if v is not None}
+    overrides.update(parse_sets(teach_sets, "--teach-set"))
+    try:
+        return TeachingSettings.from_overrides(overrides)
+    except ValueError as e:
+        named = [
+            o for k, o in TEACH_OPTIONS.items() if re.search(rf"\b{k.split('.')[-1]}\b", str(e))
+        ]
+        raise click.BadParameter(str(e), param_hint=" / ".join(named) or "--teach-set") from None
+
+
 @main.command()
-@click.option("--agent", "agent_name", default="shoslif-incremental", show_default=True)
-@click.option("--world", required=True)
+@click.option(
+    "--agent",
+    "agent_name",
+    default="shoslif-incremental",
+    show_default=True,
+    type=_agents("teaching"),
+)
+@click.option("--world", required=True, help=WORLD_HELP)
 @click.option("--out", required=True, help="model file to write")
 @click.option(
-    "--rounds", type=int, default=8, show_default=True, help="learner rounds after the teacher's"
+    "--rounds",
+    type=click.IntRange(min=0),
+    default=None,
+    help="learner rounds after the teacher's [default: 8]",
 )
 @click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
 @click.option(
     "--intervene",
     type=click.Choice(["gap", "safety"]),
-    default="gap",
-    show_default=True,
-    help="when the teacher takes the joystick in learner rounds",
+    default=None,
+    help="when the teacher takes the joystick in learner rounds [default: gap]",
 )
 @click.option(
     "--fan-every",
     "fan_every_m",
-    type=float,
+    type=click.FloatRange(min=0, min_open=True),
     default=None,
     help="fan shots every so many metres of the teacher's drive",
 )
 @click.option(
     "--fan-turn-every",
     "fan_turn_every_m",
-    type=float,
+    type=click.FloatRange(min=0, min_open=True),
     default=None,
     help="fan shots every so many metres where the state is not S",
 )
 @click.option(
     "--fan-offsets",
     "fan_offsets_deg",
-    callback=_degrees,
+    callback=_numbers("degrees"),
     default=None,
-    help="comma list of the fan's heading offsets (degrees) in S [default: teach's]",
+    help="comma list of the fan's heading offsets (degrees) in S",
 )
 @click.option(
     "--fan-turn-offsets",
     "fan_turn_offsets_deg",
-    callback=_degrees,
+    callback=_numbers("degrees"),
     default=None,
-    help="comma list of the fan's heading offsets (degrees) where the state is not S "
-    "[default: teach's]",
+    help="comma list of the fan's heading offsets (degrees) where the state is not S",
 )
 @click.option(
     "--fan-turn-shift",
     "fan_turn_shift_m",
     callback=_numbers("metres"),
     default=None,
-    help="comma list, one per turn offset: take each turn view this far left of "
-    "the centre line (negative: right) instead of at the robot's position",
+    help="comma list, one per turn offset: take each turn view this far left of the centre "
+    "line (negative: right) instead of at the robot's position",
 )
 @click.option(
     "--fan-shift",
     "fan_shift_m",
     callback=_numbers("metres"),
     default=None,
-    help="comma list, one per straight offset: take each straight view this far "
-    "left of the centre line (negative: right) instead of at the robot's "
-    "position",
+    help="comma list, one per straight offset: the same for the straight fans",
 )
 @click.option(
     "--recover-every",
     "recover_every_m",
-    default=None,
     type=click.FloatRange(min=0.0, min_open=True),
-    help="shoslif-state: every so many metres of straight, the frame also with A "
-    "as the previous state, labelled S",
+    default=None,
+    help="state-based learners: every so many metres of straight, the frame also with A as "
+    "the previous state, labelled S",
+)
+@click.option(
+    "--teach-set",
+    "teach_sets",
+    multiple=True,
+    help="teaching setting key=value, e.g. intervention.safe_lateral_m=0.3",
 )
 @click.option("--set", "sets", multiple=True, help="agent parameter key=value")
 @click.option(
     "--env-set",
     "env_sets",
     multiple=True,
-    help="env config override key=value, e.g. camera.fisheye=true (the model keeps "
-    "its camera for later drives)",
+    help="env config override key=value, e.g. camera.fisheye=true (the model keeps its "
+    "camera for later drives)",
 )
 @common
 def teach(
@@ -398,66 +462,51 @@ def teach(
     fan_turn_shift_m,
     fan_shift_m,
     recover_every_m,
+    teach_sets,
     sets,
     env_sets,
     seed,
     as_json,
 ):
-    """On-line incremental learning while the teacher, then the learner, drives."""
-    from .agents import make_agent
+    """On-line learning while the teacher, then the learner, drives."""
+    from shoslif_sim.registry import agent_spec, make_agent
+
     from .teach import teach as run
 
-    if agent_name not in ("shoslif-incremental", "shoslif-state"):
+    settings = _teaching(
+        rounds,
+        intervene,
+        fan_every_m,
+        fan_turn_every_m,
+        fan_offsets_deg,
+        fan_turn_offsets_deg,
+        fan_turn_shift_m,
+        fan_shift_m,
+        recover_every_m,
+        teach_sets,
+    )
+    if settings.recover_every_m and "states" not in agent_spec(agent_name).capabilities:
         raise click.BadParameter(
-            "teach learns on-line: shoslif-incremental or shoslif-state", param_hint="--agent"
+            f"recovery frames are for state-based learners, not {agent_name}",
+            param_hint="--recover-every",
         )
-    if recover_every_m is not None and agent_name != "shoslif-state":
-        raise click.BadParameter(
-            "recovery frames are for shoslif-state", param_hint="--recover-every"
-        )
-    given = {
-        k: v
-        for k, v in (
-            ("fan_offsets_deg", fan_offsets_deg),
-            ("fan_turn_offsets_deg", fan_turn_offsets_deg),
-        )
-        if v is not None
-    }
-    from .teach import FAN_OFFSETS_DEG, TURN_OFFSETS_DEG, fan_shifts
-
-    for shifts, offsets, hint in (
-        (fan_turn_shift_m, fan_turn_offsets_deg or TURN_OFFSETS_DEG, "--fan-turn-shift"),
-        (fan_shift_m, fan_offsets_deg or FAN_OFFSETS_DEG, "--fan-shift"),
-    ):
-        if shifts is not None:
-            try:
-                fan_shifts(shifts, offsets, "the shifts")
-            except ValueError as e:
-                raise click.BadParameter(str(e), param_hint=hint) from None
     params = parse_sets(sets)
     params.setdefault("random_state", seed)
     agent = make_agent(agent_name, params)
     res = run(
         agent,
         world,
-        rounds=rounds,
+        settings,
         seed=seed,
         progress=not as_json,
-        env_config={**parse_sets(env_sets), **parse_randomize(randomize)},
-        intervene=intervene,
-        fan_every_m=fan_every_m,
-        fan_turn_every_m=fan_turn_every_m,
-        fan_turn_shift_m=fan_turn_shift_m,
-        fan_shift_m=fan_shift_m,
-        recover_every_m=recover_every_m,
-        **given,
+        env_config={**parse_sets(env_sets, "--env-set"), **parse_randomize(randomize)},
     )
     agent.save(out)
     emit({"agent": agent_name, "path": out, **res}, as_json, seed)
 
 
 @main.command()
-@click.option("--world", required=True)
+@click.option("--world", required=True, help=WORLD_HELP)
 @click.option("--out", required=True, help="FILE.png (plan and views) or FILE.gif (a drive)")
 @click.option("--steps", type=int, default=240, show_default=True, help="frames of a .gif")
 @click.option("--set", "sets", multiple=True, help="env config override key=value")
@@ -473,12 +522,18 @@ def view(world, out, steps, sets, seed, as_json):
     )
 
 
+def _bench_names():
+    from .benchmarks import benchmark_names
+
+    return [*benchmark_names(), "all"]
+
+
 @main.command()
-@click.argument("what", type=click.Choice(["env", "retrieval", "incremental", "baselines", "all"]))
+@click.argument("what", type=RegistryChoice(_bench_names))
 @click.option("--world", default="eb3_loop", show_default=True)
-@click.option("--steps", type=int, default=150, show_default=True, help="steps per block")
-@click.option("--blocks", type=int, default=10, show_default=True)
-@click.option("--workers", type=int, default=2, show_default=True)
+@click.option("--steps", type=int, default=150, show_default=True, help="env: steps per block")
+@click.option("--blocks", type=int, default=10, show_default=True, help="env: blocks")
+@click.option("--workers", type=int, default=2, show_default=True, help="env: vector workers")
 @click.option(
     "--pin/--no-pin",
     "pin_cpus",
@@ -509,49 +564,17 @@ def view(world, out, steps, sets, seed, as_json):
 )
 @click.option("--quick", is_flag=True, help="baselines: tiny budgets, for a smoke test")
 @common
-def bench(
-    what,
-    world,
-    steps,
-    blocks,
-    workers,
-    pin_cpus,
-    sizes,
-    queries,
-    incr_n,
-    incr_large,
-    figures,
-    quick,
-    seed,
-    as_json,
-):
+def bench(what, seed, as_json, **options):
     """Speed figures as JSON, each against a baseline measured in the same run."""
-    from .bench import bench_env, bench_retrieval
+    from .benchmarks import BenchOptions, run_benchmark
 
-    parts: dict[str, Any] = {}
-    if what in ("env", "all"):
-        parts["env"] = bench_env(
-            world, steps=steps, blocks=blocks, workers=workers, seed=seed, pin_cpus=pin_cpus
-        )
-    if what in ("retrieval", "all"):
-        ns = [int(s) for s in sizes.split(",") if s.strip()]
-        parts["retrieval"] = bench_retrieval(ns, n_queries=queries, seed=seed, progress=True)
-    if what in ("baselines", "all"):
-        from .baselines_exp import bench_baselines
+    opts = BenchOptions(seed=seed, **options)
+    if what == "all":
+        from .benchmarks import benchmark_names
 
-        parts["baselines"] = bench_baselines(seed=seed, quick=quick)
-    if what in ("incremental", "all"):
-        from .chapter3 import bench_incremental
-
-        parts["incremental"] = bench_incremental(
-            n=incr_n,
-            n_large=incr_large,
-            repeats=3,
-            seed=seed,
-            figure=f"{figures}/incremental_times.png",
-            progress=True,
-        )
-    emit(parts[what] if what != "all" else parts, as_json, seed)
+        emit({name: run_benchmark(name, opts) for name in benchmark_names()}, as_json, seed)
+    else:
+        emit(run_benchmark(what, opts), as_json, seed)
 
 
 if __name__ == "__main__":

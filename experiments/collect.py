@@ -17,19 +17,29 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from shoslif_sim.data import SampleBatch
-from shoslif_sim.envs import CorridorEnv, Driver
-from shoslif_sim.worlds import Pose2D
+from shoslif_sim.envs import CorridorEnv
+from shoslif_sim.envs.backends import require
+from shoslif_sim.vocabulary import S
 
 from .datasets import DatasetWriter
+from .rollout import (
+    Episode,
+    Frame,
+    TeacherPilot,
+    drive_frame,
+    episode_seeds,
+    fan_shots,
+    frames_to_batch,
+)
 
-FAN_OFFSETS_DEG = (-10.0, -5.0, 0.0, 5.0, 10.0)
+# the fan protocol's five views of a straight corridor (section 2.6.1, Table 2.1's classes)
+FAN_PROTOCOL_OFFSETS_DEG = (-10.0, -5.0, 0.0, 5.0, 10.0)
 
 
 @dataclass
@@ -56,134 +66,45 @@ class CollectResult:
         }
 
 
-class _Recorder:
-    def __init__(self, world: str):
-        self.world = world
-        self.rows: dict[str, list] = {
-            k: []
-            for k in (
-                "image",
-                "prev_state",
-                "state",
-                "heading_correction_deg",
-                "speed_mps",
-                "pose",
-                "episode",
-                "step",
-                "t_s",
-            )
-        }
-
-    def add(self, image, prev_state, info, episode, correction=None, pose=None):
-        r = self.rows
-        r["image"].append(np.array(image, copy=True))
-        r["prev_state"].append(prev_state)
-        r["state"].append(info["state"])
-        r["heading_correction_deg"].append(
-            info["teacher_correction_deg"] if correction is None else correction
-        )
-        r["speed_mps"].append(info["teacher_speed_mps"])
-        r["pose"].append(pose if pose is not None else (info["x_m"], info["y_m"], info["yaw_rad"]))
-        r["episode"].append(episode)
-        r["step"].append(info["step"])
-        r["t_s"].append(info["t_s"])
-
-    def batch(self, image_shape) -> SampleBatch:
-        n = len(self.rows["image"])
-        if n == 0:
-            return SampleBatch.empty(image_shape)
-        return SampleBatch(
-            world=np.full(n, self.world), **{k: np.array(v) for k, v in self.rows.items()}
-        )
-
-
 def _drive_episode(
     env: CorridorEnv,
     seed: int,
+    rng: np.random.Generator,
     episode: int,
     protocol: str,
     spacing_m: float,
     include_untrained: bool,
-    rng: np.random.Generator,
-    on_step: Callable[[], None] | None = None,
+    on_step=None,
 ) -> tuple[SampleBatch, dict]:
     """One teacher lap: returns the samples and a summary of the drive."""
-    obs, info = env.reset(seed=seed)
     lay = env.layout
-    dt = 1.0 / env.config.physics.control_hz
-    driver = Driver(env.teacher, rng, dt)
-    rec = _Recorder(lay.spec.name)
-    prev_state = info["state"]
+    frames: list[Frame] = []
     last_rec = -math.inf
     next_fan = 0.0 if protocol == "fan" else math.inf
-    junctions: list[int] = []
-    outcome = "running"
-    while True:
+    ep = Episode(
+        env, TeacherPilot(rng), seed=seed, stop_untrained=not include_untrained, on_step=on_step
+    )
+    for obs, info, prev_state, _ in ep:
+        if not (include_untrained or lay.train_at(info["s_m"])):
+            continue  # a loop's untrained part: driven, not recorded
         dist = info["route_progress_m"]
-        trained = include_untrained or lay.train_at(info["s_m"])
-        if not trained and not lay.closed:
-            outcome = "end_of_training_part"
-            break
-        if trained:
-            if protocol == "continuous":
-                if dist - last_rec >= spacing_m - 1e-9:
-                    rec.add(obs, prev_state, info, episode)
-                    last_rec = dist
-            elif info["state"] != 0:  # fan protocol, at turns
-                if dist - last_rec >= spacing_m - 1e-9:
-                    rec.add(obs, prev_state, info, episode)
-                    last_rec = dist
-            elif dist >= next_fan:  # fan protocol, straight corridor
-                _fan(env, info, prev_state, episode, rec)
-                next_fan = dist + float(rng.uniform(2.0, 3.0))
-        if (
-            info["junction"] >= 0
-            and info["distance_to_junction_m"] <= 0
-            and (not junctions or junctions[-1] != info["junction"])
-        ):
-            junctions.append(info["junction"])
-        steer, speed = driver.command(info["teacher_correction_deg"], info["teacher_speed_mps"])
-        prev_state = info["state"]
-        obs, _, terminated, truncated, info = env.step(np.array([steer, speed], np.float32))
-        if on_step:
-            on_step()
-        if terminated or truncated:
-            outcome = (
-                "collision"
-                if info["collided"]
-                else ("goal" if info["goal_reached"] else "time_limit")
-            )
-            break
+        if protocol == "continuous" or info["state"] != S:  # every frame, or the fan's turns
+            if dist - last_rec >= spacing_m - 1e-9:
+                frames.append(drive_frame(obs, info, prev_state, episode))
+                last_rec = dist
+        elif dist >= next_fan:  # the fan protocol, straight corridor
+            frames += fan_shots(env, info, prev_state, FAN_PROTOCOL_OFFSETS_DEG, None, episode)
+            next_fan = dist + float(rng.uniform(2.0, 3.0))
+    r, info = ep.result, ep.result.info
     summary = {
-        "outcome": outcome,
+        "outcome": r.outcome,
         "seed": seed,
         "steps": info["step"],
         "collided": bool(info["collided"]),
         "t_s": info["t_s"],
-        "junctions": junctions,
+        "junctions": r.junctions,
     }
-    return rec.batch(env.observation_space.shape), summary
-
-
-def _fan(env: CorridorEnv, info: dict, prev_state: int, episode: int, rec: _Recorder) -> None:
-    """Five views at heading offsets from the corridor direction, then back to driving."""
-    backend = env.backend
-    if not hasattr(backend, "teleport"):
-        raise RuntimeError("the fan protocol needs a simulated robot (teleport)")
-    here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
-    proj = env.layout.centre.project(here.x_m, here.y_m, s_hint=info["s_m"])
-    for off in FAN_OFFSETS_DEG:
-        pose = Pose2D(here.x_m, here.y_m, proj.path_yaw_rad + math.radians(off))
-        reading = backend.teleport(pose)
-        label = env.teacher.label(pose, s_hint=info["s_m"])
-        shot = dict(
-            info,
-            state=label.state,
-            teacher_correction_deg=label.heading_correction_deg,
-            teacher_speed_mps=label.speed_mps,
-        )
-        rec.add(reading.image, prev_state, shot, episode, pose=pose.as_tuple())
-    backend.teleport(here)
+    return frames_to_batch(frames, lay.spec.name, env.observation_space.shape), summary
 
 
 def collect(
@@ -209,7 +130,6 @@ def collect(
     t0 = time.time()
     env = CorridorEnv(world, env_config or {})
     res = CollectResult(path=str(out))
-    ss = np.random.SeedSequence(seed)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -234,19 +154,13 @@ def collect(
         "route_length_m": env.layout.length_m,
     }
     try:
+        if protocol == "fan":
+            require(env.backend, "teleport", "the fan protocol")
         writer = DatasetWriter(out, meta, overwrite=overwrite)
-        for lap, child in enumerate(ss.spawn(laps)):
-            ep_seed = int(child.generate_state(1)[0])
-            rng = np.random.default_rng(child.spawn(1)[0])
+        tick = (lambda info: bar.update(1)) if bar is not None else None
+        for lap, (ep_seed, rng) in enumerate(episode_seeds(seed, laps)):
             batch, summary = _drive_episode(
-                env,
-                ep_seed,
-                lap,
-                protocol,
-                spacing,
-                include_untrained,
-                rng,
-                bar.update if bar is not None else None,
+                env, ep_seed, rng, lap, protocol, spacing, include_untrained, tick
             )
             writer.add_episode(batch, **summary)
             res.samples += len(batch)

@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 
 from shoslif_sim.envs import CorridorEnv
+from shoslif_sim.protocols import CameraAware
 
 from .report import save_figure
+from .rollout import TRACE_COLUMNS, AgentPilot, Episode, episode_seeds
 
 
 def drive(
@@ -27,28 +29,24 @@ def drive(
     seed: int = 0,
     env_config: dict | None = None,
     trajectory_png: str | Path | None = None,
-    max_lap_factor: float = 3.0,
     progress: bool = False,
     trace: bool = False,
+    backend: str = "sim",
 ) -> dict[str, Any]:
-    """Drive ``laps`` laps with ``agent``; returns the figures of the closed-loop command.
+    """Drive ``laps`` laps with ``agent``; returns the figures of the closed-loop drive.
 
-    With ``trace``, also ``result["trace"]``: per step the time, pose, arc length, the
-    command, the teacher's state and correction, the agent's state (if it has one) and the
-    corner being approached, as arrays.  The env's camera is the one the agent learned from
-    (``agent.camera_``, kept in its model file) unless ``env_config`` overrides it."""
+    With ``trace``, also ``result["trace"]``: per step the columns of
+    :data:`~shoslif_sim.experiments.rollout.TRACE_COLUMNS` (time, pose, arc length, the
+    command, the teacher's state and correction, the agent's state where it has one, the
+    corner being approached), as arrays.  The env's camera is the one the agent learned from
+    (kept in its model file) unless ``env_config`` overrides it."""
     if laps < 1:
         raise ValueError(f"laps must be at least 1; got {laps}")
-    # the camera the agent learned from, under the caller's overrides
-    cam = getattr(agent, "camera_", None)
+    cam = agent.learned_camera() if isinstance(agent, CameraAware) else None
     base_cfg = {**{f"camera.{k}": v for k, v in (cam or {}).items()}, **(env_config or {})}
-    env = CorridorEnv(world, {**base_cfg, "laps": 1})
+    env = CorridorEnv(world, {**base_cfg, "laps": 1}, backend=backend)
     lay = env.layout
     L = lay.length_m
-    lap_steps = int(
-        max_lap_factor * L / env.config.robot.nominal_speed_mps * env.config.physics.control_hz
-    )
-    rng = np.random.SeedSequence(seed)
     lateral, heading_err, progress_m = [], [], 0.0
     failures, traj, completed, novelty, collisions = [], [], 0, 0, 0
     corrs: list[float] = []
@@ -59,87 +57,40 @@ def drive(
         from tqdm import tqdm
 
         bar = tqdm(total=laps, unit="lap", desc=f"drive {world}", leave=False)
+    pilot = AgentPilot(agent)
     t0 = time.perf_counter()
     try:
         lap = 0
-        for child in rng.spawn(laps):
+        for env_seed, _ in episode_seeds(seed, laps):
             if lap >= laps:
                 break
             # on a loop the laps are consecutive: one episode goes round until a failure
             todo = laps - lap if lay.closed else 1
             if env.config.laps != todo:
                 env.close()
-                env = CorridorEnv(world, {**base_cfg, "laps": todo})
-            obs, info = env.reset(seed=int(child.generate_state(1)[0]))
-            agent.reset_state()
-            lap_traj = [(info["x_m"], info["y_m"])]
-            outcome, done_before = "time_limit", 0
-            for _ in range(lap_steps * todo):
-                cmd = agent.act(obs)
-                if getattr(agent, "last", None) and "correlation" in agent.last:
-                    corrs.append(agent.last["correlation"])
-                if getattr(agent, "novel", False):
-                    outcome = "novelty_stop"
-                    break
-                if trace:  # the frame the command was computed from
-                    rows.append(
-                        (
-                            t_offset + info["t_s"],
-                            info["x_m"],
-                            info["y_m"],
-                            info["yaw_rad"],
-                            info["s_m"],
-                            cmd[0],
-                            cmd[1],
-                            info["state"],
-                            info["teacher_correction_deg"],
-                            getattr(agent, "state", -1),
-                            info["corner"],
-                        )
-                    )
-                obs, _, term, trunc, info = env.step(np.array(cmd, np.float32))
-                lateral.append(abs(info["lateral_m"]))
-                heading_err.append(abs(info["heading_error_deg"]))
-                lap_traj.append((info["x_m"], info["y_m"]))
-                if lay.closed and info["lap"] > done_before:  # a lap completed
-                    done_before = info["lap"]
-                    if bar is not None:
-                        bar.update(1)
-                if term:
-                    outcome = "collision" if info["collided"] else "goal"
-                    break
-            if outcome == "goal":
-                n_done = todo
-            else:
-                n_done = int(info["lap"]) if lay.closed else 0
+                env = CorridorEnv(world, {**base_cfg, "laps": todo}, backend=backend)
+            r = Episode(env, pilot, seed=env_seed, trace=trace, on_step=_lap_counter(lay, bar))
+            r = r.run()
+            info = r.info
+            n_done = todo if r.outcome == "goal" else (r.laps if lay.closed else 0)
             completed += n_done
             partial = (
                 0.0
-                if outcome == "goal"
+                if r.outcome == "goal"
                 else min(max(info["route_progress_m"] - n_done * L, 0.0), L)
             )
             progress_m += n_done * L + partial
-            traj.append((np.array(lap_traj), outcome))
+            lateral += r.lateral_m
+            heading_err += r.heading_err_deg
+            corrs += r.correlations
+            rows += [(t_offset + row[0], *row[1:]) for row in r.trace]
+            traj.append((np.array(r.trajectory), r.outcome))
             t_offset += float(info["t_s"]) + 1.0
             lap += n_done
-            if outcome != "goal":
-                collisions += outcome == "collision"
-                novelty += outcome == "novelty_stop"
-                failures.append(
-                    {
-                        "lap": lap,
-                        "kind": outcome,
-                        "corner": int(info["corner"]),
-                        "junction": int(info["junction"]),
-                        "junction_type": info["junction_type"],
-                        "s_m": round(float(info["s_m"]), 2),
-                        "pose": [
-                            round(float(info["x_m"]), 3),
-                            round(float(info["y_m"]), 3),
-                            round(float(info["yaw_rad"]), 4),
-                        ],
-                    }
-                )
+            if r.outcome != "goal":
+                collisions += r.outcome == "collision"
+                novelty += r.outcome == "novelty_stop"
+                failures.append(r.failure(lap))
                 lap += 1
                 if bar is not None:
                     bar.update(1)
@@ -169,29 +120,30 @@ def drive(
         "seconds": round(time.perf_counter() - t0, 2),
     }
     if trace:
-        cols = (
-            "t_s",
-            "x_m",
-            "y_m",
-            "yaw_rad",
-            "s_m",
-            "heading_cmd_deg",
-            "speed_cmd_mps",
-            "teacher_state",
-            "teacher_correction_deg",
-            "agent_state",
-            "corner",
-        )
-        arr = np.array(rows, dtype=np.float64).reshape(-1, len(cols))
-        result["trace"] = {c: arr[:, i] for i, c in enumerate(cols)}
+        arr = np.array(rows, dtype=np.float64).reshape(-1, len(TRACE_COLUMNS))
+        result["trace"] = {c: arr[:, i] for i, c in enumerate(TRACE_COLUMNS)}
     if trajectory_png:
         result["trajectory_png"] = plot_trajectories(
             lay,
             traj,
             trajectory_png,
-            f"{getattr(agent, 'name', 'agent')} on {lay.spec.name}: {completed}/{laps} laps",
+            f"{agent.name} on {lay.spec.name}: {completed}/{laps} laps",
         )
     return result
+
+
+def _lap_counter(lay, bar):
+    """An ``on_step`` that ticks the progress bar when a lap of a loop is completed."""
+    if bar is None or not lay.closed:
+        return None
+    done = [0]
+
+    def on_step(info: dict) -> None:
+        if info["lap"] > done[0]:
+            done[0] = info["lap"]
+            bar.update(1)
+
+    return on_step
 
 
 def plot_trajectories(lay, traj, path, title: str) -> str:

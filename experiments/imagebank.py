@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from shoslif_sim.data import SampleBatch
+from shoslif_sim.vocabulary import Pose2D
 
 from .datasets import Dataset, DatasetWriter
 
@@ -37,11 +38,12 @@ def bank_dir() -> Path:
 def _render_chunk(args) -> dict:
     world, n, seed, lateral_m, yaw_deg = args
     from shoslif_sim.envs import CorridorEnv
-    from shoslif_sim.worlds import Pose2D
+
+    from .rollout import shot
 
     env = CorridorEnv(world)
     rng = np.random.default_rng(seed)
-    env.reset(seed=int(seed % 2**31))
+    _, info = env.reset(seed=int(seed % 2**31))
     c = env.layout.centre
     imgs = np.empty((n, *env.observation_space.shape), np.uint8)
     head, state, pose = np.empty(n, np.float32), np.empty(n, np.int8), np.empty((n, 3))
@@ -51,14 +53,8 @@ def _render_chunk(args) -> dict:
         dyaw = math.radians(rng.uniform(-yaw_deg, yaw_deg))
         x, y, yaw = c.at(s)
         p = Pose2D(x - math.sin(yaw) * lat, y + math.cos(yaw) * lat, yaw + dyaw)
-        r = env.backend.teleport(p)
-        lab = env.teacher.label(p, s_hint=s)
-        imgs[i], head[i], state[i], pose[i] = (
-            r.image,
-            lab.heading_correction_deg,
-            lab.state,
-            p.as_tuple(),
-        )
+        f = shot(env, p, {**info, "s_m": s}, -1)
+        imgs[i], head[i], state[i], pose[i] = f.image, f.heading_correction_deg, f.state, f.pose
     env.close()
     return {"image": imgs, "heading": head, "state": state, "pose": pose, "world": world}
 

@@ -1,249 +1,243 @@
-"""Teaching while driving (thesis chapter 3): the incremental learner learns from the teacher
-on the fly, first while the teacher drives, then while it drives itself.
+"""Teaching while driving (thesis chapter 3, section 4.5): an on-line learner learns from the
+teacher on the fly, first while the teacher drives, then while it drives itself.
 
 Round 0: the teacher drives the route (with the human's wobble) and every frame is learned or
-rejected.  Rounds 1, 2, ...: the learner drives; at every frame the teacher's correction is
-compared with the learner's command, and where they differ by more than the tolerance the
-teacher's correction is learned and executed (the teacher takes the joystick), otherwise the
-learner's command is executed.  This is the thesis's "continue to learn at each location until
-all presented samples are rejected", and the DAgger scheme of aggregating expert labels on the
-learner's own states.  With ``intervene="safety"`` the teacher takes the joystick only when
-the robot strays from the centre line, so that the learner drives into its own mistakes and is
-taught there.  After each round the learner drives the route alone, and teaching stops
-once a round learned nothing and the learner completed the route.
+rejected.  Rounds 1, 2, ...: the learner drives; every frame of its drive is presented with
+the teacher's labels and learned where the learner's retrieval is wrong, and the teacher
+takes the joystick as :class:`InterventionSettings` says.  This is the thesis's "continue to
+learn at each location until all presented samples are rejected", and the DAgger scheme of
+aggregating expert labels on the learner's own states.  After each round the learner drives
+the route alone, and teaching stops once a round learned nothing and the learner completed
+the route.
+
+Everything a user sets about teaching is one typed object, :class:`TeachingSettings`, with
+its defaults here and nowhere else; the CLI, :func:`teach` and the chapters use it.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any
+from dataclasses import replace
+from typing import Any, Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from shoslif_sim.data import A, S
-from shoslif_sim.envs import CorridorEnv, Driver
+from shoslif_sim.envs import CorridorEnv
+from shoslif_sim.envs.backends import require
+from shoslif_sim.envs.config import build_config
+from shoslif_sim.protocols import OnlineLearner
+from shoslif_sim.registry import agent_names, spec_of
+from shoslif_sim.vocabulary import A, Command, S
 
 from .drive import drive
+from .rollout import Episode, Frame, Pilot, TeacherPilot, drive_frame, episode_seeds, fan_shots
 
 
-def _learn(agent, obs, prev_state: int, info: dict, how: str) -> int:
-    """Present one frame with the teacher's labels to the learner (learned or rejected);
-    ``how``: "drive" (a frame of the teacher's drive), "shot" (a fan shot of that drive's
-    position), "correction" (a frame of the learner's own drive) or "recovery" (a drive frame
-    presented once more with another previous state)."""
-    if agent.name == "shoslif-state":
-        args = (obs, prev_state, info["state"], info["teacher_correction_deg"])
-        if how == "drive":
-            return agent.learn_drive_frame(*args)
-        if how == "shot":
-            return agent.learn_shot(*args)
-        return int(agent.learn(*args))
-    return int(agent.learn(obs, info["teacher_correction_deg"], info["teacher_speed_mps"]))
+class _Settings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-def _record(record, image, prev_state: int, info: dict) -> None:
-    if record is not None:
-        record.append(
-            (
-                np.array(image, copy=True),
-                int(prev_state),
-                int(info["state"]),
-                float(info["teacher_correction_deg"]),
-                float(info["teacher_speed_mps"]),
-                (float(info["x_m"]), float(info["y_m"]), float(info["yaw_rad"])),
+class FanSettings(_Settings):
+    """Fan shots during the teacher's drive (section 2.6.1): every ``every_m`` metres, views
+    of the robot's position at ``offsets_deg`` from the corridor direction, each with the
+    teacher's corrected heading; ``turn_every_m`` and ``turn_offsets_deg`` do the same where
+    the state is not S.  ``shift_m`` / ``turn_shift_m`` (one per offset, metres left of the
+    centre line) take the views beside the centre line instead of at the robot's position.
+    ``None`` for an interval: no fans there."""
+
+    every_m: float | None = Field(None, gt=0)
+    offsets_deg: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)
+    shift_m: tuple[float, ...] | None = None
+    turn_every_m: float | None = Field(None, gt=0)
+    turn_offsets_deg: tuple[float, ...] = (-20.0, -10.0, 10.0, 20.0)
+    turn_shift_m: tuple[float, ...] | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        for name in ("offsets_deg", "turn_offsets_deg", "shift_m", "turn_shift_m"):
+            v = getattr(self, name)
+            if v is not None and not all(np.isfinite(v)):
+                raise ValueError(f"{name} must be finite numbers; got {v}")
+        for shift, offsets, every in (
+            ("shift_m", "offsets_deg", "every_m"),
+            ("turn_shift_m", "turn_offsets_deg", "turn_every_m"),
+        ):
+            s = getattr(self, shift)
+            if s is None:
+                continue
+            if len(s) != len(getattr(self, offsets)):
+                raise ValueError(
+                    f"{shift} needs one shift per offset of {offsets} "
+                    f"{getattr(self, offsets)}; got {s}"
+                )
+            if getattr(self, every) is None:
+                raise ValueError(f"{shift} has no effect without {every}")
+        return self
+
+
+class InterventionSettings(_Settings):
+    """When the teacher takes the joystick in the learner's rounds.  ``gap``: at every frame
+    where the learner's command differs from the teacher's by more than the learner's
+    tolerance.  ``safety``: once the robot is more than ``safe_lateral_m`` off the centre line
+    or ``safe_heading_deg`` off its direction, until it is back within half of both (the
+    learner then meets, and is taught, its own mistakes, as in DAgger)."""
+
+    mode: Literal["gap", "safety"] = "gap"
+    safe_lateral_m: float = Field(0.35, gt=0)
+    safe_heading_deg: float = Field(25.0, gt=0)
+
+
+class TeachingSettings(_Settings):
+    """How a learner is taught: ``rounds`` learner rounds after the teacher's, the fan shots,
+    the interventions and the recovery frames.
+
+    ``recover_every_m`` (state-based learners only): during the teacher's drive, every so
+    many metres of a straight (S after S), the frame is also presented with A as the previous
+    state and labelled S: section 4.5's "train all the state transitions" for the one
+    transition a straight-corridor view can be mistaken into.  A driving agent that confirms
+    a false A in a corridor then looks through the attention windows at corridor views that
+    say S, and the vote takes it back."""
+
+    rounds: int = Field(8, ge=0, le=1000)
+    fan: FanSettings = FanSettings()
+    intervention: InterventionSettings = InterventionSettings()
+    recover_every_m: float | None = Field(None, gt=0)
+
+    @classmethod
+    def from_overrides(cls, overrides: dict[str, Any] | None = None) -> TeachingSettings:
+        """The defaults with ``overrides`` (``{"fan.turn_every_m": 0.5}``) merged in; an
+        unknown key or a bad value is refused with the key named."""
+        return build_config(cls, overrides)
+
+
+class SupervisedPilot(Pilot):
+    """A learner round: the learner drives and every frame is presented to it with the
+    teacher's labels; the teacher takes over as ``intervention`` says."""
+
+    def __init__(self, agent, intervention: InterventionSettings):
+        self.agent, self.settings = agent, intervention
+        self.accepted = self.interventions = 0
+        self.taking = False
+
+    def start(self, env, info) -> None:
+        self.agent.reset_state()
+
+    def command(self, obs, info, prev_state) -> Command:
+        agent, st = self.agent, self.settings
+        # the previous state is the learner's own, where it has one
+        own = agent.introspect().state
+        prev = prev_state if own is None else own
+        c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
+        c_l = agent.act(obs)
+        self.accepted += agent.learn_frame(obs, prev, info["state"], *c_t, kind="correction")
+        if st.mode == "safety":
+            lat = abs(info["lateral_m"]) / float(st.safe_lateral_m)
+            err = abs(info["heading_error_deg"]) / float(st.safe_heading_deg)
+            self.taking = max(lat, err) > (0.5 if self.taking else 1.0)
+        else:
+            self.taking = agent.correction_needed(c_l, *c_t)
+        if self.taking:  # the teacher takes the joystick
+            self.interventions += 1
+            return Command(*c_t)
+        return c_l
+
+
+def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) -> tuple:
+    """The teacher drives: every frame is presented (the previous state is the teacher's),
+    with recovery frames and fan shots; returns (frames, accepted)."""
+    fan = settings.fan
+    every_recover = settings.recover_every_m
+    frames = accepted = 0
+    last_fan = last_recover = -np.inf
+    for obs, info, prev, _ in ep:
+        frames += 1
+        f = drive_frame(obs, info, prev)
+        accepted += _present(agent, f, "drive", record)
+        progress_m = info["route_progress_m"]
+        if (
+            every_recover
+            and info["state"] == S == prev
+            and (progress_m - last_recover >= float(every_recover))
+        ):
+            accepted += _present(agent, replace(f, prev_state=A), "recovery", None)
+            last_recover = progress_m
+        in_turn = bool(info["state"] != S and fan.turn_every_m)
+        every = fan.turn_every_m if in_turn else fan.every_m
+        if every and progress_m - last_fan >= float(every):
+            shots = fan_shots(
+                env,
+                info,
+                prev,
+                fan.turn_offsets_deg if in_turn else fan.offsets_deg,
+                fan.turn_shift_m if in_turn else fan.shift_m,
             )
+            for s in shots:
+                accepted += _present(agent, s, "shot", record)
+            last_fan = progress_m
+    return frames, accepted
+
+
+def _present(agent, f: Frame, kind: str, record: list | None) -> int:
+    """Present a frame to the learner (and to ``record``); how many samples it learned."""
+    if record is not None:
+        record.append(f)
+    return int(
+        agent.learn_frame(
+            f.image, f.prev_state, f.state, f.heading_correction_deg, f.speed_mps, kind=kind
         )
-
-
-TURN_OFFSETS_DEG = (-20.0, -10.0, 10.0, 20.0)  # teach's default turn-fan offsets
-FAN_OFFSETS_DEG = (-10.0, -5.0, 5.0, 10.0)  # teach's default straight-fan offsets
-
-
-def fan_shifts(shifts_m, offsets_deg, name: str) -> tuple[float, ...]:
-    """``shifts_m`` as floats, checked: one finite shift per fan offset (``ValueError``)."""
-    out = tuple(float(d) for d in shifts_m)
-    if len(out) != len(offsets_deg) or not all(np.isfinite(out)):
-        raise ValueError(
-            f"{name} needs one finite shift per fan offset {tuple(offsets_deg)}; got {out}"
-        )
-    return out
-
-
-def _fan_shots(env, agent, info, prev_state: int, offsets_deg, record=None, shifts_m=None) -> int:
-    """Section 2.6.1's fan: views of the current position at heading offsets, each with the
-    teacher's corrected heading, presented to the learner; then back to driving.
-
-    ``shifts_m`` (one per offset, left of the corridor direction positive): the views are
-    taken instead from the centre-line point beside the robot moved that far sideways, i.e.
-    the fan also shows the robot off the centre line, as the robot finds itself when it
-    turns early or late."""
-    from shoslif_sim.worlds import Pose2D
-
-    here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
-    proj = env.layout.centre.project(here.x_m, here.y_m, s_hint=info["s_m"])
-    if shifts_m is not None:
-        cx, cy, yaw = env.layout.centre.at(proj.s_m)
-        places = [(cx - d * np.sin(yaw), cy + d * np.cos(yaw)) for d in shifts_m]
-    else:
-        places = [(here.x_m, here.y_m)] * len(offsets_deg)
-    n = 0
-    for off, (x_m, y_m) in zip(offsets_deg, places):
-        pose = Pose2D(float(x_m), float(y_m), float(proj.path_yaw_rad + np.radians(off)))
-        reading = env.backend.teleport(pose)
-        lab = env.teacher.label(pose, s_hint=info["s_m"])
-        shot = dict(
-            info,
-            state=lab.state,
-            teacher_correction_deg=lab.heading_correction_deg,
-            teacher_speed_mps=lab.speed_mps,
-            x_m=pose.x_m,
-            y_m=pose.y_m,
-            yaw_rad=pose.yaw_rad,
-        )
-        n += _learn(agent, reading.image, prev_state, shot, "shot")
-        _record(record, reading.image, prev_state, shot)
-    env.backend.teleport(here)
-    return n
+    )
 
 
 def teach(
     agent,
     world: str,
-    rounds: int = 8,
+    settings: TeachingSettings | dict[str, Any] | None = None,
     seed: int = 0,
     env_config: dict | None = None,
-    progress: bool = False,
     check_env_config: dict | None = None,
-    fan_every_m: float | None = None,
-    fan_offsets_deg=FAN_OFFSETS_DEG,
-    fan_shift_m=None,
-    fan_turn_every_m: float | None = None,
-    fan_turn_offsets_deg=TURN_OFFSETS_DEG,
-    fan_turn_shift_m=None,
+    progress: bool = False,
     record: list | None = None,
-    intervene: str = "gap",
-    safe_lateral_m: float = 0.35,
-    safe_heading_deg: float = 25.0,
-    recover_every_m: float | None = None,
 ) -> dict[str, Any]:
-    """Teach ``agent`` (``shoslif-incremental`` or ``shoslif-state``) on ``world``; after each
+    """Teach ``agent`` (a registered agent that learns on-line) on ``world`` as ``settings``
+    say (a :class:`TeachingSettings`, or a dict of overrides of its defaults); after each
     round the learner drives alone under ``check_env_config`` (default: ``env_config``).
 
-    ``fan_every_m``: during the teacher's drive, every so many metres, also show the views at
-    ``fan_offsets_deg`` from the corridor direction (the fan protocol of section 2.6.1);
-    ``fan_turn_every_m`` and ``fan_turn_offsets_deg`` do the same where the state is not S;
-    ``fan_turn_shift_m`` (one per turn offset, metres left of the centre line) takes those
-    views beside the centre line instead of at the robot's position (see ``_fan_shots``);
-    ``fan_shift_m`` does the same for the straight fans.
-    ``record``: a list that receives every frame the teacher's drive presented (image,
-    previous state, state, heading, speed, pose), e.g. to train another agent on the same
-    drive.
-
-    ``recover_every_m`` (``shoslif-state`` only): during the teacher's drive, every so many
-    metres of a straight (S after S), the frame is also presented with A as the previous
-    state and labelled S: section 4.5's "train all the state transitions" for the one
-    transition a straight-corridor view can be mistaken into.  A driving agent that confirms
-    a false A in a corridor then looks through the attention windows at corridor views that
-    say S, and the vote takes it back (without them it only meets A -> A and A -> turn
-    samples there).
-
-    ``intervene``: when the teacher takes the joystick in the learner's rounds: ``"gap"``,
-    at every frame where the learner's command differs from its own by more than the
-    tolerance; ``"safety"``, only once the robot is more than ``safe_lateral_m`` off the
-    centre line or ``safe_heading_deg`` off its direction, until it is back within half of
-    both (the learner then meets, and is taught, its own mistakes, as in DAgger).  In both,
-    every frame of the learner's drive is presented with the teacher's labels, and learned
-    where the learner's retrieval is wrong."""
-    if intervene not in ("gap", "safety"):
-        raise ValueError(f"intervene must be 'gap' or 'safety'; got {intervene!r}")
-    if recover_every_m and agent.name != "shoslif-state":
+    ``record``: a list that receives every :class:`~.rollout.Frame` the teacher's drive
+    presented (drive frames and shots), e.g. to train another agent on the same drive."""
+    if not isinstance(settings, TeachingSettings):
+        settings = TeachingSettings.from_overrides(settings)
+    spec = spec_of(agent)
+    if "teaching" not in spec.capabilities or not isinstance(agent, OnlineLearner):
         raise ValueError(
-            f"recovery frames (recover_every_m) are for shoslif-state, not {agent.name}"
+            f"{spec.name} does not learn on-line; teach takes one of "
+            f"{', '.join(agent_names('teaching'))}"
         )
-    if fan_turn_shift_m is not None:
-        fan_turn_shift_m = fan_shifts(fan_turn_shift_m, fan_turn_offsets_deg, "fan_turn_shift_m")
-    if fan_shift_m is not None:
-        fan_shift_m = fan_shifts(fan_shift_m, fan_offsets_deg, "fan_shift_m")
+    if settings.recover_every_m and "states" not in spec.capabilities:
+        raise ValueError(
+            f"recovery frames (recover_every_m) are for state-based learners "
+            f"({', '.join(agent_names('states'))}), not {spec.name}"
+        )
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
+    if settings.fan.every_m or settings.fan.turn_every_m:
+        require(env.backend, "teleport", "fan shots")
     # the model remembers its camera; the check drives below use it from here on
-    agent.camera_ = env.config.camera.model_dump()
-    dt = 1.0 / env.config.physics.control_hz
-    L = env.layout.length_m
-    max_steps = int(3 * L / env.config.robot.nominal_speed_mps * env.config.physics.control_hz)
-    tol = float(agent.tolerance_deg)
-    w_speed = float(getattr(agent, "speed_weight", 0.0))
-    novelty = getattr(agent, "novelty_stop", None)
-    if novelty is not None:
-        agent.novelty_stop = False  # no stops while the teacher is watching
-    ss = np.random.SeedSequence(seed)
+    agent.remember_camera(env.config.camera.model_dump())
     history = []
     t0 = time.perf_counter()
     try:
-        for rnd, child in enumerate(ss.spawn(rounds + 1)):
-            obs, info = env.reset(seed=int(child.generate_state(1)[0]))
-            driver = Driver(env.teacher, np.random.default_rng(child.spawn(1)[0]), dt)
-            frames = accepted = interventions = 0
-            outcome = "time_limit"
+        for rnd, (env_seed, rng) in enumerate(episode_seeds(seed, settings.rounds + 1)):
+            teacher = rnd == 0 or agent.n_learned == 0
+            pilot = TeacherPilot(rng) if teacher else SupervisedPilot(agent, settings.intervention)
             agent.reset_state()
-            teacher_prev = info["state"]
-            last_fan = last_recover = -np.inf
-            taking = False
-            for _ in range(max_steps):
-                c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
-                frames += 1
-                if rnd == 0 or not hasattr(agent, "tree_"):
-                    # the teacher drives; the previous state is the teacher's
-                    accepted += _learn(agent, obs, teacher_prev, info, "drive")
-                    _record(record, obs, teacher_prev, info)
-                    if (
-                        recover_every_m
-                        and info["state"] == S == teacher_prev
-                        and info["route_progress_m"] - last_recover >= float(recover_every_m)
-                    ):
-                        accepted += _learn(agent, obs, A, info, "recovery")
-                        last_recover = info["route_progress_m"]
-                    in_turn = bool(info["state"] != S and fan_turn_every_m)
-                    every = fan_turn_every_m if in_turn else fan_every_m
-                    if every and info["route_progress_m"] - last_fan >= float(every):
-                        accepted += _fan_shots(
-                            env,
-                            agent,
-                            info,
-                            teacher_prev,
-                            fan_turn_offsets_deg if in_turn else fan_offsets_deg,
-                            record,
-                            fan_turn_shift_m if in_turn else fan_shift_m,
-                        )
-                        last_fan = info["route_progress_m"]
-                    action = driver.command(*c_t)
+            with agent.teacher_watching():
+                ep = Episode(env, pilot, seed=env_seed)
+                if teacher:
+                    frames, accepted = _teacher_round(env, ep, agent, settings, record)
                 else:
-                    # the learner drives; the previous state is the learner's own
-                    prev = getattr(agent, "state", teacher_prev)
-                    c_l = agent.act(obs)
-                    gap = np.hypot(
-                        c_l.heading_correction_deg - c_t[0], w_speed * (c_l.speed_mps - c_t[1])
-                    )
-                    accepted += _learn(agent, obs, prev, info, "correction")
-                    if intervene == "safety":
-                        lat = abs(info["lateral_m"]) / float(safe_lateral_m)
-                        err = abs(info["heading_error_deg"]) / float(safe_heading_deg)
-                        taking = max(lat, err) > (0.5 if taking else 1.0)
-                    else:
-                        taking = gap > tol
-                    if taking:  # the teacher takes the joystick
-                        interventions += 1
-                        action = c_t
-                    else:
-                        action = (c_l.heading_correction_deg, c_l.speed_mps)
-                teacher_prev = info["state"]
-                obs, _, term, trunc, info = env.step(np.array(action, np.float32))
-                if term:
-                    outcome = "collision" if info["collided"] else "goal"
-                    break
-            if hasattr(agent, "end_drive"):
+                    frames = sum(1 for _ in ep)
+                    accepted = pilot.accepted
                 agent.end_drive()
-            if novelty is not None:
-                agent.novelty_stop = novelty
             check = drive(
                 agent,
                 world,
@@ -251,17 +245,15 @@ def teach(
                 seed=seed + 100 + rnd,
                 env_config=check_env_config if check_env_config is not None else env_config,
             )
-            if novelty is not None:
-                agent.novelty_stop = False
             history.append(
                 {
                     "round": rnd,
                     "driver": "teacher" if rnd == 0 else "learner",
                     "frames": frames,
                     "accepted": int(accepted),
-                    "interventions": interventions,
-                    "accepted_total": int(agent.tree_.n_),
-                    "outcome": outcome,
+                    "interventions": ep.result.interventions,
+                    "accepted_total": agent.n_learned,
+                    "outcome": ep.result.outcome,
                     "learner_completed": check["laps_completed"] == 1,
                     "learner_route_completion": check["route_completion"],
                     "learner_failures": check["failures"],
@@ -270,7 +262,7 @@ def teach(
             if progress:
                 print(
                     f"round {rnd}: {accepted} of {frames} frames learned "
-                    f"({agent.tree_.n_} in all); learner alone: "
+                    f"({agent.n_learned} in all); learner alone: "
                     f"{'completed' if check['laps_completed'] else 'failed'} "
                     f"({check['route_completion']:.0%})",
                     flush=True,
@@ -279,29 +271,16 @@ def teach(
                 break
     finally:
         env.close()
-        if novelty is not None:
-            agent.novelty_stop = novelty
     final = history[-1]
     return {
         "world": env.layout.spec.name,
         "rounds": history,
-        "accepted_samples": int(agent.tree_.n_),
-        "seen_samples": int(agent.tree_.n_seen_),
+        "accepted_samples": agent.n_learned,
+        "seen_samples": agent.n_seen,
         "learner_completed": final["learner_completed"],
         "converged": final["accepted"] == 0 and final["round"] > 0,
-        "tree": agent.tree_.stats(),
+        "tree": agent.learning_stats(),
         "seconds": round(time.perf_counter() - t0, 2),
         "laps_taught": len(history),
-        "teaching": {
-            "fan_every_m": fan_every_m,
-            "fan_offsets_deg": list(fan_offsets_deg),
-            "fan_shift_m": None if fan_shift_m is None else list(fan_shift_m),
-            "fan_turn_every_m": fan_turn_every_m,
-            "fan_turn_offsets_deg": list(fan_turn_offsets_deg),
-            "fan_turn_shift_m": None if fan_turn_shift_m is None else list(fan_turn_shift_m),
-            "recover_every_m": recover_every_m,
-            "intervene": intervene,
-            "safe_lateral_m": safe_lateral_m,
-            "safe_heading_deg": safe_heading_deg,
-        },
+        "teaching": settings.model_dump(mode="json"),
     }

@@ -20,9 +20,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shoslif_sim.envs import CorridorEnv, Driver  # noqa: E402
+from shoslif_sim.envs import CorridorEnv  # noqa: E402
 from shoslif_sim.experiments.report import save_figure  # noqa: E402
-from shoslif_sim.worlds import STATE_NAMES, Layout  # noqa: E402
+from shoslif_sim.experiments.rollout import Episode, TeacherPilot  # noqa: E402
+from shoslif_sim.vocabulary import STATE_NAMES  # noqa: E402
+from shoslif_sim.worlds import Layout  # noqa: E402
 
 KIND_COLORS = {
     "corridor": "#e4e4e0",
@@ -148,15 +150,17 @@ def view_world(
 def _gif(env: CorridorEnv, out: Path, seed: int, steps: int) -> dict[str, Any]:
     from PIL import Image
 
-    obs, info = env.reset(seed=seed)
-    driver = Driver(env.teacher, np.random.default_rng(seed), 1.0 / env.config.physics.control_hz)
-    frames = [Image.fromarray(env.render())]
-    for _ in range(steps):
-        a = driver.command(info["teacher_correction_deg"], info["teacher_speed_mps"])
-        obs, _, term, trunc, info = env.step(np.array(a, np.float32))
-        frames.append(Image.fromarray(env.render()))
-        if term or trunc:
-            break
+    frames = []
+    ep = Episode(
+        env,
+        TeacherPilot(np.random.default_rng(seed)),
+        seed=seed,
+        max_steps=steps,
+        on_step=lambda info: frames.append(Image.fromarray(env.render())),
+    )
+    for tick in ep:
+        if tick.index == 0:  # the first view, before the first command
+            frames.insert(0, Image.fromarray(env.render()))
     fd, tmp = tempfile.mkstemp(suffix=".gif", dir=out.parent)
     os.close(fd)
     frames[0].save(

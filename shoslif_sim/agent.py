@@ -1,48 +1,36 @@
-"""The Agent protocol of DESIGN.md and the SHOSLIF-N agents over the recursive partition tree.
+"""The agents' common ground, and the SHOSLIF-N agents over the recursive partition tree.
 
-An agent maps one camera image to a Command.  ``SHOSLIFAgent`` preprocesses the image (the
-global 30 x 40 view, normalised; thesis sections 2.6.6 and 3.5), retrieves it from an
-:class:`~shoslif_sim.rpt.RPTRegressor` and answers with the stored control signal of the
-retrieved samples (heading correction and speed: the thesis's control signal had a third part,
-the step size, which at a fixed control rate is speed times the period).
+An agent maps one camera image to a Command (the :class:`~shoslif_sim.protocols.Agent`
+protocol).  :class:`ImageAgent` is what every agent of the project shares: scikit-learn's
+parameters (``get_params``/``set_params``), the preprocessing, the check of the images it is
+given, the camera it learned from, the default introspection and the model file.
+
+``shoslif-mef`` and ``shoslif-mdf`` (:class:`MEFAgent`, :class:`MDFAgent`) preprocess the
+image (the global 30 x 40 view, normalised; thesis sections 2.6.6 and 3.5), retrieve it from
+an :class:`~shoslif_sim.rpt.RPTRegressor` and answer with the stored control signal of the
+retrieved samples (heading correction and speed: the thesis's control signal had a third
+part, the step size, which at a fixed control rate is speed times the period).
+``shoslif-incremental`` (:class:`IncrementalAgent`) learns the same mapping on-line with the
+incremental tree of chapter 3.
 """
 
 from __future__ import annotations
 
-import inspect
-from typing import Any, NamedTuple, Protocol, runtime_checkable
+import contextlib
+from typing import Any, ClassVar
 
 import numpy as np
+from sklearn.base import BaseEstimator
 
 from .base import not_fitted
-from .data import S, SampleBatch
+from .data import SampleBatch
 from .features import bin_labels
-from .io import ModelFormatError, from_params, load_model, save_model
+from .io import ModelFormatError, from_params, json_values, load_model, save_model
 from .preprocess import Preprocessor
+from .protocols import FRAME_KINDS, Introspection
+from .registry import KIND_PREFIX
 from .rpt import RPTRegressor
-
-
-class Command(NamedTuple):
-    """Heading correction (deg, positive = left) and speed (m/s): DESIGN.md's Command."""
-
-    heading_correction_deg: float
-    speed_mps: float
-
-
-@runtime_checkable
-class Agent(Protocol):
-    def fit(self, samples: SampleBatch) -> Agent: ...
-
-    def partial_fit(self, samples: SampleBatch) -> Agent: ...
-
-    def reset_state(self) -> None: ...
-
-    def act(self, image: np.ndarray) -> Command: ...
-
-    def save(self, path) -> None: ...
-
-    @classmethod
-    def load(cls, path) -> Agent: ...
+from .vocabulary import Command, S
 
 
 def drive_labels(samples: SampleBatch, bin_width: float = 5.0) -> np.ndarray:
@@ -56,63 +44,146 @@ def drive_labels(samples: SampleBatch, bin_width: float = 5.0) -> np.ndarray:
     return np.stack([(state != S).astype(np.int64), fine], axis=1)
 
 
-class ImageAgent:
-    """What the image agents share: scikit-learn-style parameters and the preprocessing."""
+class ImageAgent(BaseEstimator):
+    """What every agent shares.
 
-    KIND_PREFIX = "agent/"
+    Class attributes say what the agent is, for the registry: ``name``, ``summary``,
+    ``capabilities`` (see :data:`shoslif_sim.registry.CAPABILITIES`) and ``check_params``
+    (small budgets for the contract checks).  Subclasses have ``view`` and ``normalize``
+    parameters, record the shape of the images they learned in ``image_shape_``, and write
+    their model through :meth:`_save` / :meth:`_open`.
+    """
 
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
-        return {n: getattr(self, n) for n in names}
+    name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    capabilities: ClassVar[frozenset[str]] = frozenset({"datasets"})
+    check_params: ClassVar[dict[str, Any]] = {}
 
-    def set_params(self, **params) -> ImageAgent:
-        valid = self.get_params()
-        for k, v in params.items():
-            if k not in valid:
-                raise ValueError(
-                    f"unknown parameter {k!r} for {self.name}; valid: {sorted(valid)}"
-                )
-            setattr(self, k, v)
-        return self
+    @classmethod
+    def kind(cls) -> str:
+        """The kind written in the agent's model files."""
+        return KIND_PREFIX + cls.name
 
     @property
     def preprocessor(self) -> Preprocessor:
         return Preprocessor(view=self.view, normalize=self.normalize)
 
-    def features(self, image: np.ndarray) -> np.ndarray:
-        return self.preprocessor.transform(np.asarray(image)[None])[0]
+    # ------------------------------------------------------------------ images in
+    def check_image(self, image) -> np.ndarray:
+        """The image as an array, refused (``ValueError``) when it is not a finite numeric
+        image of the shape the agent learned."""
+        img = np.asarray(image)
+        if img.dtype.kind not in "uif":
+            raise ValueError(f"image must be numeric; got dtype {img.dtype}")
+        if img.dtype.kind == "f" and not np.all(np.isfinite(img)):
+            raise ValueError("image contains NaN or infinite values")
+        shape = getattr(self, "image_shape_", None)
+        if shape is not None and tuple(img.shape) != tuple(shape):
+            raise ValueError(
+                f"image of shape {tuple(img.shape)}; {self.name} learned images of shape "
+                f"{tuple(shape)}"
+            )
+        return img
 
+    def features(self, image) -> np.ndarray:
+        """The preprocessed vector of one image."""
+        return self.preprocessor.transform(self.check_image(image)[None])[0]
+
+    def _learned_images(self, samples: SampleBatch) -> None:
+        """Record the image shape of the samples (the first ones learned fix it)."""
+        if not isinstance(samples, SampleBatch):
+            raise TypeError(f"expected a SampleBatch; got {type(samples).__name__}")
+        if len(samples) == 0:
+            raise ValueError(f"cannot fit {self.name} on an empty set of samples")
+        shape = tuple(int(v) for v in samples.image_shape)
+        old = getattr(self, "image_shape_", None)
+        if old is not None and tuple(old) != shape:
+            raise ValueError(f"images of shape {shape}; {self.name} learned {tuple(old)}")
+        self.image_shape_ = shape
+
+    # ------------------------------------------------------------------ driving
     def reset_state(self) -> None:
         """Stateless: nothing to reset at the start of a drive."""
 
-    # the camera the agent learned from, e.g. {"fisheye": True, "fov_deg": 120}: an agent
-    # sees only images like those it learned, so its model file keeps the camera and a drive
-    # uses it unless told otherwise (``camera_``; absent: the env's default camera)
-    def _camera_meta(self) -> dict[str, Any]:
-        cam = getattr(self, "camera_", None)
-        return {"camera": dict(cam)} if cam else {}
+    def introspect(self) -> Introspection:
+        """A stateless agent has no state and never asks to stop."""
+        return Introspection()
 
-    def _load_camera(self, header: dict) -> None:
-        cam = header["meta"].get("camera")
+    def learning_stats(self) -> dict[str, Any]:
+        """Figures of what was learned (none by default)."""
+        return {}
+
+    def teacher_watching(self) -> contextlib.AbstractContextManager:
+        """Driving under supervision changes nothing for an agent without novelty stops."""
+        return contextlib.nullcontext()
+
+    # ------------------------------------------------------------------ the camera
+    # an agent sees only images like those it learned, so its model file keeps the camera
+    # (e.g. {"fisheye": True, "fov_deg": 120}) and a drive uses it unless told otherwise
+    def remember_camera(self, camera: dict[str, Any] | None) -> None:
+        """The camera settings of the images the agent learns (None: the default camera)."""
+        if camera:
+            self.camera_ = dict(camera)
+        else:
+            self.__dict__.pop("camera_", None)
+
+    def learned_camera(self) -> dict[str, Any] | None:
+        cam = getattr(self, "camera_", None)
+        return dict(cam) if cam else None
+
+    # ------------------------------------------------------------------ the model file
+    def _save(self, path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        cam = self.learned_camera()
+        save_model(
+            path,
+            self.kind(),
+            json_values(self.get_params()),
+            arrays,
+            {**meta, "image_shape": list(self.image_shape_), **({"camera": cam} if cam else {})},
+        )
+
+    @classmethod
+    def _open(cls, path):
+        """(agent with its parameters, header, arrays) of a model file of this kind."""
+        header, arrays = load_model(path, cls.kind())
+        agent = from_params(cls, header["params"], path)
+        meta = header["meta"]
+        shape = meta.get("image_shape")
+        if not (
+            isinstance(shape, list)
+            and len(shape) in (2, 3)
+            and all(isinstance(v, int) and 0 < v <= 100_000 for v in shape)
+        ):
+            raise ModelFormatError(f"{path}: the model's image_shape is missing or malformed")
+        agent.image_shape_ = tuple(shape)
+        cam = meta.get("camera")
         if cam is not None and not isinstance(cam, dict):
             raise ModelFormatError(
-                f"the model's camera must be a mapping of camera settings; "
+                f"{path}: the model's camera must be a mapping of camera settings; "
                 f"got {type(cam).__name__}"
             )
-        if cam:
-            self.camera_ = dict(cam)
+        agent.remember_camera(cam)
+        return agent, header, arrays
+
+    def _check_fitted(self, attr: str) -> None:
+        if not hasattr(self, attr):
+            raise not_fitted(f"{self.name} agent is not fitted; call fit() first")
 
 
 class SHOSLIFAgent(ImageAgent):
-    """Stateless SHOSLIF-N: image -> tree retrieval -> heading and speed.
+    """Stateless SHOSLIF-N: image -> tree retrieval -> heading and speed (chapter 2).
 
-    ``name`` is ``shoslif-mef`` (an MEF tree with an MDF root, as Table 2.1) or
-    ``shoslif-mdf`` (an MDF tree).
+    ``k`` competitive paths are explored and their samples interpolated (KCDB, section
+    2.2.6); ``k = 1`` is the single path.  The tree's features are ``feature`` (default: the
+    agent's own, MEF or MDF) with ``root_feature`` at the root (``"default"``: the MEF tree's
+    root splits by the MDF, as Table 2.1).
     """
+
+    default_feature: ClassVar[str] = "mdf"
+    default_root: ClassVar[str | None] = None
 
     def __init__(
         self,
-        name: str = "shoslif-mdf",
         feature: str | None = None,
         root_feature: str | None = "default",
         view: str = "global",
@@ -126,7 +197,6 @@ class SHOSLIFAgent(ImageAgent):
         threshold: str = "mean",
         random_state: int = 0,
     ):
-        self.name = name
         self.feature = feature
         self.root_feature = root_feature
         self.view = view
@@ -141,12 +211,9 @@ class SHOSLIFAgent(ImageAgent):
         self.random_state = random_state
 
     def _tree_params(self) -> dict[str, Any]:
-        feature = self.feature or ("mef" if self.name == "shoslif-mef" else "mdf")
-        root = self.root_feature
-        if root == "default":
-            root = "mdf" if self.name == "shoslif-mef" else None
+        root = self.default_root if self.root_feature == "default" else self.root_feature
         return dict(
-            feature=feature,
+            feature=self.feature or self.default_feature,
             root_feature=root,
             q=self.q,
             tau=self.tau,
@@ -160,8 +227,7 @@ class SHOSLIFAgent(ImageAgent):
 
     # ------------------------------------------------------------------ learning
     def _data(self, samples: SampleBatch):
-        if len(samples) == 0:
-            raise ValueError("cannot fit an agent on an empty set of samples")
+        self._learned_images(samples)
         X = self.preprocessor.transform(samples.image)
         y = np.stack([samples.heading_correction_deg, samples.speed_mps], axis=1)
         return X, y, drive_labels(samples, self.bin_width)
@@ -172,6 +238,7 @@ class SHOSLIFAgent(ImageAgent):
         return self
 
     def fit(self, samples: SampleBatch) -> SHOSLIFAgent:
+        self.__dict__.pop("image_shape_", None)
         return self._fit_arrays(*self._data(samples))
 
     def partial_fit(self, samples: SampleBatch) -> SHOSLIFAgent:
@@ -185,51 +252,62 @@ class SHOSLIFAgent(ImageAgent):
         return self._fit_arrays(X, y, labels)
 
     def act(self, image: np.ndarray) -> Command:
-        if not hasattr(self, "tree_"):
-            raise not_fitted(f"{self.name} agent is not fitted; call fit() first")
+        self._check_fitted("tree_")
         out = self.tree_.predict_one(self.features(image))
         return Command(float(out[0]), float(max(out[1], 0.0)))
 
+    def learning_stats(self) -> dict[str, Any]:
+        """The tree's figures (nodes and leaves per level, depth, memory)."""
+        return self.tree_.tree_.stats() if hasattr(self, "tree_") else {}
+
     def retrieve(self, image: np.ndarray, k: int | None = None):
         """(sample indices, distances) of the retrieved samples for one image."""
+        self._check_fitted("tree_")
         return self.tree_.retrieve(self.features(image), k=k)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path) -> None:
-        if not hasattr(self, "tree_"):
-            raise not_fitted(f"{self.name} agent is not fitted; nothing to save")
+        self._check_fitted("tree_")
         arrays = {f"tree.{k}": v for k, v in self.tree_.state_arrays().items()}
         arrays["labels"] = self.labels_
-        save_model(
+        self._save(
             path,
-            self.KIND_PREFIX + self.name,
-            self.get_params(),
             arrays,
             {
                 "tree_params": self.tree_.json_params(),
                 "single_output": bool(self.tree_.single_output_),
-                **self._camera_meta(),
             },
         )
 
     @classmethod
     def load(cls, path) -> SHOSLIFAgent:
-        header, arrays = load_model(
-            path, (cls.KIND_PREFIX + "shoslif-mef", cls.KIND_PREFIX + "shoslif-mdf")
-        )
-        agent = from_params(cls, header["params"], path)
+        agent, header, arrays = cls._open(path)
         tree_arrays = {k[5:]: v for k, v in arrays.items() if k.startswith("tree.")}
         agent.tree_ = RPTRegressor.from_state(
             header["meta"]["tree_params"], tree_arrays, header["meta"]
         )
         agent.labels_ = arrays["labels"]
-        agent._load_camera(header)
         return agent
 
 
+class MEFAgent(SHOSLIFAgent):
+    name = "shoslif-mef"
+    summary = "stateless SHOSLIF-N, MEF tree with an MDF root (chapter 2, Table 2.1)"
+    default_feature = "mef"
+    default_root = "mdf"
+
+
+class MDFAgent(SHOSLIFAgent):
+    name = "shoslif-mdf"
+    summary = "stateless SHOSLIF-N, MDF tree (chapter 2)"
+
+
 class OnlineTreeAgent(ImageAgent):
-    """An agent whose model is one on-line tree in ``tree_``; the file holds the tree's state
+    """An agent whose model is one on-line tree in ``tree_``, taught frame by frame (the
+    :class:`~shoslif_sim.protocols.OnlineLearner` protocol); the file holds the tree's state
     (plus ``_extra_arrays``)."""
+
+    capabilities = frozenset({"datasets", "teaching"})
 
     @classmethod
     def _tree_class(cls):
@@ -241,32 +319,55 @@ class OnlineTreeAgent(ImageAgent):
     def _load_extra(self, arrays: dict[str, np.ndarray]) -> None:
         pass
 
+    def _start_tree(self, tree, image, n_features: int) -> None:
+        """Begin learning: the empty tree, and the images' shape fixed by the first one."""
+        img = self.check_image(image)
+        self.image_shape_ = tuple(int(v) for v in img.shape)
+        tree.start(n_features, 2)
+        self.tree_ = tree
+
+    @staticmethod
+    def _kind(kind: str) -> str:
+        if kind not in FRAME_KINDS:
+            raise ValueError(f"unknown frame kind {kind!r}; expected one of {FRAME_KINDS}")
+        return kind
+
+    def end_drive(self) -> None:
+        """Nothing carries over from one drive to the next."""
+
+    @property
+    def n_learned(self) -> int:
+        return int(self.tree_.n_) if hasattr(self, "tree_") else 0
+
+    @property
+    def n_seen(self) -> int:
+        return int(self.tree_.n_seen_) if hasattr(self, "tree_") else 0
+
+    def learning_stats(self) -> dict[str, Any]:
+        return self.tree_.stats() if hasattr(self, "tree_") else {}
+
+    @property
+    def learning_times_ms(self) -> list[float]:
+        """The time each learned sample took to learn (Figs. 3.8, 4.13)."""
+        return list(self.tree_.times_ms_) if hasattr(self, "tree_") else []
+
     def save(self, path) -> None:
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing; nothing to save")
         t = self.tree_
-        save_model(
+        self._save(
             path,
-            self.KIND_PREFIX + self.name,
-            self.get_params(),
             {**t.state_arrays(), **self._extra_arrays()},
-            {
-                "tree_params": t.json_params(),
-                "seen": int(t.n_seen_),
-                "single_output": False,
-                **self._camera_meta(),
-            },
+            {"tree_params": t.json_params(), "seen": int(t.n_seen_), "single_output": False},
         )
 
     @classmethod
     def load(cls, path):
-        header, arrays = load_model(path, cls.KIND_PREFIX + cls.name)
-        agent = from_params(cls, header["params"], path)
+        agent, header, arrays = cls._open(path)
         agent.tree_ = cls._tree_class().from_state(
             header["meta"]["tree_params"], arrays, header["meta"]
         )
         agent._load_extra(arrays)
-        agent._load_camera(header)
         return agent
 
 
@@ -279,6 +380,7 @@ class IncrementalAgent(OnlineTreeAgent):
     """
 
     name = "shoslif-incremental"
+    summary = "SHOSLIF-N learning on-line with the incremental tree, ILA0/1/2 (chapter 3)"
 
     def __init__(
         self,
@@ -317,23 +419,34 @@ class IncrementalAgent(OnlineTreeAgent):
 
     def learn(self, image: np.ndarray, heading_correction_deg: float, speed_mps: float) -> bool:
         """Learn or reject one frame; True when it was learned."""
+        x = self.features(image)
         if not hasattr(self, "tree_"):
-            self.tree_ = self._new_tree()
-            self.tree_._init(self.features(image).shape[0], 2)
-            self.tree_.single_output_ = False
-        return self.tree_.learn_one(
-            self.features(image), np.array([heading_correction_deg, speed_mps])
+            self._start_tree(self._new_tree(), image, x.shape[0])
+        return self.tree_.learn_one(x, np.array([heading_correction_deg, speed_mps]))
+
+    def learn_frame(
+        self, image, prev_state, state, heading_correction_deg, speed_mps, kind="drive"
+    ) -> int:
+        """Learn or reject one frame (its states do not enter the stateless mapping)."""
+        self._kind(kind)
+        return int(self.learn(image, heading_correction_deg, speed_mps))
+
+    def correction_needed(self, command, heading_correction_deg, speed_mps) -> bool:
+        gap = np.hypot(
+            command.heading_correction_deg - heading_correction_deg,
+            float(self.speed_weight) * (command.speed_mps - speed_mps),
         )
+        return bool(gap > float(self.tolerance_deg))
 
     def partial_fit(self, samples: SampleBatch) -> IncrementalAgent:
+        self._learned_images(samples)
         for img, h, v in zip(samples.image, samples.heading_correction_deg, samples.speed_mps):
             self.learn(img, float(h), float(v))
         return self
 
     def fit(self, samples: SampleBatch) -> IncrementalAgent:
-        if len(samples) == 0:
-            raise ValueError("cannot fit an agent on an empty set of samples")
-        self.__dict__.pop("tree_", None)
+        for attr in ("tree_", "image_shape_"):
+            self.__dict__.pop(attr, None)
         return self.partial_fit(samples)
 
     def act(self, image: np.ndarray) -> Command:

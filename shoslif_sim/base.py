@@ -1,101 +1,44 @@
-"""scikit-learn-compatible estimator plumbing without importing scikit-learn.
+"""scikit-learn's estimator conventions for the learners, from scikit-learn itself.
 
 The learners follow scikit-learn's conventions (constructors only store parameters, ``fit``
 computes, learned attributes end in ``_``, ``get_params``/``set_params``) so that they can be
-cloned, composed and checked with ``sklearn.utils.estimator_checks.check_estimator``, while
-``shoslif_sim`` itself depends on numpy only.  scikit-learn is imported lazily, and only by
-``__sklearn_tags__``, which only scikit-learn calls.
+cloned, composed, and checked with ``sklearn.utils.estimator_checks.check_estimator``.  Their
+base class is scikit-learn's own ``BaseEstimator`` with ``RegressorMixin`` (parameters, repr,
+tags, R^2 ``score``) rather than a copy of it; the input checks below keep the exact dtypes
+and layouts the numba kernels need, with scikit-learn's error messages.
 """
 
 from __future__ import annotations
 
-import inspect
 import numbers
-import sys
 
 import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.exceptions import NotFittedError
 
-
-class NotFittedError(ValueError, AttributeError):
-    """The estimator is used before ``fit`` (a ValueError and an AttributeError, as sklearn's)."""
+__all__ = [
+    "Estimator",
+    "NotFittedError",
+    "check_X",
+    "check_random_state",
+    "check_y",
+    "not_fitted",
+]
 
 
 def not_fitted(message: str) -> NotFittedError:
-    """A NotFittedError; when scikit-learn is loaded, also an instance of its NotFittedError
-    (so that its checks recognise it) without this package ever importing scikit-learn."""
-    sk = sys.modules.get("sklearn.exceptions")
-    if sk is None:
-        return NotFittedError(message)
-    cls = _SKLEARN_COMPAT.get("cls")
-    if cls is None:
-        cls = type("NotFittedError", (NotFittedError, sk.NotFittedError), {})
-        _SKLEARN_COMPAT["cls"] = cls
-    return cls(message)
+    """scikit-learn's NotFittedError (a ValueError and an AttributeError)."""
+    return NotFittedError(message)
 
 
-_SKLEARN_COMPAT: dict = {}
-
-
-class Estimator:
-    """get_params/set_params from the constructor's signature; a readable repr."""
-
-    _estimator_type = "regressor"
-
-    @classmethod
-    def _param_names(cls) -> list[str]:
-        sig = inspect.signature(cls.__init__)
-        return sorted(
-            p.name
-            for p in sig.parameters.values()
-            if p.name != "self" and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)
-        )
-
-    def get_params(self, deep: bool = True) -> dict:
-        out = {}
-        for name in self._param_names():
-            value = getattr(self, name)
-            if deep and hasattr(value, "get_params") and not isinstance(value, type):
-                out.update({f"{name}__{k}": v for k, v in value.get_params().items()})
-            out[name] = value
-        return out
-
-    def set_params(self, **params):
-        valid = set(self._param_names())
-        for key, value in params.items():
-            name, _, sub = key.partition("__")
-            if name not in valid:
-                raise ValueError(
-                    f"invalid parameter {name!r} for {type(self).__name__}; "
-                    f"valid parameters: {sorted(valid)}"
-                )
-            if sub:
-                getattr(self, name).set_params(**{sub: value})
-            else:
-                setattr(self, name, value)
-        return self
-
-    def __repr__(self) -> str:
-        sig = inspect.signature(type(self).__init__)
-        parts = []
-        for name in self._param_names():
-            default = sig.parameters[name].default
-            value = getattr(self, name, default)
-            if not _same(value, default):
-                parts.append(f"{name}={value!r}")
-        return f"{type(self).__name__}({', '.join(parts)})"
-
-    def __sklearn_is_fitted__(self) -> bool:
-        return any(k.endswith("_") and not k.startswith("__") for k in vars(self))
+class Estimator(RegressorMixin, BaseEstimator):
+    """A regressor over feature vectors, single- or multi-output."""
 
     def __sklearn_tags__(self):
-        from sklearn.utils import InputTags, RegressorTags, Tags, TargetTags
-
-        return Tags(
-            estimator_type="regressor",
-            target_tags=TargetTags(required=True, multi_output=True, single_output=True),
-            regressor_tags=RegressorTags(),
-            input_tags=InputTags(),
-        )
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = True
+        return tags
 
     def _check_fitted(self, attr: str = "n_features_in_") -> None:
         if not hasattr(self, attr):
@@ -103,28 +46,6 @@ class Estimator:
                 f"this {type(self).__name__} instance is not fitted yet; call "
                 "'fit' with appropriate arguments before using it"
             )
-
-    def score(self, X, y) -> float:
-        """Coefficient of determination R^2 of the prediction (uniform average over outputs)."""
-        y = np.asarray(y, dtype=np.float64)
-        pred = np.asarray(self.predict(X), dtype=np.float64).reshape(y.shape)
-        if y.ndim == 1:
-            y, pred = y[:, None], pred[:, None]
-        ss_res = ((y - pred) ** 2).sum(0)
-        ss_tot = ((y - y.mean(0)) ** 2).sum(0)
-        r2 = np.where(
-            ss_tot > 0,
-            1 - ss_res / np.where(ss_tot > 0, ss_tot, 1),
-            np.where(ss_res == 0, 1.0, 0.0),
-        )
-        return float(r2.mean())
-
-
-def _same(a, b) -> bool:
-    try:
-        return bool(a is b or a == b)
-    except Exception:
-        return False
 
 
 def check_X(

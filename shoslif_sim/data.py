@@ -12,8 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-STATE_NAMES = ("S", "A", "L", "LZ", "R", "RZ")
-S, A, L, LZ, R, RZ = range(6)
+from .vocabulary import N_STATES
 
 FIELD_DTYPES = {
     "image": np.uint8,
@@ -63,7 +62,7 @@ class SampleBatch:
             raise ValueError(f"pose: expected shape ({n}, 3); got {self.pose.shape}")
         for name in ("prev_state", "state"):
             v = getattr(self, name)
-            if n and (v.min() < 0 or v.max() >= len(STATE_NAMES)):
+            if n and (v.min() < 0 or v.max() >= N_STATES):
                 raise ValueError(f"{name}: state codes must be in 0..5; got {v.min()}..{v.max()}")
         for name in ("heading_correction_deg", "speed_mps", "pose", "t_s"):
             if not np.all(np.isfinite(getattr(self, name))):
@@ -112,5 +111,5 @@ class SampleBatch:
         )
 
     def state_counts(self) -> dict[str, int]:
-        c = np.bincount(self.state.astype(int), minlength=len(STATE_NAMES))
-        return {str(i): int(c[i]) for i in range(len(STATE_NAMES))}
+        c = np.bincount(self.state.astype(int), minlength=N_STATES)
+        return {str(i): int(c[i]) for i in range(N_STATES)}

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 FORMAT = "shoslif-sim/model"
-VERSION = 1
+VERSION = 2
 
 
 class ModelFormatError(ValueError):
@@ -145,6 +145,19 @@ def read_header(path: str | Path, kind: str | tuple[str, ...] | None = None) -> 
     path = Path(path)
     with _open(path) as z:
         return _header(z, path, kind)
+
+
+def json_values(params: dict[str, Any]) -> dict[str, Any]:
+    """Parameters as JSON values for a model file's header: tuples as lists, numpy scalars as
+    Python numbers (anything else that JSON cannot hold is refused when the file is written)."""
+    out = {}
+    for k, v in params.items():
+        if isinstance(v, tuple):
+            v = [w.item() if isinstance(w, np.generic) else w for w in v]
+        elif isinstance(v, np.generic):
+            v = v.item()
+        out[k] = v
+    return out
 
 
 def from_params(cls, params: dict[str, Any], path: str | Path):

@@ -24,6 +24,17 @@ class OnlineTree(Estimator):
     """Subclasses define ``_init(d, n_outputs)``, ``learn_one(x, c)``, ``retrieve(x)`` and
     ``output(idx, dist)``, and keep their root in ``root_``."""
 
+    def start(self, n_features: int, n_outputs: int, single_output: bool = False):
+        """An empty tree for samples of ``n_features`` inputs and ``n_outputs`` outputs, to be
+        taught one sample at a time with ``learn_one``; returns the tree."""
+        self._init(int(n_features), int(n_outputs))
+        self.single_output_ = bool(single_output)
+        return self
+
+    def skip_one(self) -> None:
+        """Count a sample seen and not learned (its learner decided it was known)."""
+        self.n_seen_ += 1
+
     def partial_fit(self, X, y):
         X = check_X(X, estimator=self, dtype=np.float64)
         y = check_y(y, len(X))

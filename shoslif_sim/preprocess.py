@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import numpy as np
+from sklearn.base import BaseEstimator, TransformerMixin
 
 GLOBAL_SHAPE = (30, 40)
 WINDOW_SHAPE = (30, 40)
@@ -105,7 +106,7 @@ def normalise(vectors: np.ndarray, how: str = "zscore") -> np.ndarray:
     return v / np.maximum(scale, 1e-8)
 
 
-class Preprocessor:
+class Preprocessor(TransformerMixin, BaseEstimator):
     """Camera images to feature vectors (a stateless scikit-learn-style transformer).
 
     ``view``: ``global`` (2 x 2 averaging to 30 x 40), ``downsample`` (smoothing then
@@ -126,14 +127,6 @@ class Preprocessor:
         self.normalize = normalize
         self.factor = factor
         self.smooth_sigma = smooth_sigma
-
-    def get_params(self, deep: bool = True) -> dict:
-        return {
-            "view": self.view,
-            "normalize": self.normalize,
-            "factor": self.factor,
-            "smooth_sigma": self.smooth_sigma,
-        }
 
     def images(self, images) -> np.ndarray:
         """The view as images (n, rows, cols), before normalisation."""
@@ -162,6 +155,3 @@ class Preprocessor:
 
     def fit(self, images=None, y=None) -> Preprocessor:
         return self
-
-    def fit_transform(self, images, y=None) -> np.ndarray:
-        return self.transform(images)

@@ -22,27 +22,35 @@ Driving (section 4.5): the state is smoothed by voting over the last five predic
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
 learned sample (its image part correlates less than ``novelty_correlation`` with the nearest
-sample's) the robot stops and says so (``novel`` is True).  The default 0.05 is below what
-the views of a taught loop give under lighting randomisation and passers-by (the lowest
-correlation over 10-lap drives of eb3_loop: 0.04-0.25 with the default 60-degree pinhole,
-0.21-0.36 with chapter 4's 120-degree fish-eye) and far above unrelated images (about 0,
-e.g. noise).
+sample's) the robot stops and says so (``introspect().novel``).  The default 0.05 lies
+between unrelated images (a correlation of about 0, e.g. noise) and the views of a taught
+route under lighting changes and passers-by (see ``docs/experiments/chapter4.md``).
 """
 
 from __future__ import annotations
 
+import contextlib
 from collections import deque
 from functools import lru_cache
 
 import numpy as np
 
-from .agent import Command, OnlineTreeAgent
+from .agent import OnlineTreeAgent
 from .base import not_fitted
-from .data import STATE_NAMES, A, S, SampleBatch
+from .data import SampleBatch
 from .preprocess import GLOBAL_SHAPE, attention_windows, global_view, normalise
+from .protocols import Introspection
 from .srpt import SRPTRegressor
-
-N_STATES = len(STATE_NAMES)
+from .vocabulary import (
+    N_STATES,
+    NOMINAL_SPEED_MPS,
+    SLOW_CORRECTION_DEG,
+    SLOW_SPEED_MPS,
+    A,
+    Command,
+    S,
+    speed_for,
+)
 
 
 @lru_cache(maxsize=8)
@@ -57,6 +65,16 @@ def _taper_weights(t: float) -> np.ndarray:
     return w
 
 
+@contextlib.contextmanager
+def _no_novelty_stops(agent):
+    old = agent.novelty_stop
+    agent.novelty_stop = False
+    try:
+        yield agent
+    finally:
+        agent.novelty_stop = old
+
+
 def vote(history, confirmed: int, min_votes: int = 3) -> int:
     """The confirmed state after a new prediction: the most voted of the recent predictions
     replaces it only with at least ``min_votes`` votes (the thesis: "more than two")."""
@@ -68,9 +86,13 @@ def vote(history, confirmed: int, min_votes: int = 3) -> int:
 
 
 class StateAgent(OnlineTreeAgent):
-    """``shoslif-state``: the navigator that drives the whole eb3_loop."""
+    """``shoslif-state``: state-based SHOSLIF-N, the navigator of chapter 4."""
 
     name = "shoslif-state"
+    summary = "state-based SHOSLIF-N: states, attention windows, the stochastic tree (ch. 4)"
+    capabilities = frozenset({"datasets", "teaching", "states"})
+    check_params = {"leaf_size": 4}
+    view = "global"  # the view of ``features`` (the input vector has its own, Fig. 4.5)
 
     def __init__(
         self,
@@ -81,9 +103,9 @@ class StateAgent(OnlineTreeAgent):
         k: int = 1,
         vote_window: int = 5,
         vote_min: int = 3,
-        nominal_speed_mps: float = 0.40,
-        slow_speed_mps: float = 0.25,
-        slow_correction_deg: float = 10.0,
+        nominal_speed_mps: float = NOMINAL_SPEED_MPS,
+        slow_speed_mps: float = SLOW_SPEED_MPS,
+        slow_correction_deg: float = SLOW_CORRECTION_DEG,
         novelty_correlation: float = 0.05,
         novelty_stop: bool = True,
         transition_lag: int = 30,
@@ -111,13 +133,11 @@ class StateAgent(OnlineTreeAgent):
         self.normalize = normalize
         self.global_taper = global_taper
         self.random_state = random_state
-        self.view = "global"
-        self.reset_state()
 
     # ------------------------------------------------------------------ the input vector
     def input_vector(self, image: np.ndarray, prev_state: int) -> np.ndarray:
         """Fig. 4.5: the view chosen by the attention signal, then the previous-state fields."""
-        img = np.asarray(image)
+        img = self.check_image(image)
         if int(prev_state) == A:  # a = 1: the two attention windows
             left, right = attention_windows(img)
             part = np.concatenate(
@@ -156,10 +176,7 @@ class StateAgent(OnlineTreeAgent):
         """The heading tolerance of a sample whose current state is ``state``:
         ``straight_tolerance_deg`` in S when it is set, else ``tolerance_deg`` (the thesis's
         one tolerance).  A wider one in S keeps fewer of the straights' views, where the
-        commands are small (Fig. 4.9(d)), and leaves the turns as dense as before.  Measured
-        on chapter 4's eb3_loop: 12 degrees kept 697 samples instead of 756, but the robot
-        then drove 3 of 10 laps with a second drive seed (756: 9 of 10), so chapter 4 keeps
-        the one tolerance."""
+        commands are small (Fig. 4.9(d)), and leaves the turns as dense as before."""
         if int(state) == S and self.straight_tolerance_deg is not None:
             return float(self.straight_tolerance_deg)
         return float(self.tolerance_deg)
@@ -182,18 +199,13 @@ class StateAgent(OnlineTreeAgent):
         ``discard_by``: how "the retrieved one" is found.  ``"nearest"``: one path down the
         tree (a near-tie explores both sides).  ``"output"``: as driving finds it, over ``k``
         competitive paths, so that a sample is kept exactly where the driving agent would
-        retrieve a wrong one.  Measured on chapter 4's eb3_loop: "output" kept 647 samples
-        instead of 756, and the robot then drove 2 of 10 laps (seven collisions at the LZ,
-        after a false A in the corridor before it): the one path's extra samples keep the
-        views before a junction dense, so chapter 4 keeps "nearest"."""
+        retrieve a wrong one."""
         if self.discard_by not in ("nearest", "output"):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
         x = self.input_vector(image, prev_state)
         c = np.array([float(state), float(heading_correction_deg)])
         if not hasattr(self, "tree_"):
-            self.tree_ = self._tree()
-            self.tree_._init(len(x), 2)
-            self.tree_.single_output_ = False
+            self._start_tree(self._tree(), image, len(x))
             self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
         t = self.tree_
         if t.n_ > 0:
@@ -201,7 +213,7 @@ class StateAgent(OnlineTreeAgent):
             if int(r_state) == int(state) and abs(
                 r_head - heading_correction_deg
             ) <= self.tolerance_for(state):
-                t.n_seen_ += 1  # seen, and discarded
+                t.skip_one()  # seen, and discarded
                 return False
         t.learn_one(x, c, force=True)  # counts it as seen
         self.transitions_[int(prev_state), int(state)] += 1
@@ -246,11 +258,36 @@ class StateAgent(OnlineTreeAgent):
             n += int(self.learn(image, trace[0], state, heading_correction_deg))
         return n
 
+    def learn_frame(
+        self, image, prev_state, state, heading_correction_deg, speed_mps=0.0, kind="drive"
+    ) -> int:
+        """One frame of teaching (the OnlineLearner protocol): a drive frame as
+        :meth:`learn_drive_frame`, a fan shot as :meth:`learn_shot`, a frame of the learner's
+        own drive or a recovery frame as :meth:`learn`.  The speed is not learned: the
+        navigator's speed follows from its state and heading (section 4.5)."""
+        kind = self._kind(kind)
+        args = (image, prev_state, state, heading_correction_deg)
+        if kind == "drive":
+            return self.learn_drive_frame(*args)
+        if kind == "shot":
+            return self.learn_shot(*args)
+        return int(self.learn(*args))
+
+    def correction_needed(self, command, heading_correction_deg, speed_mps) -> bool:
+        """The heading differs from the teacher's by more than ``tolerance_deg``."""
+        gap = abs(command.heading_correction_deg - heading_correction_deg)
+        return bool(gap > float(self.tolerance_deg))
+
+    def teacher_watching(self):
+        """No novelty stops while the teacher watches (it takes over instead)."""
+        return _no_novelty_stops(self)
+
     def end_drive(self) -> None:
         """The end of a teacher drive (no transition carries over to the next)."""
         self._trace = None
 
     def partial_fit(self, samples: SampleBatch) -> StateAgent:
+        self._learned_images(samples)
         last = None
         for img, ps, st, h, ep, step in zip(
             samples.image,
@@ -268,9 +305,7 @@ class StateAgent(OnlineTreeAgent):
         return self
 
     def fit(self, samples: SampleBatch) -> StateAgent:
-        if len(samples) == 0:
-            raise ValueError("cannot fit an agent on an empty set of samples")
-        for a in ("tree_", "transitions_"):
+        for a in ("tree_", "transitions_", "image_shape_"):
             self.__dict__.pop(a, None)
         return self.partial_fit(samples)
 
@@ -284,32 +319,51 @@ class StateAgent(OnlineTreeAgent):
 
     # ------------------------------------------------------------------ driving
     def reset_state(self) -> None:
-        self.state = S
-        self.history = deque(maxlen=int(self.vote_window))
-        self.novel = False
-        self.last = None
+        """The start of a drive: state S, no votes, nothing answered yet."""
+        self._state = S
+        self._history = deque(maxlen=int(self.vote_window))
+        self._novel = False
+        self._last: dict | None = None
+
+    def introspect(self) -> Introspection:
+        if not hasattr(self, "_history"):
+            self.reset_state()
+        last = dict(self._last or {})
+        return Introspection(
+            state=int(self._state),
+            novel=bool(self._novel),
+            correlation=last.get("correlation"),
+            answer=last,
+        )
 
     def act(self, image: np.ndarray) -> Command:
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
-        x = self.input_vector(image, self.state)
+        if not hasattr(self, "_history"):
+            self.reset_state()
+        x = self.input_vector(image, self._state)
         idx, dist, predicted, heading = self._answer(x)
         corr = self.correlation(x, int(idx[0]))
-        self.novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
-        self.history.append(int(predicted))
-        self.state = vote(self.history, self.state, int(self.vote_min))
-        self.last = {
+        self._novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
+        self._history.append(int(predicted))
+        self._state = vote(self._history, self._state, int(self.vote_min))
+        self._last = {
             "predicted_state": int(predicted),
-            "state": int(self.state),
+            "state": int(self._state),
             "distance": float(dist[0]),
             "correlation": corr,
-            "attention": int(self.state == A),
+            "attention": int(self._state == A),
         }
-        if self.novel:
+        if self._novel:
             return Command(0.0, 0.0)
-        slow = self.state != S or abs(heading) > float(self.slow_correction_deg)
-        speed = self.slow_speed_mps if slow else self.nominal_speed_mps
-        return Command(float(heading), float(speed))
+        speed = speed_for(
+            self._state,
+            heading,
+            self.nominal_speed_mps,
+            self.slow_speed_mps,
+            self.slow_correction_deg,
+        )
+        return Command(float(heading), speed)
 
     # ------------------------------------------------------------------ persistence
     @classmethod

@@ -53,19 +53,9 @@ def write_world(tmp_path: Path, data: dict, name: str = "w.yaml") -> Path:
 
 def teacher_drive(env, seed: int = 0, max_steps: int = 50_000, wander: bool = True):
     """Drive the env with the teacher (plus the human wobble); returns the infos."""
-    from shoslif_sim.envs import Driver
+    from shoslif_sim.experiments.rollout import Episode, TeacherPilot
 
-    obs, info = env.reset(seed=seed)
-    drv = Driver(env.teacher, np.random.default_rng(seed), 1.0 / env.config.physics.control_hz)
-    infos = [info]
-    for _ in range(max_steps):
-        a = (
-            drv.command(info["teacher_correction_deg"], info["teacher_speed_mps"])
-            if wander
-            else (info["teacher_correction_deg"], info["teacher_speed_mps"])
-        )
-        obs, r, term, trunc, info = env.step(np.array(a, np.float32))
-        infos.append(info)
-        if term or trunc:
-            break
-    return infos
+    pilot = TeacherPilot(np.random.default_rng(seed) if wander else None)
+    ep = Episode(env, pilot, seed=seed, max_steps=max_steps)
+    infos = [tick.info for tick in ep]
+    return infos + [ep.result.info]

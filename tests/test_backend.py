@@ -8,7 +8,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from shoslif_sim.envs.backends.base import Command, RobotBackend, as_command
+from shoslif_sim.envs.backends.base import RobotBackend
 from shoslif_sim.envs.backends.camera import view_matrix
 from shoslif_sim.envs.backends.pybullet_backend import PyBulletBackend
 from shoslif_sim.envs.config import (
@@ -18,7 +18,7 @@ from shoslif_sim.envs.config import (
     PhysicsConfig,
     RobotConfig,
 )
-from shoslif_sim.worlds import Pose2D
+from shoslif_sim.vocabulary import Command, Pose2D, as_command
 
 
 @pytest.fixture(scope="module")

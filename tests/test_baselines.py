@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from shoslif_sim.base import NotFittedError
-from shoslif_sim.baselines import AGENTS, LOADERS, ALVINNAgent, ELVISAgent, ROBINAgent
+from shoslif_sim.baselines import ALVINNAgent, ELVISAgent, ROBINAgent
 from shoslif_sim.baselines.coding import GaussianCode
 from shoslif_sim.baselines.elvis import ELVIS
 from shoslif_sim.baselines.mlp import MLPStateClassifier, Perceptron, pcr_layers, random_layers
@@ -22,12 +22,13 @@ from shoslif_sim.baselines.rbf import (
 )
 from shoslif_sim.baselines.train import trainbpx
 from shoslif_sim.io import ModelFormatError
+from shoslif_sim.registry import agent_spec
 
 
 @pytest.fixture(scope="module")
 def ch2(tmp_path_factory):
     """Chapter 2's quick sets from the simulator (collected once for this module)."""
-    from shoslif_sim.experiments.chapter2 import chapter2_data
+    from shoslif_sim.experiments.chapters.chapter2 import chapter2_data
 
     path = tmp_path_factory.mktemp("ch2data")
     return path, chapter2_data(path, seed=0, quick=True)
@@ -192,7 +193,7 @@ def test_perceptron_validation_and_pcr_beats_random(small_problem):
         Perceptron(init="bogus").fit(X, T)
     with pytest.raises(ValueError, match="NaN"):
         Perceptron(epochs=1).fit(np.where(X > 2.5, np.nan, X), T)
-    with pytest.raises(ValueError, match="invalid parameter"):
+    with pytest.raises(ValueError, match="(?i)invalid parameter"):
         Perceptron().set_params(hiden=3)
     pcr = Perceptron((3,), "pcr", epochs=200).fit(X, T)
     rnd = Perceptron((3,), "random", n_restarts=3, epochs=200).fit(X, T)
@@ -328,10 +329,10 @@ FAST = {"alvinn": {"epochs": 60}, "robin": {"n_centres": 30}, "elvis": {"n_compo
 @pytest.mark.parametrize("name", ["alvinn", "robin", "elvis"])
 def test_agent_fit_act_save_load_round_trip(name, ch2, tmp_path):
     _, d = ch2
-    agent = AGENTS[name](**FAST[name])
+    agent = agent_spec(name).make(**FAST[name])
     with pytest.raises(NotFittedError):
         agent.act(d.test.image[0])
-    with pytest.raises(ValueError, match="unknown parameter"):
+    with pytest.raises(ValueError, match="no_such_thing"):
         agent.set_params(no_such_thing=1)
     agent.fit(d.learn)
     cmds = [agent.act(img) for img in d.test.image[:20]]
@@ -343,7 +344,7 @@ def test_agent_fit_act_save_load_round_trip(name, ch2, tmp_path):
     assert err.mean() < 4.0  # it learned something
     path = tmp_path / f"{name}.model"
     agent.save(path)
-    loaded = LOADERS[f"agent/{name}"].load(path)
+    loaded = agent_spec(name).load(path)
     assert loaded.get_params() == {
         k: (list(v) if isinstance(v, tuple) else v) for k, v in agent.get_params().items()
     }
@@ -351,7 +352,7 @@ def test_agent_fit_act_save_load_round_trip(name, ch2, tmp_path):
     bad = tmp_path / "bad.model"
     bad.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
     with pytest.raises(ModelFormatError):
-        LOADERS[f"agent/{name}"].load(bad)
+        agent_spec(name).load(bad)
     other = {"alvinn": ROBINAgent, "robin": ELVISAgent, "elvis": ALVINNAgent}[name]
     with pytest.raises(ModelFormatError, match="expected"):
         other.load(path)
@@ -362,7 +363,7 @@ def test_agent_fit_act_save_load_round_trip(name, ch2, tmp_path):
     with pytest.raises(ValueError, match="shape"):
         agent.act(d.test.image[0][:, :40])
     with pytest.raises(ValueError, match="empty"):
-        AGENTS[name]().fit(d.learn[np.zeros(0, np.int64)])
+        agent_spec(name).make().fit(d.learn[np.zeros(0, np.int64)])
     agent.partial_fit(d.test[:10])  # learns on line, still acts
     assert np.isfinite(agent.act(d.test.image[0]).heading_correction_deg)
 
@@ -383,11 +384,8 @@ def test_agents_are_deterministic_with_a_seed(ch2):
 
 # ------------------------------------------------------------------ experiments
 def test_bench_and_reproduce_smoke(ch2, tmp_path):
-    from shoslif_sim.experiments.baselines_exp import (
-        ARTEFACTS,
-        bench_baselines,
-        reproduce_baselines,
-    )
+    from shoslif_sim.experiments.benchmarks.baselines import bench_baselines
+    from shoslif_sim.experiments.chapters import ann, chapters
 
     data_dir, d = ch2
     r = bench_baselines(seed=0, quick=True, data_dir=data_dir)
@@ -398,8 +396,20 @@ def test_bench_and_reproduce_smoke(ch2, tmp_path):
     assert all(v > 0 for v in r["response_ms"].values())
     json.dumps(r)
     out = tmp_path / "repro"
-    res = reproduce_baselines(out, seed=0, quick=True, data_dir=data_dir)
-    assert set(res) == set(ARTEFACTS)
+    ctx = ann.Context(out, seed=0, quick=True)
+    ctx.data_dir = data_dir  # the module's sets, collected once
+    out.mkdir()
+    res = {a.name: a.fn(ctx) for a in chapters()["ann"]}
+    assert set(res) == {
+        "fig-2.20",
+        "fig-2.21",
+        "fig-2.22",
+        "fig-4.16",
+        "fig-4.17",
+        "fig-4.18",
+        "table-4.1",
+        "table-4.2",
+    }
     for stem in ("fig_2_20", "fig_2_21", "fig_2_22", "fig_4_16", "fig_4_17", "fig_4_18"):
         assert (out / f"{stem}.png").stat().st_size > 1000
         assert json.loads((out / f"{stem}.json").read_text())
@@ -410,17 +420,14 @@ def test_bench_and_reproduce_smoke(ch2, tmp_path):
     )
     assert res["fig-2.22"]["errors"]["SHOSLIF-N"]["train"]["mean_deg"] == 0.0
     assert res["fig-4.16"]["sse_final"] < res["fig-4.16"]["sse_initial"]
-    with pytest.raises(ValueError, match="unknown artefact"):
-        reproduce_baselines(out, ["fig-9.99"], quick=True, data_dir=data_dir)
 
 
-def test_drive_lap_reports_a_closed_loop_drive(ch2):
-    from shoslif_sim.experiments.baselines_exp import drive_lap
+def test_a_baseline_drives_through_the_shared_driver(ch2, tmp_path):
+    from shoslif_sim.experiments.drive import drive
 
     _, d = ch2
     agent = ELVISAgent(n_components=20).fit(d.learn)
-    r = drive_lap(agent, "eb2_corner", seed=0, max_steps=40)
-    assert r["steps"] == 40 and not r["completed"] and not r["collided"]
-    assert 0 < r["route_completion"] < 0.2 and r["distance_m"] > 1.0
-    with pytest.raises(ValueError, match="until"):
-        drive_lap(agent, until="nowhere")
+    r = drive(agent, "eb2_corner", 1, seed=0, trajectory_png=tmp_path / "t.png")
+    assert r["laps"] == 1 and r["laps_completed"] + len(r["failures"]) == 1
+    assert 0 < r["route_completion"] <= 1 and r["steps"] > 10
+    assert (tmp_path / "t.png").stat().st_size > 1000

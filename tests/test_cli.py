@@ -148,12 +148,13 @@ def test_train_then_reproduce_quick(tmp_path, tiny_world_file):
             "--json",
         )
     )
-    assert res["samples"] > 100 and res["params"]["k"] == 4 and res["tree"]["leaves"] >= 2
+    assert res["samples"] > 100 and res["params"]["k"] == 4 and res["learned"]["leaves"] >= 2
     assert (tmp_path / "m.shoslif").stat().st_size > 1000
     proc = run(
         "train", "--agent", "nope", "--data", str(data), "--out", str(tmp_path / "x"), ok=False
     )
-    assert proc.returncode == 2 and "unknown agent" in proc.stderr
+    assert proc.returncode == 2 and "'nope' is not one of" in proc.stderr
+    assert "shoslif-state" in proc.stderr  # the choices come from the registry
     out = tmp_path / "rep"
     res = last_json(
         run("reproduce", "--quick", "table-2.1", "fig-2.14", "--out", str(out), "--json")
@@ -277,17 +278,17 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     )
     r0, r1 = res["rounds"]
     assert res["accepted_samples"] == r0["accepted"] + r1["accepted"]
-    assert res["teaching"]["fan_turn_offsets_deg"] == [-15.0, 15.0]
-    assert res["teaching"]["fan_turn_shift_m"] == [0.2, -0.2]
-    assert res["teaching"]["fan_offsets_deg"] == [-10.0, 25.0]
-    assert res["teaching"]["fan_shift_m"] == [0.0, 0.3]
-    assert res["teaching"]["recover_every_m"] == 2.0 and res["teaching"]["intervene"] == "safety"
+    fan = res["teaching"]["fan"]
+    assert fan["turn_offsets_deg"] == [-15.0, 15.0] and fan["turn_shift_m"] == [0.2, -0.2]
+    assert fan["offsets_deg"] == [-10.0, 25.0] and fan["shift_m"] == [0.0, 0.3]
+    assert res["teaching"]["recover_every_m"] == 2.0
+    assert res["teaching"]["intervention"]["mode"] == "safety"
     assert 0 <= r1["interventions"] < r1["frames"]
     # the model keeps the camera it learned with, and a drive uses it unless overridden
-    from shoslif_sim.experiments.agents import load_agent
+    from shoslif_sim.registry import load_agent
 
     taught = load_agent(model)
-    cam = taught.camera_
+    cam = taught.learned_camera()
     assert cam["fisheye"] is True and cam["fov_deg"] == 120
     assert taught.transitions_[1, 0] >= 1  # recovery frames: A -> S
     out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file), "--json"))
@@ -365,17 +366,17 @@ def test_reproduce_chapter4_quick(tmp_path):
     tr = np.array(ch4["table-b.1"]["transitions"])
     assert tr[0, 1] > 0 and tr[1, 2] > 0  # S -> A -> L on eb2_corner
     assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
-    from shoslif_sim.experiments.chapter4 import TEACHING  # the settings it ran with, recorded
+    from shoslif_sim.experiments.chapters.chapter4 import TEACHING  # the settings it ran with
 
     saved = json.loads((out / "chapter4" / "results.json").read_text())["settings"]["teaching"]
-    assert saved == json.loads(json.dumps(TEACHING))
+    assert saved == TEACHING.model_dump(mode="json")
     for f in ("closed_loop.md", "table_b_1.md", "fig_4_8.png", "fig_4_9.png", "fig_4_13.png"):
         assert (out / "chapter4" / f).exists()
     # both agents learned, and keep, the thesis's fish-eye camera
-    from shoslif_sim.experiments.agents import load_agent
+    from shoslif_sim.registry import load_agent
 
     for f in ("shoslif_state.shoslif", "shoslif_mdf.shoslif"):
-        cam = load_agent(out / "chapter4" / f).camera_
+        cam = load_agent(out / "chapter4" / f).learned_camera()
         assert cam["fisheye"] is True and cam["fov_deg"] == 120
 
 

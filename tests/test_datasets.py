@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from shoslif_sim.data import SampleBatch
-from shoslif_sim.experiments.collect import FAN_OFFSETS_DEG, collect
+from shoslif_sim.experiments.collect import FAN_PROTOCOL_OFFSETS_DEG, collect
 from shoslif_sim.experiments.datasets import DatasetError, DatasetWriter, _sha256, open_dataset
 
 
@@ -109,7 +109,7 @@ def test_fan_protocol_shoots_five_headings_on_straights(tmp_path):
         if straight[i] and np.allclose(xy[i : i + 5], xy[i], atol=1e-9):
             yaw0 = b.pose[i + 2, 2]
             offs = np.degrees(b.pose[i : i + 5, 2] - yaw0)
-            assert np.allclose(offs - offs[2], np.array(FAN_OFFSETS_DEG), atol=0.5)
+            assert np.allclose(offs - offs[2], np.array(FAN_PROTOCOL_OFFSETS_DEG), atol=0.5)
             # corrected headings undo the offsets
             corr = b.heading_correction_deg[i : i + 5]
             assert np.allclose(np.diff(corr), -5.0, atol=1.0)

@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 from shoslif_sim import envs
 from shoslif_sim.envs import ConfigError, CorridorEnv, time_limit_steps
-from shoslif_sim.worlds import Pose2D
+from shoslif_sim.vocabulary import Command, Pose2D
 
 # The one warning check_env gives, by design: the action is the Command of DESIGN.md in
 # physical units (degrees, m/s), not a normalised [-1, 1] box.
@@ -118,7 +118,7 @@ def test_out_of_range_actions_are_clipped_and_commands_accepted():
         _, _, _, _, info = env.step(np.array([500.0, 9.0], np.float32))
         speed, _ = env.backend.base_speed()
         assert speed <= env.config.robot.max_speed_mps + 0.05
-        env.step(envs.backends.Command(0.0, 0.3))
+        env.step(Command(0.0, 0.3))
     finally:
         env.close()
 

@@ -197,7 +197,7 @@ def test_check_estimator_and_persistence(tmp_path, images):
 
 
 def test_incremental_agent(tmp_path, images):
-    from shoslif_sim.experiments.agents import load_agent, make_agent
+    from shoslif_sim.registry import load_agent, make_agent
 
     _, b = images
     agent = make_agent("shoslif-incremental", {"tolerance_deg": 2.0})

@@ -22,7 +22,7 @@ from shoslif_sim.features import (
     scatter_matrices,
 )
 from shoslif_sim.flat import FlatSearch, mef_basis
-from shoslif_sim.io import ModelFormatError
+from shoslif_sim.io import VERSION, ModelFormatError
 from shoslif_sim.rpt import RPTRegressor, kndb_weights
 
 
@@ -322,7 +322,7 @@ def test_save_load_round_trip_and_refused_files(tmp_path, corridor):
         RPTRegressor.load(
             rewrite("v99.shoslif", {**members, "header.json": json.dumps(hdr).encode()})
         )
-    hdr["version"], hdr["kind"] = 1, "something-else"
+    hdr["version"], hdr["kind"] = VERSION, "something-else"
     with pytest.raises(ModelFormatError, match="something-else"):
         RPTRegressor.load(
             rewrite("kind.shoslif", {**members, "header.json": json.dumps(hdr).encode()})
@@ -355,8 +355,9 @@ def test_save_load_round_trip_and_refused_files(tmp_path, corridor):
 # ------------------------------------------------------------------ the agents
 @pytest.mark.parametrize("name", ["shoslif-mef", "shoslif-mdf"])
 def test_agents_act_save_and_load(tmp_path, corridor, name):
-    from shoslif_sim.agent import Agent, Command
-    from shoslif_sim.experiments.agents import load_agent, make_agent
+    from shoslif_sim.protocols import Agent
+    from shoslif_sim.registry import load_agent, make_agent
+    from shoslif_sim.vocabulary import Command
 
     b, _ = corridor
     agent = make_agent(name, {"k": 4})

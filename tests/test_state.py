@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shoslif_sim.data import LZ, RZ, A, L, R, S
 from shoslif_sim.srpt import SNode, SRPTRegressor
 from shoslif_sim.state_agent import StateAgent, vote
+from shoslif_sim.vocabulary import LZ, RZ, A, L, R, S
 
 
 # ------------------------------------------------------------------ voting
@@ -133,9 +133,9 @@ def test_srpt_keeps_every_sample_in_the_leaf_its_path_reaches():
 def test_agent_learns_drives_and_round_trips(tmp_path):
     import tempfile
 
-    from shoslif_sim.experiments.agents import load_agent
     from shoslif_sim.experiments.collect import collect
     from shoslif_sim.experiments.datasets import open_dataset
+    from shoslif_sim.registry import load_agent
 
     with tempfile.TemporaryDirectory() as d:
         collect("eb2_corner", 1, "continuous", f"{d}/ds", seed=3, spacing_m=0.1)
@@ -155,12 +155,13 @@ def test_agent_learns_drives_and_round_trips(tmp_path):
     ag.reset_state()
     cmds = [ag.act(img) for img in b.image[:30]]
     assert all(c.speed_mps in (ag.nominal_speed_mps, ag.slow_speed_mps) for c in cmds)
-    assert ag.state == S and not ag.novel
+    st = ag.introspect()
+    assert st.state == S and not st.novel
     # far from everything learned: a novelty stop
     ag.reset_state()
     noise = np.random.default_rng(0).integers(0, 255, (60, 80)).astype(np.uint8)
     c = ag.act(noise)
-    assert ag.novel and c == (0.0, 0.0)
+    assert ag.introspect().novel and c == (0.0, 0.0)
     ag.save(tmp_path / "s.shoslif")
     again = load_agent(tmp_path / "s.shoslif")
     again.reset_state()
@@ -190,17 +191,17 @@ def test_shots_of_a_recent_transition_are_also_learned_with_the_old_state():
 def test_teach_refuses_an_unknown_intervention_rule():
     from shoslif_sim.experiments.teach import teach
 
-    with pytest.raises(ValueError, match="intervene"):
-        teach(StateAgent(), "eb2_corner", rounds=1, intervene="sometimes")
+    with pytest.raises(ValueError, match="intervention.mode"):
+        teach(StateAgent(), "eb2_corner", {"rounds": 1, "intervention.mode": "sometimes"})
 
 
 def test_teach_refuses_recovery_frames_for_a_stateless_learner():
-    from shoslif_sim.experiments.agents import make_agent
     from shoslif_sim.experiments.teach import teach
+    from shoslif_sim.registry import make_agent
 
     agent = make_agent("shoslif-incremental", {})
     with pytest.raises(ValueError, match="recover_every_m"):
-        teach(agent, "eb2_corner", rounds=1, recover_every_m=5.0)
+        teach(agent, "eb2_corner", {"rounds": 1, "recover_every_m": 5.0})
     assert not hasattr(agent, "tree_")  # refused before learning anything
 
 
@@ -209,25 +210,31 @@ def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_wo
     heading offsets from the corridor direction, each labelled as the teacher labels it."""
     from shoslif_sim.envs import Teacher
     from shoslif_sim.experiments.teach import teach
-    from shoslif_sim.worlds import Pose2D, load_layout
+    from shoslif_sim.vocabulary import Pose2D
+    from shoslif_sim.worlds import load_layout
 
     record: list = []
     teach(
         StateAgent(tolerance_deg=3.0),
         str(tiny_world_file),
-        rounds=0,
+        {
+            "rounds": 0,
+            "fan.every_m": 2.0,
+            "fan.offsets_deg": (-10.0, 10.0),
+            "fan.turn_every_m": 0.5,
+            "fan.turn_offsets_deg": (-20.0, 20.0),
+        },
         seed=2,
-        fan_every_m=2.0,
-        fan_offsets_deg=(-10.0, 10.0),
-        fan_turn_every_m=0.5,
-        fan_turn_offsets_deg=(-20.0, 20.0),
         record=record,
     )
     lay = load_layout(str(tiny_world_file))
     teacher = Teacher(lay)
     by_place: dict = {}
-    for _img, _prev, state, head, _speed, (x, y, yaw) in record:
-        by_place.setdefault((round(x, 6), round(y, 6)), []).append((yaw, state, head))
+    for f in record:
+        x, y, yaw = f.pose
+        by_place.setdefault((round(x, 6), round(y, 6)), []).append(
+            (yaw, f.state, f.heading_correction_deg)
+        )
     fans = {k: v for k, v in by_place.items() if len(v) == 3}  # the drive frame + 2 shots
     turning = {k for k, v in fans.items() if v[0][1] != S}  # by the drive frame's state
     assert len(fans) - len(turning) >= 3 and len(turning) >= 2  # 8 m + 6 m; ~2 m of turn
@@ -251,7 +258,7 @@ def _shifted_pair(record, proj, i, shift_m):
         return None
     assert abs(a.s_m - b.s_m) < 1e-6 and abs(a.s_m - proj[i].s_m) < 1e-6
     return [
-        float(np.degrees(record[j][5][2] - p.path_yaw_rad)) for j, p in ((i + 1, a), (i + 2, b))
+        float(np.degrees(record[j].pose[2] - p.path_yaw_rad)) for j, p in ((i + 1, a), (i + 2, b))
     ]
 
 
@@ -262,60 +269,65 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
     the robot's position unless fan_shift_m moves them."""
     from shoslif_sim.envs import Teacher
     from shoslif_sim.experiments.teach import teach
-    from shoslif_sim.worlds import Pose2D, load_layout
+    from shoslif_sim.vocabulary import Pose2D
+    from shoslif_sim.worlds import load_layout
 
     record: list = []
     teach(
         StateAgent(tolerance_deg=3.0),
         str(tiny_world_file),
-        rounds=0,
+        {
+            "rounds": 0,
+            "fan.every_m": 2.0,
+            "fan.offsets_deg": (-10.0, 10.0),
+            "fan.turn_every_m": 0.5,
+            "fan.turn_offsets_deg": (10.0, -10.0),
+            "fan.turn_shift_m": (0.2, -0.2),
+        },
         seed=2,
-        fan_every_m=2.0,
-        fan_offsets_deg=(-10.0, 10.0),
-        fan_turn_every_m=0.5,
-        fan_turn_offsets_deg=(10.0, -10.0),
-        fan_turn_shift_m=(0.2, -0.2),
         record=record,
     )
     lay = load_layout(str(tiny_world_file))
     teacher = Teacher(lay)
-    proj = [lay.centre.project(x, y) for *_, (x, y, _) in record]
+    proj = [lay.centre.project(*f.pose[:2]) for f in record]
     turn_fans = straight_fans = 0
     for i in range(len(record) - 2):
         offs = _shifted_pair(record, proj, i, 0.2)
         if offs is not None:
             turn_fans += 1
-            assert record[i][2] != S  # fanned where the drive turns
+            assert record[i].state != S  # fanned where the drive turns
             assert offs == pytest.approx([10.0, -10.0], abs=1e-4)
             for j in (i + 1, i + 2):
-                lab = teacher.label(Pose2D(*record[j][5]))
-                assert lab.state == record[j][2]
-                assert lab.heading_correction_deg == pytest.approx(record[j][3], abs=1e-3)
-        elif record[i + 1][5][:2] == record[i][5][:2] == record[i + 2][5][:2]:
+                lab = teacher.label(Pose2D(*record[j].pose))
+                assert lab.state == record[j].state
+                assert lab.heading_correction_deg == pytest.approx(
+                    record[j].heading_correction_deg, abs=1e-3
+                )
+        elif record[i + 1].pose[:2] == record[i].pose[:2] == record[i + 2].pose[:2]:
             straight_fans += 1
             offs = [
-                float(np.degrees(record[j][5][2] - proj[j].path_yaw_rad)) for j in (i + 1, i + 2)
+                float(np.degrees(record[j].pose[2] - proj[j].path_yaw_rad)) for j in (i + 1, i + 2)
             ]
             assert sorted(offs) == pytest.approx([-10.0, 10.0], abs=1e-4)
     assert turn_fans >= 3 and straight_fans >= 3
-    with pytest.raises(ValueError, match="fan_turn_shift_m needs one finite shift per fan"):
-        teach(
-            StateAgent(),
-            str(tiny_world_file),
-            rounds=0,
-            fan_turn_every_m=0.5,
-            fan_turn_offsets_deg=(10.0, -10.0),
-            fan_turn_shift_m=(0.2,),
-        )
-    with pytest.raises(ValueError, match="fan_shift_m needs one finite shift per fan"):
-        teach(
-            StateAgent(),
-            str(tiny_world_file),
-            rounds=0,
-            fan_every_m=2.0,
-            fan_offsets_deg=(10.0, -10.0),
-            fan_shift_m=(0.2, np.nan),
-        )
+    refused = {
+        "turn_shift_m needs one shift per offset": {
+            "fan.turn_every_m": 0.5,
+            "fan.turn_offsets_deg": (10.0, -10.0),
+            "fan.turn_shift_m": (0.2,),
+        },
+        "shift_m must be finite": {
+            "fan.every_m": 2.0,
+            "fan.offsets_deg": (10.0, -10.0),
+            "fan.shift_m": (0.2, np.nan),
+        },
+        "turn_shift_m has no effect without turn_every_m": {"fan.turn_shift_m": (0.2, -0.2, 0, 0)},
+    }
+    for message, settings in refused.items():
+        agent = StateAgent()
+        with pytest.raises(ValueError, match=message):
+            teach(agent, str(tiny_world_file), {"rounds": 0, **settings})
+        assert agent.n_learned == 0  # refused before learning anything
 
 
 def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_file):
@@ -323,35 +335,40 @@ def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_f
     labels at those poses, in S only (the turn fans stay at the robot's position)."""
     from shoslif_sim.envs import Teacher
     from shoslif_sim.experiments.teach import teach
-    from shoslif_sim.worlds import Pose2D, load_layout
+    from shoslif_sim.vocabulary import Pose2D
+    from shoslif_sim.worlds import load_layout
 
     record: list = []
     res = teach(
         StateAgent(tolerance_deg=3.0),
         str(tiny_world_file),
-        rounds=0,
+        {
+            "rounds": 0,
+            "fan.every_m": 2.0,
+            "fan.offsets_deg": (25.0, -25.0),
+            "fan.shift_m": (0.3, -0.3),
+            "fan.turn_every_m": 1.0,
+            "fan.turn_offsets_deg": (10.0, -10.0),
+        },
         seed=2,
-        fan_every_m=2.0,
-        fan_offsets_deg=(25.0, -25.0),
-        fan_shift_m=(0.3, -0.3),
-        fan_turn_every_m=1.0,
-        fan_turn_offsets_deg=(10.0, -10.0),
         record=record,
     )
-    assert res["teaching"]["fan_shift_m"] == [0.3, -0.3]
+    assert res["teaching"]["fan"]["shift_m"] == [0.3, -0.3]
     lay = load_layout(str(tiny_world_file))
     teacher = Teacher(lay)
-    proj = [lay.centre.project(x, y) for *_, (x, y, _) in record]
+    proj = [lay.centre.project(*f.pose[:2]) for f in record]
     fans = 0
     for i in range(len(record) - 2):
         offs = _shifted_pair(record, proj, i, 0.3)
         if offs is not None:
             fans += 1
-            assert record[i][2] == S
+            assert record[i].state == S
             assert offs == pytest.approx([25.0, -25.0], abs=1e-4)
             for j in (i + 1, i + 2):
-                lab = teacher.label(Pose2D(*record[j][5]))
-                assert lab.heading_correction_deg == pytest.approx(record[j][3], abs=1e-3)
+                lab = teacher.label(Pose2D(*record[j].pose))
+                assert lab.heading_correction_deg == pytest.approx(
+                    record[j].heading_correction_deg, abs=1e-3
+                )
                 # turned towards the near wall: the teacher turns it back hard
                 assert np.sign(lab.heading_correction_deg) == -np.sign(offs[j - i - 1])
     assert fans >= 3
@@ -385,7 +402,11 @@ def test_recovery_frames_are_straight_views_presented_after_a(tiny_world_file):
         agent = _Logged(tolerance_deg=3.0)
         agent.log, record = [], []
         teach(
-            agent, str(tiny_world_file), rounds=0, seed=2, record=record, recover_every_m=every_m
+            agent,
+            str(tiny_world_file),
+            {"rounds": 0, "recover_every_m": every_m},
+            seed=2,
+            record=record,
         )
         logs.append(agent.log), records.append(record), agents.append(agent)
     plain, log = logs
@@ -397,7 +418,7 @@ def test_recovery_frames_are_straight_views_presented_after_a(tiny_world_file):
     for a, b in zip(rest, plain):
         assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]
     record = records[1]
-    straight = [r for r in record if r[1] == S and r[2] == S]
+    straight = [r for r in record if r.prev_state == S and r.state == S]
     # 8 m and the last corridor's S part, one frame every 2 m
     assert 5 <= len(rec) <= len(straight) // 10
     xy = []
@@ -407,14 +428,16 @@ def test_recovery_frames_are_straight_views_presented_after_a(tiny_world_file):
         assert np.array_equal(img, log[j][0]) and head == log[j][3]
         # in between, at most that frame's presentation with a recent transition's old state
         assert all(np.array_equal(img, log[m][0]) for m in range(j, i))
-        xy.append(next(r[5][:2] for r in straight if np.array_equal(r[0], img)))
+        xy.append(next(r.pose[:2] for r in straight if np.array_equal(r.image, img)))
     gaps = np.hypot(*np.diff(np.array(xy), axis=0).T)
     assert gaps.min() >= 2.0 - 0.1  # at least every_m of driving apart
     assert agents[1].transitions_[A, S] == sum(log[i][4] for i in rec) >= 1
 
 
 def test_fig_4_10_counts_arrivals_and_failures_at_corner_4(tmp_path):
-    from shoslif_sim.experiments.chapter4 import fig_4_10
+    from types import SimpleNamespace
+
+    from shoslif_sim.experiments.chapters.chapter4 import fig_4_10
     from shoslif_sim.worlds import load_layout
 
     lay = load_layout("eb3_loop")
@@ -435,7 +458,7 @@ def test_fig_4_10_counts_arrivals_and_failures_at_corner_4(tmp_path):
         "stateless_drive": drive([1, 1, 1], [1]),
         "state_drive": drive([3, 4, 4, 5, 6, 1, 2, 3, 4, 4], [4]),
     }
-    res = fig_4_10(r, tmp_path, lay)
+    res = fig_4_10(SimpleNamespace(run=r, out=tmp_path, layout=lay, world="eb3_loop"))
     assert res["stateless shoslif-mdf"] == {
         "arrivals_at_corner_4": 0,
         "failures_at_corner_4": 0,

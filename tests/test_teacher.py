@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from shoslif_sim.envs import CorridorEnv, Teacher
-from shoslif_sim.worlds import Pose2D, load_layout
-from shoslif_sim.worlds.layout import LZ, RZ, STATE_NAMES, A, L, R, S
+from shoslif_sim.vocabulary import LZ, RZ, STATE_NAMES, A, L, Pose2D, R, S
+from shoslif_sim.worlds import load_layout
 from tests.conftest import teacher_drive
 
 

@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from shoslif_sim.vocabulary import LZ, RZ, STATE_NAMES, A, L, S
 from shoslif_sim.worlds import SHIPPED, WorldSpecError, load_layout, load_world
-from shoslif_sim.worlds.layout import LZ, RZ, STATE_NAMES, A, L, S, layout
+from shoslif_sim.worlds.layout import layout
 from shoslif_sim.worlds.spec import load_world_file, parse_world
 from tests.conftest import TINY_WORLD, write_world
 

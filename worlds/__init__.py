@@ -11,19 +11,16 @@ from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
-from .geometry import Pose2D
-from .layout import STATE_NAMES, Layout, layout
+from .layout import Layout, layout
 from .spec import WorldSpec, WorldSpecError, load_world_file, parse_world
 
 SHIPPED = ("eb3_loop", "eb2_corner", "square_road")
 
 __all__ = [
-    "Pose2D",
     "Layout",
     "WorldSpec",
     "WorldSpecError",
     "SHIPPED",
-    "STATE_NAMES",
     "load_world",
     "load_layout",
     "layout",

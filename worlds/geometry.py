@@ -10,18 +10,6 @@ DIRS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
 EPS = 1e-7
 
 
-@dataclass(frozen=True)
-class Pose2D:
-    """A planar pose: position in metres, yaw in radians (counter-clockwise from +x)."""
-
-    x_m: float
-    y_m: float
-    yaw_rad: float
-
-    def as_tuple(self) -> tuple[float, float, float]:
-        return (self.x_m, self.y_m, self.yaw_rad)
-
-
 def wrap_angle(a: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -17,8 +17,10 @@ from functools import cached_property
 import numpy as np
 from pydantic import ValidationError
 
+from shoslif_sim.vocabulary import LZ, RZ, A, L, Pose2D, R, S
+
 from .centerline import CentreLine
-from .geometry import DIRS, EPS, Pose2D, Rect, add, turn_dir
+from .geometry import DIRS, EPS, Rect, add, turn_dir
 from .spec import (
     CeilingAppearance,
     Corridor,
@@ -30,8 +32,6 @@ from .spec import (
 )
 
 # state codes of the six-state model (thesis Fig. 4.4, Table B.1)
-S, A, L, LZ, R, RZ = 0, 1, 2, 3, 4, 5
-STATE_NAMES = ("S", "A", "L", "LZ", "R", "RZ")
 ROBOT_CLEARANCE_M = 0.60  # centre line to wall, at least: half the robot's width plus margin
 END_ROOM_M = 2.0  # floor kept behind the start and beyond the end of an open route
 

@@ -1,5 +1,67 @@
-"""Robot backends behind one interface: the PyBullet simulation and (later) a serial robot."""
+"""Robot backends behind one interface, and the registry the env builds them from.
 
-from .base import Command, Reading, RobotBackend, as_command
+``make_backend("sim", layout, config)`` builds the PyBullet simulation; a new backend is
+registered with :func:`register_backend` (a name and a factory ``(layout, config) ->
+RobotBackend``) and is then a choice of ``CorridorEnv(backend=...)``.  Factories import their
+backend's module only when called, so the env imports no simulator itself.
+"""
 
-__all__ = ["Command", "Reading", "RobotBackend", "as_command"]
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from .base import (
+    CAPABILITIES,
+    EpisodeRandomizing,
+    Lighting,
+    MissingCapability,
+    Reading,
+    RobotBackend,
+    Teleporting,
+    WithPassersBy,
+    require,
+)
+
+BackendFactory = Callable[[Any, Any], RobotBackend]  # (Layout, EnvConfig) -> backend
+_BACKENDS: dict[str, BackendFactory] = {}
+
+
+def register_backend(name: str, factory: BackendFactory) -> None:
+    """Make ``name`` a robot backend: ``factory(layout, env_config)`` builds one."""
+    _BACKENDS[str(name)] = factory
+
+
+def backend_names() -> list[str]:
+    return list(_BACKENDS)
+
+
+def make_backend(name: str, layout, config) -> RobotBackend:
+    """The backend registered as ``name``, for ``layout`` under the env config ``config``."""
+    if name not in _BACKENDS:
+        raise ValueError(f"unknown robot backend {name!r}; expected one of {', '.join(_BACKENDS)}")
+    return _BACKENDS[name](layout, config)
+
+
+def _pybullet(layout, config) -> RobotBackend:
+    from .pybullet_backend import PyBulletBackend
+
+    return PyBulletBackend(layout, config.robot, config.camera, config.physics)
+
+
+register_backend("sim", _pybullet)
+
+__all__ = [
+    "CAPABILITIES",
+    "EpisodeRandomizing",
+    "Lighting",
+    "MissingCapability",
+    "Reading",
+    "RobotBackend",
+    "Teleporting",
+    "WithPassersBy",
+    "backend_names",
+    "make_backend",
+    "register_backend",
+    "require",
+]

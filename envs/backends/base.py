@@ -1,62 +1,30 @@
 """The seam between the env and a robot: commands in, readings out (DESIGN.md, Interfaces).
 
-A backend is anything with ``control_hz``, ``reset``, ``apply`` and ``close``: the PyBullet
-simulation (:class:`~envs.backends.pybullet_backend.PyBulletBackend`) or a real robot on a
+A backend is anything with ``control_hz``, ``reset``, ``apply`` and ``close``
+(:class:`RobotBackend`): the PyBullet simulation
+(:class:`~shoslif_sim.envs.backends.pybullet_backend.PyBulletBackend`) or a real robot on a
 serial line with a camera.  The env never needs to know which.
+
+What only some backends can do is declared as its own protocol and checked with
+``isinstance``, so that work which needs it is refused by name on a backend that lacks it:
+
+* :class:`Teleporting`: put the robot at a pose and look, without resetting time (the fan
+  shots of teaching and collection, the image bank);
+* :class:`EpisodeRandomizing`: per-episode appearance (lighting, texture variant,
+  passers-by) and the sensor-noise stream, drawn by the env from its ``np_random``;
+* :class:`WithPassersBy`: where the passers-by are (for ``render()``).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from shoslif_sim.worlds.geometry import Pose2D
+from shoslif_sim.vocabulary import Command, Pose2D
 
-
-class Command(NamedTuple):
-    """One control period's command (DESIGN.md vocabulary).
-
-    ``heading_correction_deg``: the change of heading wanted over the next control period,
-    positive = left (counter-clockwise); ``speed_mps``: forward speed.  Any object with these
-    two attributes is accepted where a Command is expected (agents define their own twin).
-    """
-
-    heading_correction_deg: float
-    speed_mps: float
-
-
-def as_command(action: Any) -> Command:
-    """A Command from a Command-like object or a length-2 array; refuses NaN, inf and junk."""
-    if isinstance(action, np.ndarray) and action.shape == (2,) and action.dtype.kind == "f":
-        vals = (action[0], action[1])  # the common case, without conversions
-    elif hasattr(action, "heading_correction_deg") and hasattr(action, "speed_mps"):
-        vals = (action.heading_correction_deg, action.speed_mps)
-    else:
-        try:
-            arr = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"malformed action {action!r}: expected [heading_correction_deg, "
-                "speed_mps] or a Command"
-            ) from None
-        if arr.shape != (2,):
-            raise ValueError(
-                f"malformed action of shape {arr.shape}: expected shape (2,) = "
-                "[heading_correction_deg, speed_mps]"
-            )
-        vals = (arr[0], arr[1])
-    try:
-        h, v = float(vals[0]), float(vals[1])
-    except (TypeError, ValueError):
-        raise ValueError(f"malformed action {action!r}: its fields must be numbers") from None
-    if not (math.isfinite(h) and math.isfinite(v)):
-        raise ValueError(
-            f"refused action with a non-finite value: heading_correction_deg={h}, speed_mps={v}"
-        )
-    return Command(h, v)
+from .camera import Exposure
 
 
 @dataclass
@@ -70,12 +38,89 @@ class Reading:
     detail: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class Lighting:
+    """An episode's light (TinyRenderer's directional light) and the camera's exposure."""
+
+    direction: tuple[float, float, float] = (0.3, 0.2, 1.0)
+    ambient: float = 0.65
+    diffuse: float = 0.35
+    specular: float = 0.02
+    exposure: Exposure = Exposure()
+
+
 @runtime_checkable
 class RobotBackend(Protocol):
+    """The core every backend has."""
+
     control_hz: float
 
-    def reset(self, pose: Pose2D | None = None) -> Reading: ...
+    def reset(self, pose: Pose2D | None = None) -> Reading:
+        """Start an episode with the robot at rest at ``pose`` (a simulation places it there;
+        on a real robot the operator does, and ``pose`` may be ``None``), and look."""
+        ...
 
-    def apply(self, command: Command) -> Reading: ...
+    def apply(self, command: Command) -> Reading:
+        """One control period of ``command``, then look."""
+        ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Stop the robot and release the backend; closing twice is harmless."""
+        ...
+
+
+@runtime_checkable
+class Teleporting(Protocol):
+    """A backend that can put the robot anywhere at once (a simulation)."""
+
+    def teleport(self, pose: Pose2D) -> Reading:
+        """Place the robot at ``pose`` without resetting time or the passers-by, and look."""
+        ...
+
+
+@runtime_checkable
+class EpisodeRandomizing(Protocol):
+    """A backend whose appearance can be drawn anew for each episode."""
+
+    def configure_episode(
+        self,
+        rng: np.random.Generator | None = None,
+        *,
+        lighting: Lighting | None = None,
+        texture_variant: int = 0,
+        passers_by: bool = False,
+    ) -> None:
+        """The appearance of the next episode; ``rng`` drives the sensor noise and the
+        passers-by."""
+        ...
+
+
+@runtime_checkable
+class WithPassersBy(Protocol):
+    """A backend with people walking its corridors."""
+
+    def people_positions(self) -> np.ndarray:
+        """(n, 2) world positions of the passers-by in view of the episode (empty if none)."""
+        ...
+
+
+CAPABILITIES = {
+    "teleport": Teleporting,
+    "per-episode randomisation": EpisodeRandomizing,
+    "passers-by": WithPassersBy,
+}
+
+
+class MissingCapability(ValueError):
+    """Work that needs a capability the robot backend does not have."""
+
+
+def require(backend: Any, capability: str, needed_for: str) -> None:
+    """Refuse, by name, ``needed_for`` on a backend that lacks ``capability`` (a key of
+    :data:`CAPABILITIES`)."""
+    proto = CAPABILITIES[capability]
+    if not isinstance(backend, proto):
+        raise MissingCapability(
+            f"{needed_for} needs a robot backend with {capability} ({proto.__name__}); "
+            f"{type(backend).__name__} has none"
+        )

@@ -12,33 +12,22 @@ robot and a wall (on a road world: the robot's centre off the road).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
 import pybullet as p
 
-from shoslif_sim.worlds import Layout, Pose2D, WorldSpec, load_layout
+from shoslif_sim.vocabulary import Command, Pose2D, as_command
+from shoslif_sim.worlds import Layout, WorldSpec, load_layout
 from shoslif_sim.worlds.builder import World, build, hide_collision_geometry
 
 from ..config import CameraConfig, PhysicsConfig, RobotConfig
-from .base import Command, Reading, as_command
-from .camera import CameraModel, Exposure
+from .base import Lighting, Reading
+from .camera import CameraModel
 from .pybullet_people import PassersBy
 
 AXLE_HEIGHT_M = 0.10
 SETTLE_STEPS = 10
-
-
-@dataclass(frozen=True)
-class Lighting:
-    """TinyRenderer's directional light and the camera's exposure, for one episode."""
-
-    direction: tuple[float, float, float] = (0.3, 0.2, 1.0)
-    ambient: float = 0.65
-    diffuse: float = 0.35
-    specular: float = 0.02
-    exposure: Exposure = Exposure()
 
 
 def urdf_path() -> str:
@@ -46,7 +35,8 @@ def urdf_path() -> str:
 
 
 class PyBulletBackend:
-    """A :class:`~envs.backends.base.RobotBackend` in simulation."""
+    """A :class:`~shoslif_sim.envs.backends.base.RobotBackend` in simulation, with every
+    optional capability: ``teleport``, ``configure_episode`` and ``people_positions``."""
 
     def __init__(
         self,
@@ -165,6 +155,10 @@ class PyBulletBackend:
         self._place(pose)
         self._hold(0.0, 0.0)
         return self._reading(collided=False)
+
+    def people_positions(self) -> np.ndarray:
+        """(n, 2) positions of the active passers-by (empty when they are parked)."""
+        return self.people.positions()
 
     def _place(self, pose: Pose2D) -> None:
         cid = self.client

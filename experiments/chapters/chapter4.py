@@ -1,8 +1,8 @@
 """Thesis chapter 4 and appendix B: state-based SHOSLIF-N on ``eb3_loop``, against stateless.
 
-One run teaches ``shoslif-state`` (the teacher's lap, with fan shots, then ``teach_rounds``
-laps driven by the learner, the teacher taking the joystick when the robot strays and every
-frame where the learner is wrong learned; the default 1 gives two laps), trains the stateless
+One run teaches ``shoslif-state`` (the teacher's lap, with fan shots, then one lap driven by
+the learner, the teacher taking the joystick when the robot strays and every frame where the
+learner is wrong learned: two laps of teaching, :data:`TEACHING`), trains the stateless
 ``shoslif-mdf`` on the frames of the same teacher drive, and lets both drive consecutive laps
 with lighting randomisation and passers-by.  Both see through a 120-degree fish-eye lens, as
 the thesis's robot did.  From the drives and the learned tree:
@@ -18,18 +18,21 @@ the thesis's robot did.  From the drives and the learned tree:
 from __future__ import annotations
 
 import time
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from shoslif_sim.agent import SHOSLIFAgent
-from shoslif_sim.data import STATE_NAMES, SampleBatch
-from shoslif_sim.state_agent import StateAgent
+from shoslif_sim.registry import make_agent
+from shoslif_sim.vocabulary import STATE_NAMES
+from shoslif_sim.worlds import load_layout
 
-from .drive import drive, plot_trajectories
-from .report import save_figure, write_json, write_table
-from .teach import teach
+from ..drive import drive
+from ..report import save_figure, write_json, write_table
+from ..rollout import frames_to_batch
+from ..teach import FanSettings, InterventionSettings, TeachingSettings, teach
+from . import ArtefactContext, artefact
 
 THESIS = {
     "learned_samples": 272,
@@ -40,52 +43,61 @@ THESIS = {
     "stateless": "usually failed at corner 4 (the RZ)",
     "state_based": "ran > 5 h without fault",
 }
-ARTEFACTS = ("closed-loop", "fig-4.8", "fig-4.9", "fig-4.10", "table-b.1", "fig-4.13")
 RANDOM = {"randomize.lighting": True, "randomize.passers_by": True}
 # the thesis's camera had a 3.6 mm fish-eye lens (appendix B); with the default 60-degree
 # pinhole the left turns and the LZ look alike in the attention windows (a blank wall ahead)
-# and the state-based agent drives 7 of 10 laps, with this lens 10 of 10
 CAMERA = {"camera.fisheye": True, "camera.fov_deg": 120.0}
 ENV = {**RANDOM, **CAMERA}
-# the navigator and its teaching: the teacher's lap with fan shots every 5 m (+-5, +-10 deg) and
-# every 0.5 m in turns (two views 0.2 m off the centre line, left and right, each turned 10 deg
-# further out: the robot as it finds itself when it turns early or late), and every 5 m of
-# straight the frame also after A (recovery frames, see teach), then one learner round in
-# which the teacher takes the joystick when the robot strays.  Without the recovery frames,
-# turn fans of +-20 and +-10 deg were needed (756 samples); with +-20 alone and recovery
-# frames, 663-673 samples; with +-15 deg in place, 588 samples and laps before the first
-# failure 0, 0, 0, 10, 0, >=7 on drive seeds 3, 2, 4, 1, 5, 6; these fans with the plain
-# global view: 594 samples, 10, 0, 2, 10, 10, 9.  The navigator's global view is tapered
-# towards its left and right edges (global_taper, see StateAgent), where the fish-eye shows
-# the near walls and their doors; without it, the straights were where the robot failed.
-# With it: 589 samples; 10, 10, 10, 10, 10, 5, 10 laps before the first failure on drive
-# seeds 1-7 (seed 6: a wrong-way steer at the LZ's second bend).
+# the navigator and its teaching (what each setting does, and what else was measured:
+# docs/experiments/chapter4.md): the teacher's lap with fan shots every 5 m (+-5, +-10 deg)
+# and every 0.5 m in turns (two views 0.2 m off the centre line, left and right, each turned
+# 10 deg further out), recovery frames every 5 m of straight, then one learner round in which
+# the teacher takes the joystick when the robot strays; the global view tapered towards its
+# edges
 AGENT = {"leaf_size": 32, "k": 8, "tolerance_deg": 8.0, "state_weight": 40.0, "global_taper": 1.0}
-TEACHING = {
-    "fan_every_m": 5.0,
-    "fan_turn_every_m": 0.5,
-    "fan_turn_offsets_deg": (10.0, -10.0),
-    "fan_turn_shift_m": (0.2, -0.2),
-    "recover_every_m": 5.0,
-    "intervene": "safety",
-}
+TEACHING = TeachingSettings(
+    rounds=1,
+    fan=FanSettings(
+        every_m=5.0, turn_every_m=0.5, turn_offsets_deg=(10.0, -10.0), turn_shift_m=(0.2, -0.2)
+    ),
+    intervention=InterventionSettings(mode="safety"),
+    recover_every_m=5.0,
+)
 
 
-def _batch(record: list, world: str) -> SampleBatch:
-    n = len(record)
-    img, prev, st, head, spd, pose = zip(*record)
-    return SampleBatch(
-        image=np.array(img),
-        prev_state=np.array(prev),
-        state=np.array(st),
-        heading_correction_deg=np.array(head),
-        speed_mps=np.array(spd),
-        pose=np.array(pose),
-        world=np.full(n, world),
-        episode=np.zeros(n),
-        step=np.arange(n),
-        t_s=np.arange(n) / 6.0,
-    )
+class Context(ArtefactContext):
+    """One run: state-based SHOSLIF-N taught on ``eb3_loop`` (quick: ``eb2_corner``), the
+    stateless agent trained on the same teacher frames, and both driving."""
+
+    @property
+    def world(self) -> str:
+        return "eb2_corner" if self.quick else "eb3_loop"
+
+    @cached_property
+    def layout(self):
+        return load_layout(self.world)
+
+    @cached_property
+    def run(self) -> dict[str, Any]:
+        return run_state_experiment(
+            self.out,
+            seed=self.seed,
+            laps=1 if self.quick else 10,
+            stateless_laps=1 if self.quick else 3,
+            world=self.world,
+        )
+
+    def summary(self) -> dict[str, Any]:
+        if "run" not in self.__dict__:
+            return {}
+        r = self.run
+        return {
+            "world": self.world,
+            "settings": {"agent": AGENT, "teaching": TEACHING.model_dump(mode="json"), "env": ENV},
+            "teaching": {k: v for k, v in r["taught"].items() if k != "tree"},
+            "teacher_frames": r["teacher_frames"],
+            "teach_s": round(r["teach_s"], 1),
+        }
 
 
 def run_state_experiment(
@@ -95,27 +107,29 @@ def run_state_experiment(
     stateless_laps: int = 3,
     world: str = "eb3_loop",
     progress: bool = False,
-    teach_rounds: int = 1,
+    teaching: TeachingSettings = TEACHING,
 ) -> dict[str, Any]:
+    """Teach ``shoslif-state`` (``teaching``), train the stateless ``shoslif-mdf`` on the
+    frames of the same teacher drive, and let both drive consecutive laps."""
     out.mkdir(parents=True, exist_ok=True)
-    agent = StateAgent(**AGENT, random_state=seed)
+    agent = make_agent("shoslif-state", {**AGENT, "random_state": seed})
     record: list = []
     t0 = time.perf_counter()
     taught = teach(
         agent,
         world,
-        rounds=teach_rounds,
+        teaching,
         seed=seed,
         env_config=ENV,
         check_env_config=ENV,
         record=record,
         progress=progress,
-        **TEACHING,
     )
     teach_s = time.perf_counter() - t0
     agent.save(out / "shoslif_state.shoslif")
-    stateless = SHOSLIFAgent("shoslif-mdf", k=4, random_state=seed).fit(_batch(record, world))
-    stateless.camera_ = dict(agent.camera_)  # it learned from the same frames
+    stateless = make_agent("shoslif-mdf", {"k": 4, "random_state": seed})
+    stateless.fit(frames_to_batch(record, world))
+    stateless.remember_camera(agent.learned_camera())  # it learned from the same frames
     stateless.save(out / "shoslif_mdf.shoslif")
     state_drive = drive(
         agent,
@@ -136,7 +150,7 @@ def run_state_experiment(
         trajectory_png=out / "stateless_laps.png",
     )
     # the retrieval rate: one act per frame, timed on frames of the drive's own kind
-    imgs = np.array([r[0] for r in record[:: max(1, len(record) // 300)]])
+    imgs = np.array([f.image for f in record[:: max(1, len(record) // 300)]])
     agent.reset_state()
     ts = []
     for img in imgs:
@@ -171,11 +185,14 @@ def _summary(d: dict) -> dict:
     return {k: d.get(k) for k in keys}
 
 
-def closed_loop(r: dict, out: Path) -> dict[str, Any]:
+@artefact("closed-loop")
+def closed_loop(ctx: Context) -> dict[str, Any]:
+    """Laps, collisions and novelty stops of both agents, and where each failed."""
+    r, out = ctx.run, ctx.out
     res = {
         "state_based": _summary(r["state_drive"]),
         "stateless": _summary(r["stateless_drive"]),
-        "learned_samples": int(r["agent"].tree_.n_),
+        "learned_samples": r["agent"].n_learned,
         "laps_taught": r["taught"]["laps_taught"],
         "thesis": THESIS,
     }
@@ -224,7 +241,10 @@ def _corner_entries(lay) -> list[tuple[int, str, float]]:
     return [(z.corner, z.type, z.s_enter) for z in lay.zones if z.turns]
 
 
-def fig_4_8(r: dict, out: Path) -> dict[str, Any]:
+@artefact("fig-4.8")
+def fig_4_8(ctx: Context) -> dict[str, Any]:
+    """The state sequence over consecutive laps, with the corners marked."""
+    r, out = ctx.run, ctx.out
     import matplotlib
 
     matplotlib.use("Agg")
@@ -255,7 +275,10 @@ def fig_4_8(r: dict, out: Path) -> dict[str, Any]:
     return res
 
 
-def fig_4_9(r: dict, out: Path, lay) -> dict[str, Any]:
+@artefact("fig-4.9")
+def fig_4_9(ctx: Context) -> dict[str, Any]:
+    """Heading commands with their states at corners, and in a straight."""
+    r, out, lay = ctx.run, ctx.out, ctx.layout
     import matplotlib
 
     matplotlib.use("Agg")
@@ -306,13 +329,18 @@ def fig_4_9(r: dict, out: Path, lay) -> dict[str, Any]:
     return res
 
 
-def fig_4_10(r: dict, out: Path, lay) -> dict[str, Any]:
+@artefact("fig-4.10")
+def fig_4_10(ctx: Context) -> dict[str, Any]:
+    """Trajectories around corner 4 (the RZ), stateless against state-based."""
+    r, out, lay = ctx.run, ctx.out, ctx.layout
+    if not any(z.corner == 4 for z in lay.zones):
+        return {"skipped": f"{ctx.world} has no corner 4"}
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .view import draw_plan
+    from ..view import draw_plan
 
     z = next(z for z in lay.zones if z.corner == 4)
     cx, cy = z.center
@@ -350,7 +378,10 @@ def fig_4_10(r: dict, out: Path, lay) -> dict[str, Any]:
     return res
 
 
-def table_b_1(r: dict, out: Path) -> dict[str, Any]:
+@artefact("table-b.1")
+def table_b_1(ctx: Context) -> dict[str, Any]:
+    """The state-transition counts of the learned samples."""
+    r, out = ctx.run, ctx.out
     tr = r["agent"].transitions_
     rows = [[STATE_NAMES[i]] + tr[i].tolist() + [int(tr[i].sum())] for i in range(6)]
     rows.append(["total"] + tr.sum(0).tolist() + [int(tr.sum())])
@@ -371,13 +402,16 @@ def table_b_1(r: dict, out: Path) -> dict[str, Any]:
     return res
 
 
-def fig_4_13(r: dict, out: Path) -> dict[str, Any]:
+@artefact("fig-4.13")
+def fig_4_13(ctx: Context) -> dict[str, Any]:
+    """The learning time of each learned sample; the retrieval rate."""
+    r, out = ctx.run, ctx.out
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = np.array(r["agent"].tree_.times_ms_)
+    t = np.array(r["agent"].learning_times_ms)
     fig, ax = plt.subplots(figsize=(8, 3.2))
     ax.plot(np.arange(1, len(t) + 1), t, lw=0.6)
     ax.set_xlabel("learned sample")
@@ -410,53 +444,3 @@ def fig_4_13(r: dict, out: Path) -> dict[str, Any]:
     }
     write_json(out / "fig_4_13.json", res)
     return res
-
-
-def reproduce_chapter4(
-    out: str | Path,
-    artefacts=ARTEFACTS,
-    seed: int = 0,
-    quick: bool = False,
-    progress: bool = False,
-) -> dict[str, Any]:
-    from shoslif_sim.worlds import load_layout
-
-    out = Path(out)
-    world = "eb2_corner" if quick else "eb3_loop"
-    r = run_state_experiment(
-        out,
-        seed=seed,
-        laps=1 if quick else 10,
-        stateless_laps=1 if quick else 3,
-        world=world,
-        progress=progress,
-    )
-    lay = load_layout(world)
-    res: dict[str, Any] = {
-        "world": world,
-        "settings": {"agent": AGENT, "teaching": TEACHING, "env": ENV},
-        "teaching": {k: v for k, v in r["taught"].items() if k != "tree"},
-        "teacher_frames": r["teacher_frames"],
-        "teach_s": round(r["teach_s"], 1),
-    }
-    if "closed-loop" in artefacts:
-        res["closed-loop"] = closed_loop(r, out)
-    if "fig-4.8" in artefacts:
-        res["fig-4.8"] = fig_4_8(r, out)
-    if "fig-4.9" in artefacts:
-        res["fig-4.9"] = fig_4_9(r, out, lay)
-    if "fig-4.10" in artefacts:
-        res["fig-4.10"] = (
-            fig_4_10(r, out, lay)
-            if any(z.corner == 4 for z in lay.zones)
-            else {"skipped": f"{world} has no corner 4"}
-        )
-    if "table-b.1" in artefacts:
-        res["table-b.1"] = table_b_1(r, out)
-    if "fig-4.13" in artefacts:
-        res["fig-4.13"] = fig_4_13(r, out)
-    write_json(out / "results.json", res)
-    return res
-
-
-__all__ = ["reproduce_chapter4", "run_state_experiment", "ARTEFACTS", "plot_trajectories"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +24,10 @@ from shoslif_sim.rpt import RPTRegressor
 from shoslif_sim.worlds import load_layout
 from shoslif_sim.worlds.geometry import wrap_angle
 
-from .collect import FAN_OFFSETS_DEG, collect
-from .datasets import open_dataset
-from .report import save_figure, write_json, write_table
+from ..collect import FAN_PROTOCOL_OFFSETS_DEG, collect
+from ..datasets import open_dataset
+from ..report import save_figure, write_json, write_table
+from . import ArtefactContext, artefact
 
 THESIS = {
     "table_2_1": {
@@ -59,11 +61,23 @@ class Chapter2Data:
     X_test: np.ndarray
 
 
+class Context(ArtefactContext):
+    """Chapter 2's learning and test sets, drawn once (the drives kept in ``out/data``)."""
+
+    @cached_property
+    def data(self) -> Chapter2Data:
+        return chapter2_data(self.out / "data", seed=self.seed, quick=self.quick)
+
+    @cached_property
+    def subspace_figures(self) -> dict[str, Any]:
+        return _subspace_figures(self)
+
+
 def fan_classes(batch: SampleBatch, world: str = "eb2_corner") -> np.ndarray:
     """Table 2.1's classes: 0-4 from the fan's heading offset on straights, 5 at the corner."""
     lay = load_layout(world)
     cls = np.full(len(batch), 5, np.int64)
-    offsets = np.array(FAN_OFFSETS_DEG)
+    offsets = np.array(FAN_PROTOCOL_OFFSETS_DEG)
     for i in np.nonzero(batch.state == 0)[0]:
         x, y, yaw = batch.pose[i]
         proj = lay.centre.project(x, y)
@@ -146,16 +160,19 @@ def _trees(d: Chapter2Data, seed: int) -> dict[str, RPTRegressor]:
     hier = np.stack([corner, d.learn_class], axis=1)  # b1 corridor/corner, b2 class
     n = len(y)
     return {
-        "mdf": RPTRegressor(feature="mdf", q=n, random_state=seed).fit(
+        "mdf": RPTRegressor(feature="mdf", q=n, k=1, random_state=seed).fit(
             d.X_learn, y, labels=d.learn_class
         ),
-        "mef": RPTRegressor(feature="mef", root_feature="mdf", q=n, random_state=seed).fit(
+        "mef": RPTRegressor(feature="mef", root_feature="mdf", q=n, k=1, random_state=seed).fit(
             d.X_learn, y, labels=hier
         ),
     }
 
 
-def table_2_1(d: Chapter2Data, out: Path, seed: int = 0) -> dict[str, Any]:
+@artefact("table-2.1")
+def table_2_1(ctx: Context) -> dict[str, Any]:
+    """Nodes per level of the MDF and MEF trees over the learning set."""
+    d, out, seed = ctx.data, ctx.out, ctx.seed
     trees = _trees(d, seed)
     st = {k: t.tree_.stats() for k, t in trees.items()}
     levels = max(
@@ -243,8 +260,9 @@ def _subspaces(X, cls, tau=0.05):
     return (e.mean, e.vectors[:, :2]), (D.mean, D.directions[:, :2]), D
 
 
-def figs_2_10_to_2_13(d: Chapter2Data, out: Path) -> dict[str, Any]:
+def _subspace_figures(ctx: Context) -> dict[str, Any]:
     """MEF and MDF subspaces: learning and test samples, with the Fisher ratio of each."""
+    d, out = ctx.data, ctx.out
     import matplotlib
 
     matplotlib.use("Agg")
@@ -313,8 +331,10 @@ def figs_2_10_to_2_13(d: Chapter2Data, out: Path) -> dict[str, Any]:
     return res
 
 
-def fig_2_14(d: Chapter2Data, out: Path, seed: int = 0) -> dict[str, Any]:
+@artefact("fig-2.14")
+def fig_2_14(ctx: Context) -> dict[str, Any]:
     """Heading-error histograms on the test set: MEF tree k=1, MDF tree k=1, MDF tree k=4."""
+    d, out, seed = ctx.data, ctx.out, ctx.seed
     import matplotlib
 
     matplotlib.use("Agg")
@@ -362,11 +382,13 @@ def fig_2_14(d: Chapter2Data, out: Path, seed: int = 0) -> dict[str, Any]:
     return result
 
 
-def table_2_4(out: Path, seed: int = 0, quick: bool = False) -> dict[str, Any]:
+@artefact("table-2.4")
+def table_2_4(ctx: Context) -> dict[str, Any]:
     """Tree against flat search timing at n = 2850 (from the retrieval benchmark)."""
-    from .bench import bench_retrieval
+    from ..benchmarks.retrieval import bench_retrieval
 
-    r = bench_retrieval([2850], n_queries=200 if quick else 1000, seed=seed)["results"][0]
+    out = ctx.out
+    r = bench_retrieval([2850], n_queries=200 if ctx.quick else 1000, seed=ctx.seed)["results"][0]
     th = THESIS["table_2_4"]
     rows = [
         [
@@ -409,28 +431,25 @@ def table_2_4(out: Path, seed: int = 0, quick: bool = False) -> dict[str, Any]:
     return res
 
 
-ARTEFACTS = ("table-2.1", "fig-2.10", "fig-2.11", "fig-2.12", "fig-2.13", "fig-2.14", "table-2.4")
+@artefact("fig-2.10")
+def fig_2_10(ctx: Context) -> dict[str, Any]:
+    """The learning set in the MEF and MDF subspaces (Figs. 2.10-2.13 are made together)."""
+    return ctx.subspace_figures
 
 
-def reproduce_chapter2(
-    out: str | Path,
-    artefacts=ARTEFACTS,
-    seed: int = 0,
-    quick: bool = False,
-    data_dir: str | Path | None = None,
-) -> dict[str, Any]:
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    res: dict[str, Any] = {}
-    need_data = any(a != "table-2.4" for a in artefacts)
-    d = chapter2_data(data_dir or out / "data", seed=seed, quick=quick) if need_data else None
-    if "table-2.1" in artefacts:
-        res["table-2.1"] = table_2_1(d, out, seed)
-    if any(a in artefacts for a in ("fig-2.10", "fig-2.11", "fig-2.12", "fig-2.13")):
-        res["fig-2.10..2.13"] = figs_2_10_to_2_13(d, out)
-    if "fig-2.14" in artefacts:
-        res["fig-2.14"] = fig_2_14(d, out, seed)
-    if "table-2.4" in artefacts:
-        res["table-2.4"] = table_2_4(out, seed, quick)
-    write_json(out / "results.json", res)
-    return res
+@artefact("fig-2.11")
+def fig_2_11(ctx: Context) -> dict[str, Any]:
+    """The test set in the MEF and MDF subspaces."""
+    return ctx.subspace_figures
+
+
+@artefact("fig-2.12")
+def fig_2_12(ctx: Context) -> dict[str, Any]:
+    """The straight learning images in their own MEF and MDF subspaces."""
+    return ctx.subspace_figures
+
+
+@artefact("fig-2.13")
+def fig_2_13(ctx: Context) -> dict[str, Any]:
+    """The straight test images in those subspaces."""
+    return ctx.subspace_figures

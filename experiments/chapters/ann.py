@@ -1,298 +1,46 @@
-"""The thesis's comparison with neural approaches (sections 2.7 and 4.6) on the simulator.
+"""The thesis's comparison with ANN-based approaches (sections 2.7 and 4.6) on the simulator.
 
-* :func:`bench_baselines`: the Set 2 study of section 2.7.1 (100 random initialisations of the
-  ALVINN-style network, 10,000 epochs each, 318 samples of 30 x 40 images, 4 hidden units, 21
-  outputs; 5.2 CPU-days in the thesis), batched across initialisations, and the per-query
-  response time of each trained baseline and of SHOSLIF-N in the same run (Table 4.2).
-* :func:`reproduce_baselines`: Figs. 2.20/2.21 (the SSE of every restart; the error histogram of
-  the best), 4.16 (PCR initialisation converging), 4.17 (first-layer weights as images after
-  PCR, after training, and the leading discriminant vectors), 2.22/4.18 (heading-error
-  histograms on the training and test sets for SHOSLIF-N, the best MLP and the best RBF
-  network; ELVIS beside them), Table 4.1 (state prediction by a three-layer perceptron and an
-  RBF classifier) and Table 4.2 (response times).
-* :func:`drive_lap`: one closed-loop lap with an agent in ``CorridorEnv``.
+Figs. 2.20/2.21 (the SSE of every restart; the error histogram of the best), 4.16 (PCR
+initialisation converging), 4.17 (first-layer weights as images after PCR, after training,
+and the leading discriminant vectors), 2.22/4.18 (heading-error histograms on the training
+and test sets for SHOSLIF-N, the best MLP and the best RBF network; ELVIS beside them), Table
+4.1 (state prediction by a three-layer perceptron and an RBF classifier) and Table 4.2
+(response times).  The networks are :data:`~..benchmarks.baselines.NETWORKS`.
 
 The learning set is chapter 2's Set 2 drawn from the simulator (:func:`chapter2.chapter2_data`:
 318 images, 210 straight in five heading classes and 108 at the corner; a disjoint test set of
 204); chapter 4's Set 1 and Set 2 (Fig. 4.18, Table 4.1) are two teacher laps of eb3_loop.  All
-drives are cached under ``data_dir`` (default: the benchmarks' cache, ``SHOSLIF_SIM_CACHE`` or
-``~/.cache/shoslif-sim``, in ``chapter2/``).
+drives are cached under the benchmarks' cache (``SHOSLIF_SIM_CACHE`` or ``~/.cache/shoslif-sim``,
+in ``chapter2/``).
 """
 
 from __future__ import annotations
 
-import time
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from shoslif_sim.baselines.coding import GaussianCode
-from shoslif_sim.baselines.elvis import ELVIS
 from shoslif_sim.baselines.mlp import Perceptron
-from shoslif_sim.baselines.rbf import RBFNetwork
 from shoslif_sim.rpt import RPTRegressor
 
-from .report import save_figure, write_json, write_table
+from ..benchmarks.baselines import NETWORKS, default_data_dir, response_times, set2_study
+from ..benchmarks.baselines import THESIS as BENCH_THESIS
+from ..benchmarks.baselines import shoslif_tree as _shoslif
+from ..report import save_figure, write_json, write_table
+from . import ArtefactContext, artefact
 
 THESIS = {
-    "set2_study": {
-        "restarts": 100,
-        "epochs": 10_000,
-        "n": 318,
-        "hidden": 4,
-        "outputs": 21,
-        "cpu_days": 5.2,
-        "minutes_per_restart": 75,
-        "machine": "SUN SPARC-Ultra-I (MATLAB)",
-    },
+    **BENCH_THESIS,
     "table_4_1": {
         "set1->set1": {"MLP": 80.71, "RBFN": 90.64, "SHOSLIF": 100.0},
         "set1->set2": {"MLP": 73.16, "RBFN": 80.88, "SHOSLIF": 89.08},
         "set2->set1": {"MLP": 66.10, "RBFN": 79.59, "SHOSLIF": 87.09},
         "set2->set2": {"MLP": 85.66, "RBFN": 84.56, "SHOSLIF": 100.0},
     },
-    "table_4_2_ms": {"mlp": 5.9, "rbf": 84.0, "shoslif": 28.3},
-    "table_4_2_machine": "SUN SPARC-10 (C programs)",
 }
-ARTEFACTS = (
-    "fig-2.20",
-    "fig-2.21",
-    "fig-2.22",
-    "fig-4.16",
-    "fig-4.17",
-    "fig-4.18",
-    "table-4.1",
-    "table-4.2",
-)
-GOAL_MARGIN_M = 0.5
-
-
-def default_data_dir() -> Path:
-    """Where the chapter-2 drives are cached (beside the image bank of the benchmarks)."""
-    from .imagebank import bank_dir
-
-    return bank_dir().parent / "chapter2"
-
-
-def _data(data_dir, seed: int, quick: bool):
-    from .chapter2 import chapter2_data
-
-    return chapter2_data(
-        data_dir if data_dir is not None else default_data_dir(), seed=seed, quick=quick
-    )
-
-
-# ----------------------------------------------------------------------------- driving
-def trained_end_m(layout) -> float:
-    """Arc length where the trained part of an open route ends (its length when all of it is
-    trained)."""
-    L = layout.length_m
-    for s in np.arange(0.0, L, 0.1):
-        if not layout.train_at(float(s)):
-            return float(s)
-    return float(L)
-
-
-def drive_lap(
-    agent,
-    world: str = "eb2_corner",
-    seed: int = 0,
-    until: str = "trained",
-    max_steps: int | None = None,
-    env_config: dict | None = None,
-) -> dict[str, Any]:
-    """Drive one lap of ``world`` with ``agent`` in closed loop (its command every control
-    period).  ``until``: ``trained`` (the end of the part teacher drives use, on an open route
-    with an untrained part, like eb2_corner) or ``route`` (the route's end; a loop: one lap).
-    ``route_completion`` is the fraction of that distance driven before a collision or the
-    time limit (three times the nominal lap time)."""
-    from shoslif_sim.envs import CorridorEnv, time_limit_steps
-
-    if until not in ("trained", "route"):
-        raise ValueError(f"until must be 'trained' or 'route'; got {until!r}")
-    env = CorridorEnv(world, env_config or {})
-    try:
-        lay = env.layout
-        obs, info = env.reset(seed=seed)
-        s0 = float(info.get("s_m", 0.0))
-        if lay.closed:
-            target = float(lay.length_m)
-        else:
-            end = trained_end_m(lay) if until == "trained" else float(lay.length_m)
-            target = max(end - GOAL_MARGIN_M - s0, 1e-6)
-        limit = int(max_steps) if max_steps is not None else time_limit_steps(world)
-        agent.reset_state()
-        steps, completed, collided = 0, False, False
-        progress, headings = 0.0, []
-        t0 = time.perf_counter()
-        while steps < limit:
-            cmd = agent.act(obs)
-            headings.append(cmd.heading_correction_deg)
-            obs, _, terminated, truncated, info = env.step(
-                np.array([cmd.heading_correction_deg, cmd.speed_mps], np.float32)
-            )
-            steps += 1
-            progress = float(info.get("route_progress_m", progress))
-            collided = bool(info["collided"])
-            if progress >= target:
-                completed = not collided
-                break
-            if terminated or truncated:
-                break
-        return {
-            "world": lay.spec.name,
-            "seed": seed,
-            "until": until,
-            "completed": bool(completed),
-            "collided": collided,
-            "route_completion": round(float(min(max(progress / target, 0.0), 1.0)), 4),
-            "distance_m": round(progress, 3),
-            "target_m": round(target, 3),
-            "steps": steps,
-            "time_limit_steps": limit,
-            "sim_s": round(float(info.get("t_s", 0.0)), 2),
-            "wall_s": round(time.perf_counter() - t0, 2),
-            "mean_abs_command_deg": round(
-                float(np.mean(np.abs(headings))) if headings else 0.0, 3
-            ),
-        }
-    finally:
-        env.close()
-
-
-# ----------------------------------------------------------------------------- timing
-def median_ms(fn, queries: np.ndarray, reps: int) -> float:
-    """Median wall time of ``fn(query)`` in milliseconds, cycling through the queries."""
-    ts = []
-    for i in range(int(reps)):
-        x = queries[i % len(queries)]
-        t0 = time.perf_counter_ns()
-        fn(x)
-        ts.append(time.perf_counter_ns() - t0)
-    return float(np.median(ts)) / 1e6
-
-
-def _mappers(models: dict[str, Any], code: GaussianCode) -> dict[str, Any]:
-    """Vector -> heading for each trained model (Table 4.2 timed the mapping only)."""
-    K = code.n_outputs
-    out = {}
-    for name, m in models.items():
-        if isinstance(m, RPTRegressor):
-            out[name] = m.predict_one
-        else:
-            out[name] = (lambda mm: lambda x: code.decode_one(mm.output_one(x)[:K]))(m)
-    return out
-
-
-def response_times(
-    models: dict[str, Any], code: GaussianCode, queries: np.ndarray, reps: int = 2000
-) -> dict[str, float]:
-    """Median per-query response time (ms) of every model on the same queries, interleaved
-    in blocks so that a busy machine slows them alike."""
-    fns = _mappers(models, code)
-    for f in fns.values():  # warm caches and lazy state
-        for x in queries[:5]:
-            f(x)
-    blocks = 5
-    per = {k: [] for k in fns}
-    for _ in range(blocks):
-        for k, f in fns.items():
-            per[k].append(median_ms(f, queries, max(1, reps // blocks)))
-    return {k: round(float(np.median(v)), 4) for k, v in per.items()}
-
-
-# ----------------------------------------------------------------------------- the models
-def set2_study(
-    X: np.ndarray,
-    T: np.ndarray,
-    restarts: int,
-    epochs: int,
-    seed: int,
-    record_every: int | None = None,
-) -> Perceptron:
-    """Section 2.7.1: ``restarts`` random initialisations of the 4-hidden-unit network trained
-    for ``epochs`` epochs each, all at once; the best restart is kept."""
-    rec = record_every or max(1, epochs // 200)
-    return Perceptron(
-        hidden=(4,),
-        init="random",
-        n_restarts=restarts,
-        epochs=epochs,
-        record_every=rec,
-        random_state=seed,
-    ).fit(X, T)
-
-
-def _shoslif(X, y, labels, seed) -> RPTRegressor:
-    """SHOSLIF-N over the same samples: chapter 2's MDF tree (one leaf per sample)."""
-    return RPTRegressor(feature="mdf", q=len(X), random_state=seed).fit(X, y, labels=labels)
-
-
-def bench_baselines(
-    seed: int = 0,
-    quick: bool = False,
-    data_dir=None,
-    restarts: int | None = None,
-    epochs: int | None = None,
-) -> dict[str, Any]:
-    """The thesis's Set 2 study, batched: 100 restarts x 10,000 epochs (quick: 6 x 60), and
-    the per-query response time of each trained baseline and of SHOSLIF-N (Table 4.2)."""
-    d = _data(data_dir, seed, quick)
-    R = int(restarts if restarts is not None else (6 if quick else 100))
-    E = int(epochs if epochs is not None else (60 if quick else 10_000))
-    code = GaussianCode(21)
-    y = d.learn.heading_correction_deg.astype(np.float64)
-    T = code.encode(y)
-    t0 = time.perf_counter()
-    net = set2_study(d.X_learn, T, R, E, seed)
-    seconds = time.perf_counter() - t0
-    sse = net.sse_
-    pred = {
-        "train": code.decode(net.predict(d.X_learn)),
-        "test": code.decode(net.predict(d.X_test)),
-    }
-    rbf = RBFNetwork("ols", 60, width_scale=2.0, random_state=seed).fit(d.X_learn, T)
-    elvis = ELVIS(40).fit(d.X_learn, T)
-    shoslif = _shoslif(d.X_learn, y, d.learn_class, seed)
-    models = {"mlp": net, "rbf": rbf, "elvis": elvis, "shoslif": shoslif}
-    resp = response_times(models, code, d.X_test.astype(np.float32), reps=400 if quick else 3000)
-    th = THESIS["set2_study"]
-    return {
-        "restarts": R,
-        "epochs": E,
-        "n": int(len(d.X_learn)),
-        "d": int(d.X_learn.shape[1]),
-        "hidden": 4,
-        "outputs": 21,
-        "seconds": round(seconds, 2),
-        "train_seconds": round(float(net.train_seconds_), 2),
-        "epochs_per_second": round(R * E / seconds, 1),
-        "sse_min": round(float(sse.min()), 4),
-        "sse_median": round(float(np.median(sse)), 4),
-        "sse_max": round(float(sse.max()), 4),
-        "sse_quartiles": [round(float(q), 4) for q in np.percentile(sse, [25, 50, 75])],
-        "best_restart": int(net.best_restart_),
-        "best_heading_err_deg": {
-            k: round(
-                float(np.mean(np.abs(v - (y if k == "train" else d.test.heading_correction_deg)))),
-                3,
-            )
-            for k, v in pred.items()
-        },
-        "response_ms": resp,
-        "thesis_response_ms": THESIS["table_4_2_ms"],
-        "rbf_centres": int(len(rbf.centres_)),
-        "elvis_components": 40,
-        "thesis": {
-            "cpu_days": th["cpu_days"],
-            "seconds": th["cpu_days"] * 86400,
-            "machine": th["machine"],
-            "response_machine": THESIS["table_4_2_machine"],
-        },
-        "quick": bool(quick),
-        "seed": seed,
-    }
 
 
 # ----------------------------------------------------------------------------- reproduce
@@ -361,18 +109,34 @@ def _set1(d, seed: int, per_class: int):
     return idx
 
 
-class _Cache:
-    """Models shared between artefacts of one reproduce run."""
+class Context(ArtefactContext):
+    """Models shared between the artefacts of one run, each made once."""
 
-    def __init__(self, d, seed: int, quick: bool):
-        self.d, self.seed, self.quick = d, seed, quick
-        self.code = GaussianCode(21)
-        self.y = d.learn.heading_correction_deg.astype(np.float64)
-        self.y_test = d.test.heading_correction_deg.astype(np.float64)
-        self.T = self.code.encode(self.y)
+    def __init__(self, out, seed: int = 0, quick: bool = False):
+        super().__init__(out, seed, quick)
+        self.data_dir = default_data_dir()
+        self.code = NETWORKS.code()
         self.R = 6 if quick else 100
         self.E = 60 if quick else 10_000
         self._m: dict[str, Any] = {}
+
+    @cached_property
+    def d(self):
+        from .chapter2 import chapter2_data
+
+        return chapter2_data(self.data_dir, seed=self.seed, quick=self.quick)
+
+    @cached_property
+    def y(self) -> np.ndarray:
+        return self.d.learn.heading_correction_deg.astype(np.float64)
+
+    @cached_property
+    def y_test(self) -> np.ndarray:
+        return self.d.test.heading_correction_deg.astype(np.float64)
+
+    @cached_property
+    def T(self) -> np.ndarray:
+        return self.code.encode(self.y)
 
     def get(self, key, make):
         if key not in self._m:
@@ -400,7 +164,8 @@ class _Cache:
         )
 
 
-def fig_2_20(c: _Cache, out: Path) -> dict[str, Any]:
+@artefact("fig-2.20")
+def fig_2_20(c: Context) -> dict[str, Any]:
     """Set 1: 100 random restarts (SSE of each, the best circled), the targets of the five
     classes, the error histogram of the best and its outputs over the targets per class."""
     plt = _plt()
@@ -450,15 +215,16 @@ def fig_2_20(c: _Cache, out: Path) -> dict[str, Any]:
         "trials_within_2x_best": int(np.sum(sse <= 2 * sse.min())),
         "best_trial": int(np.argmin(sse)),
         "best_errors": _err_stats(h - y),
-        "png": save_figure(fig, out / "fig_2_20.png"),
+        "png": save_figure(fig, c.out / "fig_2_20.png"),
         "thesis": "only a few of 100 trials reach a small SSE; the best fits the training "
         "set (Fig. 2.20, qualitative)",
     }
-    write_json(out / "fig_2_20.json", res)
+    write_json(c.out / "fig_2_20.json", res)
     return res
 
 
-def fig_2_21(c: _Cache, out: Path) -> dict[str, Any]:
+@artefact("fig-2.21")
+def fig_2_21(c: Context) -> dict[str, Any]:
     """Set 2 (318 images): the SSE of 100 random restarts, their training curves, and the
     error histogram of the best on the training set."""
     plt = _plt()
@@ -497,7 +263,7 @@ def fig_2_21(c: _Cache, out: Path) -> dict[str, Any]:
         "trials_within_2x_best": int(np.sum(sse <= 2 * sse.min())),
         "best_trial": int(net.best_restart_),
         "best_errors_train": _err_stats(h - c.y),
-        "png": save_figure(fig, out / "fig_2_21.png"),
+        "png": save_figure(fig, c.out / "fig_2_21.png"),
         "thesis": {
             "cpu_days": THESIS["set2_study"]["cpu_days"],
             "minutes_per_restart": THESIS["set2_study"]["minutes_per_restart"],
@@ -505,20 +271,19 @@ def fig_2_21(c: _Cache, out: Path) -> dict[str, Any]:
             "initial weights (Fig. 2.21, qualitative)",
         },
     }
-    write_json(out / "fig_2_21.json", res)
+    write_json(c.out / "fig_2_21.json", res)
     return res
 
 
-def fig_4_16(c: _Cache, out: Path) -> dict[str, Any]:
+@artefact("fig-4.16")
+def fig_4_16(c: Context) -> dict[str, Any]:
     """Set A from a PCR initialisation, 1000 epochs: outputs over targets, and its training
     record beside the random restarts' (Fig. 4.16)."""
     plt = _plt()
     idx, X, y, cls = c.set1()
     T = c.code.encode(y)
     E = 100 if c.quick else 1000
-    net = Perceptron(hidden=(4,), init="pcr", epochs=E, record_every=1, random_state=c.seed).fit(
-        X, T
-    )
+    net = NETWORKS.pcr_mlp(c.seed, E, record_every=1).fit(X, T)
     rand = c.study1()
     outs = net.predict(X)
     h = c.code.decode(outs)
@@ -571,12 +336,12 @@ def fig_4_16(c: _Cache, out: Path) -> dict[str, Any]:
             "sse_median": round(float(np.median(rand.history_[at])), 4),
         },
         "errors": _err_stats(h - y),
-        "png": save_figure(fig, out / "fig_4_16.png"),
+        "png": save_figure(fig, c.out / "fig_4_16.png"),
         "thesis": "with PCR initial weights the training converged quickly to a very small "
         "SSE in 1000 epochs; outputs smooth, each class compact (Fig. 4.16, "
         "qualitative)",
     }
-    write_json(out / "fig_4_16.json", res)
+    write_json(c.out / "fig_4_16.json", res)
     return res
 
 
@@ -587,14 +352,15 @@ def _subspace_cosines(A: np.ndarray, B: np.ndarray) -> list[float]:
     return [round(float(s), 4) for s in np.linalg.svd(qa.T @ qb, compute_uv=False)]
 
 
-def fig_4_17(c: _Cache, out: Path) -> dict[str, Any]:
+@artefact("fig-4.17")
+def fig_4_17(c: Context) -> dict[str, Any]:
     """First-layer weights as 30 x 40 images: after PCR, after back-propagation, and the first
     five discriminant vectors of the six classes (Fig. 4.17)."""
     from shoslif_sim.features import dkl
 
     plt = _plt()
     E = 100 if c.quick else 2000
-    net = Perceptron(hidden=(4,), init="pcr", epochs=E, random_state=c.seed).fit(c.d.X_learn, c.T)
+    net = NETWORKS.pcr_mlp(c.seed, E).fit(c.d.X_learn, c.T)
     W0 = net.initial_layers_[0][0].astype(np.float64)
     W1 = net.layers_[0][0].astype(np.float64)
     D = dkl(c.d.X_learn, c.d.learn_class, n_components=5)
@@ -628,11 +394,11 @@ def fig_4_17(c: _Cache, out: Path) -> dict[str, Any]:
         "cosines_pcr_vs_lda": _subspace_cosines(pca4, lda),
         "cosines_trained_vs_pcr": _subspace_cosines(W1, pca4),
         "weight_change_ratio": round(float(np.linalg.norm(W1 - W0) / np.linalg.norm(W0)), 4),
-        "png": save_figure(fig, out / "fig_4_17.png"),
+        "png": save_figure(fig, c.out / "fig_4_17.png"),
         "thesis": "back-propagation from a PCR start gets weights similar to linear "
         "discriminant analysis (Fig. 4.17, qualitative)",
     }
-    write_json(out / "fig_4_17.json", res)
+    write_json(c.out / "fig_4_17.json", res)
     return res
 
 
@@ -660,16 +426,15 @@ def _comparison(
     return {"errors": res, "bins_deg": ERR_BINS_DEG.tolist(), "png": save_figure(fig, png)}
 
 
-def fig_2_22(c: _Cache, out: Path) -> dict[str, Any]:
+@artefact("fig-2.22")
+def fig_2_22(c: Context) -> dict[str, Any]:
     """SHOSLIF-N, the best of the random-restart perceptrons (Fig. 2.21's circle) and a
     forced-clustering RBF network with 60 centres, on Set 2 and the 204 test images."""
     d, code = c.d, c.code
     tree = _shoslif(d.X_learn, c.y, d.learn_class, c.seed)
     net = c.study2()
-    rbf = RBFNetwork("forced", 60, width_scale=2.0, random_state=c.seed).fit(
-        d.X_learn, c.T, labels=d.learn_class
-    )
-    elvis = ELVIS(40).fit(d.X_learn, c.T)
+    rbf = NETWORKS.rbf(c.seed, "forced").fit(d.X_learn, c.T, labels=d.learn_class)
+    elvis = NETWORKS.elvis().fit(d.X_learn, c.T)
 
     def both(f):
         return f(d.X_learn), f(d.X_test)
@@ -691,7 +456,7 @@ def fig_2_22(c: _Cache, out: Path) -> dict[str, Any]:
         models,
         (c.y, c.y_test),
         f"Fig. 2.22: {len(c.y)} training images, {len(c.y_test)} test images",
-        out / "fig_2_22.png",
+        c.out / "fig_2_22.png",
         notes,
     )
     res["thesis"] = (
@@ -699,7 +464,7 @@ def fig_2_22(c: _Cache, out: Path) -> dict[str, Any]:
         "test set, RBF a bit worse on the training set; SHOSLIF-N best on both "
         "(Fig. 2.22, qualitative)"
     )
-    write_json(out / "fig_2_22.json", res)
+    write_json(c.out / "fig_2_22.json", res)
     return res
 
 
@@ -707,8 +472,8 @@ def chapter4_sets(data_dir: Path, seed: int, quick: bool, d=None) -> dict[str, A
     """Section 4.6's Set 1 (~500 samples) and Set 2 (~300): two teacher laps of eb3_loop on
     different occasions (seeds), every 0.85 m and every 1.4 m.  Quick: chapter 2's quick sets
     stand in (a smoke test; eb3_loop laps take a while)."""
-    from .collect import collect
-    from .datasets import open_dataset
+    from ..collect import collect
+    from ..datasets import open_dataset
 
     if quick:
         return {"set1": d.learn, "set2": d.test, "source": "chapter-2 quick sets (stand-in)"}
@@ -732,19 +497,18 @@ def _chapter4_models(train, seed: int, code: GaussianCode, quick: bool):
     y = train.heading_correction_deg.astype(np.float64)
     T = code.encode(y)
     labels = drive_labels(train)
-    tree = RPTRegressor(feature="mdf", q=len(X), random_state=seed).fit(X, y, labels=labels)
-    net = Perceptron(
-        hidden=(4,), init="pcr", epochs=100 if quick else 2000, random_state=seed
-    ).fit(X, T)
-    rbf = RBFNetwork("ols", 60, width_scale=2.0, random_state=seed).fit(X, T)
-    elvis = ELVIS(40).fit(X, T)
+    tree = _shoslif(X, y, labels, seed)
+    net = NETWORKS.pcr_mlp(seed, 100 if quick else 2000).fit(X, T)
+    rbf = NETWORKS.rbf(seed).fit(X, T)
+    elvis = NETWORKS.elvis().fit(X, T)
     return pre, {"SHOSLIF-N": tree, "best MLP": net, "best RBF": rbf, "ELVIS": elvis}
 
 
-def fig_4_18(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
+@artefact("fig-4.18")
+def fig_4_18(c: Context) -> dict[str, Any]:
     """Chapter 4's comparison: trained on Set 1, tested on Set 2: SHOSLIF-N, a PCR-initialised
     perceptron and an OLS-centred RBF network (ELVIS beside)."""
-    sets = c.get("ch4", lambda: chapter4_sets(data_dir, c.seed, c.quick, c.d))
+    sets = c.get("ch4", lambda: chapter4_sets(c.data_dir, c.seed, c.quick, c.d))
     code = c.code
     pre, models = _chapter4_models(sets["set1"], c.seed, code, c.quick)
     Xtr, Xte = pre.transform(sets["set1"].image), pre.transform(sets["set2"].image)
@@ -771,25 +535,26 @@ def fig_4_18(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
         truth,
         f"Fig. 4.18: trained on Set 1 ({len(Xtr)}), tested on Set 2 "
         f"({len(Xte)}); {sets['source']}",
-        out / "fig_4_18.png",
+        c.out / "fig_4_18.png",
         notes,
     )
     res["source"] = sets["source"]
     res["thesis"] = (
         "SHOSLIF perfect on the training set and better than MLP and RBFN (Fig. 4.18, qualitative)"
     )
-    write_json(out / "fig_4_18.json", res)
+    write_json(c.out / "fig_4_18.json", res)
     return res
 
 
-def table_4_1(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
+@artefact("table-4.1")
+def table_4_1(c: Context) -> dict[str, Any]:
     """State prediction (I_t, s_{t-1}) -> s_t (section 4.6.3): a three-layer perceptron and an
     OLS-centred RBF classifier, trained on one set and tested on both, then the other way."""
     from shoslif_sim.baselines.mlp import MLPStateClassifier
     from shoslif_sim.baselines.rbf import RBFStateClassifier
     from shoslif_sim.preprocess import Preprocessor
 
-    sets = c.get("ch4", lambda: chapter4_sets(data_dir, c.seed, c.quick, c.d))
+    sets = c.get("ch4", lambda: chapter4_sets(c.data_dir, c.seed, c.quick, c.d))
     pre = Preprocessor("global", "zscore")
     data = {
         k: (pre.transform(sets[k].image), sets[k].prev_state, sets[k].state)
@@ -829,7 +594,7 @@ def table_4_1(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
             ]
         )
     files = write_table(
-        out / "table_4_1",
+        c.out / "table_4_1",
         [
             "train",
             "test",
@@ -855,22 +620,21 @@ def table_4_1(c: _Cache, out: Path, data_dir: Path) -> dict[str, Any]:
         "states_in_sets": {k: sets[k].state_counts() for k in ("set1", "set2")},
         "files": files,
     }
-    write_json(out / "table_4_1.json", res)
+    write_json(c.out / "table_4_1.json", res)
     return res
 
 
-def table_4_2(c: _Cache, out: Path) -> dict[str, Any]:
+@artefact("table-4.2")
+def table_4_2(c: Context) -> dict[str, Any]:
     """Per-query response times after training on Set 2, ours beside the thesis's."""
     d = c.d
-    mlp = Perceptron(
-        hidden=(4,), init="pcr", epochs=50 if c.quick else 2000, random_state=c.seed
-    ).fit(d.X_learn, c.T)
-    rbf = RBFNetwork("ols", 60, width_scale=2.0, random_state=c.seed).fit(d.X_learn, c.T)
+    mlp = NETWORKS.pcr_mlp(c.seed, 50 if c.quick else 2000).fit(d.X_learn, c.T)
+    rbf = NETWORKS.rbf(c.seed).fit(d.X_learn, c.T)
     models = {
         "mlp": mlp,
         "rbf": rbf,
         "shoslif": _shoslif(d.X_learn, c.y, d.learn_class, c.seed),
-        "elvis": ELVIS(40).fit(d.X_learn, c.T),
+        "elvis": NETWORKS.elvis().fit(d.X_learn, c.T),
     }
     ms = response_times(models, c.code, d.X_test.astype(np.float32), reps=300 if c.quick else 3000)
     th = THESIS["table_4_2_ms"]
@@ -897,7 +661,7 @@ def table_4_2(c: _Cache, out: Path) -> dict[str, Any]:
         ],
     ]
     files = write_table(
-        out / "table_4_2",
+        c.out / "table_4_2",
         [
             "",
             "MLP (ours)",
@@ -916,37 +680,5 @@ def table_4_2(c: _Cache, out: Path) -> dict[str, Any]:
         f"{THESIS['table_4_2_machine']}.",
     )
     res = {"ours_ms": ms, "thesis_ms": th, "rbf_centres": int(len(rbf.centres_)), "files": files}
-    write_json(out / "table_4_2.json", res)
-    return res
-
-
-def reproduce_baselines(
-    out, artefacts=ARTEFACTS, seed: int = 0, quick: bool = False, data_dir=None
-) -> dict[str, Any]:
-    """Write the figures and tables of ``artefacts`` (names in ARTEFACTS) into ``out``."""
-    out = Path(out)
-    unknown = [a for a in artefacts if a not in ARTEFACTS]
-    if unknown:
-        raise ValueError(f"unknown artefact(s) {unknown}; available: {', '.join(ARTEFACTS)}")
-    out.mkdir(parents=True, exist_ok=True)
-    data_dir = Path(data_dir) if data_dir is not None else default_data_dir()
-    d = _data(data_dir, seed, quick)
-    c = _Cache(d, seed, quick)
-    res: dict[str, Any] = {}
-    makers = {
-        "fig-2.20": lambda: fig_2_20(c, out),
-        "fig-2.21": lambda: fig_2_21(c, out),
-        "fig-4.16": lambda: fig_4_16(c, out),
-        "fig-4.17": lambda: fig_4_17(c, out),
-        "fig-2.22": lambda: fig_2_22(c, out),
-        "fig-4.18": lambda: fig_4_18(c, out, data_dir),
-        "table-4.1": lambda: table_4_1(c, out, data_dir),
-        "table-4.2": lambda: table_4_2(c, out),
-    }
-    for name in ARTEFACTS:
-        if name in artefacts:
-            t0 = time.perf_counter()
-            res[name] = makers[name]()
-            res[name]["wall_s"] = round(time.perf_counter() - t0, 2)
-    write_json(out / "results.json", res)
+    write_json(c.out / "table_4_2.json", res)
     return res

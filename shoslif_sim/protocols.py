@@ -1,0 +1,159 @@
+"""The protocols the rest of the project relies on, declared (DESIGN.md, Interfaces).
+
+* :class:`Agent`: what every agent is (``fit``, ``partial_fit``, ``reset_state``, ``act``,
+  ``save``, ``load``); ``drive``, ``train`` and the contract checks need nothing more.
+* :class:`Introspective`: a driving agent that can say what it thinks, frame by frame: its
+  state, whether the view is novel (it asks to stop), its last answer.  The closed-loop
+  driver records it where an agent has it.
+* :class:`CameraAware`: an agent that remembers the camera it learned from;
+  :class:`Summarized`: one that reports figures of what it learned.
+* :class:`OnlineLearner`: what on-line teaching (thesis chapter 3, section 4.5) needs of a
+  learner: one frame learned or rejected at a time, told what kind of frame it is.
+
+The checks are ``isinstance`` checks (the protocols are runtime-checkable), so an agent from
+another package takes part as soon as it has the methods.
+"""
+
+from __future__ import annotations
+
+from contextlib import AbstractContextManager
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from .data import SampleBatch
+from .vocabulary import Command
+
+# what a frame presented to an on-line learner is (section 4.5):
+#   drive       a frame of the teacher's drive, in driving order
+#   shot        an extra view of the drive's current position (a fan shot, section 2.6.1)
+#   correction  a frame of the learner's own drive, with the teacher's labels
+#   recovery    a drive frame presented once more with another previous state
+FRAME_KINDS = ("drive", "shot", "correction", "recovery")
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """An agent maps one camera image to a Command (DESIGN.md, Agent)."""
+
+    name: str
+
+    def fit(self, samples: SampleBatch) -> Agent:
+        """Learn ``samples`` from scratch; returns the agent."""
+        ...
+
+    def partial_fit(self, samples: SampleBatch) -> Agent:
+        """Learn ``samples`` on top of what the agent knows (as far as its method can)."""
+        ...
+
+    def reset_state(self) -> None:
+        """Forget the state of a drive (the start of a new drive)."""
+        ...
+
+    def act(self, image: np.ndarray) -> Command:
+        """One frame in, one command out."""
+        ...
+
+    def save(self, path) -> None:
+        """Write the fitted agent to a model file (atomically)."""
+        ...
+
+    @classmethod
+    def load(cls, path) -> Agent:
+        """The agent saved in a model file, checked."""
+        ...
+
+
+@dataclass(frozen=True)
+class Introspection:
+    """What a driving agent thinks about the frame it answered last.
+
+    ``state``: its confirmed state (a code of the vocabulary), ``None`` for a stateless agent;
+    ``novel``: the view was unlike anything it learned, and it asks to stop;
+    ``correlation``: how alike the view and the nearest learned sample were (1: the same,
+    about 0: unrelated), where the agent measures it;
+    ``answer``: the rest of its answer (predicted state, distance, attention ...).
+    """
+
+    state: int | None = None
+    novel: bool = False
+    correlation: float | None = None
+    answer: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Introspective(Protocol):
+    def introspect(self) -> Introspection:
+        """What the agent thinks about the frame of its last ``act``."""
+        ...
+
+
+@runtime_checkable
+class Summarized(Protocol):
+    def learning_stats(self) -> dict[str, Any]:
+        """Figures of what the agent learned (a tree's nodes and levels, a network's size)."""
+        ...
+
+
+@runtime_checkable
+class CameraAware(Protocol):
+    """An agent that remembers the camera of the images it learned: it sees only images like
+    those, so its model file keeps the camera and a drive uses it unless told otherwise."""
+
+    def remember_camera(self, camera: dict[str, Any] | None) -> None:
+        """The camera settings (``EnvConfig.camera``) of the images the agent learns."""
+        ...
+
+    def learned_camera(self) -> dict[str, Any] | None:
+        """Those settings (None: the default camera)."""
+        ...
+
+
+@runtime_checkable
+class OnlineLearner(Protocol):
+    """What teaching needs of a learner (``shoslif-sim teach``)."""
+
+    tolerance_deg: float
+
+    def learn_frame(
+        self,
+        image: np.ndarray,
+        prev_state: int,
+        state: int,
+        heading_correction_deg: float,
+        speed_mps: float,
+        kind: str = "drive",
+    ) -> int:
+        """Present one frame with the teacher's labels (``kind`` one of FRAME_KINDS); returns
+        how many samples were learned from it (0: rejected, the learner already knew)."""
+        ...
+
+    def end_drive(self) -> None:
+        """The end of a teacher drive: nothing carries over to the next."""
+        ...
+
+    def correction_needed(
+        self, command: Command, heading_correction_deg: float, speed_mps: float
+    ) -> bool:
+        """Whether ``command`` differs from the teacher's by more than the learner's
+        tolerance (the teacher then takes the joystick, in "gap" teaching)."""
+        ...
+
+    def teacher_watching(self) -> AbstractContextManager:
+        """A context in which the learner drives under supervision (no novelty stops)."""
+        ...
+
+    @property
+    def n_learned(self) -> int:
+        """Samples learned so far."""
+        ...
+
+    @property
+    def n_seen(self) -> int:
+        """Frames presented so far (learned or rejected)."""
+        ...
+
+    def learning_stats(self) -> dict[str, Any]:
+        """Figures of what was learned (the tree's nodes and levels ...)."""
+        ...
