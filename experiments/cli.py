@@ -18,9 +18,12 @@ import platform
 import re
 import sys
 from functools import wraps
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
+
+if TYPE_CHECKING:
+    from .teach import TeachingSettings
 
 EXIT_USAGE = 2
 RANDOMIZE = ("lighting", "textures", "passers-by")
@@ -237,9 +240,7 @@ def train(agent_name, data, out, sets, seed, as_json):
 
     from .datasets import open_dataset
 
-    params = parse_sets(sets)
-    params.setdefault("random_state", seed)
-    agent = make_agent(agent_name, params)
+    agent = make_agent(agent_name, parse_sets(sets), seed=seed)
     batch = SampleBatch.concatenate(open_dataset(d).load() for d in data)
     t0 = time.perf_counter()
     agent.fit(batch)
@@ -307,55 +308,60 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
     emit({"model": model, **res}, as_json, seed)
 
 
-# the teach options and the teaching settings they set
-TEACH_OPTIONS = {
-    "rounds": "--rounds",
-    "intervention.mode": "--intervene",
-    "fan.every_m": "--fan-every",
-    "fan.turn_every_m": "--fan-turn-every",
-    "fan.offsets_deg": "--fan-offsets",
-    "fan.turn_offsets_deg": "--fan-turn-offsets",
-    "fan.turn_shift_m": "--fan-turn-shift",
-    "fan.shift_m": "--fan-shift",
-    "recover_every_m": "--recover-every",
-}
+_POSITIVE = click.FloatRange(min=0, min_open=True)
+# the teach options: (option, the teaching setting it sets, click's keywords); defaults are
+# the settings' own (TeachingSettings)
+TEACH_OPTIONS = (
+    ("--rounds", "rounds", dict(type=click.IntRange(min=0), help="learner rounds after the "
+     "teacher's")),
+    ("--intervene", "intervention.mode", dict(type=click.Choice(["gap", "safety"]),
+     help="when the teacher takes the joystick in learner rounds")),
+    ("--fan-every", "fan.every_m", dict(type=_POSITIVE, help="fan shots every so many metres "
+     "of the teacher's drive")),
+    ("--fan-turn-every", "fan.turn_every_m", dict(type=_POSITIVE, help="fan shots every so "
+     "many metres where the state is not S")),
+    ("--fan-offsets", "fan.offsets_deg", dict(callback=_numbers("degrees"), help="comma list "
+     "of the fan's heading offsets (degrees) in S")),
+    ("--fan-turn-offsets", "fan.turn_offsets_deg", dict(callback=_numbers("degrees"),
+     help="comma list of the fan's heading offsets (degrees) where the state is not S")),
+    ("--fan-turn-shift", "fan.turn_shift_m", dict(callback=_numbers("metres"), help="comma "
+     "list, one per turn offset: take each turn view this far left of the centre line "
+     "(negative: right) instead of at the robot's position")),
+    ("--fan-shift", "fan.shift_m", dict(callback=_numbers("metres"), help="comma list, one "
+     "per straight offset: the same for the straight fans")),
+    ("--recover-every", "recover_every_m", dict(type=_POSITIVE, help="state-based learners: "
+     "every so many metres of straight, the frame also with A as the previous state, "
+     "labelled S")),
+)  # fmt: skip
 
 
-def _teaching(
-    rounds,
-    intervene,
-    fan_every_m,
-    fan_turn_every_m,
-    fan_offsets_deg,
-    fan_turn_offsets_deg,
-    fan_turn_shift_m,
-    fan_shift_m,
-    recover_every_m,
-    teach_sets,
-):
-    """The teaching settings the options ask for (given options only; the rest default)."""
+def _dest(key: str) -> str:
+    return "teach_" + key.replace(".", "_")
+
+
+def teaching_options(fn):
+    """The teach options, each setting one key of the teaching settings."""
+    for option, key, kw in reversed(TEACH_OPTIONS):
+        rest = {k: v for k, v in kw.items() if k != "help"}
+        fn = click.option(option, _dest(key), default=None, help=f"{kw['help']} [{key}]", **rest)(
+            fn
+        )
+    return fn
+
+
+def _teaching(options: dict[str, Any], teach_sets) -> TeachingSettings:
+    """The teaching settings the options ask for (the rest: the defaults); a bad value is
+    refused naming the options that set it."""
     from .teach import TeachingSettings
 
-    values = (
-        rounds,
-        intervene,
-        fan_every_m,
-        fan_turn_every_m,
-        fan_offsets_deg,
-        fan_turn_offsets_deg,
-        fan_turn_shift_m,
-        fan_shift_m,
-        recover_every_m,
-    )
-    given = dict(zip(TEACH_OPTIONS, values, strict=True))
-    overrides = {k: v for k, v in given.items() if v is not None}
+    overrides = {
+        k: options[_dest(k)] for _, k, _ in TEACH_OPTIONS if options[_dest(k)] is not None
+    }
     overrides.update(parse_sets(teach_sets, "--teach-set"))
     try:
         return TeachingSettings.from_overrides(overrides)
     except ValueError as e:
-        named = [
-            o for k, o in TEACH_OPTIONS.items() if re.search(rf"\b{k.split('.')[-1]}\b", str(e))
-        ]
+        named = [o for o, k, _ in TEACH_OPTIONS if re.search(rf"\b{k.split('.')[-1]}\b", str(e))]
         raise click.BadParameter(str(e), param_hint=" / ".join(named) or "--teach-set") from None
 
 
@@ -369,70 +375,8 @@ def _teaching(
 )
 @click.option("--world", required=True, help=WORLD_HELP)
 @click.option("--out", required=True, help="model file to write")
-@click.option(
-    "--rounds",
-    type=click.IntRange(min=0),
-    default=None,
-    help="learner rounds after the teacher's [default: 8]",
-)
 @click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
-@click.option(
-    "--intervene",
-    type=click.Choice(["gap", "safety"]),
-    default=None,
-    help="when the teacher takes the joystick in learner rounds [default: gap]",
-)
-@click.option(
-    "--fan-every",
-    "fan_every_m",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    help="fan shots every so many metres of the teacher's drive",
-)
-@click.option(
-    "--fan-turn-every",
-    "fan_turn_every_m",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    help="fan shots every so many metres where the state is not S",
-)
-@click.option(
-    "--fan-offsets",
-    "fan_offsets_deg",
-    callback=_numbers("degrees"),
-    default=None,
-    help="comma list of the fan's heading offsets (degrees) in S",
-)
-@click.option(
-    "--fan-turn-offsets",
-    "fan_turn_offsets_deg",
-    callback=_numbers("degrees"),
-    default=None,
-    help="comma list of the fan's heading offsets (degrees) where the state is not S",
-)
-@click.option(
-    "--fan-turn-shift",
-    "fan_turn_shift_m",
-    callback=_numbers("metres"),
-    default=None,
-    help="comma list, one per turn offset: take each turn view this far left of the centre "
-    "line (negative: right) instead of at the robot's position",
-)
-@click.option(
-    "--fan-shift",
-    "fan_shift_m",
-    callback=_numbers("metres"),
-    default=None,
-    help="comma list, one per straight offset: the same for the straight fans",
-)
-@click.option(
-    "--recover-every",
-    "recover_every_m",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=None,
-    help="state-based learners: every so many metres of straight, the frame also with A as "
-    "the previous state, labelled S",
-)
+@teaching_options
 @click.option(
     "--teach-set",
     "teach_sets",
@@ -448,51 +392,19 @@ def _teaching(
     "camera for later drives)",
 )
 @common
-def teach(
-    agent_name,
-    world,
-    out,
-    rounds,
-    randomize,
-    intervene,
-    fan_every_m,
-    fan_turn_every_m,
-    fan_offsets_deg,
-    fan_turn_offsets_deg,
-    fan_turn_shift_m,
-    fan_shift_m,
-    recover_every_m,
-    teach_sets,
-    sets,
-    env_sets,
-    seed,
-    as_json,
-):
+def teach(agent_name, world, out, randomize, teach_sets, sets, env_sets, seed, as_json, **opts):
     """On-line learning while the teacher, then the learner, drives."""
     from shoslif_sim.registry import agent_spec, make_agent
 
     from .teach import teach as run
 
-    settings = _teaching(
-        rounds,
-        intervene,
-        fan_every_m,
-        fan_turn_every_m,
-        fan_offsets_deg,
-        fan_turn_offsets_deg,
-        fan_turn_shift_m,
-        fan_shift_m,
-        recover_every_m,
-        teach_sets,
-    )
+    settings = _teaching(opts, teach_sets)
     if settings.recover_every_m and "states" not in agent_spec(agent_name).capabilities:
         raise click.BadParameter(
             f"recovery frames are for state-based learners, not {agent_name}",
             param_hint="--recover-every",
         )
-    params = parse_sets(sets)
-    params.setdefault("random_state", seed)
-    agent = make_agent(agent_name, params)
+    agent = make_agent(agent_name, parse_sets(sets), seed=seed)
     res = run(
         agent,
         world,

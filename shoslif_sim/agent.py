@@ -27,10 +27,12 @@ from .data import SampleBatch
 from .features import bin_labels
 from .io import ModelFormatError, from_params, json_values, load_model, save_model
 from .preprocess import Preprocessor
-from .protocols import FRAME_KINDS, Introspection
+from .protocols import FRAME_KINDS, Agent, Introspection
 from .registry import KIND_PREFIX
 from .rpt import RPTRegressor
 from .vocabulary import Command, S
+
+__all__ = ["Agent", "ImageAgent", "IncrementalAgent", "MDFAgent", "MEFAgent", "SHOSLIFAgent"]
 
 
 def drive_labels(samples: SampleBatch, bin_width: float = 5.0) -> np.ndarray:
@@ -413,7 +415,8 @@ class IncrementalAgent(OnlineTreeAgent):
             variant=self.variant,
             tolerance=self.tolerance_deg,
             tolerance_weights=[1.0, self.speed_weight],
-            k=1,
+            k=1,  # learn or reject by the single path; driving retrieves over self.k paths
+            interpolation="nearest",
             random_state=self.random_state,
         )
 

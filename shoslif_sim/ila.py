@@ -71,7 +71,11 @@ class IncrementalRPT(OnlineTree):
     linear_check : bool
         Check the first P1 samples for acceptance by linear search (section 3.5).
     k : int
-        Competitive paths P for retrieval (1: the single path).
+        Competitive paths P for retrieval, and the learn-or-reject check's retrieval (1: the
+        single path of the thesis's timing experiment).
+    interpolation : 'distance' or 'nearest'
+        The output of the k retrieved samples: interpolated by distance (the default, about
+        as accurate as exact k-nearest-neighbour regression with k = 8) or the nearest's.
     power_iter, rqcg_iter, rqcg_incremental_iter : int
         K_p, K_r and K_ri of the thesis.
     """
@@ -84,8 +88,8 @@ class IncrementalRPT(OnlineTree):
         tolerance=0.0,
         tolerance_weights=None,
         linear_check=True,
-        k=1,
-        interpolation="nearest",
+        k=8,
+        interpolation="distance",
         kndb_alpha=10.0,
         eps=1e-6,
         power_iter=100,

@@ -61,9 +61,16 @@ class AgentSpec:
     def check_params(self) -> dict[str, Any]:
         return dict(getattr(self.cls, "check_params", {}))
 
-    def make(self, **params) -> Any:
-        """A new, unfitted agent with ``params`` (unknown ones refused by name)."""
+    def make(self, seed: int | None = None, **params) -> Any:
+        """A new, unfitted agent with ``params`` (unknown ones refused by name); ``seed`` is
+        its ``random_state`` where it has one and ``params`` do not set it."""
         agent = self.cls()
+        if (
+            seed is not None
+            and "random_state" in agent.get_params()
+            and ("random_state" not in params)
+        ):
+            params = {**params, "random_state": int(seed)}
         if params:
             agent.set_params(**params)
         return agent
@@ -151,8 +158,8 @@ def spec_of(agent: Any) -> AgentSpec:
     return spec
 
 
-def make_agent(name: str, params: dict[str, Any] | None = None) -> Any:
-    return agent_spec(name).make(**(params or {}))
+def make_agent(name: str, params: dict[str, Any] | None = None, seed: int | None = None) -> Any:
+    return agent_spec(name).make(seed=seed, **(params or {}))
 
 
 def load_agent(path: str | Path) -> Any:

@@ -282,7 +282,10 @@ class RPTRegressor(Estimator):
     tau : float
         Variation criterion (2.5) for the MEF dimension inside the DKL projection.
     k : int
-        Competitive paths (tree search) or neighbours (exact search).
+        Competitive paths (tree search) or neighbours (exact search), interpolated by
+        distance (KCDB / KNDB, section 2.2.6).  The default 8 is about as accurate as exact
+        8-nearest-neighbour regression; ``k = 1`` is the thesis's single path (chapter 2's
+        tables and figures use it).
     search : 'tree' or 'exact'
         Down the tree (single path when k == 1, else the k competitive leaves), or a flat
         exact search over all samples (the NN / KNDB approximators).
@@ -303,7 +306,7 @@ class RPTRegressor(Estimator):
         q=64,
         threshold="mean",
         tau=0.05,
-        k=1,
+        k=8,
         search="tree",
         interpolation="distance",
         kndb_alpha=10.0,

@@ -55,7 +55,10 @@ class SRPTRegressor(OnlineTree):
     """Nearest-neighbour regression with the stochastic RPT (learns on-line, ``partial_fit``).
 
     ``tolerance`` (if not None): a new sample is rejected when the retrieved output is within
-    it (``||(c - c_r) * tolerance_weights||``); None learns every sample.
+    it (``||(c - c_r) * tolerance_weights||``); None learns every sample.  ``k`` competitive
+    paths are retrieved and their outputs interpolated by distance (``interpolation``); the
+    default 8 is about as accurate as exact 8-nearest-neighbour regression, ``k = 1`` with
+    ``"nearest"`` is the single path.
     """
 
     def __init__(
@@ -65,8 +68,8 @@ class SRPTRegressor(OnlineTree):
         lr_c=2.0,
         lr_k0=10.0,
         amnesia=2.0,
-        k=1,
-        interpolation="nearest",
+        k=8,
+        interpolation="distance",
         kndb_alpha=10.0,
         eps=1e-6,
         tolerance=None,

@@ -166,9 +166,14 @@ class StateAgent(OnlineTreeAgent):
 
     def _tree(self) -> SRPTRegressor:
         # outputs: [state, heading]; learn-or-reject is decided by learn() (same state and a
-        # heading within tolerance), so the tree learns what it is given
+        # heading within tolerance), so the tree learns what it is given; the answer is the
+        # nearest retrieved sample's (its state and its heading)
         return SRPTRegressor(
-            leaf_size=self.leaf_size, update=self.update, k=1, random_state=self.random_state
+            leaf_size=self.leaf_size,
+            update=self.update,
+            k=1,
+            interpolation="nearest",
+            random_state=self.random_state,
         )
 
     # ------------------------------------------------------------------ learning

@@ -278,3 +278,106 @@ def test_hybrid_vector_env_reports_a_dead_worker(tiny_world_file, pin_cpus):
             hyb.step(np.zeros((2, 2), np.float32))
     finally:
         hyb.close()
+
+
+# ------------------------------------------------------------------ a backend with the core only
+class KinematicBackend:
+    """A robot backend with nothing but the core protocol: a unicycle integrated from the
+    commands (the differential drive's kinematics of DESIGN.md), a grey gradient as its
+    camera image, a collision when it leaves the floor."""
+
+    control_hz = 6.0
+
+    def __init__(self, layout):
+        self.layout, self.closed = layout, 0
+
+    def _reading(self, collided=False):
+        from shoslif_sim.envs.backends import Reading
+
+        img = np.tile(np.linspace(40, 200, 80, dtype=np.uint8), (60, 1))
+        return Reading(img, self.pose, collided, self.t_s)
+
+    def reset(self, pose=None):
+        self.pose, self.t_s = pose or self.layout.start, 0.0
+        return self._reading()
+
+    def apply(self, command):
+        dt = 1.0 / self.control_hz
+        p = self.pose
+        w = np.clip(np.radians(command.heading_correction_deg) / dt, -np.pi / 4, np.pi / 4)
+        yaw = p.yaw_rad + w * dt
+        v = command.speed_mps
+        self.pose = Pose2D(p.x_m + v * np.cos(yaw) * dt, p.y_m + v * np.sin(yaw) * dt, yaw)
+        self.t_s += dt
+        return self._reading(not self.layout.on_floor(self.pose.x_m, self.pose.y_m))
+
+    def close(self):
+        self.closed += 1
+
+
+def test_the_env_drives_a_backend_that_has_only_the_core_protocol(tiny_world_file):
+    from shoslif_sim.envs.backends import RobotBackend, Teleporting
+    from shoslif_sim.experiments.rollout import Episode, TeacherPilot, fan_shots
+    from shoslif_sim.worlds import load_layout
+
+    lay = load_layout(str(tiny_world_file))
+    backend = KinematicBackend(lay)
+    assert isinstance(backend, RobotBackend) and not isinstance(backend, Teleporting)
+    env = CorridorEnv(lay, backend=backend)
+    ep = Episode(env, TeacherPilot(np.random.default_rng(0)), seed=0)
+    r = ep.run()
+    assert r.outcome == "goal" and r.steps > 20 and max(r.lateral_m) < 0.5
+    # what needs a missing capability is refused by name
+    with pytest.raises(ValueError, match="fan shots.*teleport.*KinematicBackend"):
+        fan_shots(env, r.info, 0, (-10.0, 10.0))
+    env.close()
+    assert backend.closed == 1
+    for key in ("lighting", "textures", "passers_by"):
+        with pytest.raises(ConfigError, match=f"randomize.{key}.*per-episode randomisation"):
+            CorridorEnv(lay, {f"randomize.{key}": True}, backend=KinematicBackend(lay))
+
+
+def test_a_registered_backend_is_a_choice_of_the_env_and_of_drive(tiny_world_file):
+    from shoslif_sim.envs.backends import backend_names, register_backend, unregister_backend
+    from shoslif_sim.experiments.drive import drive
+    from shoslif_sim.registry import make_agent
+
+    register_backend("kinematic", lambda layout, config: KinematicBackend(layout))
+    assert "kinematic" in backend_names()
+    env = CorridorEnv(str(tiny_world_file), backend="kinematic")
+    assert isinstance(env.backend, KinematicBackend)
+    env.close()
+    with pytest.raises(ValueError, match="unknown robot backend 'nowhere'"):
+        CorridorEnv(str(tiny_world_file), backend="nowhere")
+    from shoslif_sim.checks import synthetic_samples
+
+    agent = make_agent("shoslif-mdf").fit(synthetic_samples())
+    try:
+        res = drive(agent, str(tiny_world_file), 1, backend="kinematic")
+    finally:
+        unregister_backend("kinematic")
+    assert res["laps"] == 1 and res["steps"] >= 1
+    assert "kinematic" not in backend_names()
+
+
+def test_stable_baselines3_trains_ppo_with_a_cnn_policy_on_the_env(tiny_world_file):
+    """Image libraries take the grey observation with a channel axis through Gymnasium's own
+    wrapper; SB3's checker then finds nothing to say about the observation, and PPO with
+    CnnPolicy trains for a few hundred steps."""
+    from gymnasium.wrappers import ReshapeObservation
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = ReshapeObservation(CorridorEnv(str(tiny_world_file)), (60, 80, 1))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(env)
+    said = [str(w.message) for w in caught]
+    assert not [m for m in said if "bservation" in m or "unconventional" in m], said
+    model = PPO("CnnPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=192)
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (60, 80, 1)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action.astype(np.float32))
+    env.close()

@@ -140,7 +140,7 @@ def test_property_1_every_accepted_sample_retrieves_itself(images, variant):
     X, _ = images
     for order_seed in range(3):
         order = np.random.default_rng(order_seed).permutation(len(X))[:300]
-        t = IncrementalRPT(P1=30, P2=6, variant=variant).fit(X[order], np.arange(300.0))
+        t = IncrementalRPT(P1=30, P2=6, variant=variant, k=1).fit(X[order], np.arange(300.0))
         assert t.n_ == 300 and t.stats()["fixed"] > 3
         for j in range(300):
             assert t.retrieve(X[order[j]])[0][0] == j

@@ -167,11 +167,16 @@ def test_labels():
 def test_a_tree_retrieves_each_learned_sample_exactly(corridor, params):
     b, X = corridor
     y = b.heading_correction_deg.astype(np.float64)
-    t = RPTRegressor(**params).fit(X, y)
+    t = RPTRegressor(**params, k=1).fit(X, y)  # the single path reaches the sample's leaf
     for i, x in enumerate(X):
         idx, dist = t.retrieve(x)
         assert idx[0] == i and dist[0] == 0.0
     assert np.allclose(t.predict(X), y)
+    # the 8 competitive paths of the default keep to the nodes whose centres are nearest,
+    # which need not include the sample's own path (Definition 5): nearly always they do
+    t8 = RPTRegressor(**params).fit(X, y)
+    found = np.mean([t8.retrieve(x)[1][0] == 0.0 for x in X])
+    assert t8.k == 8 and found >= 0.9, found
 
 
 def test_tree_shapes_and_statistics(corridor):
@@ -380,3 +385,24 @@ def test_agents_act_save_and_load(tmp_path, corridor, name):
     assert [again.act(img) for img in held_out.image[:60]] == cmds
     grown = again.partial_fit(held_out)  # batch tree: rebuilt with more
     assert len(grown.tree_.X_) == len(b) and grown.act(held_out.image[0]).speed_mps >= 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_learners_defaults_are_about_as_accurate_as_exact_8_nn(seed):
+    """On scikit-learn's make_friedman1, each learner with its default parameters (8
+    competitive paths, interpolated by distance) beats exact 1-NN and reaches 90 % of exact
+    8-NN's R^2 (the reference: scikit-learn's KNeighborsRegressor)."""
+    from sklearn.datasets import make_friedman1
+    from sklearn.neighbors import KNeighborsRegressor
+
+    from shoslif_sim import IncrementalRPT, SRPTRegressor
+
+    X, y = make_friedman1(n_samples=1200, noise=1.0, random_state=seed)
+    Xtr, ytr, Xte, yte = X[:1000], y[:1000], X[1000:], y[1000:]
+    nn1 = KNeighborsRegressor(1).fit(Xtr, ytr).score(Xte, yte)
+    nn8 = KNeighborsRegressor(8).fit(Xtr, ytr).score(Xte, yte)
+    for cls in (RPTRegressor, IncrementalRPT, SRPTRegressor):
+        r2 = cls().fit(Xtr, ytr).score(Xte, yte)
+        assert r2 > nn1 and r2 >= 0.9 * nn8, (cls.__name__, r2, nn1, nn8)
+        single = cls(k=1, interpolation="nearest").fit(Xtr, ytr).score(Xte, yte)
+        assert single < r2  # the single path stays available, and is worse

@@ -117,7 +117,7 @@ def test_srpt_keeps_every_sample_in_the_leaf_its_path_reaches():
     rng = np.random.default_rng(1)
     X = rng.normal(size=(300, 30)) @ rng.normal(size=(30, 60))
     y = rng.normal(size=300)
-    t = SRPTRegressor(leaf_size=6).fit(X, y)
+    t = SRPTRegressor(leaf_size=6, k=1).fit(X, y)  # the single path
     assert t.stats()["depth"] >= 4
     for i in range(300):
         assert t.retrieve(X[i])[0][0] == i

@@ -224,3 +224,76 @@ def test_parse_world_accepts_a_dict():
     spec = parse_world(TINY_WORLD, "dict")
     lay = layout(spec, "dict")
     assert abs(lay.length_m - (8 + 6 + 2.4 / 2 * 2 - 2 * 1.2 + math.pi / 2 * 1.2)) < 1e-6
+
+
+# ------------------------------------------------------------------ every valid world builds
+def _route(draw):
+    """Segments of an open route: corridors (some very short) joined by junctions of every
+    type, with their parameters."""
+    from hypothesis import strategies as st
+
+    widths, lengths = st.floats(1.6, 3.6), st.floats(0.3, 14.0)
+    segs = []
+    for _ in range(draw(st.integers(1, 4))):
+        segs.append({"corridor": {"length_m": draw(lengths), "width_m": draw(widths)}})
+        kind = draw(st.sampled_from(["S", "L", "R", "LZ", "RZ", "T", "X"]))
+        j: dict = {"type": kind}
+        if kind == "T":
+            j["turn"] = draw(st.sampled_from(["L", "R", "S"]))
+            j["branch"] = draw(st.sampled_from([b for b in "LRS" if b != j["turn"]]))
+        if kind in ("T", "X"):
+            j["branch_length_m"] = draw(st.floats(0.5, 8.0))
+            j["branch_width_m"] = draw(widths)
+        if kind in ("LZ", "RZ"):
+            j["offset_m"] = draw(st.floats(0.5, 8.0))
+        segs.append({"junction": j})
+    segs.append({"corridor": {"length_m": draw(lengths), "width_m": draw(widths)}})
+    return segs
+
+
+def test_every_world_that_validates_also_builds():
+    """Hypothesis draws valid world specs (junction types, widths, short corridors, wall
+    heights, feature densities, seeds) and every one that lays out is built in PyBullet,
+    its textures painted: a feature that cannot fit on a wall panel is left out, never a
+    crash."""
+    import pybullet as p
+    from hypothesis import HealthCheck, assume, given, settings
+    from hypothesis import strategies as st
+
+    from shoslif_sim.worlds import WorldSpecError, layout, parse_world
+    from shoslif_sim.worlds.builder import build
+
+    density = st.floats(0.0, 5.0)
+
+    @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(st.data())
+    def check(data):
+        draw = data.draw
+        spec = {
+            "schema": "shoslif-sim/world-1",
+            "name": "drawn",
+            "seed": draw(st.integers(0, 2**31 - 1)),
+            "defaults": {"wall_height_m": draw(st.floats(1.0, 3.5))},
+            "appearance": {
+                "wall": {
+                    "style": draw(st.sampled_from(["painted", "panels", "brick"])),
+                    "doors_per_10m": draw(density),
+                    "posters_per_10m": draw(density),
+                    "notice_boards_per_10m": draw(density),
+                    "baseboard_m": draw(st.floats(0.0, 0.5)),
+                }
+            },
+            "route": {"closed": False, "segments": _route(draw)},
+        }
+        try:
+            lay = layout(parse_world(spec, "drawn"), "drawn")
+        except WorldSpecError:
+            assume(False)  # not a valid world: nothing to build
+        cid = p.connect(p.DIRECT)
+        try:
+            world = build(lay, cid)
+            assert world.wall_bodies and p.getNumBodies(physicsClientId=cid) > 2
+        finally:
+            p.disconnect(physicsClientId=cid)
+
+    check()

@@ -215,10 +215,17 @@ def _rect(
         img[r0:r1, c0:c1] = color
 
 
+POSTER_MIN_WIDTH_M = 0.65  # a poster is 0.45-0.8 m wide, 0.1 m from either edge of its panel
+
+
 def paint_wall(
     p: Panel, ap, rng: np.random.Generator, h: int, w: int, user: np.ndarray | None
 ) -> np.ndarray:
-    """Albedo of a wall panel: paint, baseboard, and at most one door, poster or notice board."""
+    """Albedo of a wall panel: paint, baseboard, and at most one door, poster or notice board.
+
+    A feature that cannot fit on the panel is left out (a door needs 1.05 m by 2.2 m, a
+    notice board 1.2 m of width, a poster ``POSTER_MIN_WIDTH_M``); one that fits only in
+    part of a low wall is cut at its top."""
     width_m, height_m = p.size_m
     if ap.style == "file" and user is not None:
         return cv2.resize(user, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
@@ -281,7 +288,7 @@ def paint_wall(
                     [(240, 240, 235), (245, 240, 160), (200, 225, 245), (245, 200, 200)]
                 )
                 _rect(img, px, py, px + pw, py + ph, col, ppx, ppy, height_m)
-        else:
+        elif width_m >= POSTER_MIN_WIDTH_M:  # a poster (or what did not fit above)
             pw, ph = rng.uniform(0.45, min(0.8, width_m - 0.2)), rng.uniform(0.6, 1.0)
             x0 = rng.uniform(0.1, max(0.11, width_m - pw - 0.1))
             y0 = rng.uniform(1.0, 1.3)

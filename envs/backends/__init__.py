@@ -32,6 +32,10 @@ def register_backend(name: str, factory: BackendFactory) -> None:
     _BACKENDS[str(name)] = factory
 
 
+def unregister_backend(name: str) -> None:
+    _BACKENDS.pop(str(name), None)
+
+
 def backend_names() -> list[str]:
     return list(_BACKENDS)
 
@@ -64,4 +68,5 @@ __all__ = [
     "make_backend",
     "register_backend",
     "require",
+    "unregister_backend",
 ]

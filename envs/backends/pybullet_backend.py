@@ -30,6 +30,30 @@ AXLE_HEIGHT_M = 0.10
 SETTLE_STEPS = 10
 
 
+def configure_physics(cid: int, physics: PhysicsConfig) -> None:
+    """A fresh simulation in client ``cid``: the time step, gravity and the solver."""
+    p.resetSimulation(physicsClientId=cid)
+    p.setTimeStep(1.0 / physics.physics_hz, physicsClientId=cid)
+    p.setGravity(0, 0, -9.81, physicsClientId=cid)
+    p.setPhysicsEngineParameter(
+        numSolverIterations=physics.solver_iterations,
+        deterministicOverlappingPairs=1,
+        physicsClientId=cid,
+    )
+
+
+def load_robot(cid: int, layout: Layout) -> int:
+    """The Labmate body at the route's start, on its axle."""
+    start = layout.start
+    return p.loadURDF(
+        urdf_path(),
+        [start.x_m, start.y_m, AXLE_HEIGHT_M],
+        p.getQuaternionFromEuler([0, 0, start.yaw_rad]),
+        flags=p.URDF_USE_INERTIA_FROM_FILE,
+        physicsClientId=cid,
+    )
+
+
 def urdf_path() -> str:
     return str(resources.files("shoslif_sim.envs.backends") / "assets" / "labmate.urdf")
 
@@ -73,23 +97,9 @@ class PyBulletBackend:
     # ------------------------------------------------------------------ set-up
     def _setup(self, n_people: int | None) -> None:
         cid = self.client
-        p.resetSimulation(physicsClientId=cid)
-        p.setTimeStep(1.0 / self.physics_cfg.physics_hz, physicsClientId=cid)
-        p.setGravity(0, 0, -9.81, physicsClientId=cid)
-        p.setPhysicsEngineParameter(
-            numSolverIterations=self.physics_cfg.solver_iterations,
-            deterministicOverlappingPairs=1,
-            physicsClientId=cid,
-        )
+        configure_physics(cid, self.physics_cfg)
         self.world: World = build(self.layout, cid, n_people=n_people)
-        start = self.layout.start
-        self.robot = p.loadURDF(
-            urdf_path(),
-            [start.x_m, start.y_m, AXLE_HEIGHT_M],
-            p.getQuaternionFromEuler([0, 0, start.yaw_rad]),
-            flags=p.URDF_USE_INERTIA_FROM_FILE,
-            physicsClientId=cid,
-        )
+        self.robot = load_robot(cid, self.layout)
         names = {
             p.getJointInfo(self.robot, j, physicsClientId=cid)[1].decode(): j
             for j in range(p.getNumJoints(self.robot, physicsClientId=cid))

@@ -11,7 +11,7 @@ from shoslif_sim.worlds.builder import build, hide_collision_geometry
 
 from ..config import EnvConfig
 from .camera import CameraModel
-from .pybullet_backend import AXLE_HEIGHT_M, urdf_path
+from .pybullet_backend import AXLE_HEIGHT_M, configure_physics, load_robot
 
 
 class RawLoop:
@@ -22,20 +22,9 @@ class RawLoop:
         self.lay = load_layout(world)
         self.cid = p.connect(p.DIRECT)
         cid = self.cid
-        p.setTimeStep(1.0 / cfg.physics.physics_hz, physicsClientId=cid)
-        p.setGravity(0, 0, -9.81, physicsClientId=cid)
-        p.setPhysicsEngineParameter(
-            numSolverIterations=cfg.physics.solver_iterations, physicsClientId=cid
-        )
+        configure_physics(cid, cfg.physics)
         build(self.lay, cid)
-        st = self.lay.start
-        self.robot = p.loadURDF(
-            urdf_path(),
-            [st.x_m, st.y_m, AXLE_HEIGHT_M],
-            p.getQuaternionFromEuler([0, 0, st.yaw_rad]),
-            flags=p.URDF_USE_INERTIA_FROM_FILE,
-            physicsClientId=cid,
-        )
+        self.robot = load_robot(cid, self.lay)
         joints = range(p.getNumJoints(self.robot, physicsClientId=cid))
         self.wheels = [
             j

@@ -29,6 +29,20 @@ THESIS = {
 }
 
 
+def timing_params(P1: int, P2: int, variant: str, seed: int) -> dict[str, Any]:
+    """The tree of the timing experiment: the single path (k = 1, the nearest) and a
+    tolerance under the outputs' spacing, so that every sample is accepted."""
+    return dict(
+        P1=P1,
+        P2=P2,
+        variant=variant,
+        tolerance=0.5,
+        k=1,
+        interpolation="nearest",
+        random_state=seed,
+    )
+
+
 def bench_incremental(
     n: int = 400,
     P1: int = 150,
@@ -47,13 +61,13 @@ def bench_incremental(
     for variant in ("ila0", "ila1", "ila2"):
         runs = []
         for _ in range(repeats):
-            m = IncrementalRPT(P1=P1, P2=P2, variant=variant, tolerance=0.5, random_state=seed)
+            m = IncrementalRPT(**timing_params(P1, P2, variant, seed))
             m.fit(X[:n], y[:n])
             assert m.n_ == n, "every sample must be accepted"
             runs.append(np.array(m.times_ms_))
         records[variant] = np.min(runs, axis=0)  # per sample, the least-disturbed run
     t0 = time.perf_counter()
-    big = IncrementalRPT(P1=P1, P2=P2, variant="ila2", tolerance=0.5, random_state=seed)
+    big = IncrementalRPT(**timing_params(P1, P2, "ila2", seed))
     big.fit(X[:n_large], y[:n_large])
     big_s = time.perf_counter() - t0
     large = np.array(big.times_ms_)

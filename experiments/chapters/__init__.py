@@ -72,17 +72,18 @@ def _discover() -> None:
 
 
 def chapters() -> dict[str, list[Artefact]]:
-    """Every chapter's artefacts, in the order they were registered."""
+    """Every chapter's artefacts, in the order they were registered; the thesis's chapters
+    first, in order, then any other."""
     _discover()
     out: dict[str, list[Artefact]] = {}
     for a in _ARTEFACTS.values():
         out.setdefault(a.chapter, []).append(a)
-    return out
+    order = sorted(out, key=lambda c: (not c.startswith("chapter"), c))
+    return {c: out[c] for c in order}
 
 
 def artefact_names() -> list[str]:
-    _discover()
-    return list(_ARTEFACTS)
+    return [a.name for arts in chapters().values() for a in arts]
 
 
 def resolve(names) -> list[str]:

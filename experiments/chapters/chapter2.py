@@ -331,6 +331,30 @@ def _subspace_figures(ctx: Context) -> dict[str, Any]:
     return res
 
 
+@artefact("fig-2.10")
+def fig_2_10(ctx: Context) -> dict[str, Any]:
+    """The learning set in the MEF and MDF subspaces (Figs. 2.10-2.13 are made together)."""
+    return ctx.subspace_figures
+
+
+@artefact("fig-2.11")
+def fig_2_11(ctx: Context) -> dict[str, Any]:
+    """The test set in the MEF and MDF subspaces."""
+    return ctx.subspace_figures
+
+
+@artefact("fig-2.12")
+def fig_2_12(ctx: Context) -> dict[str, Any]:
+    """The straight learning images in their own MEF and MDF subspaces."""
+    return ctx.subspace_figures
+
+
+@artefact("fig-2.13")
+def fig_2_13(ctx: Context) -> dict[str, Any]:
+    """The straight test images in those subspaces."""
+    return ctx.subspace_figures
+
+
 @artefact("fig-2.14")
 def fig_2_14(ctx: Context) -> dict[str, Any]:
     """Heading-error histograms on the test set: MEF tree k=1, MDF tree k=1, MDF tree k=4."""
@@ -429,27 +453,3 @@ def table_2_4(ctx: Context) -> dict[str, Any]:
     res = {"ours": r, "thesis": th, "files": files}
     write_json(out / "table_2_4.json", res)
     return res
-
-
-@artefact("fig-2.10")
-def fig_2_10(ctx: Context) -> dict[str, Any]:
-    """The learning set in the MEF and MDF subspaces (Figs. 2.10-2.13 are made together)."""
-    return ctx.subspace_figures
-
-
-@artefact("fig-2.11")
-def fig_2_11(ctx: Context) -> dict[str, Any]:
-    """The test set in the MEF and MDF subspaces."""
-    return ctx.subspace_figures
-
-
-@artefact("fig-2.12")
-def fig_2_12(ctx: Context) -> dict[str, Any]:
-    """The straight learning images in their own MEF and MDF subspaces."""
-    return ctx.subspace_figures
-
-
-@artefact("fig-2.13")
-def fig_2_13(ctx: Context) -> dict[str, Any]:
-    """The straight test images in those subspaces."""
-    return ctx.subspace_figures
