@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
+import gymnasium as gym
 import numpy as np
 
 from shoslif_sim.data import SampleBatch
@@ -265,10 +266,6 @@ class EpisodeResult:
         """Laps of a loop completed in the episode."""
         return int(self.info.get("lap", 0))
 
-    @property
-    def failed(self) -> bool:
-        return self.outcome in ("collision", "novelty_stop", "time_limit")
-
     def failure(self, lap: int) -> dict[str, Any]:
         """Where the episode went wrong: the corner and junction being approached or passed,
         the arc length and the pose."""
@@ -413,10 +410,13 @@ def episode_seeds(seed: int, n: int) -> list[tuple[int, np.random.Generator]]:
     return out
 
 
-def constant_stepper(env: CorridorEnv, action, seed: int | None = None) -> Callable[[], None]:
+def constant_stepper(env, action, seed: int | None = None) -> Callable[[], None]:
     """A call steps ``env`` once with the fixed ``action`` and resets it (with ``seed``)
-    whenever an episode ends: the env's own step, for the benchmarks."""
+    whenever an episode ends: the env's own step, for the benchmarks.  A vector env is given
+    one action per sub-env and resets its sub-envs itself."""
     action = np.asarray(action, np.float32)
+    if isinstance(env, gym.vector.VectorEnv):
+        return lambda: env.step(action)
 
     def step() -> None:
         _, _, terminated, truncated, _ = env.step(action)

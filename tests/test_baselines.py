@@ -383,9 +383,8 @@ def test_agents_are_deterministic_with_a_seed(ch2):
 
 
 # ------------------------------------------------------------------ experiments
-def test_bench_and_reproduce_smoke(ch2, tmp_path):
+def test_bench_baselines_smoke(ch2):
     from shoslif_sim.experiments.benchmarks.baselines import bench_baselines
-    from shoslif_sim.experiments.chapters import ann, chapters
 
     data_dir, d = ch2
     r = bench_baselines(seed=0, quick=True, data_dir=data_dir)
@@ -395,31 +394,6 @@ def test_bench_and_reproduce_smoke(ch2, tmp_path):
     assert set(r["response_ms"]) == {"mlp", "rbf", "elvis", "shoslif"}
     assert all(v > 0 for v in r["response_ms"].values())
     json.dumps(r)
-    out = tmp_path / "repro"
-    ctx = ann.Context(out, seed=0, quick=True)
-    ctx.data_dir = data_dir  # the module's sets, collected once
-    out.mkdir()
-    res = {a.name: a.fn(ctx) for a in chapters()["ann"]}
-    assert set(res) == {
-        "fig-2.20",
-        "fig-2.21",
-        "fig-2.22",
-        "fig-4.16",
-        "fig-4.17",
-        "fig-4.18",
-        "table-4.1",
-        "table-4.2",
-    }
-    for stem in ("fig_2_20", "fig_2_21", "fig_2_22", "fig_4_16", "fig_4_17", "fig_4_18"):
-        assert (out / f"{stem}.png").stat().st_size > 1000
-        assert json.loads((out / f"{stem}.json").read_text())
-    for stem in ("table_4_1", "table_4_2"):
-        assert (out / f"{stem}.md").exists() and (out / f"{stem}.csv").exists()
-    assert all(
-        0 <= v <= 100 for acc in res["table-4.1"]["ours_percent"].values() for v in acc.values()
-    )
-    assert res["fig-2.22"]["errors"]["SHOSLIF-N"]["train"]["mean_deg"] == 0.0
-    assert res["fig-4.16"]["sse_final"] < res["fig-4.16"]["sse_initial"]
 
 
 def test_a_baseline_drives_through_the_shared_driver(ch2, tmp_path):

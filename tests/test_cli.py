@@ -7,7 +7,6 @@ import os
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 
@@ -155,17 +154,6 @@ def test_train_then_reproduce_quick(tmp_path, tiny_world_file):
     )
     assert proc.returncode == 2 and "'nope' is not one of" in proc.stderr
     assert "shoslif-state" in proc.stderr  # the choices come from the registry
-    out = tmp_path / "rep"
-    res = last_json(
-        run("reproduce", "--quick", "table-2.1", "fig-2.14", "--out", str(out), "--json")
-    )
-    t21 = res["results"]["chapter2"]["table-2.1"]["ours"]
-    assert t21["mef"]["leaves"] == res["results"]["chapter2"]["table-2.1"]["learning_images"]
-    assert t21["mdf"]["nodes"] < t21["mef"]["nodes"]
-    assert (out / "chapter2" / "table_2_1.md").exists() and (
-        out / "chapter2" / "fig_2_14.png"
-    ).exists()
-    assert "MDF tree (thesis)" in (out / "chapter2" / "table_2_1.md").read_text()
 
 
 def test_bench_retrieval_tiny():
@@ -345,39 +333,6 @@ def test_bench_incremental_and_chapter3_quick(tmp_path):
     t = res["results"]["chapter3"]["table-3.1"]["ours"]
     assert t["accepted"] == 90 and t["macro"] >= 1 and t["nodes"] == t["macro"] + t["micro"]
     assert (out / "chapter3" / "table_3_1.md").exists()
-
-
-def test_reproduce_chapter4_quick(tmp_path):
-    out = tmp_path / "rep"
-    res = last_json(run("reproduce", "--quick", "chapter4", "--out", str(out), "--json"))
-    assert res["artefacts"] == [
-        "closed-loop",
-        "fig-4.8",
-        "fig-4.9",
-        "fig-4.10",
-        "table-b.1",
-        "fig-4.13",
-    ]  # a chapter's name: all of them
-    ch4 = res["results"]["chapter4"]
-    cl = ch4["closed-loop"]
-    for agent in ("state_based", "stateless"):
-        assert cl[agent]["laps"] == 1 and 0 < cl[agent]["route_completion"] <= 1
-    assert cl["laps_taught"] == 2 and cl["learned_samples"] == ch4["table-b.1"]["learned"]
-    tr = np.array(ch4["table-b.1"]["transitions"])
-    assert tr[0, 1] > 0 and tr[1, 2] > 0  # S -> A -> L on eb2_corner
-    assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
-    from shoslif_sim.experiments.chapters.chapter4 import TEACHING  # the settings it ran with
-
-    saved = json.loads((out / "chapter4" / "results.json").read_text())["settings"]["teaching"]
-    assert saved == TEACHING.model_dump(mode="json")
-    for f in ("closed_loop.md", "table_b_1.md", "fig_4_8.png", "fig_4_9.png", "fig_4_13.png"):
-        assert (out / "chapter4" / f).exists()
-    # both agents learned, and keep, the thesis's fish-eye camera
-    from shoslif_sim.registry import load_agent
-
-    for f in ("shoslif_state.shoslif", "shoslif_mdf.shoslif"):
-        cam = load_agent(out / "chapter4" / f).learned_camera()
-        assert cam["fisheye"] is True and cam["fov_deg"] == 120
 
 
 @pytest.mark.parametrize(

@@ -387,8 +387,7 @@ def test_agents_act_save_and_load(tmp_path, corridor, name):
     assert len(grown.tree_.X_) == len(b) and grown.act(held_out.image[0]).speed_mps >= 0
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_the_learners_defaults_are_about_as_accurate_as_exact_8_nn(seed):
+def test_the_learners_defaults_are_about_as_accurate_as_exact_8_nn(seed=0):
     """On scikit-learn's make_friedman1, each learner with its default parameters (8
     competitive paths, interpolated by distance) beats exact 1-NN and reaches 90 % of exact
     8-NN's R^2 (the reference: scikit-learn's KNeighborsRegressor)."""

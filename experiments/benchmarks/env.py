@@ -121,7 +121,7 @@ def bench_env(
             for b in range(blocks):
                 env.reset(seed=seed + b)
                 one = rate(env_step, steps)
-                rates.append(rate(lambda: venv.step(actions), steps) * workers)
+                rates.append(rate(constant_stepper(venv, actions), steps) * workers)
                 ratios.append(rates[-1] / one)
                 if ceiling:  # the bare loops' own parallel speedup, in this block
                     raw.reset()

@@ -1,0 +1,103 @@
+"""Every registered artefact of every chapter, made once with ``--quick`` budgets (a new
+artefact is run here with no edit), and what the chapters' numbers must say."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shoslif_sim.experiments.chapters import artefact_names, chapters, reproduce, resolve
+
+CHAPTER_OF = {a.name: c for c, arts in chapters().items() for a in arts}
+
+
+@pytest.fixture(scope="session")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    return out, reproduce(out, (), seed=0, quick=True)
+
+
+def _paths(obj):
+    """Every file path named in an artefact's result."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if k in ("png", "markdown", "csv", "figure") and isinstance(v, str):
+                yield v
+            else:
+                yield from _paths(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _paths(v)
+
+
+@pytest.mark.parametrize("name", artefact_names())
+def test_every_artefact_runs_and_writes_what_it_says(quick, name):
+    out, res = quick
+    chapter = CHAPTER_OF[name]
+    r = res[chapter][name]
+    assert isinstance(r, dict) and r.get("wall_s", -1) >= 0
+    saved = json.loads((out / chapter / "results.json").read_text())
+    assert saved[name] == json.loads(json.dumps(r))
+    paths = list(_paths(r))
+    assert paths or "skipped" in r, f"{name} names no file it wrote"
+    for p in paths:
+        assert (out / chapter) in Path(p).parents
+        assert Path(p).stat().st_size > 100, p
+
+
+def test_a_chapters_name_stands_for_its_artefacts_and_unknown_names_are_refused():
+    assert resolve(["chapter4"]) == [
+        "closed-loop", "fig-4.8", "fig-4.9", "fig-4.10", "table-b.1", "fig-4.13",
+    ]  # fmt: skip
+    assert resolve(["fig-2.14", "chapter3", "fig-2.14"]) == [
+        "fig-2.14", "table-3.1", "fig-3.5", "fig-3.8",
+    ]  # fmt: skip
+    assert resolve([]) == artefact_names()
+    with pytest.raises(ValueError, match="unknown artefact.*fig-9.99"):
+        resolve(["fig-9.99"])
+
+
+def test_chapter2_and_3_numbers(quick):
+    _, res = quick
+    t21 = res["chapter2"]["table-2.1"]
+    assert t21["ours"]["mef"]["leaves"] == t21["learning_images"]  # one sample per leaf
+    assert t21["ours"]["mdf"]["nodes"] < t21["ours"]["mef"]["nodes"]
+    t31 = res["chapter3"]["table-3.1"]["ours"]
+    assert t31["accepted"] == 90 and t31["nodes"] == t31["macro"] + t31["micro"]
+    f35 = res["chapter3"]["fig-3.5"]["errors"]
+    assert f35["linear search (all accepted)"]["mean_deg"] <= f35["single path"]["mean_deg"]
+
+
+def test_chapter4_numbers_and_models(quick):
+    out, res = quick
+    ch4 = res["chapter4"]
+    cl = ch4["closed-loop"]
+    for agent in ("state_based", "stateless"):
+        assert cl[agent]["laps"] == 1 and 0 < cl[agent]["route_completion"] <= 1
+    assert cl["laps_taught"] == 2 and cl["learned_samples"] == ch4["table-b.1"]["learned"]
+    tr = np.array(ch4["table-b.1"]["transitions"])
+    assert tr[0, 1] > 0 and tr[1, 2] > 0  # S -> A -> L on eb2_corner
+    assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
+    from shoslif_sim.experiments.chapters.chapter4 import TEACHING  # the settings it ran with
+
+    assert ch4["settings"]["teaching"] == TEACHING.model_dump(mode="json")
+    # both agents learned, and keep, the thesis's fish-eye camera
+    from shoslif_sim.registry import load_agent
+
+    for f in ("shoslif_state.shoslif", "shoslif_mdf.shoslif"):
+        cam = load_agent(out / "chapter4" / f).learned_camera()
+        assert cam["fisheye"] is True and cam["fov_deg"] == 120
+
+
+def test_ann_comparison_numbers(quick):
+    _, res = quick
+    ann = res["ann"]
+    assert all(
+        0 <= v <= 100 for acc in ann["table-4.1"]["ours_percent"].values() for v in acc.values()
+    )
+    assert ann["fig-2.22"]["errors"]["SHOSLIF-N"]["train"]["mean_deg"] == 0.0
+    assert ann["fig-4.16"]["sse_final"] < ann["fig-4.16"]["sse_initial"]
+    assert set(ann["table-4.2"]["ours_ms"]) == {"mlp", "rbf", "shoslif", "elvis"}
