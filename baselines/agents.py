@@ -5,7 +5,7 @@ thesis sections 2.6.6, 3.5), maps it with its model to an output vector and read
 from it:
 
 * heading: the first ``n_outputs`` outputs are ALVINN's Gaussian-coded corrected heading
-  (section 2.7, :mod:`baselines.coding`), decoded as the peak of a Gaussian fit;
+  (section 2.7, :mod:`shoslif_sim.baselines.coding`), decoded as the peak of a Gaussian fit;
 * speed: the teacher's nominal speeds are learned as extra output units, one per speed level
   the teacher used (speeds rounded to 0.01 m/s; at most ``max_speed_levels`` levels, else
   k-means of the speeds), coded one-hot times ``speed_weight``; the level with the highest

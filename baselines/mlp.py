@@ -2,7 +2,7 @@
 
 :class:`Perceptron` is a feed-forward network over feature vectors (tanh hidden layers, linear
 outputs) trained by batch back-propagation with momentum and an adaptive learning rate
-(:func:`~baselines.train.trainbpx`), from one of two initialisations:
+(:func:`~shoslif_sim.baselines.train.trainbpx`), from one of two initialisations:
 
 * ``random``: ``n_restarts`` independent draws, all trained at once; the restart with the
   smallest final SSE is kept (the thesis ran 100 restarts of 10,000 epochs, Fig. 2.21).  Every

@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 
-from shoslif_sim.vocabulary import N_STATES, STATE_NAMES
+from shoslif_sim.vocabulary import BASE_WIDTH_M, N_STATES, STATE_NAMES
 from shoslif_sim.worlds import Layout
 
 FLOOR = (205, 205, 200)
@@ -61,9 +61,10 @@ class FloorPlan:
         if pose is not None:
             x, y, yaw = pose
             c, s = math.cos(yaw), math.sin(yaw)
+            r = BASE_WIDTH_M / 2  # the robot as a triangle pointing ahead
             corners = [
                 (x + c * dx - s * dy, y + s * dx + c * dy)
-                for dx, dy in ((0.5, 0), (-0.38, 0.38), (-0.38, -0.38))
+                for dx, dy in ((1.3 * r, 0), (-r, r), (-r, -r))
             ]
             cv2.fillPoly(img, [np.array([self.px(*q) for q in corners], np.int32)], ROBOT)
             cx, cy = self.px(x, y)

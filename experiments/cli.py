@@ -396,14 +396,14 @@ def teach(agent_name, world, out, randomize, teach_sets, sets, env_sets, seed, a
     """On-line learning while the teacher, then the learner, drives."""
     from shoslif_sim.registry import agent_spec, make_agent
 
+    from .teach import check_teachable
     from .teach import teach as run
 
     settings = _teaching(opts, teach_sets)
-    if settings.recover_every_m and "states" not in agent_spec(agent_name).capabilities:
-        raise click.BadParameter(
-            f"recovery frames are for state-based learners, not {agent_name}",
-            param_hint="--recover-every",
-        )
+    try:
+        check_teachable(agent_spec(agent_name), settings)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="--agent / --recover-every") from None
     agent = make_agent(agent_name, parse_sets(sets), seed=seed)
     res = run(
         agent,
@@ -440,53 +440,39 @@ def _bench_names():
     return [*benchmark_names(), "all"]
 
 
+def bench_options(fn):
+    """One option per field of BenchOptions (its default, its help)."""
+    import dataclasses
+
+    from .benchmarks import BenchOptions
+
+    for f in reversed([f for f in dataclasses.fields(BenchOptions) if f.name != "seed"]):
+        flag = "--" + f.name.replace("_", "-")
+        kw: dict[str, Any] = {
+            "default": f.default,
+            "show_default": True,
+            "help": f.metadata["help"],
+        }
+        if isinstance(f.default, bool):
+            flag = f"{flag}/--no-{f.name.replace('_', '-')}"
+        else:
+            kw["type"] = type(f.default)
+        fn = click.option(flag, f.name, **kw)(fn)
+    return fn
+
+
 @main.command()
 @click.argument("what", type=RegistryChoice(_bench_names))
-@click.option("--world", default="eb3_loop", show_default=True)
-@click.option("--steps", type=int, default=150, show_default=True, help="env: steps per block")
-@click.option("--blocks", type=int, default=10, show_default=True, help="env: blocks")
-@click.option("--workers", type=int, default=2, show_default=True, help="env: vector workers")
-@click.option(
-    "--pin/--no-pin",
-    "pin_cpus",
-    default=True,
-    show_default=True,
-    help="env: pin the vector envs' processes to one CPU each",
-)
-@click.option(
-    "--sizes", default="300,2850,100000", show_default=True, help="retrieval: training set sizes"
-)
-@click.option("--queries", type=int, default=1000, show_default=True, help="retrieval: queries")
-@click.option(
-    "--incr-n",
-    type=int,
-    default=400,
-    show_default=True,
-    help="incremental: always-accepted samples per variant",
-)
-@click.option(
-    "--incr-large",
-    type=int,
-    default=10_000,
-    show_default=True,
-    help="incremental: samples of the large ILA2 run",
-)
-@click.option(
-    "--figures", default="results/bench", show_default=True, help="where benchmark figures go"
-)
-@click.option("--quick", is_flag=True, help="baselines: tiny budgets, for a smoke test")
+@bench_options
 @common
 def bench(what, seed, as_json, **options):
     """Speed figures as JSON, each against a baseline measured in the same run."""
-    from .benchmarks import BenchOptions, run_benchmark
+    from .benchmarks import BenchOptions, benchmark_names, run_benchmark
 
     opts = BenchOptions(seed=seed, **options)
-    if what == "all":
-        from .benchmarks import benchmark_names
-
-        emit({name: run_benchmark(name, opts) for name in benchmark_names()}, as_json, seed)
-    else:
-        emit(run_benchmark(what, opts), as_json, seed)
+    names = benchmark_names() if what == "all" else [what]
+    res = {name: run_benchmark(name, opts) for name in names}
+    emit(res if what == "all" else res[what], as_json, seed)
 
 
 if __name__ == "__main__":

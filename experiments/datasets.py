@@ -26,6 +26,7 @@ import numpy as np
 
 from shoslif_sim.data import FIELD_DTYPES, SampleBatch
 from shoslif_sim.io import atomic_file
+from shoslif_sim.vocabulary import IMAGE_SHAPE
 
 SCHEMA = "shoslif-sim/dataset-1"
 MANIFEST = "manifest.json"
@@ -175,7 +176,7 @@ class Dataset:
             return SampleBatch.empty(
                 tuple(self.manifest["fields"]["image"]["shape"])
                 if self.manifest["fields"]
-                else (60, 80)
+                else IMAGE_SHAPE
             )
         path = self.path / entry["file"]
         if not path.is_file():
@@ -213,7 +214,7 @@ class Dataset:
             shape = (
                 tuple(self.manifest["fields"]["image"]["shape"])
                 if self.manifest["fields"]
-                else (60, 80)
+                else IMAGE_SHAPE
             )
             return SampleBatch.empty(shape)
         return SampleBatch.concatenate(batches)

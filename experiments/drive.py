@@ -77,14 +77,15 @@ def drive(
             partial = (
                 0.0
                 if r.outcome == "goal"
-                else min(max(info["route_progress_m"] - n_done * L, 0.0), L)
+                else min(max(info.get("route_progress_m", 0.0) - n_done * L, 0.0), L)
             )
             progress_m += n_done * L + partial
             lateral += r.lateral_m
             heading_err += r.heading_err_deg
             corrs += r.correlations
             rows += [(t_offset + row[0], *row[1:]) for row in r.trace]
-            traj.append((np.array(r.trajectory), r.outcome))
+            if r.trajectory:  # a backend that knows the pose
+                traj.append((np.array(r.trajectory), r.outcome))
             t_offset += float(info["t_s"]) + 1.0
             lap += n_done
             if r.outcome != "goal":
@@ -122,7 +123,7 @@ def drive(
     if trace:
         arr = np.array(rows, dtype=np.float64).reshape(-1, len(TRACE_COLUMNS))
         result["trace"] = {c: arr[:, i] for i, c in enumerate(TRACE_COLUMNS)}
-    if trajectory_png:
+    if trajectory_png and traj:
         result["trajectory_png"] = plot_trajectories(
             lay,
             traj,

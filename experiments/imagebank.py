@@ -21,6 +21,7 @@ import numpy as np
 
 from shoslif_sim.data import SampleBatch
 from shoslif_sim.vocabulary import Pose2D
+from shoslif_sim.worlds import cache_dir
 
 from .datasets import Dataset, DatasetWriter
 
@@ -29,10 +30,7 @@ CHUNK = 5000
 
 
 def bank_dir() -> Path:
-    root = os.environ.get("SHOSLIF_SIM_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "shoslif-sim"
-    )
-    return Path(root) / "imagebank"
+    return cache_dir("imagebank")
 
 
 def _render_chunk(args) -> dict:

@@ -28,10 +28,10 @@ import gymnasium as gym
 import numpy as np
 
 from shoslif_sim.data import SampleBatch
-from shoslif_sim.envs import CorridorEnv, Driver
+from shoslif_sim.envs import CorridorEnv, Driver, time_limit_steps
 from shoslif_sim.envs.backends import require
 from shoslif_sim.protocols import Introspection, Introspective
-from shoslif_sim.vocabulary import Command, Pose2D
+from shoslif_sim.vocabulary import IMAGE_SHAPE, Command, Pose2D
 
 # ------------------------------------------------------------------------------- frames
 
@@ -71,7 +71,7 @@ def drive_frame(obs: np.ndarray, info: dict, prev_state: int, episode: int = 0) 
 
 
 def frames_to_batch(
-    frames: Iterable[Frame], world: str, image_shape: tuple[int, ...] = (60, 80)
+    frames: Iterable[Frame], world: str, image_shape: tuple[int, ...] = IMAGE_SHAPE
 ) -> SampleBatch:
     """The frames as a SampleBatch (empty frames: an empty batch of ``image_shape``)."""
     frames = list(frames)
@@ -308,8 +308,6 @@ class Episode:
         trace: bool = False,
         on_step: Callable[[dict], None] | None = None,
     ):
-        from shoslif_sim.envs import time_limit_steps
-
         self.env, self.pilot, self.seed = env, pilot, seed
         self.max_steps = (
             int(max_steps)

@@ -26,8 +26,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.envs.backends import require
 from shoslif_sim.envs.config import build_config
-from shoslif_sim.protocols import OnlineLearner
-from shoslif_sim.registry import agent_names, spec_of
+from shoslif_sim.protocols import CameraAware, Introspective, OnlineLearner
+from shoslif_sim.registry import AgentSpec, agent_names, spec_of
 from shoslif_sim.vocabulary import A, Command, S
 
 from .drive import drive
@@ -126,7 +126,7 @@ class SupervisedPilot(Pilot):
     def command(self, obs, info, prev_state) -> Command:
         agent, st = self.agent, self.settings
         # the previous state is the learner's own, where it has one
-        own = agent.introspect().state
+        own = agent.introspect().state if isinstance(agent, Introspective) else None
         prev = prev_state if own is None else own
         c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
         c_l = agent.act(obs)
@@ -153,14 +153,14 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
     for obs, info, prev, _ in ep:
         frames += 1
         f = drive_frame(obs, info, prev)
-        accepted += _present(agent, f, "drive", record)
+        accepted += _present(agent, f, record)
         progress_m = info["route_progress_m"]
         if (
             every_recover
             and info["state"] == S == prev
             and (progress_m - last_recover >= float(every_recover))
         ):
-            accepted += _present(agent, replace(f, prev_state=A), "recovery", None)
+            accepted += _present(agent, replace(f, prev_state=A, kind="recovery"), None)
             last_recover = progress_m
         in_turn = bool(info["state"] != S and fan.turn_every_m)
         every = fan.turn_every_m if in_turn else fan.every_m
@@ -173,20 +173,36 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
                 fan.turn_shift_m if in_turn else fan.shift_m,
             )
             for s in shots:
-                accepted += _present(agent, s, "shot", record)
+                accepted += _present(agent, s, record)
             last_fan = progress_m
     return frames, accepted
 
 
-def _present(agent, f: Frame, kind: str, record: list | None) -> int:
-    """Present a frame to the learner (and to ``record``); how many samples it learned."""
+def _present(agent, f: Frame, record: list | None) -> int:
+    """Present a frame to the learner as its kind says (and to ``record``); how many samples
+    it learned."""
     if record is not None:
         record.append(f)
     return int(
         agent.learn_frame(
-            f.image, f.prev_state, f.state, f.heading_correction_deg, f.speed_mps, kind=kind
+            f.image, f.prev_state, f.state, f.heading_correction_deg, f.speed_mps, kind=f.kind
         )
     )
+
+
+def check_teachable(spec: AgentSpec, settings: TeachingSettings) -> None:
+    """Refuse (``ValueError``) to teach an agent that does not learn on-line, or to give
+    recovery frames to one that does not learn states."""
+    if "teaching" not in spec.capabilities:
+        raise ValueError(
+            f"{spec.name} does not learn on-line; teach takes one of "
+            f"{', '.join(agent_names('teaching'))}"
+        )
+    if settings.recover_every_m and "states" not in spec.capabilities:
+        raise ValueError(
+            f"recovery frames (recover_every_m) are for state-based learners "
+            f"({', '.join(agent_names('states'))}), not {spec.name}"
+        )
 
 
 def teach(
@@ -207,29 +223,21 @@ def teach(
     presented (drive frames and shots), e.g. to train another agent on the same drive."""
     if not isinstance(settings, TeachingSettings):
         settings = TeachingSettings.from_overrides(settings)
-    spec = spec_of(agent)
-    if "teaching" not in spec.capabilities or not isinstance(agent, OnlineLearner):
-        raise ValueError(
-            f"{spec.name} does not learn on-line; teach takes one of "
-            f"{', '.join(agent_names('teaching'))}"
-        )
-    if settings.recover_every_m and "states" not in spec.capabilities:
-        raise ValueError(
-            f"recovery frames (recover_every_m) are for state-based learners "
-            f"({', '.join(agent_names('states'))}), not {spec.name}"
-        )
+    check_teachable(spec_of(agent), settings)
+    if not isinstance(agent, OnlineLearner):
+        raise ValueError(f"{agent.name} lacks a method of the OnlineLearner protocol")
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
     if settings.fan.every_m or settings.fan.turn_every_m:
         require(env.backend, "teleport", "fan shots")
     # the model remembers its camera; the check drives below use it from here on
-    agent.remember_camera(env.config.camera.model_dump())
+    if isinstance(agent, CameraAware):
+        agent.remember_camera(env.config.camera.model_dump())
     history = []
     t0 = time.perf_counter()
     try:
         for rnd, (env_seed, rng) in enumerate(episode_seeds(seed, settings.rounds + 1)):
             teacher = rnd == 0 or agent.n_learned == 0
             pilot = TeacherPilot(rng) if teacher else SupervisedPilot(agent, settings.intervention)
-            agent.reset_state()
             with agent.teacher_watching():
                 ep = Episode(env, pilot, seed=env_seed)
                 if teacher:
@@ -248,7 +256,7 @@ def teach(
             history.append(
                 {
                     "round": rnd,
-                    "driver": "teacher" if rnd == 0 else "learner",
+                    "driver": "teacher" if teacher else "learner",
                     "frames": frames,
                     "accepted": int(accepted),
                     "interventions": ep.result.interventions,

@@ -160,7 +160,7 @@ def _gif(env: CorridorEnv, out: Path, seed: int, steps: int) -> dict[str, Any]:
     )
     for tick in ep:
         if tick.index == 0:  # the first view, before the first command
-            frames.insert(0, Image.fromarray(env.render()))
+            frames.append(Image.fromarray(env.render()))
     fd, tmp = tempfile.mkstemp(suffix=".gif", dir=out.parent)
     os.close(fd)
     frames[0].save(

@@ -139,8 +139,10 @@ def check_save_load_round_trip(spec: AgentSpec, tmp: Path) -> None:
     assert [p.name for p in tmp.iterdir()] == ["agent.model"], list(tmp.iterdir())
     for loaded in (spec.load(path), load_agent(path)):
         assert type(loaded) is type(agent)
-        a, b = loaded.get_params(), agent.get_params()
-        assert a == {k: (list(v) if isinstance(v, tuple) else v) for k, v in b.items()} or a == b
+        if hasattr(agent, "get_params"):
+            a, b = loaded.get_params(), agent.get_params()
+            listed = {k: (list(v) if isinstance(v, tuple) else v) for k, v in b.items()}
+            assert a in (b, listed), (a, b)
         assert _drive(loaded, data.image[:40]) == _drive(agent, data.image[:40])
 
 
@@ -258,12 +260,12 @@ def check_online_learning(spec: AgentSpec, tmp: Path) -> None:
     assert again == 0 and agent.n_learned == before, "a frame it knows is rejected"
     agent.end_drive()
     cmd = agent.act(data.image[0])
-    assert isinstance(
-        agent.correction_needed(cmd, cmd.heading_correction_deg, cmd.speed_mps), bool
-    )
-    assert not agent.correction_needed(cmd, cmd.heading_correction_deg, cmd.speed_mps)
-    with agent.teacher_watching():
-        agent.act(data.image[1])
+    assert agent.correction_needed(cmd, cmd.heading_correction_deg, cmd.speed_mps) is False
+    assert agent.correction_needed(cmd, cmd.heading_correction_deg + 90.0, cmd.speed_mps) is True
+    noise = np.random.default_rng(0).integers(0, 256, data.image.shape[1:]).astype(np.uint8)
+    with agent.teacher_watching():  # no novelty stops while the teacher watches
+        agent.act(noise)
+        assert not (isinstance(agent, Introspective) and agent.introspect().novel)
     try:
         agent.learn_frame(data.image[0], 0, 0, 0.0, 0.4, kind="dream")
     except ValueError:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .vocabulary import N_STATES
+from .vocabulary import IMAGE_SHAPE, N_STATES
 
 FIELD_DTYPES = {
     "image": np.uint8,
@@ -95,7 +95,7 @@ class SampleBatch:
         )
 
     @staticmethod
-    def empty(image_shape: tuple[int, ...] = (60, 80)) -> SampleBatch:
+    def empty(image_shape: tuple[int, ...] = IMAGE_SHAPE) -> SampleBatch:
         n = 0
         return SampleBatch(
             np.zeros((n, *image_shape), np.uint8),

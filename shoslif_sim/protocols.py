@@ -1,7 +1,9 @@
 """The protocols the rest of the project relies on, declared (DESIGN.md, Interfaces).
 
 * :class:`Agent`: what every agent is (``fit``, ``partial_fit``, ``reset_state``, ``act``,
-  ``save``, ``load``); ``drive``, ``train`` and the contract checks need nothing more.
+  ``save``, ``load``); ``drive``, ``train`` and the contract checks need nothing more.  An
+  agent that also has scikit-learn's ``get_params``/``set_params`` takes parameters (and a
+  seed, as ``random_state``) from the command line.
 * :class:`Introspective`: a driving agent that can say what it thinks, frame by frame: its
   state, whether the view is novel (it asks to stop), its last answer.  The closed-loop
   driver records it where an agent has it.

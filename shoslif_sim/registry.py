@@ -53,11 +53,6 @@ class AgentSpec:
         return tuple(c for c in ("datasets", "teaching") if c in self.capabilities)
 
     @property
-    def kind(self) -> str:
-        """The kind of its model files."""
-        return KIND_PREFIX + self.name
-
-    @property
     def check_params(self) -> dict[str, Any]:
         return dict(getattr(self.cls, "check_params", {}))
 
@@ -65,13 +60,12 @@ class AgentSpec:
         """A new, unfitted agent with ``params`` (unknown ones refused by name); ``seed`` is
         its ``random_state`` where it has one and ``params`` do not set it."""
         agent = self.cls()
-        if (
-            seed is not None
-            and "random_state" in agent.get_params()
-            and ("random_state" not in params)
-        ):
-            params = {**params, "random_state": int(seed)}
+        get_params = getattr(agent, "get_params", None)
+        if seed is not None and get_params is not None and "random_state" in get_params():
+            params = {"random_state": int(seed), **params}
         if params:
+            if not hasattr(agent, "set_params"):
+                raise ValueError(f"{self.name} takes no parameters; got {sorted(params)}")
             agent.set_params(**params)
         return agent
 

@@ -41,8 +41,11 @@ def test_every_artefact_runs_and_writes_what_it_says(quick, name):
     assert isinstance(r, dict) and r.get("wall_s", -1) >= 0
     saved = json.loads((out / chapter / "results.json").read_text())
     assert saved[name] == json.loads(json.dumps(r))
+    if "skipped" in r:  # the quick world lacks what it draws (fig-4.10: corner 4)
+        assert name == "fig-4.10" and "corner 4" in r["skipped"], r
+        return
     paths = list(_paths(r))
-    assert paths or "skipped" in r, f"{name} names no file it wrote"
+    assert paths, f"{name} names no file it wrote"
     for p in paths:
         assert (out / chapter) in Path(p).parents
         assert Path(p).stat().st_size > 100, p

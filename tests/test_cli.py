@@ -130,7 +130,7 @@ def test_user_errors_exit_2_with_a_message(tmp_path):
     assert proc.returncode == 2 and "did you mean 'camera.fov_deg'" in proc.stderr
 
 
-def test_train_then_reproduce_quick(tmp_path, tiny_world_file):
+def test_train_and_an_unknown_agent_refused(tmp_path, tiny_world_file):
     data = tmp_path / "ds"
     run("collect", "--world", str(tiny_world_file), "--out", str(data), "--laps", "2")
     res = last_json(

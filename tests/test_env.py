@@ -360,6 +360,44 @@ def test_a_registered_backend_is_a_choice_of_the_env_and_of_drive(tiny_world_fil
     assert "kinematic" not in backend_names()
 
 
+class BlindBackend(KinematicBackend):
+    """The same robot, but it reports no pose (as a real robot without localisation)."""
+
+    def _reading(self, collided=False):
+        r = super()._reading(collided)
+        r.pose = None
+        return r
+
+
+def test_an_agent_drives_a_backend_that_reports_no_pose(tiny_world_file, tmp_path):
+    """Without a pose there is no teacher label and no route progress: the env's info has
+    the time, the collision flag and the step, and the driver still drives, to its time
+    limit, and reports what it can."""
+    from shoslif_sim.checks import synthetic_samples
+    from shoslif_sim.envs.backends import register_backend, unregister_backend
+    from shoslif_sim.experiments.drive import drive
+    from shoslif_sim.registry import make_agent
+    from shoslif_sim.worlds import load_layout
+
+    env = CorridorEnv(
+        str(tiny_world_file), backend=BlindBackend(load_layout(str(tiny_world_file)))
+    )
+    obs, info = env.reset(seed=0)
+    assert set(info) == {"t_s", "collided", "goal_reached", "rewards", "step"}
+    env.close()
+    agent = make_agent("shoslif-mdf").fit(synthetic_samples())
+    register_backend("blind", lambda layout, config: BlindBackend(layout))
+    try:
+        res = drive(
+            agent, str(tiny_world_file), 1, backend="blind", trajectory_png=tmp_path / "t.png"
+        )
+    finally:
+        unregister_backend("blind")
+    assert res["laps_completed"] == 0 and res["failures"][0]["kind"] in ("time_limit", "collision")
+    assert res["route_completion"] == 0.0 and res["mean_abs_lateral_m"] is None
+    assert "trajectory_png" not in res  # no pose, no trajectory to draw
+
+
 def test_stable_baselines3_trains_ppo_with_a_cnn_policy_on_the_env(tiny_world_file):
     """Image libraries take the grey observation with a channel axis through Gymnasium's own
     wrapper; SB3's checker then finds nothing to say about the observation, and PPO with

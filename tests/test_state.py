@@ -205,28 +205,28 @@ def test_teach_refuses_recovery_frames_for_a_stateless_learner():
     assert not hasattr(agent, "tree_")  # refused before learning anything
 
 
+def _fanned(world, **settings):
+    """The frames a teacher's lap of ``world`` presents with fan shots (straight fans of
+    +-10 deg every 2 m and turn fans every 0.5 m unless ``settings`` say otherwise), and the
+    teaching's result."""
+    from shoslif_sim.experiments.teach import teach
+
+    record: list = []
+    fans = {"rounds": 0, "fan.every_m": 2.0, "fan.offsets_deg": (-10.0, 10.0)}
+    fans["fan.turn_every_m"] = 0.5
+    res = teach(StateAgent(tolerance_deg=3.0), str(world), {**fans, **settings}, seed=2,
+                record=record)  # fmt: skip
+    return record, res
+
+
 def test_fan_shots_are_the_views_at_the_offsets_with_the_teachers_labels(tiny_world_file):
     """Section 2.6.1's fan during a teaching drive: at each fan position, views at the given
     heading offsets from the corridor direction, each labelled as the teacher labels it."""
     from shoslif_sim.envs import Teacher
-    from shoslif_sim.experiments.teach import teach
     from shoslif_sim.vocabulary import Pose2D
     from shoslif_sim.worlds import load_layout
 
-    record: list = []
-    teach(
-        StateAgent(tolerance_deg=3.0),
-        str(tiny_world_file),
-        {
-            "rounds": 0,
-            "fan.every_m": 2.0,
-            "fan.offsets_deg": (-10.0, 10.0),
-            "fan.turn_every_m": 0.5,
-            "fan.turn_offsets_deg": (-20.0, 20.0),
-        },
-        seed=2,
-        record=record,
-    )
+    record, _ = _fanned(tiny_world_file, **{"fan.turn_offsets_deg": (-20.0, 20.0)})
     lay = load_layout(str(tiny_world_file))
     teacher = Teacher(lay)
     by_place: dict = {}
@@ -272,20 +272,8 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
     from shoslif_sim.vocabulary import Pose2D
     from shoslif_sim.worlds import load_layout
 
-    record: list = []
-    teach(
-        StateAgent(tolerance_deg=3.0),
-        str(tiny_world_file),
-        {
-            "rounds": 0,
-            "fan.every_m": 2.0,
-            "fan.offsets_deg": (-10.0, 10.0),
-            "fan.turn_every_m": 0.5,
-            "fan.turn_offsets_deg": (10.0, -10.0),
-            "fan.turn_shift_m": (0.2, -0.2),
-        },
-        seed=2,
-        record=record,
+    record, _ = _fanned(
+        tiny_world_file, **{"fan.turn_offsets_deg": (10.0, -10.0), "fan.turn_shift_m": (0.2, -0.2)}
     )
     lay = load_layout(str(tiny_world_file))
     teacher = Teacher(lay)
@@ -334,24 +322,17 @@ def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_f
     """fan_shift_m: straight-fan views beside the centre line (0 m: on it), with the teacher's
     labels at those poses, in S only (the turn fans stay at the robot's position)."""
     from shoslif_sim.envs import Teacher
-    from shoslif_sim.experiments.teach import teach
     from shoslif_sim.vocabulary import Pose2D
     from shoslif_sim.worlds import load_layout
 
-    record: list = []
-    res = teach(
-        StateAgent(tolerance_deg=3.0),
-        str(tiny_world_file),
-        {
-            "rounds": 0,
-            "fan.every_m": 2.0,
+    record, res = _fanned(
+        tiny_world_file,
+        **{
             "fan.offsets_deg": (25.0, -25.0),
             "fan.shift_m": (0.3, -0.3),
             "fan.turn_every_m": 1.0,
             "fan.turn_offsets_deg": (10.0, -10.0),
         },
-        seed=2,
-        record=record,
     )
     assert res["teaching"]["fan"]["shift_m"] == [0.3, -0.3]
     lay = load_layout(str(tiny_world_file))

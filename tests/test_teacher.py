@@ -91,27 +91,7 @@ def test_teacher_lap_of_eb3_loop_labels_every_junction_in_order():
             corners.append(i["corner"])
     assert corners == [1, 2, 3, 4, 5, 6]
     runs = [STATE_NAMES[s] for s in _state_runs(infos)]
-    assert runs == [
-        "S",
-        "A",
-        "L",
-        "S",
-        "A",
-        "L",
-        "S",
-        "A",
-        "LZ",
-        "S",
-        "A",
-        "RZ",
-        "S",
-        "A",
-        "L",
-        "S",
-        "A",
-        "L",
-        "S",
-    ]
+    assert runs == "S A L S A L S A LZ S A RZ S A L S A L S".split()
     counts = np.bincount([i["state"] for i in infos], minlength=6)
     # every state of the loop is there; R cannot be: a simple loop with one L and three T
     # junctions must turn left at all four of them (#left - #right turns = 4)

@@ -177,27 +177,7 @@ def test_state_zones_run_s_a_turn_s():
         if not seq or seq[-1] != st:
             seq.append(st)
     names = [STATE_NAMES[s] for s in seq]
-    assert names == [
-        "S",
-        "A",
-        "L",
-        "S",
-        "A",
-        "L",
-        "S",
-        "A",
-        "LZ",
-        "S",
-        "A",
-        "RZ",
-        "S",
-        "A",
-        "L",
-        "S",
-        "A",
-        "L",
-        "S",
-    ]
+    assert names == "S A L S A L S A LZ S A RZ S A L S A L S".split()
     z = lay.zones[2]
     assert lay.state_at(z.s_enter - 0.1) == A and lay.state_at(z.s_enter + 0.1) == LZ
     assert lay.state_at(lay.zones[3].s_exit) == RZ and lay.state_at(lay.zones[3].s_clear) == S

@@ -1,12 +1,14 @@
 """World descriptions (YAML) and the one builder that turns them into PyBullet bodies.
 
 ``load_world("eb3_loop")``, ``load_world("random:7")`` or ``load_world("path/to/floor.yaml")``
-returns a validated :class:`~worlds.spec.WorldSpec`; :func:`worlds.layout.layout` gives its
-geometry and :func:`worlds.builder.build` its bodies.
+returns a validated :class:`~shoslif_sim.worlds.spec.WorldSpec`;
+:func:`~shoslif_sim.worlds.layout.layout` gives its geometry and
+:func:`~shoslif_sim.worlds.builder.build` its bodies.
 """
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -26,7 +28,17 @@ __all__ = [
     "layout",
     "parse_world",
     "world_path",
+    "cache_dir",
 ]
+
+
+def cache_dir(name: str) -> Path:
+    """Where the project keeps what it computes once (texture atlases, image banks, drives):
+    ``$SHOSLIF_SIM_CACHE/name``, else ``$XDG_CACHE_HOME/shoslif-sim/name`` (``~/.cache``)."""
+    root = os.environ.get("SHOSLIF_SIM_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "shoslif-sim"
+    )
+    return Path(root) / name
 
 
 def world_path(name: str) -> Path:

@@ -4,7 +4,7 @@
 
 * one static body holding the collision boxes of every wall, and an infinite floor plane;
 * visual-only meshes for the walls, floor and ceiling, textured from generated atlases
-  (:mod:`worlds.textures`); texture variants can be swapped per episode;
+  (:mod:`~shoslif_sim.worlds.textures`); texture variants can be swapped per episode;
 * people-sized bodies for the passers-by (visual only, so that they never block the robot).
 """
 

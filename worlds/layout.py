@@ -1,4 +1,5 @@
-"""From a :class:`~worlds.spec.WorldSpec` to geometry: cells, walls, centre line, junction zones.
+"""From a :class:`~shoslif_sim.worlds.spec.WorldSpec` to geometry: cells, walls, centre line,
+junction zones.
 
 The route is laid out like a turtle walk.  Every corridor, junction, Z-connector and branch stub
 becomes an axis-aligned *cell*; the floor is the union of the cells and the walls are the

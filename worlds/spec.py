@@ -4,7 +4,7 @@ A world is written as a *route*: a start pose and a list of segments, each eithe
 corridor (a straight piece of given length and width) or a junction of one of the thesis's
 corridor types (S, L, R, LZ, RZ, T, X; Fig. 4.3) with the turn the route takes there.
 Junction geometry, branch stubs, walls, the centre line and the junction zones are derived
-from it by :mod:`worlds.layout`.  Every error names the file, the field and what was
+from it by :mod:`~shoslif_sim.worlds.layout`.  Every error names the file, the field and what was
 expected, e.g. ``eb3.yaml:14: route.segments[3].junction.type: expected one of ...``.
 """
 

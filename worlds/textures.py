@@ -451,10 +451,9 @@ def build_atlases(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel],
 
 
 def cache_dir() -> Path:
-    root = os.environ.get("SHOSLIF_SIM_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "shoslif-sim"
-    )
-    return Path(root) / "textures"
+    from . import cache_dir as project_cache
+
+    return project_cache("textures")
 
 
 def atlas_key(lay: Layout, variant: int) -> str:

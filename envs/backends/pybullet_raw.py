@@ -54,7 +54,7 @@ class RawLoop:
             self.wheels,
             p.VELOCITY_CONTROL,
             targetVelocities=self.targets,
-            forces=[40.0, 40.0],
+            forces=[self.cfg.robot.max_wheel_torque_nm] * 2,
             physicsClientId=cid,
         )
         for _ in range(self.substeps):

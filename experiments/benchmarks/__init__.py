@@ -10,26 +10,31 @@ of Table 4.2).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
+
+
+def _opt(default, help: str):
+    return field(default=default, metadata={"help": help})
 
 
 @dataclass(frozen=True)
 class BenchOptions:
-    """What ``shoslif-sim bench`` was asked (each benchmark reads the options it has)."""
+    """What ``shoslif-sim bench`` was asked (each benchmark reads the options it has); the
+    command's options are made from these fields."""
 
     seed: int = 0
-    world: str = "eb3_loop"
-    steps: int = 150
-    blocks: int = 10
-    workers: int = 2
-    pin_cpus: bool = True
-    sizes: str = "300,2850,100000"
-    queries: int = 1000
-    incr_n: int = 400
-    incr_large: int = 10_000
-    figures: str = "results/bench"
-    quick: bool = False
+    world: str = _opt("eb3_loop", "env: the world")
+    steps: int = _opt(150, "env: steps per block")
+    blocks: int = _opt(10, "env: blocks (alternating)")
+    workers: int = _opt(2, "env: vector env workers")
+    pin_cpus: bool = _opt(True, "env: pin the vector envs' processes to one CPU each")
+    sizes: str = _opt("300,2850,100000", "retrieval: training set sizes")
+    queries: int = _opt(1000, "retrieval: queries")
+    incr_n: int = _opt(400, "incremental: always-accepted samples per variant")
+    incr_large: int = _opt(10_000, "incremental: samples of the large ILA2 run")
+    figures: str = _opt("results/bench", "where benchmark figures go")
+    quick: bool = _opt(False, "baselines: tiny budgets, for a smoke test")
 
 
 def _env(o: BenchOptions) -> dict[str, Any]:

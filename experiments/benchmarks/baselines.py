@@ -21,6 +21,7 @@ from shoslif_sim.baselines.elvis import ELVIS
 from shoslif_sim.baselines.mlp import Perceptron
 from shoslif_sim.baselines.rbf import RBFNetwork
 from shoslif_sim.rpt import RPTRegressor
+from shoslif_sim.worlds import cache_dir
 
 from ..timing import median_ms
 
@@ -88,9 +89,7 @@ NETWORKS = Networks()
 
 def default_data_dir() -> Path:
     """Where the chapter-2 drives are cached (beside the image bank of the benchmarks)."""
-    from ..imagebank import bank_dir
-
-    return bank_dir().parent / "chapter2"
+    return cache_dir("chapter2")
 
 
 def _mappers(models: dict[str, Any], code: GaussianCode) -> dict[str, Any]:
@@ -122,6 +121,12 @@ def response_times(
     return {k: round(float(np.median(v)), 4) for k, v in per.items()}
 
 
+def study_budget(quick: bool) -> tuple[int, int]:
+    """(restarts, epochs) of the random-restart studies: the thesis's 100 x 10,000, or 6 x 60
+    for a smoke test."""
+    return (6, 60) if quick else (100, 10_000)
+
+
 def set2_study(X: np.ndarray, T: np.ndarray, restarts: int, epochs: int, seed: int) -> Perceptron:
     """Section 2.7.1: ``restarts`` random initialisations of the 4-hidden-unit network trained
     for ``epochs`` epochs each, all at once; the best restart is kept."""
@@ -146,8 +151,8 @@ def bench_baselines(
     from ..chapters.chapter2 import chapter2_data
 
     d = chapter2_data(data_dir if data_dir is not None else default_data_dir(), seed, quick)
-    R = int(restarts if restarts is not None else (6 if quick else 100))
-    E = int(epochs if epochs is not None else (60 if quick else 10_000))
+    R, E = study_budget(quick)
+    R, E = int(restarts if restarts is not None else R), int(epochs if epochs is not None else E)
     code = NETWORKS.code()
     y = d.learn.heading_correction_deg.astype(np.float64)
     T = code.encode(y)

@@ -9,12 +9,13 @@ hybrid env (``raw_parallel_speedup``, the machine's own parallel ceiling at that
 ``vector_efficiency`` is the median, block by block, of the hybrid env's speedup over that
 ceiling: how much of what the machine gives the vector env takes, whatever the noise.
 
-The env is stepped with a constant action through the rollout's ``step_rate``: what is
-measured is the step itself.
+The env is stepped with a constant action through the rollout's ``constant_stepper``: what
+is measured is the step itself.
 """
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import numpy as np
@@ -92,60 +93,50 @@ def bench_env(
     pin_cpus: bool = True,
 ) -> dict[str, Any]:
     cfg = EnvConfig()
-    env = CorridorEnv(world)
-    raw = RawLoop(world, cfg, float(ACTION[1]))
     env_rates, raw_rates = [], []
-
-    env_step = constant_stepper(env, ACTION, seed)
-
-    for b in range(blocks):  # alternate, so that the machine's noise hits both
-        env.reset(seed=seed + b)
-        raw.reset()
-        if b % 2:
-            raw_rates.append(rate(raw.step, steps))
-            env_rates.append(rate(env_step, steps))
-        else:
-            env_rates.append(rate(env_step, steps))
-            raw_rates.append(rate(raw.step, steps))
-    shape = list(env.observation_space.shape)
     vec_ratios, async_ratios, vec_rates, async_rates = [], [], [], []
     ceilings, par_rates = [], []
-    if workers > 1:
-        actions = np.repeat(ACTION[None], workers, axis=0)
-        pool = RawProcesses(world, workers)
+    with contextlib.ExitStack() as stack:  # everything closed, whatever goes wrong
+        env = CorridorEnv(world)
+        stack.callback(env.close)
+        raw = RawLoop(world, cfg, float(ACTION[1]))
+        stack.callback(raw.close)
+        env_step = constant_stepper(env, ACTION, seed)
+        for b in range(blocks):  # alternate, so that the machine's noise hits both
+            env.reset(seed=seed + b)
+            raw.reset()
+            if b % 2:
+                raw_rates.append(rate(raw.step, steps))
+                env_rates.append(rate(env_step, steps))
+            else:
+                env_rates.append(rate(env_step, steps))
+                raw_rates.append(rate(raw.step, steps))
+        shape = list(env.observation_space.shape)
+        if workers > 1:
+            actions = np.repeat(ACTION[None], workers, axis=0)
+            pool = RawProcesses(world, workers)
+            stack.callback(pool.close)
 
-        def paired(venv, ratios, rates, ceiling=False):
-            # alternate blocks of the vector env and of the one env, both alive, so that the
-            # machine's noise hits both alike; the speedup is the median pairwise ratio
-            venv.reset(seed=seed)
-            for b in range(blocks):
-                env.reset(seed=seed + b)
-                one = rate(env_step, steps)
-                rates.append(rate(constant_stepper(venv, actions), steps) * workers)
-                ratios.append(rates[-1] / one)
-                if ceiling:  # the bare loops' own parallel speedup, in this block
-                    raw.reset()
-                    single = rate(raw.step, steps)
-                    par_rates.append(pool.rate(steps))
-                    ceilings.append(par_rates[-1] / single)
-            venv.close()
+            def paired(kind, ratios, rates, ceiling=False):
+                # alternate blocks of the vector env and of the one env, both alive, so that
+                # the machine's noise hits both alike; the speedup is the median pairwise ratio
+                with contextlib.closing(
+                    make_vector_env(world, workers, pin_cpus=pin_cpus, kind=kind)
+                ) as venv:
+                    venv.reset(seed=seed)
+                    for b in range(blocks):
+                        env.reset(seed=seed + b)
+                        one = rate(env_step, steps)
+                        rates.append(rate(constant_stepper(venv, actions), steps) * workers)
+                        ratios.append(rates[-1] / one)
+                        if ceiling:  # the bare loops' own parallel speedup, in this block
+                            raw.reset()
+                            single = rate(raw.step, steps)
+                            par_rates.append(pool.rate(steps))
+                            ceilings.append(par_rates[-1] / single)
 
-        try:
-            paired(
-                make_vector_env(world, workers, pin_cpus=pin_cpus, kind="hybrid"),
-                vec_ratios,
-                vec_rates,
-                ceiling=True,
-            )
-            paired(
-                make_vector_env(world, workers, pin_cpus=pin_cpus, kind="async"),
-                async_ratios,
-                async_rates,
-            )
-        finally:
-            pool.close()
-    raw.close()
-    env.close()
+            paired("hybrid", vec_ratios, vec_rates, ceiling=True)
+            paired("async", async_ratios, async_rates)
     env_sps = float(np.median(env_rates))
     raw_sps = float(np.median(raw_rates))
     ratio = float(np.median(np.array(env_rates) / np.array(raw_rates)))  # pairwise

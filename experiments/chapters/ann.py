@@ -26,7 +26,13 @@ from shoslif_sim.baselines.coding import GaussianCode
 from shoslif_sim.baselines.mlp import Perceptron
 from shoslif_sim.rpt import RPTRegressor
 
-from ..benchmarks.baselines import NETWORKS, default_data_dir, response_times, set2_study
+from ..benchmarks.baselines import (
+    NETWORKS,
+    default_data_dir,
+    response_times,
+    set2_study,
+    study_budget,
+)
 from ..benchmarks.baselines import THESIS as BENCH_THESIS
 from ..benchmarks.baselines import shoslif_tree as _shoslif
 from ..report import save_figure, write_json, write_table
@@ -116,8 +122,7 @@ class Context(ArtefactContext):
         super().__init__(out, seed, quick)
         self.data_dir = default_data_dir()
         self.code = NETWORKS.code()
-        self.R = 6 if quick else 100
-        self.E = 60 if quick else 10_000
+        self.R, self.E = study_budget(quick)
         self._m: dict[str, Any] = {}
 
     @cached_property
@@ -143,25 +148,26 @@ class Context(ArtefactContext):
             self._m[key] = make()
         return self._m[key]
 
+    @cached_property
     def study2(self) -> Perceptron:
-        return self.get(
-            "study2", lambda: set2_study(self.d.X_learn, self.T, self.R, self.E, self.seed)
-        )
+        """Section 2.7.1's random restarts on Set 2."""
+        return set2_study(self.d.X_learn, self.T, self.R, self.E, self.seed)
 
+    @cached_property
     def set1(self):
-        def make():
-            idx = _set1(self.d, self.seed, 10 if self.quick else 20)
-            X = self.d.X_learn[idx]
-            y = self.y[idx]
-            return idx, X, y, self.d.learn_class[idx]
+        """Set 1: (indices, vectors, headings, classes) of its straight-corridor images."""
+        idx = _set1(self.d, self.seed, 10 if self.quick else 20)
+        return idx, self.d.X_learn[idx], self.y[idx], self.d.learn_class[idx]
 
-        return self.get("set1", make)
-
+    @cached_property
     def study1(self) -> Perceptron:
-        idx, X, y, _ = self.set1()
-        return self.get(
-            "study1", lambda: set2_study(X, self.code.encode(y), self.R, self.E, self.seed)
-        )
+        """The random restarts on Set 1."""
+        _, X, y, _ = self.set1
+        return set2_study(X, self.code.encode(y), self.R, self.E, self.seed)
+
+    @cached_property
+    def chapter4_sets(self) -> dict[str, Any]:
+        return chapter4_sets(self.data_dir, self.seed, self.quick, self.d)
 
 
 @artefact("fig-2.20")
@@ -169,8 +175,8 @@ def fig_2_20(c: Context) -> dict[str, Any]:
     """Set 1: 100 random restarts (SSE of each, the best circled), the targets of the five
     classes, the error histogram of the best and its outputs over the targets per class."""
     plt = _plt()
-    idx, X, y, cls = c.set1()
-    net = c.study1()
+    idx, X, y, cls = c.set1
+    net = c.study1
     T = c.code.encode(y)
     outs = net.predict(X)
     h = c.code.decode(outs)
@@ -228,7 +234,7 @@ def fig_2_21(c: Context) -> dict[str, Any]:
     """Set 2 (318 images): the SSE of 100 random restarts, their training curves, and the
     error histogram of the best on the training set."""
     plt = _plt()
-    net = c.study2()
+    net = c.study2
     h = c.code.decode(net.predict(c.d.X_learn))
     fig, axs = plt.subplots(1, 3, figsize=(14, 4))
     _sse_panel(
@@ -280,11 +286,11 @@ def fig_4_16(c: Context) -> dict[str, Any]:
     """Set A from a PCR initialisation, 1000 epochs: outputs over targets, and its training
     record beside the random restarts' (Fig. 4.16)."""
     plt = _plt()
-    idx, X, y, cls = c.set1()
+    idx, X, y, cls = c.set1
     T = c.code.encode(y)
     E = 100 if c.quick else 1000
     net = NETWORKS.pcr_mlp(c.seed, E, record_every=1).fit(X, T)
-    rand = c.study1()
+    rand = c.study1
     outs = net.predict(X)
     h = c.code.decode(outs)
     fig, axs = plt.subplots(1, 3, figsize=(15, 4))
@@ -432,7 +438,7 @@ def fig_2_22(c: Context) -> dict[str, Any]:
     forced-clustering RBF network with 60 centres, on Set 2 and the 204 test images."""
     d, code = c.d, c.code
     tree = _shoslif(d.X_learn, c.y, d.learn_class, c.seed)
-    net = c.study2()
+    net = c.study2
     rbf = NETWORKS.rbf(c.seed, "forced").fit(d.X_learn, c.T, labels=d.learn_class)
     elvis = NETWORKS.elvis().fit(d.X_learn, c.T)
 
@@ -508,7 +514,7 @@ def _chapter4_models(train, seed: int, code: GaussianCode, quick: bool):
 def fig_4_18(c: Context) -> dict[str, Any]:
     """Chapter 4's comparison: trained on Set 1, tested on Set 2: SHOSLIF-N, a PCR-initialised
     perceptron and an OLS-centred RBF network (ELVIS beside)."""
-    sets = c.get("ch4", lambda: chapter4_sets(c.data_dir, c.seed, c.quick, c.d))
+    sets = c.chapter4_sets
     code = c.code
     pre, models = _chapter4_models(sets["set1"], c.seed, code, c.quick)
     Xtr, Xte = pre.transform(sets["set1"].image), pre.transform(sets["set2"].image)
@@ -554,7 +560,7 @@ def table_4_1(c: Context) -> dict[str, Any]:
     from shoslif_sim.baselines.rbf import RBFStateClassifier
     from shoslif_sim.preprocess import Preprocessor
 
-    sets = c.get("ch4", lambda: chapter4_sets(c.data_dir, c.seed, c.quick, c.d))
+    sets = c.chapter4_sets
     pre = Preprocessor("global", "zscore")
     data = {
         k: (pre.transform(sets[k].image), sets[k].prev_state, sets[k].state)

@@ -62,11 +62,14 @@ class Chapter2Data:
 
 
 class Context(ArtefactContext):
-    """Chapter 2's learning and test sets, drawn once (the drives kept in ``out/data``)."""
+    """Chapter 2's learning and test sets, drawn once (the drives are collected once and kept
+    in the benchmarks' cache, where the ANN comparison finds them too)."""
 
     @cached_property
     def data(self) -> Chapter2Data:
-        return chapter2_data(self.out / "data", seed=self.seed, quick=self.quick)
+        from ..benchmarks.baselines import default_data_dir
+
+        return chapter2_data(default_data_dir(), seed=self.seed, quick=self.quick)
 
     @cached_property
     def subspace_figures(self) -> dict[str, Any]:
@@ -408,11 +411,11 @@ def fig_2_14(ctx: Context) -> dict[str, Any]:
 
 @artefact("table-2.4")
 def table_2_4(ctx: Context) -> dict[str, Any]:
-    """Tree against flat search timing at n = 2850 (from the retrieval benchmark)."""
+    """Tree against flat search timing at n = 2850 (from the retrieval benchmark; quick: 600)."""
     from ..benchmarks.retrieval import bench_retrieval
 
-    out = ctx.out
-    r = bench_retrieval([2850], n_queries=200 if ctx.quick else 1000, seed=ctx.seed)["results"][0]
+    out, n = ctx.out, 600 if ctx.quick else 2850
+    r = bench_retrieval([n], n_queries=200 if ctx.quick else 1000, seed=ctx.seed)["results"][0]
     th = THESIS["table_2_4"]
     rows = [
         [
@@ -446,7 +449,7 @@ def table_2_4(ctx: Context) -> dict[str, Any]:
             "flat, image space (thesis)",
         ],
         rows,
-        title="Table 2.4: retrieval time, 2850 learning images",
+        title=f"Table 2.4: retrieval time, {n} learning images",
         note=f"Ours on this machine (single query, median); MEF space of "
         f"{r['mef_dims']} dimensions; the thesis on a SPARC-10.",
     )

@@ -227,7 +227,7 @@ def closed_loop(ctx: Context) -> dict[str, Any]:
             "failures",
         ],
         rows,
-        title="Closed loop on eb3_loop, lighting randomised, passers-by on",
+        title=f"Closed loop on {ctx.world}, lighting randomised, passers-by on",
         note=f"Both learned from the same teacher drive; "
         f"shoslif-state kept {res['learned_samples']} samples. The "
         f"thesis: the stateless robot usually failed at corner 4; "
