@@ -93,9 +93,12 @@ class BaselineAgent(ImageAgent):
         if not hasattr(self, "model_"):
             return self.fit(samples)
         X = self._inputs(samples)
-        self.model_.partial_fit(X, self._targets(samples))
+        self._partial_fit_model(X, self._targets(samples))
         self.n_samples_ += len(samples)
         return self
+
+    def _partial_fit_model(self, X, Y) -> None:
+        self.model_.partial_fit(X, Y)
 
     # ------------------------------------------------------------------ acting
     def outputs(self, image: np.ndarray) -> np.ndarray:
@@ -207,7 +210,9 @@ class ALVINNAgent(BaselineAgent):
 class ROBINAgent(BaselineAgent):
     """ROBIN-style normalised RBF network (sections 2.7.2, 4.6.2): centres by ``ols``
     (default), ``forced`` (a stratified choice of typical views per heading class / state),
-    ``kmeans`` or ``all``; output weights by least squares."""
+    ``kmeans`` or ``all``; output weights by least squares.  ``partial_fit`` re-fits the
+    output weights over every sample seen, or with ``grow_centres`` > 0 adds that many
+    centres from the new samples and re-fits on those alone."""
 
     name = "robin"
     summary = "ROBIN-style normalised RBF network (sections 2.7.2, 4.6.2)"
@@ -230,6 +235,7 @@ class ROBINAgent(BaselineAgent):
         sigma: float | None = None,
         ridge: float = 0.0,
         bin_width: float = 5.0,
+        grow_centres: int = 0,
         random_state: int = 0,
     ):
         self.view = view
@@ -246,6 +252,7 @@ class ROBINAgent(BaselineAgent):
         self.sigma = sigma
         self.ridge = ridge
         self.bin_width = bin_width
+        self.grow_centres = grow_centres
         self.random_state = random_state
 
     def _model_params(self):
@@ -258,6 +265,10 @@ class ROBINAgent(BaselineAgent):
             ridge=float(self.ridge),
             random_state=int(self.random_state),
         )
+
+    def _partial_fit_model(self, X, Y) -> None:
+        # grow_centres > 0: new samples bring that many centres of their own
+        self.model_.partial_fit(X, Y, add_centres=int(self.grow_centres))
 
     def _fit_model(self, model, X, Y, samples):
         # forced clustering's classes: the heading class on straights, the state elsewhere

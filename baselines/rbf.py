@@ -242,15 +242,29 @@ class RBFNetwork(Estimator):
         else:
             self.weights_ = np.linalg.lstsq(G, self.cross_, rcond=None)[0]
 
-    def partial_fit(self, X, Y):
+    def partial_fit(self, X, Y, add_centres: int = 0):
         """More samples for the output weights (recursive least squares through the normal
         equations: the weights are the least-squares fit over every sample seen); the centres
-        and width stay (adding centres on line is "hard", Table 4.3)."""
+        and width stay (adding centres on line is "hard", Table 4.3).
+
+        ``add_centres`` > 0: that many new centres are chosen among the new samples (by OLS,
+        with the network's width) and the output weights are re-fitted on the new samples
+        alone: the normalised responses of the earlier samples change with every centre, and
+        the network keeps none of them."""
         if not hasattr(self, "weights_"):
             return self.fit(X, Y)
         X = self._checked(X, np.float64)
         Y = check_y(Y, len(X))
         Y = Y[:, None] if Y.ndim == 1 else Y
+        if int(add_centres) > 0:
+            sel = ols_select(gaussian_responses(X, X, self.sigma_), Y, float(self.rho),
+                             int(add_centres))  # fmt: skip
+            self.centres_ = np.concatenate([self.centres_, X[sel["selected"]].astype(np.float32)])
+            Phi = normalised_responses(X, self.centres_, self.sigma_)
+            self.gram_, self.cross_ = Phi.T @ Phi, Phi.T @ Y
+            self.n_seen_ = len(X)
+            self._solve()
+            return self
         Phi = normalised_responses(X, self.centres_, self.sigma_)
         self.gram_ = self.gram_ + Phi.T @ Phi
         self.cross_ = self.cross_ + Phi.T @ Y

@@ -260,6 +260,40 @@ def train(agent_name, data, out, sets, seed, as_json):
 
 
 @main.command()
+@click.argument("config")
+@click.argument("overrides", nargs=-1)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="cells at a time (local worker processes, or Ray tasks)",
+)
+@click.option("--executor", type=click.Choice(["local", "ray"]), default="local",
+              show_default=True, help="where the cells run")  # fmt: skip
+@click.option("--address", default=None, help="ray: the cluster's address (default: a local Ray)")
+@click.option("--resume", is_flag=True, help="continue the newest run of this config")
+@click.option("--quiet", is_flag=True, help="no progress bar")
+@click.option("--out", default="results", show_default=True, help="the results folder")
+@common
+def run(config, overrides, workers, executor, address, resume, quiet, out, seed, as_json):
+    """Run an experiment config (YAML; key=value overrides, e.g. seeds=range(3)), writing
+    results/<experiment>/<run-id>/; the seeds are the config's."""
+    from .runner import run_experiment
+
+    res = run_experiment(config, overrides, out, workers, executor, address, resume, quiet)
+    if not as_json:
+        click.echo(res.get("table_markdown", ""))
+    brief = {k: v for k, v in res.items() if k not in ("table_markdown",)}
+    emit(brief if as_json else {"run_dir": res["run_dir"], "headline": res["headline"]},
+         as_json, None)  # fmt: skip
+    if res.get("failed"):
+        click.echo(f"error: {len(res['failed'])} cells failed: {res['failed']} "
+                   f"(their logs: {res['run_dir']}/logs)", err=True)  # fmt: skip
+        sys.exit(1)
+
+
+@main.command()
 @click.argument("artefacts", nargs=-1)
 @click.option("--quick", is_flag=True, help="smaller sets, for a smoke test")
 @click.option("--out", default="results/reproduce", show_default=True)

@@ -15,6 +15,8 @@ begins.  Episodes are written as they finish, so an interrupted collection keeps
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -179,3 +181,60 @@ def collect(
             bar.close()
         env.close()
     return res
+
+
+def dataset_key(world: str, laps: int, protocol: str, seed: int, spacing_m, include_untrained,
+                env_config: dict | None) -> str:  # fmt: skip
+    """A content hash of what makes a collection: the world's whole description (not just its
+    name), the protocol and its settings, the seed, the env's resolved config and the dataset
+    format."""
+    from shoslif_sim.envs.config import EnvConfig
+    from shoslif_sim.worlds import load_world
+
+    from .datasets import SCHEMA
+
+    what = {
+        "world": load_world(world).to_dict(),
+        "laps": int(laps),
+        "protocol": protocol,
+        "seed": int(seed),
+        "spacing_m": spacing_m,
+        "include_untrained": bool(include_untrained),
+        "env": EnvConfig.from_overrides(env_config or {}).model_dump(mode="json"),
+        "schema": SCHEMA,
+    }
+    return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def cached_collection(
+    world: str,
+    laps: int,
+    protocol: str,
+    seed: int = 0,
+    spacing_m: float | None = None,
+    include_untrained: bool = False,
+    env_config: dict | None = None,
+):
+    """The dataset of this collection from the cache (``cache_dir("datasets")``), collected
+    first when it is not there or not complete; a second process that wants the same one
+    waits for the first (a file lock) and reuses it."""
+    import fcntl
+
+    from shoslif_sim.worlds import cache_dir
+
+    from .datasets import open_dataset
+
+    key = dataset_key(world, laps, protocol, seed, spacing_m, include_untrained, env_config)
+    root = cache_dir("datasets")
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / key
+    with open(root / f"{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            if (path / "manifest.json").exists() and open_dataset(path).complete:
+                return open_dataset(path)
+        except ValueError:
+            pass  # an unreadable one is collected again
+        collect(world, laps, protocol, path, seed=seed, overwrite=True, spacing_m=spacing_m,
+                include_untrained=include_untrained, env_config=env_config)  # fmt: skip
+        return open_dataset(path)

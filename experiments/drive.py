@@ -19,7 +19,14 @@ from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.protocols import CameraAware
 
 from .report import save_figure
-from .rollout import TRACE_COLUMNS, AgentPilot, Episode, episode_seeds
+from .rollout import (
+    TRACE_COLUMNS,
+    AgentPilot,
+    Episode,
+    SafetyRule,
+    SupervisedAgentPilot,
+    episode_seeds,
+)
 
 
 def drive(
@@ -32,8 +39,14 @@ def drive(
     progress: bool = False,
     trace: bool = False,
     backend: str = "sim",
+    views: int = 0,
+    trajectories: bool = False,
 ) -> dict[str, Any]:
     """Drive ``laps`` laps with ``agent``; returns the figures of the closed-loop drive.
+
+    ``views``: also ``result["views"]``, the first so many camera views of the drive with the
+    command and the agent's state; ``trajectories``: also ``result["trajectories"]``, each
+    episode's (x, y) points (every fifth) and outcome.
 
     With ``trace``, also ``result["trace"]``: per step the columns of
     :data:`~shoslif_sim.experiments.rollout.TRACE_COLUMNS` (time, pose, arc length, the
@@ -58,6 +71,7 @@ def drive(
 
         bar = tqdm(total=laps, unit="lap", desc=f"drive {world}", leave=False)
     pilot = AgentPilot(agent)
+    shown: list = []
     t0 = time.perf_counter()
     try:
         lap = 0
@@ -69,8 +83,17 @@ def drive(
             if env.config.laps != todo:
                 env.close()
                 env = CorridorEnv(world, {**base_cfg, "laps": todo}, backend=backend)
-            r = Episode(env, pilot, seed=env_seed, trace=trace, on_step=_lap_counter(lay, bar))
-            r = r.run()
+            first = lap == 0
+            r = Episode(
+                env,
+                pilot,
+                seed=env_seed,
+                trace=trace,
+                views=views if first else 0,
+                on_step=_lap_counter(lay, bar),
+            ).run()
+            if first and views:
+                shown = r.views
             info = r.info
             n_done = todo if r.outcome == "goal" else (r.laps if lay.closed else 0)
             completed += n_done
@@ -120,6 +143,12 @@ def drive(
         },
         "seconds": round(time.perf_counter() - t0, 2),
     }
+    if views:
+        result["views"] = shown
+    if trajectories:
+        result["trajectories"] = [
+            (np.round(pts[::5], 3).tolist(), outcome) for pts, outcome in traj
+        ]
     if trace:
         arr = np.array(rows, dtype=np.float64).reshape(-1, len(TRACE_COLUMNS))
         result["trace"] = {c: arr[:, i] for i, c in enumerate(TRACE_COLUMNS)}
@@ -131,6 +160,46 @@ def drive(
             f"{agent.name} on {lay.spec.name}: {completed}/{laps} laps",
         )
     return result
+
+
+INTERVENTION_PENALTY_S = 6.0  # PilotNet's: each intervention costs six seconds of autonomy
+
+
+def supervised_lap(
+    agent,
+    world: str,
+    seed: int = 0,
+    env_config: dict | None = None,
+    safe_lateral_m: float = 0.35,
+    safe_heading_deg: float = 25.0,
+    backend: str = "sim",
+) -> dict[str, Any]:
+    """One lap with a teacher watching, who takes over when the robot strays (the safety
+    rule of teaching: more than ``safe_lateral_m`` off the centre line or
+    ``safe_heading_deg`` off its direction, until back within half of both) and hands back.
+
+    ``autonomy`` is PilotNet's: 1 - interventions x 6 s / elapsed time (it is negative when
+    the teacher has to take over more often than once every 6 s)."""
+    cam = agent.learned_camera() if isinstance(agent, CameraAware) else None
+    cfg = {**{f"camera.{k}": v for k, v in (cam or {}).items()}, **(env_config or {}), "laps": 1}
+    env = CorridorEnv(world, cfg, backend=backend)
+    try:
+        pilot = SupervisedAgentPilot(agent, SafetyRule(safe_lateral_m, safe_heading_deg))
+        env_seed = episode_seeds(seed, 1)[0][0]
+        r = Episode(env, pilot, seed=env_seed).run()
+    finally:
+        env.close()
+    elapsed = float(r.info.get("t_s", 0.0))
+    return {
+        "outcome": r.outcome,
+        "interventions": pilot.interventions,
+        "frames_taken_over": pilot.frames_taken,
+        "elapsed_s": round(elapsed, 2),
+        "autonomy": round(1.0 - pilot.interventions * INTERVENTION_PENALTY_S / elapsed, 4)
+        if elapsed > 0
+        else None,
+        "steps": r.steps,
+    }
 
 
 def _lap_counter(lay, bar):

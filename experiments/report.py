@@ -70,3 +70,35 @@ def save_figure(fig, path: str | Path, dpi: int = 100) -> str:
     finally:
         plt.close(fig)
     return str(path)
+
+
+def save_gif(frames, path: str | Path, fps: float) -> str:
+    """An animated GIF of RGB or grey uint8 ``frames``, written atomically."""
+    from PIL import Image
+
+    images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
+    if not images:
+        raise ValueError("a GIF needs at least one frame")
+    with atomic_file(path) as f:
+        images[0].save(
+            f,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=int(1000 / fps),
+            loop=0,
+        )
+    return str(path)
+
+
+def annotated_view(image: np.ndarray, text: str, scale: int = 4) -> np.ndarray:
+    """A camera view enlarged ``scale`` times (RGB) with a line of text under it."""
+    import cv2
+
+    img = np.asarray(image, np.uint8)
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    big = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    band = np.zeros((18, big.shape[1], 3), np.uint8)
+    cv2.putText(band, text, (3, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 0), 1, cv2.LINE_AA)
+    return np.concatenate([big, band], axis=0)

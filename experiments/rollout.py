@@ -213,6 +213,50 @@ class AgentPilot(Pilot):
         return self._status
 
 
+class SafetyRule:
+    """When a supervising teacher takes the joystick: once the robot is more than
+    ``lateral_m`` off the centre line or ``heading_deg`` off its direction, until it is back
+    within half of both."""
+
+    def __init__(self, lateral_m: float, heading_deg: float):
+        self.lateral_m, self.heading_deg = float(lateral_m), float(heading_deg)
+        self.taking = False
+
+    def __call__(self, info: dict) -> bool:
+        """Whether the teacher drives this frame (and remembers it for the next)."""
+        off = max(
+            abs(info["lateral_m"]) / self.lateral_m,
+            abs(info["heading_error_deg"]) / self.heading_deg,
+        )
+        self.taking = off > (0.5 if self.taking else 1.0)
+        return self.taking
+
+
+class SupervisedAgentPilot(AgentPilot):
+    """An agent drives with a teacher watching, who takes over by ``rule`` (a
+    :class:`SafetyRule`) and hands back; ``interventions`` counts the takeovers (not the
+    frames), as PilotNet's autonomy figure does."""
+
+    def __init__(self, agent, rule: SafetyRule):
+        super().__init__(agent)
+        self.rule = rule
+        self.interventions = self.frames_taken = 0
+
+    def start(self, env, info) -> None:
+        super().start(env, info)
+        self.rule.taking = False
+        self.interventions = self.frames_taken = 0
+
+    def command(self, obs, info, prev_state) -> Command:
+        was = self.rule.taking
+        cmd = super().command(obs, info, prev_state)
+        if self.rule(info) or cmd is None:  # a novelty stop: the teacher drives on
+            self.interventions += not was
+            self.frames_taken += 1
+            return Command(info["teacher_correction_deg"], info["teacher_speed_mps"])
+        return cmd
+
+
 # ------------------------------------------------------------------------------ episodes
 
 
@@ -259,6 +303,7 @@ class EpisodeResult:
     junctions: list[int] = field(default_factory=list)
     correlations: list[float] = field(default_factory=list)
     trace: list[tuple] = field(default_factory=list)
+    views: list[tuple] = field(default_factory=list)  # (image, command, pilot's state)
     interventions: int = 0
 
     @property
@@ -293,8 +338,9 @@ class Episode:
     ``max_steps`` (default: the env's time limit, :func:`~shoslif_sim.envs.time_limit_steps`
     of its laps): the episode ends with ``time_limit`` after so many commands.
     ``stop_untrained``: an open route's episode ends where its untrained part begins.
-    ``trace``: record per step the columns of :data:`TRACE_COLUMNS`.  ``on_step(info)`` is
-    called after every step (progress bars)."""
+    ``trace``: record per step the columns of :data:`TRACE_COLUMNS`; ``views``: keep the
+    first so many camera views with the command and the pilot's state (for a GIF).
+    ``on_step(info)`` is called after every step (progress bars)."""
 
     def __init__(
         self,
@@ -306,6 +352,7 @@ class Episode:
         options: dict | None = None,
         stop_untrained: bool = False,
         trace: bool = False,
+        views: int = 0,
         on_step: Callable[[dict], None] | None = None,
     ):
         self.env, self.pilot, self.seed = env, pilot, seed
@@ -315,7 +362,7 @@ class Episode:
             else time_limit_steps(env.layout, env.config.laps, env.config)
         )
         self.options, self.stop_untrained = options, stop_untrained
-        self.record_trace, self.on_step = trace, on_step
+        self.record_trace, self.on_step, self.n_views = trace, on_step, int(views)
         self.result = EpisodeResult()
 
     def run(self) -> EpisodeResult:
@@ -359,6 +406,8 @@ class Episode:
                 break
             if self.record_trace:
                 r.trace.append(self._row(info, cmd, status))
+            if len(r.views) < self.n_views:
+                r.views.append((np.array(obs, copy=True), cmd, status.state))
             prev = info.get("state", -1)
             obs, _, terminated, truncated, info = env.step(np.array(cmd, np.float32))
             r.steps += 1

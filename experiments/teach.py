@@ -31,7 +31,16 @@ from shoslif_sim.registry import AgentSpec, agent_names, spec_of
 from shoslif_sim.vocabulary import A, Command, S
 
 from .drive import drive
-from .rollout import Episode, Frame, Pilot, TeacherPilot, drive_frame, episode_seeds, fan_shots
+from .rollout import (
+    Episode,
+    Frame,
+    Pilot,
+    SafetyRule,
+    TeacherPilot,
+    drive_frame,
+    episode_seeds,
+    fan_shots,
+)
 
 
 class _Settings(BaseModel):
@@ -119,6 +128,7 @@ class SupervisedPilot(Pilot):
         self.agent, self.settings = agent, intervention
         self.accepted = self.interventions = 0
         self.taking = False
+        self.rule = SafetyRule(intervention.safe_lateral_m, intervention.safe_heading_deg)
 
     def start(self, env, info) -> None:
         self.agent.reset_state()
@@ -132,9 +142,7 @@ class SupervisedPilot(Pilot):
         c_l = agent.act(obs)
         self.accepted += agent.learn_frame(obs, prev, info["state"], *c_t, kind="correction")
         if st.mode == "safety":
-            lat = abs(info["lateral_m"]) / float(st.safe_lateral_m)
-            err = abs(info["heading_error_deg"]) / float(st.safe_heading_deg)
-            self.taking = max(lat, err) > (0.5 if self.taking else 1.0)
+            self.taking = self.rule(info)
         else:
             self.taking = agent.correction_needed(c_l, *c_t)
         if self.taking:  # the teacher takes the joystick

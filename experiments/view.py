@@ -9,8 +9,6 @@ before each corner and along the straights.  ``out="x.gif"`` instead animates a 
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from shoslif_sim.envs import CorridorEnv  # noqa: E402
-from shoslif_sim.experiments.report import save_figure  # noqa: E402
+from shoslif_sim.experiments.report import save_figure, save_gif  # noqa: E402
 from shoslif_sim.experiments.rollout import Episode, TeacherPilot  # noqa: E402
 from shoslif_sim.vocabulary import STATE_NAMES  # noqa: E402
 from shoslif_sim.worlds import Layout  # noqa: E402
@@ -148,27 +146,16 @@ def view_world(
 
 
 def _gif(env: CorridorEnv, out: Path, seed: int, steps: int) -> dict[str, Any]:
-    from PIL import Image
-
     frames = []
     ep = Episode(
         env,
         TeacherPilot(np.random.default_rng(seed)),
         seed=seed,
         max_steps=steps,
-        on_step=lambda info: frames.append(Image.fromarray(env.render())),
+        on_step=lambda info: frames.append(env.render()),
     )
     for tick in ep:
         if tick.index == 0:  # the first view, before the first command
-            frames.append(Image.fromarray(env.render()))
-    fd, tmp = tempfile.mkstemp(suffix=".gif", dir=out.parent)
-    os.close(fd)
-    frames[0].save(
-        tmp,
-        save_all=True,
-        append_images=frames[1:],
-        duration=int(1000 / env.config.physics.control_hz),
-        loop=0,
-    )
-    os.replace(tmp, out)
+            frames.append(env.render())
+    save_gif(frames, out, env.config.physics.control_hz)
     return {"path": str(out), "frames": len(frames), "world": env.layout.spec.name}

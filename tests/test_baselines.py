@@ -28,10 +28,9 @@ from shoslif_sim.registry import agent_spec
 @pytest.fixture(scope="module")
 def ch2(tmp_path_factory):
     """Chapter 2's quick sets from the simulator (collected once for this module)."""
-    from shoslif_sim.experiments.chapters.chapter2 import chapter2_data
+    from shoslif_sim.experiments.chapters.chapter2 import chapter2_data, chapter2_sets
 
-    path = tmp_path_factory.mktemp("ch2data")
-    return path, chapter2_data(path, seed=0, quick=True)
+    return None, chapter2_data(0, chapter2_sets(quick=True))
 
 
 # ------------------------------------------------------------------ output coding
@@ -386,8 +385,8 @@ def test_agents_are_deterministic_with_a_seed(ch2):
 def test_bench_baselines_smoke(ch2):
     from shoslif_sim.experiments.benchmarks.baselines import bench_baselines
 
-    data_dir, d = ch2
-    r = bench_baselines(seed=0, quick=True, data_dir=data_dir)
+    _, d = ch2
+    r = bench_baselines(seed=0, quick=True)
     for k in ("restarts", "epochs", "n", "seconds", "sse_min", "sse_median", "sse_max"):
         assert k in r
     assert r["n"] == len(d.learn) and r["sse_min"] <= r["sse_median"] <= r["sse_max"]

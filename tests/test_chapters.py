@@ -84,9 +84,14 @@ def test_chapter4_numbers_and_models(quick):
     tr = np.array(ch4["table-b.1"]["transitions"])
     assert tr[0, 1] > 0 and tr[1, 2] > 0  # S -> A -> L on eb2_corner
     assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
-    from shoslif_sim.experiments.chapters.chapter4 import TEACHING  # the settings it ran with
+    from shoslif_sim.experiments.chapters import chapter_settings
+    from shoslif_sim.experiments.config import CONFIG_DIR, load_config
 
-    assert ch4["settings"]["teaching"] == TEACHING.model_dump(mode="json")
+    shipped = load_config(CONFIG_DIR / "chapter4.yaml").settings  # the settings it ran with
+    assert ch4["settings"] == chapter_settings("chapter4", shipped, quick=True).model_dump(
+        mode="json"
+    )
+    assert ch4["settings"]["world"] == "eb2_corner" and ch4["settings"]["laps"] == 1
     # both agents learned, and keep, the thesis's fish-eye camera
     from shoslif_sim.registry import load_agent
 

@@ -10,7 +10,6 @@ expected, e.g. ``eb3.yaml:14: route.segments[3].junction.type: expected one of .
 
 from __future__ import annotations
 
-import difflib
 import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -28,6 +27,8 @@ from pydantic import (
     model_validator,
 )
 
+from .yamlfile import YamlFileError, explain, line_of, loc_to_field, read_yaml
+
 SCHEMA = "shoslif-sim/world-1"
 JUNCTION_TYPES = ("S", "L", "R", "LZ", "RZ", "T", "X")
 TURNS = ("L", "R", "S")
@@ -39,13 +40,8 @@ RGB = tuple[
 ]
 
 
-class WorldSpecError(ValueError):
+class WorldSpecError(YamlFileError):
     """A world description that cannot be used; the message names file, field and expectation."""
-
-    def __init__(self, source: str, field: str, message: str, line: int | None = None):
-        self.source, self.field, self.line = source, field, line
-        where = f"{source}:{line}" if line else source
-        super().__init__(f"{where}: {field}: {message}")
 
 
 class _Model(BaseModel):
@@ -324,59 +320,6 @@ class WorldSpec(_Model):
 # loading and error reporting
 
 
-def _loc_to_field(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out or "(top level)"
-
-
-def _line_of(node: yaml.Node | None, loc: tuple) -> int | None:
-    """Line (1-based) of the YAML node at ``loc``, or of its deepest existing parent."""
-    line = node.start_mark.line + 1 if node is not None else None
-    for part in loc:
-        if node is None:
-            break
-        nxt = None
-        if isinstance(node, yaml.MappingNode) and isinstance(part, str):
-            for k, v in node.value:
-                if getattr(k, "value", None) == part:
-                    nxt = v
-                    line = k.start_mark.line + 1
-                    break
-        elif isinstance(node, yaml.SequenceNode) and isinstance(part, int):
-            if 0 <= part < len(node.value):
-                nxt = node.value[part]
-                line = nxt.start_mark.line + 1
-        node = nxt
-    return line
-
-
-def _explain(err: dict, fields: list[str]) -> str:
-    """One pydantic error in plain words, with 'did you mean' for unknown keys."""
-    kind = err.get("type", "")
-    if kind == "extra_forbidden":
-        key = str(err["loc"][-1])
-        close = difflib.get_close_matches(key, fields, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        return f"unknown key {key!r}{hint}"
-    if kind == "missing":
-        return "required field is missing"
-    if kind in ("literal_error", "enum"):
-        return (
-            f"expected {err.get('ctx', {}).get('expected', 'one of the allowed values')}; "
-            f"got {err.get('input')!r}"
-        )
-    msg = err.get("msg", "invalid value")
-    msg = msg.removeprefix("Value error, ")
-    return (
-        f"{msg}; got {err.get('input')!r}" if kind not in ("value_error", "segment_kind") else msg
-    )
-
-
 def _model_fields() -> list[str]:
     names: set[str] = set()
     for model in (
@@ -416,9 +359,9 @@ def parse_world(
         # a union's first branch error is the informative one; keep the deepest location
         err = max(errs, key=lambda e: len(e["loc"]))
         loc = _strip_tags(err["loc"])
-        field = _loc_to_field(loc)
+        field = loc_to_field(loc)
         raise WorldSpecError(
-            source, field, _explain(err, _model_fields()), _line_of(node, loc)
+            source, field, explain(err, _model_fields()), line_of(node, loc)
         ) from None
 
 
@@ -435,18 +378,5 @@ def _strip_tags(loc: tuple) -> tuple:
 def load_world_file(path: str | Path) -> WorldSpec:
     """Read and validate a world YAML file."""
     path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise WorldSpecError(source, "(file)", f"cannot read world file: {exc.strerror}") from None
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else None
-        raise WorldSpecError(
-            source, "(syntax)", f"not valid YAML: {getattr(exc, 'problem', exc)}", line
-        ) from None
-    return parse_world(data, source, node, base_dir=path.parent)
+    data, node = read_yaml(path, WorldSpecError)
+    return parse_world(data, str(path), node, base_dir=path.parent)

@@ -3,25 +3,23 @@ ALVINN-style network, 10,000 epochs each, 318 samples of 30 x 40 images, 4 hidde
 outputs; 5.2 CPU-days in the thesis), batched across initialisations, and the per-query
 response time of each trained baseline and of SHOSLIF-N in the same run (Table 4.2).
 
-The networks set against SHOSLIF-N are defined once, in :data:`NETWORKS`, for this benchmark
-and for the ANN comparison's artefacts.
+The networks set against SHOSLIF-N (:class:`Networks`) and the budgets are the ANN
+comparison's, from ``experiments/configs/ann.yaml``.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from shoslif_sim.baselines.coding import GaussianCode
 from shoslif_sim.baselines.elvis import ELVIS
 from shoslif_sim.baselines.mlp import Perceptron
 from shoslif_sim.baselines.rbf import RBFNetwork
 from shoslif_sim.rpt import RPTRegressor
-from shoslif_sim.worlds import cache_dir
 
 from ..timing import median_ms
 
@@ -41,18 +39,19 @@ THESIS = {
 }
 
 
-@dataclass(frozen=True)
-class Networks:
+class Networks(BaseModel):
     """The networks of the comparison (sections 2.7 and 4.6): a ``hidden``-unit perceptron
     with ``outputs`` Gaussian-coded heading units (ALVINN), an RBF network of ``rbf_centres``
     centres of width ``rbf_width_scale`` times the default (ROBIN), and ELVIS with
-    ``elvis_components`` eigenvectors."""
+    ``elvis_components`` eigenvectors (values: ``experiments/configs/ann.yaml``)."""
 
-    hidden: int = 4
-    outputs: int = 21
-    rbf_centres: int = 60
-    rbf_width_scale: float = 2.0
-    elvis_components: int = 40
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    hidden: int = Field(ge=1)
+    outputs: int = Field(ge=3)
+    rbf_centres: int = Field(ge=1)
+    rbf_width_scale: float = Field(gt=0)
+    elvis_components: int = Field(ge=1)
 
     def code(self) -> GaussianCode:
         return GaussianCode(self.outputs)
@@ -84,14 +83,6 @@ class Networks:
         return ELVIS(self.elvis_components)
 
 
-NETWORKS = Networks()
-
-
-def default_data_dir() -> Path:
-    """Where the chapter-2 drives are cached (beside the image bank of the benchmarks)."""
-    return cache_dir("chapter2")
-
-
 def _mappers(models: dict[str, Any], code: GaussianCode) -> dict[str, Any]:
     """Vector -> heading for each trained model (Table 4.2 timed the mapping only)."""
     K = code.n_outputs
@@ -121,16 +112,12 @@ def response_times(
     return {k: round(float(np.median(v)), 4) for k, v in per.items()}
 
 
-def study_budget(quick: bool) -> tuple[int, int]:
-    """(restarts, epochs) of the random-restart studies: the thesis's 100 x 10,000, or 6 x 60
-    for a smoke test."""
-    return (6, 60) if quick else (100, 10_000)
-
-
-def set2_study(X: np.ndarray, T: np.ndarray, restarts: int, epochs: int, seed: int) -> Perceptron:
+def set2_study(
+    X: np.ndarray, T: np.ndarray, nets: Networks, restarts: int, epochs: int, seed: int
+) -> Perceptron:
     """Section 2.7.1: ``restarts`` random initialisations of the 4-hidden-unit network trained
     for ``epochs`` epochs each, all at once; the best restart is kept."""
-    return NETWORKS.random_mlps(seed, restarts, epochs).fit(X, T)
+    return nets.random_mlps(seed, restarts, epochs).fit(X, T)
 
 
 def shoslif_tree(X, y, labels, seed) -> RPTRegressor:
@@ -142,41 +129,44 @@ def shoslif_tree(X, y, labels, seed) -> RPTRegressor:
 def bench_baselines(
     seed: int = 0,
     quick: bool = False,
-    data_dir=None,
     restarts: int | None = None,
     epochs: int | None = None,
 ) -> dict[str, Any]:
-    """The thesis's Set 2 study, batched: 100 restarts x 10,000 epochs (quick: 6 x 60), and
-    the per-query response time of each trained baseline and of SHOSLIF-N (Table 4.2)."""
-    from ..chapters.chapter2 import chapter2_data
+    """The thesis's Set 2 study, batched: its restarts x epochs (quick: the ANN config's quick
+    budget), and the per-query response time of each trained baseline and of SHOSLIF-N
+    (Table 4.2); the networks and the sets are the ANN comparison's."""
+    from ..chapters.ann import ann_settings
+    from ..chapters.chapter2 import chapter2_data, chapter2_sets
 
-    d = chapter2_data(data_dir if data_dir is not None else default_data_dir(), seed, quick)
-    R, E = study_budget(quick)
-    R, E = int(restarts if restarts is not None else R), int(epochs if epochs is not None else E)
-    code = NETWORKS.code()
+    st = ann_settings(quick)
+    nets = st.networks
+    d = chapter2_data(seed, chapter2_sets(quick))
+    R = int(restarts if restarts is not None else st.restarts)
+    E = int(epochs if epochs is not None else st.epochs)
+    code = nets.code()
     y = d.learn.heading_correction_deg.astype(np.float64)
     T = code.encode(y)
     t0 = time.perf_counter()
-    net = set2_study(d.X_learn, T, R, E, seed)
+    net = set2_study(d.X_learn, T, nets, R, E, seed)
     seconds = time.perf_counter() - t0
     sse = net.sse_
     pred = {
         "train": code.decode(net.predict(d.X_learn)),
         "test": code.decode(net.predict(d.X_test)),
     }
-    rbf = NETWORKS.rbf(seed).fit(d.X_learn, T)
-    elvis = NETWORKS.elvis().fit(d.X_learn, T)
+    rbf = nets.rbf(seed).fit(d.X_learn, T)
+    elvis = nets.elvis().fit(d.X_learn, T)
     shoslif = shoslif_tree(d.X_learn, y, d.learn_class, seed)
     models = {"mlp": net, "rbf": rbf, "elvis": elvis, "shoslif": shoslif}
-    resp = response_times(models, code, d.X_test.astype(np.float32), reps=400 if quick else 3000)
+    resp = response_times(models, code, d.X_test.astype(np.float32), reps=st.response_reps)
     th = THESIS["set2_study"]
     return {
         "restarts": R,
         "epochs": E,
         "n": int(len(d.X_learn)),
         "d": int(d.X_learn.shape[1]),
-        "hidden": NETWORKS.hidden,
-        "outputs": NETWORKS.outputs,
+        "hidden": nets.hidden,
+        "outputs": nets.outputs,
         "seconds": round(seconds, 2),
         "train_seconds": round(float(net.train_seconds_), 2),
         "epochs_per_second": round(R * E / seconds, 1),
@@ -195,7 +185,7 @@ def bench_baselines(
         "response_ms": resp,
         "thesis_response_ms": THESIS["table_4_2_ms"],
         "rbf_centres": int(len(rbf.centres_)),
-        "elvis_components": NETWORKS.elvis_components,
+        "elvis_components": nets.elvis_components,
         "thesis": {
             "cpu_days": th["cpu_days"],
             "seconds": th["cpu_days"] * 86400,

@@ -1,10 +1,15 @@
 """The thesis's tables and figures (artefacts), registered by name, one module per chapter.
 
-A chapter is a module of this package: its ``Context`` (an :class:`ArtefactContext`: the
-output folder, the seed, quick or full, and whatever its artefacts share, computed once) and
-its artefacts, each a function ``ctx -> dict`` registered with ``@artefact("fig-2.14")``.
-Chapters are discovered, not listed: a new module here is a new chapter, and a new
-registered function is a new artefact of ``shoslif-sim reproduce``.
+A chapter is a module of this package: its ``Settings`` (a pydantic model of every number
+its artefacts use, given by its config, ``experiments/configs/<chapter>.yaml``), its
+``Context`` (an :class:`ArtefactContext`: the output folder, the seed, quick or full, the
+settings, and whatever its artefacts share, computed once) and its artefacts, each a function
+``ctx -> dict`` registered with ``@artefact("fig-2.14")``.  Chapters are discovered, not
+listed: a new module here is a new chapter, and a new registered function is a new artefact.
+
+``shoslif-sim reproduce`` runs the shipped configs of kind ``artefacts``; ``run CONFIG``
+runs one.  A chapter's ``Settings`` may have a ``quick`` field: overrides of the others for
+``--quick`` (smaller sets, for a smoke test).
 """
 
 from __future__ import annotations
@@ -26,10 +31,11 @@ class ArtefactContext:
     artefacts compute once (with ``functools.cached_property``) and may report figures of
     the whole run in :meth:`summary`."""
 
-    def __init__(self, out: str | Path, seed: int = 0, quick: bool = False):
+    def __init__(self, out: str | Path, seed: int = 0, quick: bool = False, settings=None):
         self.out = Path(out)
         self.seed = int(seed)
         self.quick = bool(quick)
+        self.settings = settings
 
     def summary(self) -> dict[str, Any]:
         return {}
@@ -103,24 +109,78 @@ def resolve(names) -> list[str]:
     return list(dict.fromkeys(wanted))
 
 
-def reproduce(out: str | Path, names=(), seed: int = 0, quick: bool = False) -> dict[str, Any]:
-    """Make the artefacts ``names`` (see :func:`resolve`) under ``out/<chapter>/``; each
-    chapter's numbers also go to its ``results.json``.  Returns them by chapter."""
-    wanted = set(resolve(names))
-    results: dict[str, Any] = {}
-    for chapter, arts in chapters().items():
-        mine = [a for a in arts if a.name in wanted]
-        if not mine:
-            continue
-        module = importlib.import_module(f"{__name__}.{chapter}")
-        ctx = module.Context(Path(out) / chapter, seed=seed, quick=quick)
-        ctx.out.mkdir(parents=True, exist_ok=True)
-        res: dict[str, Any] = {}
-        for a in mine:
+def _merged(base: dict, over: dict) -> dict:
+    """``base`` with ``over`` merged in, section by section."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def chapter_settings(chapter: str, data: dict[str, Any] | None, quick: bool = False):
+    """The chapter's ``Settings`` from a config's ``settings`` (with ``--quick``, its
+    ``quick`` overrides applied); a bad key or value is a ``ValueError`` naming it."""
+    from pydantic import ValidationError
+
+    module = importlib.import_module(f"{__name__}.{chapter}")
+    model = getattr(module, "Settings", None)
+    data = dict(data or {})
+    if model is None:
+        if data:
+            raise ValueError(f"chapter {chapter} takes no settings; got {sorted(data)}")
+        return None
+    try:
+        settings = model.model_validate(data)
+        if quick and getattr(settings, "quick", None):
+            settings = model.model_validate({**_merged(data, settings.quick), "quick": {}})
+        return settings
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        key = ".".join(str(p) for p in err["loc"])
+        raise ValueError(f"settings.{key}: {err['msg'].removeprefix('Value error, ')}") from None
+
+
+def run_artefacts(config, out: str | Path, names=(), quick: bool | None = None) -> dict:
+    """Make the artefacts ``names`` (default: the config's, or all of its chapter's) of an
+    ``artefacts`` config under ``out``; their numbers, the settings and the config also go
+    to ``out/results.json``."""
+    from ..config import resolved
+
+    chapter = config.chapter
+    quick = config.quick if quick is None else bool(quick)
+    wanted = list(names) or list(config.artefacts) or [a.name for a in chapters()[chapter]]
+    module = importlib.import_module(f"{__name__}.{chapter}")
+    settings = chapter_settings(chapter, config.settings, quick)
+    ctx = module.Context(out, seed=config.seeds[0], quick=quick, settings=settings)
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    res: dict[str, Any] = {}
+    for a in chapters()[chapter]:
+        if a.name in wanted:
             t0 = time.perf_counter()
             res[a.name] = a.fn(ctx)
             res[a.name]["wall_s"] = round(time.perf_counter() - t0, 2)
-        res = {**ctx.summary(), **res}
-        write_json(ctx.out / "results.json", res)
-        results[chapter] = res
+    res = {"config": resolved(config), **ctx.summary(), **res}
+    write_json(ctx.out / "results.json", res)
+    return res
+
+
+def reproduce(out: str | Path, names=(), seed: int = 0, quick: bool = False) -> dict[str, Any]:
+    """The thesis's artefacts ``names`` (see :func:`resolve`) from the shipped configs, each
+    chapter's under ``out/<chapter>/``; returns their numbers by chapter.  ``seed`` replaces
+    the configs' seed."""
+    from ..config import load_config, shipped_configs
+
+    wanted = set(resolve(names))
+    results: dict[str, Any] = {}
+    for path in shipped_configs():
+        config = load_config(path, [f"seeds=[{int(seed)}]"])
+        if config.kind != "artefacts":
+            continue
+        mine = [a.name for a in chapters()[config.chapter] if a.name in wanted]
+        if mine:
+            res = run_artefacts(config, Path(out) / config.chapter, mine, quick)
+            results[config.chapter] = {k: v for k, v in res.items() if k != "config"}
+    missing = wanted - {n for r in results.values() for n in r}
+    if missing:
+        raise ValueError(f"no shipped config makes {sorted(missing)}")
     return results

@@ -5,7 +5,7 @@ initialisation converging), 4.17 (first-layer weights as images after PCR, after
 and the leading discriminant vectors), 2.22/4.18 (heading-error histograms on the training
 and test sets for SHOSLIF-N, the best MLP and the best RBF network; ELVIS beside them), Table
 4.1 (state prediction by a three-layer perceptron and an RBF classifier) and Table 4.2
-(response times).  The networks are :data:`~..benchmarks.baselines.NETWORKS`.
+(response times).  The networks and budgets are in ``experiments/configs/ann.yaml``.
 
 The learning set is chapter 2's Set 2 drawn from the simulator (:func:`chapter2.chapter2_data`:
 318 images, 210 straight in five heading classes and 108 at the corner; a disjoint test set of
@@ -21,19 +21,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from shoslif_sim.baselines.coding import GaussianCode
 from shoslif_sim.baselines.mlp import Perceptron
 from shoslif_sim.rpt import RPTRegressor
 
-from ..benchmarks.baselines import (
-    NETWORKS,
-    default_data_dir,
-    response_times,
-    set2_study,
-    study_budget,
-)
 from ..benchmarks.baselines import THESIS as BENCH_THESIS
+from ..benchmarks.baselines import Networks, response_times, set2_study
 from ..benchmarks.baselines import shoslif_tree as _shoslif
 from ..report import save_figure, write_json, write_table
 from . import ArtefactContext, artefact
@@ -115,21 +110,77 @@ def _set1(d, seed: int, per_class: int):
     return idx
 
 
+class StateClassifiers(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    hidden: list[int] = Field(min_length=1)
+    restarts: int = Field(ge=1)
+    epochs: int = Field(ge=1)
+    rbf_centres: int = Field(ge=1)
+
+
+class Occasion(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    seed_offset: int = Field(ge=0)
+    spacing_m: float = Field(gt=0)
+
+
+class Chapter4Sets(BaseModel):
+    """Section 4.6's Set 1 and Set 2: teacher laps of ``world`` on two occasions; with
+    ``stand_in`` chapter 2's sets stand in (a smoke test: the loop's laps take a while)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    world: str
+    set1: Occasion
+    set2: Occasion
+    stand_in: bool = False
+
+
+class Settings(BaseModel):
+    """Every number of the comparison (``experiments/configs/ann.yaml``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    networks: Networks
+    restarts: int = Field(ge=1)
+    epochs: int = Field(ge=1)
+    set1_per_class: int = Field(ge=1)
+    pcr_epochs_set_a: int = Field(ge=1)
+    pcr_epochs: int = Field(ge=1)
+    state_classifier: StateClassifiers
+    response_reps: int = Field(ge=1)
+    chapter4_sets: Chapter4Sets
+    quick: dict[str, Any] = {}
+
+
+def ann_settings(quick: bool = False) -> Settings:
+    """The settings of the shipped ``ann.yaml`` (the baselines benchmark uses them too)."""
+    from ..config import CONFIG_DIR, load_config
+    from . import chapter_settings
+
+    return chapter_settings("ann", load_config(CONFIG_DIR / "ann.yaml").settings, quick)
+
+
 class Context(ArtefactContext):
     """Models shared between the artefacts of one run, each made once."""
 
-    def __init__(self, out, seed: int = 0, quick: bool = False):
-        super().__init__(out, seed, quick)
-        self.data_dir = default_data_dir()
-        self.code = NETWORKS.code()
-        self.R, self.E = study_budget(quick)
-        self._m: dict[str, Any] = {}
+    settings: Settings
+
+    @property
+    def nets(self) -> Networks:
+        return self.settings.networks
+
+    @cached_property
+    def code(self) -> GaussianCode:
+        return self.nets.code()
 
     @cached_property
     def d(self):
-        from .chapter2 import chapter2_data
+        from .chapter2 import chapter2_data, chapter2_sets
 
-        return chapter2_data(self.data_dir, seed=self.seed, quick=self.quick)
+        return chapter2_data(self.seed, chapter2_sets(self.quick))
 
     @cached_property
     def y(self) -> np.ndarray:
@@ -143,31 +194,65 @@ class Context(ArtefactContext):
     def T(self) -> np.ndarray:
         return self.code.encode(self.y)
 
-    def get(self, key, make):
-        if key not in self._m:
-            self._m[key] = make()
-        return self._m[key]
+    @property
+    def R(self) -> int:
+        return self.settings.restarts
+
+    @property
+    def E(self) -> int:
+        return self.settings.epochs
 
     @cached_property
     def study2(self) -> Perceptron:
         """Section 2.7.1's random restarts on Set 2."""
-        return set2_study(self.d.X_learn, self.T, self.R, self.E, self.seed)
+        return set2_study(self.d.X_learn, self.T, self.nets, self.R, self.E, self.seed)
 
     @cached_property
     def set1(self):
         """Set 1: (indices, vectors, headings, classes) of its straight-corridor images."""
-        idx = _set1(self.d, self.seed, 10 if self.quick else 20)
+        idx = _set1(self.d, self.seed, self.settings.set1_per_class)
         return idx, self.d.X_learn[idx], self.y[idx], self.d.learn_class[idx]
 
     @cached_property
     def study1(self) -> Perceptron:
         """The random restarts on Set 1."""
         _, X, y, _ = self.set1
-        return set2_study(X, self.code.encode(y), self.R, self.E, self.seed)
+        return set2_study(X, self.code.encode(y), self.nets, self.R, self.E, self.seed)
 
     @cached_property
     def chapter4_sets(self) -> dict[str, Any]:
-        return chapter4_sets(self.data_dir, self.seed, self.quick, self.d)
+        return chapter4_sets(self.settings.chapter4_sets, self.seed, self.d)
+
+    @cached_property
+    def state_classifiers(self) -> dict[str, dict[str, Any]]:
+        """Table 4.1's classifiers, each trained on one of the two sets."""
+        from shoslif_sim.baselines.mlp import MLPStateClassifier
+        from shoslif_sim.baselines.rbf import RBFStateClassifier
+
+        sc = self.settings.state_classifier
+        out = {}
+        for name, (X, prev, state) in self.state_data.items():
+            out[name] = {
+                "MLP": MLPStateClassifier(
+                    hidden=tuple(sc.hidden), init="random", n_restarts=sc.restarts,
+                    epochs=sc.epochs, random_state=self.seed,
+                ).fit(X, prev, state),
+                "RBFN": RBFStateClassifier("ols", sc.rbf_centres, random_state=self.seed).fit(
+                    X, prev, state
+                ),
+            }  # fmt: skip
+        return out
+
+    @cached_property
+    def state_data(self) -> dict[str, tuple]:
+        from shoslif_sim.preprocess import Preprocessor
+
+        pre = Preprocessor("global", "zscore")
+        sets = self.chapter4_sets
+        return {
+            k: (pre.transform(sets[k].image), sets[k].prev_state, sets[k].state)
+            for k in ("set1", "set2")
+        }
 
 
 @artefact("fig-2.20")
@@ -288,8 +373,8 @@ def fig_4_16(c: Context) -> dict[str, Any]:
     plt = _plt()
     idx, X, y, cls = c.set1
     T = c.code.encode(y)
-    E = 100 if c.quick else 1000
-    net = NETWORKS.pcr_mlp(c.seed, E, record_every=1).fit(X, T)
+    E = c.settings.pcr_epochs_set_a
+    net = c.nets.pcr_mlp(c.seed, E, record_every=1).fit(X, T)
     rand = c.study1
     outs = net.predict(X)
     h = c.code.decode(outs)
@@ -365,8 +450,8 @@ def fig_4_17(c: Context) -> dict[str, Any]:
     from shoslif_sim.features import dkl
 
     plt = _plt()
-    E = 100 if c.quick else 2000
-    net = NETWORKS.pcr_mlp(c.seed, E).fit(c.d.X_learn, c.T)
+    E = c.settings.pcr_epochs
+    net = c.nets.pcr_mlp(c.seed, E).fit(c.d.X_learn, c.T)
     W0 = net.initial_layers_[0][0].astype(np.float64)
     W1 = net.layers_[0][0].astype(np.float64)
     D = dkl(c.d.X_learn, c.d.learn_class, n_components=5)
@@ -439,8 +524,8 @@ def fig_2_22(c: Context) -> dict[str, Any]:
     d, code = c.d, c.code
     tree = _shoslif(d.X_learn, c.y, d.learn_class, c.seed)
     net = c.study2
-    rbf = NETWORKS.rbf(c.seed, "forced").fit(d.X_learn, c.T, labels=d.learn_class)
-    elvis = NETWORKS.elvis().fit(d.X_learn, c.T)
+    rbf = c.nets.rbf(c.seed, "forced").fit(d.X_learn, c.T, labels=d.learn_class)
+    elvis = c.nets.elvis().fit(d.X_learn, c.T)
 
     def both(f):
         return f(d.X_learn), f(d.X_test)
@@ -474,27 +559,23 @@ def fig_2_22(c: Context) -> dict[str, Any]:
     return res
 
 
-def chapter4_sets(data_dir: Path, seed: int, quick: bool, d=None) -> dict[str, Any]:
-    """Section 4.6's Set 1 (~500 samples) and Set 2 (~300): two teacher laps of eb3_loop on
-    different occasions (seeds), every 0.85 m and every 1.4 m.  Quick: chapter 2's quick sets
-    stand in (a smoke test; eb3_loop laps take a while)."""
-    from ..collect import collect
-    from ..datasets import open_dataset
+def chapter4_sets(sets: Chapter4Sets, seed: int, d=None) -> dict[str, Any]:
+    """Section 4.6's Set 1 (~500 samples) and Set 2 (~300): teacher laps of the loop on two
+    occasions (seeds), a frame every ``spacing_m``; with ``stand_in``, chapter 2's sets ``d``
+    stand in."""
+    from ..collect import cached_collection
 
-    if quick:
-        return {"set1": d.learn, "set2": d.test, "source": "chapter-2 quick sets (stand-in)"}
-    sets = {}
-    for name, s, spacing in (("set1", seed + 2000, 0.85), ("set2", seed + 3000, 1.4)):
-        path = Path(data_dir) / f"eb3_{name}_seed{s}"
-        ok = (path / "manifest.json").exists() and open_dataset(path).complete
-        if not ok:
-            collect("eb3_loop", 1, "continuous", path, seed=s, overwrite=True, spacing_m=spacing)
-        sets[name] = open_dataset(path).load()
-    sets["source"] = "eb3_loop teacher laps"
-    return sets
+    if sets.stand_in:
+        return {"set1": d.learn, "set2": d.test, "source": "chapter-2 sets (stand-in)"}
+    out: dict[str, Any] = {}
+    for name, occ in (("set1", sets.set1), ("set2", sets.set2)):
+        lap = cached_collection(sets.world, 1, "continuous", seed + occ.seed_offset, occ.spacing_m)
+        out[name] = lap.load()
+    out["source"] = f"{sets.world} teacher laps"
+    return out
 
 
-def _chapter4_models(train, seed: int, code: GaussianCode, quick: bool):
+def _chapter4_models(train, seed: int, code: GaussianCode, nets: Networks, epochs: int):
     from shoslif_sim.agent import drive_labels
     from shoslif_sim.preprocess import Preprocessor
 
@@ -504,9 +585,9 @@ def _chapter4_models(train, seed: int, code: GaussianCode, quick: bool):
     T = code.encode(y)
     labels = drive_labels(train)
     tree = _shoslif(X, y, labels, seed)
-    net = NETWORKS.pcr_mlp(seed, 100 if quick else 2000).fit(X, T)
-    rbf = NETWORKS.rbf(seed).fit(X, T)
-    elvis = NETWORKS.elvis().fit(X, T)
+    net = nets.pcr_mlp(seed, epochs).fit(X, T)
+    rbf = nets.rbf(seed).fit(X, T)
+    elvis = nets.elvis().fit(X, T)
     return pre, {"SHOSLIF-N": tree, "best MLP": net, "best RBF": rbf, "ELVIS": elvis}
 
 
@@ -516,7 +597,7 @@ def fig_4_18(c: Context) -> dict[str, Any]:
     perceptron and an OLS-centred RBF network (ELVIS beside)."""
     sets = c.chapter4_sets
     code = c.code
-    pre, models = _chapter4_models(sets["set1"], c.seed, code, c.quick)
+    pre, models = _chapter4_models(sets["set1"], c.seed, code, c.nets, c.settings.pcr_epochs)
     Xtr, Xte = pre.transform(sets["set1"].image), pre.transform(sets["set2"].image)
     preds = {}
     for name, m in models.items():
@@ -556,33 +637,12 @@ def fig_4_18(c: Context) -> dict[str, Any]:
 def table_4_1(c: Context) -> dict[str, Any]:
     """State prediction (I_t, s_{t-1}) -> s_t (section 4.6.3): a three-layer perceptron and an
     OLS-centred RBF classifier, trained on one set and tested on both, then the other way."""
-    from shoslif_sim.baselines.mlp import MLPStateClassifier
-    from shoslif_sim.baselines.rbf import RBFStateClassifier
-    from shoslif_sim.preprocess import Preprocessor
-
-    sets = c.chapter4_sets
-    pre = Preprocessor("global", "zscore")
-    data = {
-        k: (pre.transform(sets[k].image), sets[k].prev_state, sets[k].state)
-        for k in ("set1", "set2")
-    }
+    sets, data, sc = c.chapter4_sets, c.state_data, c.settings.state_classifier
     th = THESIS["table_4_1"]
     rows, ours = [], {}
     for tr, te in (("set1", "set1"), ("set1", "set2"), ("set2", "set1"), ("set2", "set2")):
         key = f"{tr}->{te}"
-        models = c.get(
-            f"states-{tr}",
-            lambda tr=tr: {
-                "MLP": MLPStateClassifier(
-                    hidden=(10, 6),
-                    init="random",
-                    n_restarts=8,
-                    epochs=50 if c.quick else 1000,
-                    random_state=c.seed,
-                ).fit(*data[tr]),
-                "RBFN": RBFStateClassifier("ols", 60, random_state=c.seed).fit(*data[tr]),
-            },
-        )
+        models = c.state_classifiers[tr]
         acc = {n: round(100 * m.score(*data[te]), 2) for n, m in models.items()}
         majority = int(np.bincount(data[tr][2].astype(int), minlength=6).argmax())
         acc["majority"] = round(100 * float(np.mean(data[te][2] == majority)), 2)
@@ -614,10 +674,10 @@ def table_4_1(c: Context) -> dict[str, Any]:
         rows,
         title="Table 4.1: state prediction accuracy",
         note=f"Ours on {sets['source']} ({len(data['set1'][0])} and "
-        f"{len(data['set2'][0])} samples): a 10-6 hidden-unit perceptron "
-        "(best of 8 random starts) and an RBF network with 60 OLS centres, "
-        "input the image and the previous state.  State-based SHOSLIF is "
-        "not part of the baselines.",
+        f"{len(data['set2'][0])} samples): a {'-'.join(map(str, sc.hidden))} hidden-unit "
+        f"perceptron (best of {sc.restarts} random starts) and an RBF network with "
+        f"{sc.rbf_centres} OLS centres, input the image and the previous state.  State-based "
+        "SHOSLIF is not part of the baselines.",
     )
     res = {
         "ours_percent": ours,
@@ -634,15 +694,15 @@ def table_4_1(c: Context) -> dict[str, Any]:
 def table_4_2(c: Context) -> dict[str, Any]:
     """Per-query response times after training on Set 2, ours beside the thesis's."""
     d = c.d
-    mlp = NETWORKS.pcr_mlp(c.seed, 50 if c.quick else 2000).fit(d.X_learn, c.T)
-    rbf = NETWORKS.rbf(c.seed).fit(d.X_learn, c.T)
+    mlp = c.nets.pcr_mlp(c.seed, c.settings.pcr_epochs).fit(d.X_learn, c.T)
+    rbf = c.nets.rbf(c.seed).fit(d.X_learn, c.T)
     models = {
         "mlp": mlp,
         "rbf": rbf,
         "shoslif": _shoslif(d.X_learn, c.y, d.learn_class, c.seed),
-        "elvis": NETWORKS.elvis().fit(d.X_learn, c.T),
+        "elvis": c.nets.elvis().fit(d.X_learn, c.T),
     }
-    ms = response_times(models, c.code, d.X_test.astype(np.float32), reps=300 if c.quick else 3000)
+    ms = response_times(models, c.code, d.X_test.astype(np.float32), reps=c.settings.response_reps)
     th = THESIS["table_4_2_ms"]
     rows = [
         [

@@ -12,10 +12,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from shoslif_sim.data import SampleBatch
 from shoslif_sim.features import dkl, fisher_ratio, mef
@@ -24,8 +24,7 @@ from shoslif_sim.rpt import RPTRegressor
 from shoslif_sim.worlds import load_layout
 from shoslif_sim.worlds.geometry import wrap_angle
 
-from ..collect import FAN_PROTOCOL_OFFSETS_DEG, collect
-from ..datasets import open_dataset
+from ..collect import FAN_PROTOCOL_OFFSETS_DEG
 from ..report import save_figure, write_json, write_table
 from . import ArtefactContext, artefact
 
@@ -48,7 +47,44 @@ THESIS = {
     },
 }
 CLASS_HEADINGS = {0: 10, 1: 5, 2: 0, 3: -5, 4: -10, 5: "corner"}
-SIZES = {"learn_straight": 210, "learn_corner": 108, "test_straight": 170, "test_corner": 34}
+
+
+class Sets(BaseModel):
+    """Chapter 2's learning and test sets (section 2.6.1, Table 2.1): fan-protocol drives of
+    ``world``, and how many images of each kind are drawn from them."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    world: str
+    learn_laps: int = Field(ge=1)
+    test_laps: int = Field(ge=1)
+    spacing_m: float = Field(gt=0, lt=0.5)
+    learn_straight: int = Field(ge=5, multiple_of=5)
+    learn_corner: int = Field(ge=1)
+    test_straight: int = Field(ge=5, multiple_of=5)
+    test_corner: int = Field(ge=1)
+
+
+class Settings(BaseModel):
+    """Every number of the chapter (``experiments/configs/chapter2.yaml``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    sets: Sets
+    kcdb_k: int = Field(ge=1)
+    tau: float = Field(gt=0)
+    retrieval_n: int = Field(ge=10)
+    retrieval_queries: int = Field(ge=1)
+    quick: dict[str, Any] = {}
+
+
+def chapter2_sets(quick: bool = False) -> Sets:
+    """The sets of the shipped ``chapter2.yaml`` (the ANN comparison's Set 1 and Set 2 too)."""
+    from ..config import CONFIG_DIR, load_config
+    from . import chapter_settings
+
+    config = load_config(CONFIG_DIR / "chapter2.yaml")
+    return chapter_settings("chapter2", config.settings, quick).sets
 
 
 @dataclass
@@ -63,20 +99,20 @@ class Chapter2Data:
 
 class Context(ArtefactContext):
     """Chapter 2's learning and test sets, drawn once (the drives are collected once and kept
-    in the benchmarks' cache, where the ANN comparison finds them too)."""
+    in the cache, where the ANN comparison finds them too)."""
+
+    settings: Settings
 
     @cached_property
     def data(self) -> Chapter2Data:
-        from ..benchmarks.baselines import default_data_dir
-
-        return chapter2_data(default_data_dir(), seed=self.seed, quick=self.quick)
+        return chapter2_data(self.seed, self.settings.sets)
 
     @cached_property
     def subspace_figures(self) -> dict[str, Any]:
         return _subspace_figures(self)
 
 
-def fan_classes(batch: SampleBatch, world: str = "eb2_corner") -> np.ndarray:
+def fan_classes(batch: SampleBatch, world: str) -> np.ndarray:
     """Table 2.1's classes: 0-4 from the fan's heading offset on straights, 5 at the corner."""
     lay = load_layout(world)
     cls = np.full(len(batch), 5, np.int64)
@@ -120,38 +156,27 @@ def _draw(batch: SampleBatch, n_straight: int, n_corner: int, rng) -> np.ndarray
     return idx
 
 
-def chapter2_data(data_dir: str | Path, seed: int = 0, quick: bool = False) -> Chapter2Data:
-    """Collect (once; reused from ``data_dir``) the learning and test drives and draw the sets."""
-    data_dir = Path(data_dir)
-    sets = {}
-    laps = {"learn": 2 if quick else 4, "test": 1 if quick else 2}
-    for name, s in (("learn", seed), ("test", seed + 1000)):
-        path = data_dir / f"eb2_fan_{name}_seed{s}_laps{laps[name]}"
-        ok = (path / "manifest.json").exists() and open_dataset(path).complete
-        if not ok:
-            collect("eb2_corner", laps[name], "fan", path, seed=s, overwrite=True, spacing_m=0.2)
-        sets[name] = open_dataset(path).load()
+def chapter2_data(seed: int, sets: Sets) -> Chapter2Data:
+    """Collect (once; the drives are cached) the learning and test drives and draw the sets."""
+    from ..collect import cached_collection
+
+    drives = {
+        name: cached_collection(sets.world, laps, "fan", s, sets.spacing_m).load()
+        for name, laps, s in (
+            ("learn", sets.learn_laps, seed),
+            ("test", sets.test_laps, seed + 1000),
+        )
+    }
     rng = np.random.default_rng(seed)
-    scale = 0.5 if quick else 1.0
-    li = _draw(
-        sets["learn"],
-        int(SIZES["learn_straight"] * scale) // 5 * 5,
-        int(SIZES["learn_corner"] * scale),
-        rng,
-    )
-    ti = _draw(
-        sets["test"],
-        int(SIZES["test_straight"] * scale) // 5 * 5,
-        int(SIZES["test_corner"] * scale),
-        rng,
-    )
-    learn, test = sets["learn"][li], sets["test"][ti]
+    li = _draw(drives["learn"], sets.learn_straight, sets.learn_corner, rng)
+    ti = _draw(drives["test"], sets.test_straight, sets.test_corner, rng)
+    learn, test = drives["learn"][li], drives["test"][ti]
     pre = Preprocessor("global", "zscore")
     return Chapter2Data(
         learn,
-        fan_classes(learn),
+        fan_classes(learn, sets.world),
         test,
-        fan_classes(test),
+        fan_classes(test, sets.world),
         pre.transform(learn.image),
         pre.transform(test.image),
     )
@@ -257,7 +282,7 @@ def _scatter(ax, Z, cls, title):
     ax.set_title(title, fontsize=9)
 
 
-def _subspaces(X, cls, tau=0.05):
+def _subspaces(X, cls, tau: float):
     e = mef(X, 2)
     D = dkl(X, cls, tau=tau, n_components=2)
     return (e.mean, e.vectors[:, :2]), (D.mean, D.directions[:, :2]), D
@@ -272,9 +297,10 @@ def _subspace_figures(ctx: Context) -> dict[str, Any]:
     import matplotlib.pyplot as plt
 
     res: dict[str, Any] = {}
-    (m1, V), (m2, W), D = _subspaces(d.X_learn, d.learn_class)
+    tau = ctx.settings.tau
+    (m1, V), (m2, W), D = _subspaces(d.X_learn, d.learn_class, tau)
     straight = d.learn_class < 5
-    (m3, V2), (m4, W2), D2 = _subspaces(d.X_learn[straight], d.learn_class[straight])
+    (m3, V2), (m4, W2), D2 = _subspaces(d.X_learn[straight], d.learn_class[straight], tau)
     tstraight = d.test_class < 5
     panels = {
         "fig_2_10": [
@@ -360,8 +386,9 @@ def fig_2_13(ctx: Context) -> dict[str, Any]:
 
 @artefact("fig-2.14")
 def fig_2_14(ctx: Context) -> dict[str, Any]:
-    """Heading-error histograms on the test set: MEF tree k=1, MDF tree k=1, MDF tree k=4."""
-    d, out, seed = ctx.data, ctx.out, ctx.seed
+    """Heading-error histograms on the test set: MEF tree k=1, MDF tree k=1, MDF tree with
+    k competitive paths (KCDB)."""
+    d, out, seed, k = ctx.data, ctx.out, ctx.seed, ctx.settings.kcdb_k
     import matplotlib
 
     matplotlib.use("Agg")
@@ -374,8 +401,8 @@ def fig_2_14(ctx: Context) -> dict[str, Any]:
         "MDF tree, k = 1": trees["mdf"].set_params(k=1),
     }
     errs = {name: np.abs(t.predict(d.X_test) - truth) for name, t in cases.items()}
-    trees["mdf"].set_params(k=4)
-    errs["MDF tree, KCDB k = 4"] = np.abs(trees["mdf"].predict(d.X_test) - truth)
+    trees["mdf"].set_params(k=k)
+    errs[f"MDF tree, KCDB k = {k}"] = np.abs(trees["mdf"].predict(d.X_test) - truth)
     bins = np.arange(0, 32.5, 2.5)
     fig, axs = plt.subplots(1, 3, figsize=(12, 3.6), sharey=True)
     res = {}
@@ -411,11 +438,11 @@ def fig_2_14(ctx: Context) -> dict[str, Any]:
 
 @artefact("table-2.4")
 def table_2_4(ctx: Context) -> dict[str, Any]:
-    """Tree against flat search timing at n = 2850 (from the retrieval benchmark; quick: 600)."""
+    """Tree against flat search timing at the thesis's n = 2850 (the retrieval benchmark)."""
     from ..benchmarks.retrieval import bench_retrieval
 
-    out, n = ctx.out, 600 if ctx.quick else 2850
-    r = bench_retrieval([n], n_queries=200 if ctx.quick else 1000, seed=ctx.seed)["results"][0]
+    out, n, q = ctx.out, ctx.settings.retrieval_n, ctx.settings.retrieval_queries
+    r = bench_retrieval([n], n_queries=q, seed=ctx.seed)["results"][0]
     th = THESIS["table_2_4"]
     rows = [
         [

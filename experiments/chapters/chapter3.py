@@ -14,6 +14,7 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from shoslif_sim.agent import IncrementalAgent
 from shoslif_sim.envs import CorridorEnv
@@ -37,15 +38,44 @@ THESIS = {
     },
     "fig_3_5": {"test_images": 328, "straight": 195, "corner": 133, "accepted": 180},
 }
-WORLD = "eb2_corner"
+
+
+class Timing(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    n: int = Field(ge=2)
+    P1: int = Field(ge=2)
+    P2: int = Field(ge=2)
+    n_large: int = Field(ge=2)
+    repeats: int = Field(ge=1)
+
+
+class Settings(BaseModel):
+    """Every number of the chapter (``experiments/configs/chapter3.yaml``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    world: str
+    accepted: int = Field(ge=1)
+    tolerance_deg: float = Field(ge=0)
+    P1: int = Field(ge=2)
+    P2: int = Field(ge=2)
+    test_straight: int = Field(ge=1)
+    test_corner: int = Field(ge=1)
+    competitive_paths: int = Field(ge=1)
+    timing: Timing
+    quick: dict[str, Any] = {}
 
 
 class Context(ArtefactContext):
-    """The incremental tree of one teaching drive of ``eb2_corner``, taught once."""
+    """The incremental tree of one teaching drive, taught once."""
+
+    settings: Settings
 
     @cached_property
     def agent(self) -> IncrementalAgent:
-        return teaching_drive(WORLD, 90 if self.quick else 180, self.seed)
+        st = self.settings
+        return teaching_drive(st.world, st.accepted, self.seed, st.tolerance_deg, st.P1, st.P2)
 
 
 def teaching_drive(
@@ -148,19 +178,16 @@ def table_3_1(ctx: Context) -> dict[str, Any]:
 
 
 @artefact("fig-3.5")
-def fig_3_5(ctx: Context, P: int = 4) -> dict[str, Any]:
+def fig_3_5(ctx: Context) -> dict[str, Any]:
     """Heading errors on a disjoint test set: one path, P competitive paths, linear search."""
-    agent, out, world, seed, quick = ctx.agent, ctx.out, WORLD, ctx.seed, ctx.quick
+    agent, out, seed, st = ctx.agent, ctx.out, ctx.seed, ctx.settings
+    P = st.competitive_paths
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    th = THESIS["fig_3_5"]
-    scale = 0.5 if quick else 1.0
-    imgs, truth, corner = test_images(
-        world, seed + 5000, int(th["straight"] * scale), int(th["corner"] * scale)
-    )
+    imgs, truth, corner = test_images(st.world, seed + 5000, st.test_straight, st.test_corner)
     X = Preprocessor(agent.view, agent.normalize).transform(imgs)
     t = agent.tree_
     # the heading of the best match: down one path, among P competitive leaves, or among all
@@ -205,15 +232,8 @@ def fig_3_5(ctx: Context, P: int = 4) -> dict[str, Any]:
 @artefact("fig-3.8")
 def fig_3_8(ctx: Context) -> dict[str, Any]:
     """The learning time of each accepted sample, ILA0, ILA1 and ILA2 (bench incremental)."""
-    q = ctx.quick
     b = bench_incremental(
-        n=200 if q else 400,
-        P1=75 if q else 150,
-        P2=15 if q else 30,
-        n_large=1000 if q else 10_000,
-        repeats=1 if q else 3,
-        seed=ctx.seed,
-        figure=ctx.out / "fig_3_8.png",
+        **ctx.settings.timing.model_dump(), seed=ctx.seed, figure=ctx.out / "fig_3_8.png"
     )
     write_json(ctx.out / "fig_3_8.json", b)
     return b

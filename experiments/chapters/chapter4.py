@@ -2,10 +2,11 @@
 
 One run teaches ``shoslif-state`` (the teacher's lap, with fan shots, then one lap driven by
 the learner, the teacher taking the joystick when the robot strays and every frame where the
-learner is wrong learned: two laps of teaching, :data:`TEACHING`), trains the stateless
-``shoslif-mdf`` on the frames of the same teacher drive, and lets both drive consecutive laps
-with lighting randomisation and passers-by.  Both see through a 120-degree fish-eye lens, as
-the thesis's robot did.  From the drives and the learned tree:
+learner is wrong learned: two laps of teaching), trains the stateless ``shoslif-mdf`` on the
+frames of the same teacher drive, and lets both drive consecutive laps with lighting
+randomisation and passers-by.  Both see through a 120-degree fish-eye lens, as the thesis's
+robot did.  The settings are in ``experiments/configs/chapter4.yaml``.  From the drives and
+the learned tree:
 
 * closed loop: laps completed, collisions, novelty stops, where each agent failed;
 * Fig. 4.8: the state sequence over more than two laps, with the corners marked;
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from shoslif_sim.registry import make_agent
 from shoslif_sim.vocabulary import STATE_NAMES
@@ -31,7 +33,7 @@ from shoslif_sim.worlds import load_layout
 from ..drive import drive
 from ..report import save_figure, write_json, write_table
 from ..rollout import frames_to_batch
-from ..teach import FanSettings, InterventionSettings, TeachingSettings, teach
+from ..teach import TeachingSettings, teach
 from . import ArtefactContext, artefact
 
 THESIS = {
@@ -43,35 +45,34 @@ THESIS = {
     "stateless": "usually failed at corner 4 (the RZ)",
     "state_based": "ran > 5 h without fault",
 }
-RANDOM = {"randomize.lighting": True, "randomize.passers_by": True}
-# the thesis's camera had a 3.6 mm fish-eye lens (appendix B); with the default 60-degree
-# pinhole the left turns and the LZ look alike in the attention windows (a blank wall ahead)
-CAMERA = {"camera.fisheye": True, "camera.fov_deg": 120.0}
-ENV = {**RANDOM, **CAMERA}
-# the navigator and its teaching (what each setting does, and what else was measured:
-# docs/experiments/chapter4.md): the teacher's lap with fan shots every 5 m (+-5, +-10 deg)
-# and every 0.5 m in turns (two views 0.2 m off the centre line, left and right, each turned
-# 10 deg further out), recovery frames every 5 m of straight, then one learner round in which
-# the teacher takes the joystick when the robot strays; the global view tapered towards its
-# edges
-AGENT = {"leaf_size": 32, "k": 8, "tolerance_deg": 8.0, "state_weight": 40.0, "global_taper": 1.0}
-TEACHING = TeachingSettings(
-    rounds=1,
-    fan=FanSettings(
-        every_m=5.0, turn_every_m=0.5, turn_offsets_deg=(10.0, -10.0), turn_shift_m=(0.2, -0.2)
-    ),
-    intervention=InterventionSettings(mode="safety"),
-    recover_every_m=5.0,
-)
+
+
+class Settings(BaseModel):
+    """Every number of the chapter, given by ``experiments/configs/chapter4.yaml``: the
+    world, the laps of each agent, the env of teaching and driving, the parameters of
+    ``shoslif-state`` (``agent``) and of the stateless ``shoslif-mdf``, and the teaching."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    world: str
+    laps: int = Field(ge=1)
+    stateless_laps: int = Field(ge=1)
+    env: dict[str, Any]
+    agent: dict[str, Any]
+    stateless: dict[str, Any]
+    teaching: TeachingSettings
+    quick: dict[str, Any] = {}
 
 
 class Context(ArtefactContext):
-    """One run: state-based SHOSLIF-N taught on ``eb3_loop`` (quick: ``eb2_corner``), the
-    stateless agent trained on the same teacher frames, and both driving."""
+    """One run: state-based SHOSLIF-N taught on the settings' world, the stateless agent
+    trained on the same teacher frames, and both driving."""
+
+    settings: Settings
 
     @property
     def world(self) -> str:
-        return "eb2_corner" if self.quick else "eb3_loop"
+        return self.settings.world
 
     @cached_property
     def layout(self):
@@ -79,13 +80,7 @@ class Context(ArtefactContext):
 
     @cached_property
     def run(self) -> dict[str, Any]:
-        return run_state_experiment(
-            self.out,
-            seed=self.seed,
-            laps=1 if self.quick else 10,
-            stateless_laps=1 if self.quick else 3,
-            world=self.world,
-        )
+        return run_state_experiment(self.out, self.settings, seed=self.seed)
 
     def summary(self) -> dict[str, Any]:
         if "run" not in self.__dict__:
@@ -93,7 +88,7 @@ class Context(ArtefactContext):
         r = self.run
         return {
             "world": self.world,
-            "settings": {"agent": AGENT, "teaching": TEACHING.model_dump(mode="json"), "env": ENV},
+            "settings": self.settings.model_dump(mode="json"),
             "teaching": {k: v for k, v in r["taught"].items() if k != "tree"},
             "teacher_frames": r["teacher_frames"],
             "teach_s": round(r["teach_s"], 1),
@@ -101,51 +96,46 @@ class Context(ArtefactContext):
 
 
 def run_state_experiment(
-    out: Path,
-    seed: int = 0,
-    laps: int = 10,
-    stateless_laps: int = 3,
-    world: str = "eb3_loop",
-    progress: bool = False,
-    teaching: TeachingSettings = TEACHING,
+    out: Path, settings: Settings, seed: int = 0, progress: bool = False
 ) -> dict[str, Any]:
-    """Teach ``shoslif-state`` (``teaching``), train the stateless ``shoslif-mdf`` on the
-    frames of the same teacher drive, and let both drive consecutive laps."""
+    """Teach ``shoslif-state`` as ``settings`` say, train the stateless ``shoslif-mdf`` on
+    the frames of the same teacher drive, and let both drive consecutive laps."""
+    world, env = settings.world, settings.env
     out.mkdir(parents=True, exist_ok=True)
-    agent = make_agent("shoslif-state", {**AGENT, "random_state": seed})
+    agent = make_agent("shoslif-state", {**settings.agent, "random_state": seed})
     record: list = []
     t0 = time.perf_counter()
     taught = teach(
         agent,
         world,
-        teaching,
+        settings.teaching,
         seed=seed,
-        env_config=ENV,
-        check_env_config=ENV,
+        env_config=env,
+        check_env_config=env,
         record=record,
         progress=progress,
     )
     teach_s = time.perf_counter() - t0
     agent.save(out / "shoslif_state.shoslif")
-    stateless = make_agent("shoslif-mdf", {"k": 4, "random_state": seed})
+    stateless = make_agent("shoslif-mdf", {**settings.stateless, "random_state": seed})
     stateless.fit(frames_to_batch(record, world))
     stateless.remember_camera(agent.learned_camera())  # it learned from the same frames
     stateless.save(out / "shoslif_mdf.shoslif")
     state_drive = drive(
         agent,
         world,
-        laps,
+        settings.laps,
         seed=seed + 1,
-        env_config=ENV,
+        env_config=env,
         trace=True,
         trajectory_png=out / "state_based_laps.png",
     )
     stateless_drive = drive(
         stateless,
         world,
-        stateless_laps,
+        settings.stateless_laps,
         seed=seed + 1,
-        env_config=ENV,
+        env_config=env,
         trace=True,
         trajectory_png=out / "stateless_laps.png",
     )

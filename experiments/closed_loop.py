@@ -1,0 +1,265 @@
+"""The closed-loop benchmark: every agent x world x seed of a :class:`ClosedLoopConfig`.
+
+A cell is one (world, agent, seed): the agent learns (trains on the teacher laps collected
+for that world and seed, the dataset reused from the cache when it exists, or is taught on
+line by :func:`~.teach.teach`), then drives ``laps`` consecutive laps under each condition
+with drive seed ``seed + 1``, and, with ``supervised``, one more lap per condition with a
+teacher who takes over when the robot strays (PilotNet's autonomy).
+
+The figures over seeds are the mean, the standard deviation and a 95 % interval (Student's
+t) of each metric, per world, agent and condition; failures are counted by junction type.
+Trajectories are drawn over each floor plan, and a GIF shows each agent's first steps.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import AgentEntry, ClosedLoopConfig, resolved
+from .report import write_json, write_table
+
+METRICS = {  # key in a drive's result: the column's name
+    "route_completion": "route completion",
+    "laps_completed": "laps completed",
+    "collisions": "collisions",
+    "novelty_stops": "novelty stops",
+    "mean_abs_lateral_m": "mean abs lateral (m)",
+    "max_abs_lateral_m": "max abs lateral (m)",
+    "mean_abs_heading_err_deg": "mean abs heading error (deg)",
+    "autonomy": "autonomy (supervised)",
+}
+
+
+def cell_id(world: str, agent: str, seed: int) -> str:
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", Path(world).stem if world.endswith(".yaml") else world)
+    return f"{safe}__{agent}__s{seed}"
+
+
+def cells(config: ClosedLoopConfig) -> list[dict]:
+    """The cells of a config, each a plain description a worker can run alone."""
+    data = resolved(config)
+    out = []
+    for world in config.worlds:
+        w = str(Path(world).resolve()) if world.endswith((".yaml", ".yml")) else world
+        for i, agent in enumerate(config.agents):
+            for seed in config.seeds:
+                out.append({"id": cell_id(world, agent.key, seed), "config": data, "world": w,
+                            "agent": i, "seed": int(seed)})  # fmt: skip
+    return out
+
+
+# ------------------------------------------------------------------------------ one cell
+def learn(entry: AgentEntry, config: ClosedLoopConfig, world: str, seed: int):
+    """The agent of ``entry``, learned on ``world`` with ``seed``; and what learning took."""
+    from shoslif_sim.envs.config import EnvConfig
+    from shoslif_sim.protocols import CameraAware
+    from shoslif_sim.registry import make_agent
+
+    from .collect import cached_collection
+    from .teach import teach
+
+    agent = make_agent(entry.name, entry.params, seed=seed)
+    env = {**config.env, **config.learn_env}
+    t0 = time.perf_counter()
+    if entry.how == "teach":
+        settings = config.teaching_for(entry)
+        res = teach(agent, world, settings, seed=seed, env_config=env, check_env_config=env)
+        info = {"how": "teach", "samples": res["accepted_samples"], "rounds": res["laps_taught"]}
+    else:
+        d = config.data
+        ds = cached_collection(world, d.laps, d.protocol, seed, d.spacing_m, False, env)
+        batch = ds.load()
+        agent.fit(batch)
+        if isinstance(agent, CameraAware):  # the camera of the images it learned
+            agent.remember_camera(EnvConfig.from_overrides(env).camera.model_dump())
+        info = {"how": "train", "samples": len(batch), "dataset": ds.path.name}
+    info["seconds"] = round(time.perf_counter() - t0, 2)
+    return agent, info
+
+
+def run_cell(cell: dict) -> dict:
+    """Learn, then drive under every condition (see the module docstring)."""
+    from .drive import drive, supervised_lap
+    from .report import annotated_view
+
+    config = ClosedLoopConfig.model_validate(cell["config"])
+    entry = config.agents[cell["agent"]]
+    world, seed = cell["world"], cell["seed"]
+    agent, learned = learn(entry, config, world, seed)
+    first_cell = seed == config.seeds[0]
+    drives, files = {}, {}
+    for k, (name, overrides) in enumerate(config.conditions.items()):
+        env = {**config.env, **overrides}
+        gif = config.outputs.gif_steps if (first_cell and k == 0) else 0
+        d = drive(agent, world, config.laps, seed=seed + 1, env_config=env, views=gif,
+                  trajectories=config.outputs.trajectories)  # fmt: skip
+        summary = {m: d.get(m) for m in METRICS if m in d}
+        summary["failures"] = d["failures"]
+        summary["steps"], summary["seconds"] = d["steps"], d["seconds"]
+        summary["trajectories"] = d.get("trajectories", [])
+        if config.supervised:
+            sup = supervised_lap(
+                agent,
+                world,
+                seed=seed + 1,
+                env_config=env,
+                safe_lateral_m=config.teaching.intervention.safe_lateral_m,
+                safe_heading_deg=config.teaching.intervention.safe_heading_deg,
+            )
+            summary["autonomy"] = sup["autonomy"]
+            summary["supervised"] = sup
+        drives[name] = summary
+        if gif and d.get("views"):
+            frames = [
+                annotated_view(img, f"{_state(st)} {cmd[0]:+5.1f} deg {cmd[1]:.2f} m/s", scale=3)
+                for img, cmd, st in d["views"][:gif]
+            ]
+            files[f"gifs/{cell['id']}.gif"] = _gif_bytes(frames)
+    return {"world": config.worlds[_world_index(config, world)], "agent": entry.key,
+            "seed": seed, "learned": learned, "drives": drives, "_files": files}  # fmt: skip
+
+
+def _world_index(config: ClosedLoopConfig, world: str) -> int:
+    for i, w in enumerate(config.worlds):
+        if w == world or (w.endswith((".yaml", ".yml")) and str(Path(w).resolve()) == world):
+            return i
+    raise ValueError(f"{world} is not a world of the config")
+
+
+def _state(code) -> str:
+    from shoslif_sim.vocabulary import STATE_NAMES
+
+    return STATE_NAMES[code] if code is not None and 0 <= code < len(STATE_NAMES) else "-"
+
+
+def _gif_bytes(frames) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    ims = [Image.fromarray(f) for f in frames]
+    ims[0].save(buf, format="GIF", save_all=True, append_images=ims[1:], duration=167, loop=0,
+                optimize=True)  # fmt: skip
+    return buf.getvalue()
+
+
+# ---------------------------------------------------------------------------- the figures
+def interval(values) -> dict[str, float | None]:
+    """Mean, standard deviation (n - 1) and the half-width of a 95 % interval (Student's t)
+    of the finite values; None where there are too few."""
+    v = np.array([x for x in values if x is not None and math.isfinite(x)], np.float64)
+    if len(v) == 0:
+        return {"mean": None, "std": None, "ci95": None, "n": 0}
+    if len(v) == 1:
+        return {"mean": float(v[0]), "std": None, "ci95": None, "n": 1}
+    from scipy import stats
+
+    sd = float(v.std(ddof=1))
+    half = float(stats.t.ppf(0.975, len(v) - 1) * sd / math.sqrt(len(v)))
+    return {"mean": float(v.mean()), "std": sd, "ci95": half, "n": int(len(v))}
+
+
+def _fmt(s: dict[str, Any]) -> str:
+    if s["mean"] is None:
+        return "-"
+    text = f"{s['mean']:.3g}"
+    if s["std"] is not None:
+        text += f" ± {s['std']:.2g} [±{s['ci95']:.2g}]"
+    return text
+
+
+def summarise(config: ClosedLoopConfig, outcomes: list[dict]) -> dict[str, Any]:
+    """The figures over seeds per world, agent and condition, and the failures by junction
+    type."""
+    done = [o["result"] for o in outcomes if o["status"] == "done"]
+    table, failures = [], {}
+    for cond in config.conditions:
+        for world in config.worlds:
+            for agent in (a.key for a in config.agents):
+                mine = [r for r in done if r["world"] == world and r["agent"] == agent]
+                row = {"condition": cond, "world": world, "agent": agent, "seeds": len(mine)}
+                for m in METRICS:
+                    row[m] = interval([r["drives"][cond].get(m) for r in mine])
+                table.append(row)
+                for r in mine:
+                    for f in r["drives"][cond]["failures"]:
+                        key = (cond, world, agent, f.get("junction_type") or "none", f["kind"])
+                        failures[key] = failures.get(key, 0) + 1
+    return {
+        "table": table,
+        "failures": [
+            {"condition": c, "world": w, "agent": a, "junction_type": j, "kind": k, "count": n}
+            for (c, w, a, j, k), n in sorted(failures.items())
+        ],
+    }
+
+
+def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
+                  figures: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """Tables (Markdown and CSV) and trajectory plots of a run; returns the paths."""
+    from shoslif_sim.worlds import load_layout
+
+    from .drive import plot_trajectories
+
+    files: dict[str, Any] = {}
+    header = ["condition", "world", "agent", "seeds", *METRICS.values()]
+    rows = [[r["condition"], r["world"], r["agent"], r["seeds"], *(_fmt(r[m]) for m in METRICS)]
+            for r in figures["table"]]  # fmt: skip
+    files["table"] = write_table(
+        run / "closed_loop", header, rows, title=f"{config.experiment}: closed loop",
+        note=f"Mean ± standard deviation [95 % interval, Student's t] over the seeds "
+        f"{config.seeds}; {config.laps} lap(s) per drive; autonomy from one supervised lap "
+        "(1 - interventions x 6 s / time).",
+    )  # fmt: skip
+    frows = [[f["condition"], f["world"], f["agent"], f["junction_type"], f["kind"], f["count"]]
+             for f in figures["failures"]]  # fmt: skip
+    files["failures"] = write_table(
+        run / "failures", ["condition", "world", "agent", "junction type", "kind", "count"],
+        frows, title="Failures by junction type (over all seeds)",
+    )  # fmt: skip
+    if config.outputs.trajectories:
+        done = [o["result"] for o in outcomes if o["status"] == "done"]
+        files["trajectories"] = []
+        for cond in config.conditions:
+            for world in config.worlds:
+                traj = [(np.array(p) if p else np.zeros((0, 2)), out)
+                        for r in done if r["world"] == world
+                        for p, out in r["drives"][cond]["trajectories"]]  # fmt: skip
+                traj = [t for t in traj if len(t[0])]
+                if not traj:
+                    continue
+                stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"trajectories_{world}_{cond}")
+                files["trajectories"].append(plot_trajectories(
+                    load_layout(world), traj, run / f"{stem}.png",
+                    f"{config.experiment}: {world}, {cond} (all agents and seeds)",
+                ))  # fmt: skip
+    return files
+
+
+def headline(figures: dict[str, Any]) -> str:
+    """A line for the results index: mean route completion per agent."""
+    by_agent: dict[str, list[float]] = {}
+    for r in figures["table"]:
+        if r["route_completion"]["mean"] is not None:
+            by_agent.setdefault(r["agent"], []).append(r["route_completion"]["mean"])
+    return "; ".join(f"{a} {np.mean(v):.2f}" for a, v in by_agent.items()) + " (route completion)"
+
+
+def results(run: Path, config, outcomes: list[dict], wall_s: float) -> dict[str, Any]:
+    """The run's figures, tables and plots (what ``shoslif-sim run`` prints as ``table``)."""
+    figures = summarise(config, outcomes)
+    files = write_outputs(run, config, outcomes, figures)
+    write_json(run / "figures.json", figures)
+    return {
+        "table": figures["table"],
+        "failures_by_junction": figures["failures"],
+        "files": files,
+        "headline": headline(figures),
+        "table_markdown": (run / "closed_loop.md").read_text(),
+    }

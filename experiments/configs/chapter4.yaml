@@ -1,0 +1,42 @@
+# Thesis chapter 4 and appendix B: state-based SHOSLIF-N on the third-floor loop, against the
+# stateless agent trained on the same teacher frames (shoslif-sim reproduce chapter4, or
+# shoslif-sim run experiments/configs/chapter4.yaml).  What each setting does and what else
+# was measured: docs/experiments/chapter4.md.
+experiment: chapter4
+kind: artefacts
+chapter: chapter4
+description: state-based SHOSLIF-N taught on eb3_loop drives consecutive laps
+seeds: [0]
+settings:
+  world: eb3_loop
+  laps: 10             # consecutive laps of the state-based agent
+  stateless_laps: 3
+  # the thesis's camera had a 3.6 mm fish-eye lens (appendix B); with the default 60-degree
+  # pinhole the left turns and the LZ look alike in the attention windows
+  env:
+    camera.fisheye: true
+    camera.fov_deg: 120.0
+    randomize.lighting: true
+    randomize.passers_by: true
+  agent:               # shoslif-state; global_taper: the global view tapered to its edges
+    leaf_size: 32
+    k: 8
+    tolerance_deg: 8.0
+    state_weight: 40.0
+    global_taper: 1.0
+  stateless:           # shoslif-mdf
+    k: 4
+  teaching:
+    rounds: 1          # the teacher's lap, then one lap driven by the learner
+    fan:
+      every_m: 5.0     # straight fans at the default offsets, +-5 and +-10 deg
+      turn_every_m: 0.5
+      turn_offsets_deg: [10.0, -10.0]
+      turn_shift_m: [0.2, -0.2]   # 0.2 m left and right of the centre line, turned further out
+    intervention:
+      mode: safety     # the teacher takes the joystick when the robot strays
+    recover_every_m: 5.0
+  quick:               # --quick: the chapter-2 corner instead of the loop, one lap each
+    world: eb2_corner
+    laps: 1
+    stateless_laps: 1

@@ -1,0 +1,179 @@
+"""Experiment configs and ``shoslif-sim run``: every shipped config on a tiny budget, the
+errors of a bad config, resuming a killed run, and Ray against local workers."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from shoslif_sim.experiments.config import (
+    ConfigFileError,
+    load_config,
+    parse_override,
+    shipped_configs,
+)
+from shoslif_sim.experiments.runner import run_experiment
+from tests.conftest import TINY_WORLD, write_world
+
+# what makes a shipped config tiny: one seed, the tiny worlds, one short lap, no teaching round
+TINY = {
+    "closed_loop": ["seeds=[0]", "laps=1", "data.laps=1", "teaching.rounds=0",
+                    "outputs.gif_steps=4"],
+    "memory_loss": ["seeds=[0]", "data.laps=1"],
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def worlds(tmp_path_factory):
+    d = tmp_path_factory.mktemp("run-worlds")
+    right = {**TINY_WORLD, "name": "tiny-right"}
+    right["route"] = {**TINY_WORLD["route"], "segments": [
+        {"corridor": {"length_m": 7.0, "width_m": 2.6}}, {"junction": {"type": "R"}},
+        {"corridor": {"length_m": 6.0, "width_m": 2.6}}]}  # fmt: skip
+    return str(write_world(d, TINY_WORLD, "tiny.yaml")), str(write_world(d, right, "right.yaml"))
+
+
+@pytest.mark.parametrize(
+    "path",
+    [p for p in shipped_configs() if yaml.safe_load(p.read_text())["kind"] != "artefacts"],
+    ids=lambda p: p.stem,
+)
+def test_every_shipped_config_runs_on_a_tiny_budget(path, worlds, tmp_path):
+    """(The artefact configs run with --quick in tests/test_chapters.py.)"""
+    kind = yaml.safe_load(path.read_text())["kind"]
+    tiny, right = worlds
+    where = (
+        [f"worlds=[{tiny}]"] if kind == "closed_loop" else [f"world_a={tiny}", f"world_b={right}"]
+    )
+    res = run_experiment(path, [*TINY[kind], *where], tmp_path, workers=2, quiet=True)
+    config = load_config(path)
+    assert res["experiment"] == config.experiment and not res["failed"]
+    agents = {a.key for a in config.agents}
+    assert {c["agent"] for c in res["cells"]} == agents and all(
+        c["status"] == "done" for c in res["cells"]
+    )
+    run = Path(res["run_dir"])
+    saved = json.loads((run / "results.json").read_text())
+    assert saved["config"]["seeds"] == [0] and saved["versions"]["numpy"]
+    assert (run / "config.yaml").is_file() and len(list((run / "cells").glob("*.json"))) == len(
+        res["cells"]
+    )
+    assert all((run / "logs" / f"{c['id']}.log").is_file() for c in res["cells"])
+    rows = {r["agent"] for r in res["table"]}
+    assert rows == agents
+    if kind == "closed_loop":
+        for r in res["table"]:
+            assert 0 <= r["route_completion"]["mean"] <= 1 and r["seeds"] == 1
+            assert r["autonomy"]["mean"] is not None
+        assert list(run.glob("trajectories_*.png")) and list((run / "gifs").glob("*.gif"))
+    else:
+        for r in res["table"]:
+            assert r["a_before"]["mean"] >= 0 and r["retention"]["mean"] > 0
+    index = (tmp_path / "index.md").read_text()
+    assert run.name in index and config.experiment in index
+
+
+def test_a_bad_config_is_refused_naming_the_key_the_file_and_the_line(tmp_path):
+    cfg = tmp_path / "bad.yaml"
+    text = (Path(shipped_configs()[0]).parent / "demo.yaml").read_text()
+    cfg.write_text(text.replace("laps: 1\n", "laps: 1\nlpas: 2\n"))
+    line = next(i for i, t in enumerate(cfg.read_text().splitlines(), 1) if t.startswith("lpas"))
+    with pytest.raises(
+        ConfigFileError, match=rf"bad.yaml:{line}: lpas: unknown key 'lpas'; did you mean 'laps'"
+    ):
+        load_config(cfg)
+    demo = Path(shipped_configs()[0]).parent / "demo.yaml"
+    cases = {
+        "teaching.fan.turn_evry_m=0.5": r"turn_evry_m: unknown key '.*'; did you mean "
+        r"'teaching.fan.turn_every_m'.*override",
+        "laps=0": r"laps: Input should be greater than or equal to 1",
+        "agents=[alvinnn]": r"agents\[0\].*unknown agent 'alvinnn'; did you mean 'alvinn'",
+        "agents.0.params.leaf_sise=3": r"agents\[0\].*leaf_sise",
+        "env.camera.fov_dg=70": r"env.*did you mean 'camera.fov_deg'",
+        "worlds=[nowhere]": r"worlds.*unknown world",
+        "seeds=range(2,2)": r"seeds",
+    }
+    for override, message in cases.items():
+        with pytest.raises(ConfigFileError, match=message):
+            load_config(demo, [override])
+    with pytest.raises(ConfigFileError, match=r"missing.yaml: \(file\): cannot read it"):
+        load_config(tmp_path / "missing.yaml")
+    (tmp_path / "notyaml.yaml").write_text("a: [1, 2\n")
+    with pytest.raises(ConfigFileError, match=r"notyaml.yaml:\d+: \(syntax\)"):
+        load_config(tmp_path / "notyaml.yaml")
+    assert parse_override("seeds=range(3)") == (["seeds"], [0, 1, 2])
+    assert parse_override("agents.1.params.k=4") == (["agents", 1, "params", "k"], 4)
+    assert load_config(demo, ["seeds=range(1,4)", "agents=[alvinn, robin]"]).seeds == [1, 2, 3]
+
+
+def _tiny_config(tmp_path, tiny, seeds="[0, 1]") -> Path:
+    data = {
+        "experiment": "tiny",
+        "kind": "closed_loop",
+        "seeds": yaml.safe_load(seeds),
+        "worlds": [tiny],
+        "agents": [{"name": "shoslif-mdf", "params": {"k": 2}}, {"name": "elvis"}],
+        "data": {"laps": 1},
+        "supervised": False,
+        "outputs": {"gif_steps": 0},
+    }
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_a_killed_run_resumes_without_redoing_finished_cells(worlds, tmp_path):
+    tiny, _ = worlds
+    cfg, out = _tiny_config(tmp_path, tiny), tmp_path / "results"
+    cmd = [sys.executable, "-m", "shoslif_sim.experiments.cli", "run", str(cfg), "--out",
+           str(out), "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)  # fmt: skip
+    deadline = time.time() + 300
+    while time.time() < deadline and not list(out.glob("tiny/*/cells/*.json")):
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)  # killed mid-run, after its first cell
+    proc.wait()
+    (first,) = list(out.glob("tiny/*/cells/*.json"))
+    before = first.read_bytes()
+    res = json.loads(
+        subprocess.run([*cmd, "--resume", "--json"], capture_output=True, text=True, timeout=600,
+                       check=True).stdout.splitlines()[-1]
+    )  # fmt: skip
+    run = Path(res["run_dir"])
+    assert first.parent.parent == run  # the same run, continued
+    assert first.read_bytes() == before  # the finished cell was not run again
+    assert len(res["cells"]) == 4 and all(c["status"] == "done" for c in res["cells"])
+    assert len(list(run.glob("cells/*.json"))) == 4
+
+
+def test_ray_gives_the_figures_of_local_workers(worlds, tmp_path):
+    tiny, _ = worlds
+    cfg = _tiny_config(tmp_path, tiny, "[3]")
+    local = run_experiment(cfg, [], tmp_path / "local", workers=2, quiet=True)
+    on_ray = run_experiment(cfg, [], tmp_path / "ray", workers=2, executor="ray", quiet=True)
+    assert local["table"] == on_ray["table"] and not on_ray["failed"]
+    assert local["failures_by_junction"] == on_ray["failures_by_junction"]
+
+
+def test_intervals_are_students_t():
+    from shoslif_sim.experiments.closed_loop import interval
+
+    s = interval([1.0, 2.0, 3.0])
+    # Student's t with 2 degrees of freedom has the closed-form quantile (2p - 1) /
+    # sqrt(2 p (1 - p)); sd = 1, n = 3
+    p = 0.975
+    t = (2 * p - 1) / math.sqrt(2 * p * (1 - p))
+    assert s["mean"] == 2.0 and s["std"] == 1.0 and s["n"] == 3
+    assert math.isclose(s["ci95"], t / math.sqrt(3), rel_tol=1e-12)
+    assert interval([None, 5.0]) == {"mean": 5.0, "std": None, "ci95": None, "n": 1}
+    assert interval([])["mean"] is None
