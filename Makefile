@@ -16,10 +16,9 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# the small closed-loop comparison: state-based SHOSLIF-N and the baselines on eb2_corner
 demo: $(STAMP)
-	$(BIN)/shoslif-sim collect --world eb3_loop --laps 1 --protocol continuous \
-		--out results/demo/eb3_teacher_lap --overwrite --seed 0 --json
-	$(BIN)/shoslif-sim view --world eb3_loop --out results/demo/eb3_loop.png --seed 0 --json
+	$(BIN)/shoslif-sim run experiments/configs/demo.yaml --workers 2
 
 test: $(STAMP)
 	$(BIN)/ruff check .

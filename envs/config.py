@@ -51,6 +51,13 @@ class CameraConfig(_Cfg):
     tilt_deg: float = Field(12.0, ge=-30, le=80, description="downwards tilt")
     color: bool = False
     fisheye: bool = False
+    fisheye_renders: int | None = Field(
+        None,
+        ge=1,
+        le=4,
+        description="pinhole renders a fish-eye frame is made from (None: one per 60 deg; "
+        "1: one wide render, the reference renderer)",
+    )
     noise_std: float = Field(1.5, ge=0, le=50, description="sensor noise, grey levels")
     shadows: bool = False
     supersample: int = Field(1, ge=1, le=4, description="render at k x the size, then average")

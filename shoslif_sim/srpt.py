@@ -45,10 +45,23 @@ class SNode(TreeNode):
     scale: float = 1.0  # running mean of ||x - m||^2
     left: SNode | None = None
     right: SNode | None = None
+    # caches for retrieval: the mean of the sum it was computed from (sum is replaced, never
+    # changed in place), the leaf's samples dropped whenever they change (_add, _remove)
+    _mean: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _mean_of: tuple | None = field(default=None, repr=False, compare=False)
+    _block: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _sq: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def mean(self) -> np.ndarray:
-        return self.sum / max(self.k, 1)
+        of = self._mean_of
+        if self._mean is None or of[0] is not self.sum or of[1] != self.k:
+            self._mean = self.sum / max(self.k, 1)
+            self._mean_of = (self.sum, self.k)
+        return self._mean
+
+    def changed(self) -> None:
+        self._mean = self._block = self._sq = None
 
 
 class SRPTRegressor(OnlineTree):
@@ -107,6 +120,7 @@ class SRPTRegressor(OnlineTree):
         self.n_seen_ = 0
         self.root_ = SNode(depth=0)
         self.root_.sum = np.zeros(d)
+        self._means = None
         w = self.tolerance_weights
         self.tw_ = np.ones(n_out) if w is None else np.asarray(w, dtype=np.float64)
         self.times_ms_: list[float] = []
@@ -146,7 +160,9 @@ class SRPTRegressor(OnlineTree):
         for i in idxs:  # step 4: insert, update m and H
             node.samples.append(i)
             node.sum = node.sum + self.X_[i]
+            node.changed()
             self._step(node, self.X_[i], +1.0)
+        self._means = None  # every change of the partition passes here or in _remove
 
     def _remove(self, node: SNode, idxs: list[int]) -> None:
         if not idxs:
@@ -155,7 +171,9 @@ class SRPTRegressor(OnlineTree):
         node.samples = [s for s in node.samples if s not in gone]
         for i in idxs:  # step 3: delete, update m and H
             node.sum = node.sum - self.X_[i]
+            node.changed()
             self._step(node, self.X_[i], -1.0)
+        self._means = None
 
     # ------------------------------------------------------------------ partition upkeep
     def _sides(self, node: SNode) -> np.ndarray:
@@ -181,6 +199,7 @@ class SRPTRegressor(OnlineTree):
             node.u = node.v = None
             return
         node.left, node.right = SNode(node.depth + 1), SNode(node.depth + 1)
+        node._block = None  # an inner node retrieves through its leaves
         for child, mask in ((node.left, go), (node.right, ~go)):
             child.sum = np.zeros(self.n_features_in_)
             child.samples = []
@@ -236,20 +255,42 @@ class SRPTRegressor(OnlineTree):
                 found.append(self._nearest(node, x))
             found = sorted(found, key=lambda t: t[1])[:1]
         else:
+            row, M = self._node_means()
+            dall = ((M - x) ** 2).sum(1)  # every node's squared distance to x, at once
             comp = [self.root_]
             while any(not c.is_leaf for c in comp):
                 cand = []
                 for c in comp:
                     cand.extend([c.left, c.right] if not c.is_leaf else [c])
-                d = [float(((c.mean - x) ** 2).sum()) for c in cand]
+                d = dall[[row[id(c)] for c in cand]]
                 comp = [cand[i] for i in np.argsort(d, kind="stable")[:k]]
             found = sorted((self._nearest(c, x) for c in comp if c.k), key=lambda t: t[1])
         return np.array([f[0] for f in found]), np.array([f[1] for f in found])
 
+    def _node_means(self) -> tuple[dict[int, int], np.ndarray]:
+        """Every node's mean as a row of one matrix (and the row of each node), kept until
+        the partition changes: the beam search's distances in one pass."""
+        cache = getattr(self, "_means", None)
+        if cache is None:
+            nodes, stack = [], [self.root_]
+            while stack:
+                node = stack.pop()
+                nodes.append(node)
+                if not node.is_leaf:
+                    stack += [node.left, node.right]
+            cache = ({id(n): i for i, n in enumerate(nodes)}, np.stack([n.mean for n in nodes]))
+            self._means = cache
+        return cache
+
     def _nearest(self, node: SNode, x: np.ndarray) -> tuple[int, float]:
-        d2 = ((self.X_[node.samples] - x) ** 2).sum(1)
-        j = int(np.argmin(d2))
-        return node.samples[j], float(np.sqrt(d2[j]))
+        """The leaf's nearest sample to x, found on |s|^2 - 2 s.x over a contiguous copy of
+        the leaf's samples and their squared norms (kept until they change), one matrix-vector
+        product; the winner's distance is then computed exactly, as ||s - x||."""
+        if node._block is None:
+            node._block = self.X_[node.samples]
+            node._sq = np.einsum("ij,ij->i", node._block, node._block)
+        j = int(np.argmin(node._sq - 2.0 * (node._block @ x)))
+        return node.samples[j], float(np.sqrt(((node._block[j] - x) ** 2).sum()))
 
     def output(self, idx: np.ndarray, dist: np.ndarray) -> np.ndarray:
         if self.interpolation == "nearest" or len(idx) == 1:

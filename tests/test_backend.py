@@ -190,3 +190,70 @@ def test_driving_into_the_end_of_a_branch_is_a_collision():
         assert r.collided and -9.2 + 0.3 < r.pose.y_m < -7.5
     finally:
         b.close()
+
+
+def _phase_shift_px(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Sub-pixel translation between two images (OpenCV's phase correlation, Hann window)."""
+    import cv2
+
+    win = cv2.createHanningWindow((a.shape[1], a.shape[0]), cv2.CV_64F)
+    return cv2.phaseCorrelate(a.astype(np.float64), b.astype(np.float64), win)[0]
+
+
+def test_the_fisheye_is_the_reference_renderer_within_tolerance():
+    """The default fish-eye (two yawed renders) against one wide render (the reference): the
+    same geometry (no shift, by phase correlation) and grey levels within the difference
+    that the reference itself shows to its own 2x supersampled render (its aliasing).
+
+    Phase correlation of one aliased 80 x 60 frame scatters by up to about 0.4 px (as much
+    between the reference and its own supersampled render), so the shift is bounded on the
+    mean over frames (0.15 px) and loosely per frame (0.5 px)."""
+    kw = dict(fisheye=True, fov_deg=120, noise_std=0)
+    new = PyBulletBackend("eb2_corner", camera=CameraConfig(**kw))
+    ref = PyBulletBackend("eb2_corner", camera=CameraConfig(fisheye_renders=1, **kw))
+    fine = PyBulletBackend(
+        "eb2_corner", camera=CameraConfig(fisheye_renders=1, supersample=2, **kw)
+    )
+    try:
+        assert len(new.camera.renders) == 2 and len(ref.camera.renders) == 1
+        assert new.camera.render_px < 2 * new.camera.out_w * new.camera.out_h
+        rng = np.random.default_rng(1)
+        centre = new.layout.centre
+        diffs, alias, shifts = [], [], []
+        for s in np.linspace(0, centre.length_m, 12, endpoint=False):
+            x, y, yaw = centre.at(float(s))
+            d, dyaw = rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3)
+            pose = Pose2D(x - d * math.sin(yaw), y + d * math.cos(yaw), yaw + dyaw)
+            a, r, f = (b.teleport(pose).image.astype(int) for b in (new, ref, fine))
+            diffs.append(np.abs(a - r))
+            alias.append(np.abs(r - f).mean())
+            shifts.append(_phase_shift_px(a, r))
+        per_frame = [float(dd.mean()) for dd in diffs]
+        # tolerance: a frame's mean |difference| at most 6 grey levels, at most 10 % of its
+        # pixels more than 16 levels apart, and no shift
+        assert max(per_frame) <= 6.0, per_frame
+        assert max(float((dd > 16).mean()) for dd in diffs) <= 0.10
+        shifts = np.array(shifts)
+        assert np.hypot(*shifts.mean(axis=0)) <= 0.15, shifts
+        assert np.hypot(shifts[:, 0], shifts[:, 1]).max() <= 0.5, shifts
+        # and of the order of the reference's own aliasing
+        assert np.mean(per_frame) <= 2.0 * np.mean(alias)
+    finally:
+        for b in (new, ref, fine):
+            b.close()
+
+
+def test_one_fisheye_render_is_the_reference_wide_render():
+    """fisheye_renders=1 renders one pinhole centred on the axis, wide enough for the frame's
+    corners (75 deg off axis for a 120 deg lens on a 4:3 frame) at the fish-eye's focal length."""
+    from shoslif_sim.envs.backends.camera import CameraModel
+
+    m = CameraModel(CameraConfig(fisheye=True, fov_deg=120, fisheye_renders=1))
+    (r,) = m.renders
+    f = 40 / math.radians(60)  # the fish-eye's focal length, pixels
+    u, v = 39.5, 29.5  # the corner pixel's centre
+    corner = math.hypot(u, v) / f  # rad off the axis
+    half_w = math.tan(corner) * u / math.hypot(u, v) * f
+    assert r.width_px == int(2 * math.ceil(half_w)) + 2 and r.yaw_rad == 0.0
+    assert m.maps[0].min() >= 0 and m.maps[0].max() <= r.width_px - 1
+    assert m.maps[1].min() >= 0 and m.maps[1].max() <= r.height_px - 1

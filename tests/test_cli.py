@@ -295,6 +295,29 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
         )
     )
     assert out["camera"]["fisheye"] is True and out["camera"]["fov_deg"] == 100
+    # the evaluation benchmark on this model: its three figures, before and after
+    ev = last_json(
+        run(
+            "bench",
+            "evaluation",
+            "--model",
+            str(model),
+            "--world",
+            str(tiny_world_file),
+            "--steps",
+            "20",
+            "--blocks",
+            "1",
+            "--json",
+        )
+    )
+    cam = ev["camera"]
+    assert cam["renders"] == 2
+    assert cam["rendered_px"]["fisheye"] < cam["rendered_px"]["fisheye_reference"] / 3
+    assert set(cam["ratio_to_pinhole"]) == set(ev["act"]["act_ms"]) == {"before", "after"}
+    assert ev["act"]["samples"] == res["accepted_samples"]
+    assert set(ev["drive"]["drive_steps_per_s"]) == {"before", "after"}
+    assert ev["drive"]["env_steps_per_s"] > 0 and ev["drive"]["ratio"] > 0
 
 
 def test_bench_incremental_and_chapter3_quick(tmp_path):

@@ -504,3 +504,33 @@ def test_learn_or_discard_follows_the_nearest_learned_sample(straight_tol, disca
         assert ag.tree_.stats()["leaves"] > 4  # the search did cross many leaves
     with pytest.raises(ValueError, match="discard_by must be"):
         StateAgent(discard_by="closest").learn(bases[0].astype(np.uint8), 0, 0, 0.0)
+
+
+def test_retrieval_caches_never_go_stale():
+    """Retrieval keeps node means, leaf blocks and the beam's matrix of means between calls;
+    interleaving learning (splits, rebalancing, collapses) with retrieval must answer as a
+    tree rebuilt from the same state, whose caches are empty."""
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(600, 12))
+    X[:, :2] *= 4
+    y = np.c_[np.sin(X[:, 0]), X[:, 1]]
+    t = SRPTRegressor(leaf_size=6, k=4, tolerance=None, random_state=0)
+    t._init(12, 2)
+    t.single_output_ = False
+    t.learn_one(X[0], y[0], force=True)
+    queries = rng.normal(size=(20, 12)) * 2
+    for i in range(1, len(X)):
+        t.learn_one(X[i], y[i], force=True)
+        for q in queries[:2]:  # fill the caches
+            t.retrieve(q, 4)
+        if i % 97 == 0 or i == len(X) - 1:
+            fresh = SRPTRegressor.from_state(
+                t.get_params(), t.state_arrays(), {"seen": t.n_seen_, "single_output": False}
+            )
+            for q in queries:
+                for k in (1, 4, 9):
+                    a, b = t.retrieve(q, k), fresh.retrieve(q, k)
+                    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    # and the k = 1 answer is an exact search within its leaf
+    idx, dist = t.retrieve(queries[0], 1)
+    assert np.isclose(dist[0], np.linalg.norm(t.X_[idx[0]] - queries[0]))

@@ -254,23 +254,27 @@ class PyBulletBackend:
         cid = self.client
         if pos is None:
             pos, q = p.getBasePositionAndOrientation(self.robot, physicsClientId=cid)
-        view = self.camera.view(pos, p.getMatrixFromQuaternion(q))
         lt = self.lighting
-        _, _, rgba, _, _ = p.getCameraImage(
-            self.camera.render_w,
-            self.camera.render_h,
-            view,
-            self.camera.proj,
-            lightDirection=list(lt.direction),
-            lightColor=[1, 1, 1],
-            lightAmbientCoeff=lt.ambient,
-            lightDiffuseCoeff=lt.diffuse,
-            lightSpecularCoeff=lt.specular,
-            shadow=int(self.camera_cfg.shadows),
-            renderer=p.ER_TINY_RENDERER,
-            flags=p.ER_NO_SEGMENTATION_MASK,
-            physicsClientId=cid,
-        )
+        rgba = [
+            p.getCameraImage(
+                r.width_px,
+                r.height_px,
+                view,
+                r.proj,
+                lightDirection=list(lt.direction),
+                lightColor=[1, 1, 1],
+                lightAmbientCoeff=lt.ambient,
+                lightDiffuseCoeff=lt.diffuse,
+                lightSpecularCoeff=lt.specular,
+                shadow=int(self.camera_cfg.shadows),
+                renderer=p.ER_TINY_RENDERER,
+                flags=p.ER_NO_SEGMENTATION_MASK,
+                physicsClientId=cid,
+            )[2]
+            for r, view in zip(
+                self.camera.renders, self.camera.views(pos, p.getMatrixFromQuaternion(q))
+            )
+        ]
         return self.camera.form_image(rgba, lt.exposure, self._noise_rng)
 
     def _reading(self, collided: bool) -> Reading:

@@ -60,16 +60,19 @@ class RawLoop:
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=cid)
         pos, q = p.getBasePositionAndOrientation(self.robot, physicsClientId=cid)
-        view = self.camera.view(pos, p.getMatrixFromQuaternion(q))
-        return p.getCameraImage(
-            self.camera.render_w,
-            self.camera.render_h,
-            view,
-            self.camera.proj,
-            renderer=p.ER_TINY_RENDERER,
-            flags=p.ER_NO_SEGMENTATION_MASK,
-            physicsClientId=cid,
-        )[2]
+        views = self.camera.views(pos, p.getMatrixFromQuaternion(q))
+        return [
+            p.getCameraImage(
+                r.width_px,
+                r.height_px,
+                view,
+                r.proj,
+                renderer=p.ER_TINY_RENDERER,
+                flags=p.ER_NO_SEGMENTATION_MASK,
+                physicsClientId=cid,
+            )[2]
+            for r, view in zip(self.camera.renders, views)
+        ]
 
     def close(self) -> None:
         p.disconnect(physicsClientId=self.cid)

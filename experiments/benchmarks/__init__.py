@@ -3,8 +3,9 @@
 Each benchmark is registered by name (``shoslif-sim bench NAME``) with a function of the
 command's options: ``env`` (the env against a bare PyBullet loop, and the vector envs),
 ``retrieval`` (the tree against flat search, Table 2.4), ``incremental`` (ILA0/1/2 learning
-times, Fig. 3.8) and ``baselines`` (the Set 2 study of section 2.7.1 and the response times
-of Table 4.2).
+times, Fig. 3.8), ``baselines`` (the Set 2 study of section 2.7.1 and the response times
+of Table 4.2) and ``evaluation`` (a closed-loop drive's camera frame, act and step, before
+and after their speed-ups).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ class BenchOptions:
     incr_n: int = _opt(400, "incremental: always-accepted samples per variant")
     incr_large: int = _opt(10_000, "incremental: samples of the large ILA2 run")
     figures: str = _opt("results/bench", "where benchmark figures go")
+    model: str = _opt("", "evaluation: a state-based model (default: chapter 4's, taught once)")
     quick: bool = _opt(False, "baselines: tiny budgets, for a smoke test")
 
 
@@ -76,11 +78,20 @@ def _baselines(o: BenchOptions) -> dict[str, Any]:
     return bench_baselines(seed=o.seed, quick=o.quick)
 
 
+def _evaluation(o: BenchOptions) -> dict[str, Any]:
+    from .evaluation import bench_evaluation
+
+    return bench_evaluation(
+        o.world, model=o.model or None, steps=o.steps, blocks=o.blocks, seed=o.seed, progress=True
+    )
+
+
 BENCHMARKS: dict[str, Callable[[BenchOptions], dict[str, Any]]] = {
     "env": _env,
     "retrieval": _retrieval,
     "incremental": _incremental,
     "baselines": _baselines,
+    "evaluation": _evaluation,
 }
 
 

@@ -16,6 +16,10 @@ settings:
   env:
     camera.fisheye: true
     camera.fov_deg: 120.0
+    # the reference renderer (one wide render): with the default yawed renders (images within
+    # a few grey levels) the taught model drove 9, 10 and 7 of 10 laps on drive seeds 1-3;
+    # docs/experiments/chapter4.md
+    camera.fisheye_renders: 1
     randomize.lighting: true
     randomize.passers_by: true
   agent:               # shoslif-state; global_taper: the global view tapered to its edges

@@ -5,7 +5,7 @@ experiment: closed_loop
 kind: closed_loop
 description: all agents x worlds x seeds, randomisation off and on
 seeds: [0, 1, 2]
-worlds: [eb3_loop, eb2_corner, "random:3"]   # random:3: right turns, X junctions passed
+worlds: [eb2_corner, "random:3", eb3_loop, square_road]   # random:3: right turns, X junctions
 agents:
   - name: shoslif-state                      # chapter 4's navigator and teaching
     params: {leaf_size: 32, k: 8, tolerance_deg: 8.0, state_weight: 40.0, global_taper: 1.0}
