@@ -205,7 +205,7 @@ def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
     """Tables (Markdown and CSV) and trajectory plots of a run; returns the paths."""
     from shoslif_sim.worlds import load_layout
 
-    from .drive import plot_trajectories
+    from .drive import plot_trajectory_panels
 
     files: dict[str, Any] = {}
     header = ["condition", "world", "agent", "seeds", *METRICS.values()]
@@ -228,16 +228,21 @@ def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
         files["trajectories"] = []
         for cond in config.conditions:
             for world in config.worlds:
-                traj = [(np.array(p) if p else np.zeros((0, 2)), out)
-                        for r in done if r["world"] == world
-                        for p, out in r["drives"][cond]["trajectories"]]  # fmt: skip
-                traj = [t for t in traj if len(t[0])]
-                if not traj:
+                panels = {}
+                for agent in (a.key for a in config.agents):
+                    traj = [(np.array(p), out) for r in done
+                            if r["world"] == world and r["agent"] == agent
+                            for p, out in r["drives"][cond]["trajectories"] if p]  # fmt: skip
+                    if traj:
+                        panels[agent] = traj
+                if not panels:
                     continue
                 stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"trajectories_{world}_{cond}")
-                files["trajectories"].append(plot_trajectories(
-                    load_layout(world), traj, run / f"{stem}.png",
-                    f"{config.experiment}: {world}, {cond} (all agents and seeds)",
+                seeds = ", ".join(map(str, config.seeds))
+                seeds = f"seed{'s' if len(config.seeds) > 1 else ''} {seeds}"
+                files["trajectories"].append(plot_trajectory_panels(
+                    load_layout(world), panels, run / f"{stem}.png",
+                    f"{config.experiment}: {world}, {cond} ({seeds})",
                 ))  # fmt: skip
     return files
 

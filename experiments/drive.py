@@ -216,7 +216,17 @@ def _lap_counter(lay, bar):
     return on_step
 
 
+def _draw_trajectories(ax, traj) -> None:
+    """Each lap's path over a drawn plan: blue where it reached its goal, red with a cross
+    where it ended otherwise."""
+    for pts, outcome in traj:
+        ax.plot(pts[:, 0], pts[:, 1], lw=0.8, color="#2060c0" if outcome == "goal" else "#d03020")
+        if outcome != "goal":
+            ax.plot(pts[-1, 0], pts[-1, 1], "x", color="#d03020", ms=10, mew=2)
+
+
 def plot_trajectories(lay, traj, path, title: str) -> str:
+    """The laps ``traj`` (``[(xy points, outcome)]``) over the floor plan ``lay``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -228,10 +238,42 @@ def plot_trajectories(lay, traj, path, title: str) -> str:
     w = max(6.0, min(14.0, (x1 - x0) / max(y1 - y0, 1) * 7))
     fig, ax = plt.subplots(figsize=(w, 7))
     draw_plan(ax, lay)
-    for pts, outcome in traj:
-        ax.plot(pts[:, 0], pts[:, 1], lw=0.8, color="#2060c0" if outcome == "goal" else "#d03020")
-        if outcome != "goal":
-            ax.plot(pts[-1, 0], pts[-1, 1], "x", color="#d03020", ms=10, mew=2)
+    _draw_trajectories(ax, traj)
     ax.set_title(title)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_trajectory_panels(lay, panels: dict[str, list], path, title: str) -> str:
+    """One panel per agent (``{name: [(xy points, outcome)]}``) over the same floor plan,
+    each titled with how many of its laps reached their goal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .view import draw_plan
+
+    x0, y0, x1, y1 = lay.bounds
+    aspect = (x1 - x0) / max(y1 - y0, 1.0)
+    n = max(1, len(panels))
+    cols = n if n <= 4 else -(-n // 2)
+    if aspect >= 1.5:  # wide plans: at most two a row
+        cols = min(cols, 2)
+    rows = -(-n // cols)
+    size = 3.4
+    fig, axes = plt.subplots(rows, cols, figsize=(cols * size * min(max(aspect, 0.7), 2.0),
+                             rows * size + 0.6), squeeze=False)  # fmt: skip
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax, (name, traj) in zip(axes.flat, panels.items()):
+        draw_plan(ax, lay)
+        _draw_trajectories(ax, traj)
+        goals = sum(outcome == "goal" for _, outcome in traj)
+        ax.set_title(f"{name}: {goals}/{len(traj)} reached the goal", fontsize=9)
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+        ax.tick_params(labelsize=7)
+    fig.suptitle(title)
     fig.tight_layout()
     return save_figure(fig, path)

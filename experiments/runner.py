@@ -182,8 +182,8 @@ def sweep(
                 pending = {pool.submit(cell_call, fn, c) for c in todo}
                 while pending:
                     ready, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in ready:
-                        finished(f.result(), len(pending))
+                    for f in ready:  # running: the pool's workers busy; the rest wait
+                        finished(f.result(), min(workers, len(pending)))
     finally:
         bar.close()
     return [have[c["id"]] for c in cells if c["id"] in have]
@@ -210,7 +210,7 @@ def _ray_sweep(todo, fn, workers, address, finished) -> None:
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             for ref in ready:
-                finished(ray.get(ref), len(pending))
+                finished(ray.get(ref), min(workers, len(pending)))
     finally:
         if started_here:
             ray.shutdown()

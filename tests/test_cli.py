@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -318,6 +319,25 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     assert ev["act"]["samples"] == res["accepted_samples"]
     assert set(ev["drive"]["drive_steps_per_s"]) == {"before", "after"}
     assert ev["drive"]["env_steps_per_s"] > 0 and ev["drive"]["ratio"] > 0
+
+
+def test_bench_evaluation_teaches_chapter4s_model_once(monkeypatch):
+    """Without --model the benchmark teaches chapter 4's model (here its quick one) with the
+    chapter's settings, keeps it in the cache, and finds it there the next time."""
+    from shoslif_sim.experiments.benchmarks import evaluation
+    from shoslif_sim.worlds import cache_dir
+
+    ev = last_json(
+        run("bench", "evaluation", "--quick", "--world", "eb2_corner", "--steps", "10",
+            "--blocks", "1", "--json")
+    )  # fmt: skip
+    path = Path(ev["model"])
+    assert path.exists() and path.parent == cache_dir("models")
+    assert ev["act"]["samples"] > 0 and ev["camera"]["renders"] == 2
+    import shoslif_sim.experiments.teach as teach_module
+
+    monkeypatch.setattr(teach_module, "teach", lambda *a, **k: pytest.fail("taught again"))
+    assert evaluation.chapter4_model(quick=True) == path
 
 
 def test_bench_incremental_and_chapter3_quick(tmp_path):

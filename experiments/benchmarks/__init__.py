@@ -36,7 +36,9 @@ class BenchOptions:
     incr_large: int = _opt(10_000, "incremental: samples of the large ILA2 run")
     figures: str = _opt("results/bench", "where benchmark figures go")
     model: str = _opt("", "evaluation: a state-based model (default: chapter 4's, taught once)")
-    quick: bool = _opt(False, "baselines: tiny budgets, for a smoke test")
+    quick: bool = _opt(
+        False, "a smoke test: tiny budgets (baselines), chapter 4's --quick model (evaluation)"
+    )
 
 
 def _env(o: BenchOptions) -> dict[str, Any]:
@@ -82,7 +84,13 @@ def _evaluation(o: BenchOptions) -> dict[str, Any]:
     from .evaluation import bench_evaluation
 
     return bench_evaluation(
-        o.world, model=o.model or None, steps=o.steps, blocks=o.blocks, seed=o.seed, progress=True
+        o.world,
+        model=o.model or None,
+        steps=o.steps,
+        blocks=o.blocks,
+        seed=o.seed,
+        progress=True,
+        quick=o.quick,
     )
 
 

@@ -29,7 +29,6 @@ from typing import Any
 import numpy as np
 
 from shoslif_sim.envs import CorridorEnv
-from shoslif_sim.envs.backends.camera import CameraModel
 from shoslif_sim.envs.backends.pybullet_backend import PyBulletBackend
 from shoslif_sim.envs.config import CameraConfig, EnvConfig
 from shoslif_sim.vocabulary import Pose2D
@@ -40,35 +39,49 @@ from ..timing import rate
 ACTION = np.array([0.3, 0.4], np.float32)  # as bench env
 
 
-def _chapter4_settings():
+def _chapter4_settings(quick: bool = False):
     from ..chapters import chapter_settings
     from ..config import load_config
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "chapter4.yaml")
-    return chapter_settings("chapter4", cfg.settings)
+    return chapter_settings("chapter4", cfg.settings, quick=quick)
 
 
-def chapter4_model(seed: int = 0, progress: bool = False) -> Path:
-    """Chapter 4's state-based SHOSLIF-N taught on its world with its settings, from the
-    cache when the same settings, seed and camera renders made it before."""
-    from shoslif_sim import __version__
+def model_key(settings, seed: int) -> str:
+    """A content hash of what teaches chapter 4's model: the settings, the world's whole
+    description, the resolved env (its camera renders included), the seed and the package's
+    version."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from shoslif_sim.worlds import load_world
+
+    try:
+        pkg = version("shoslif-sim")
+    except PackageNotFoundError:  # pragma: no cover - run from a source tree
+        pkg = "?"
+    what = {
+        "settings": settings.model_dump(mode="json"),
+        "world": load_world(settings.world).to_dict(),
+        "env": EnvConfig.from_overrides(settings.env).model_dump(mode="json"),
+        "seed": int(seed),
+        "version": pkg,
+    }
+    return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def chapter4_model(seed: int = 0, progress: bool = False, quick: bool = False) -> Path:
+    """Chapter 4's state-based SHOSLIF-N taught on its world with its settings (``quick``:
+    the chapter's ``--quick`` settings), from the cache when the same settings, world, env
+    and seed made it before."""
     from shoslif_sim.registry import make_agent
     from shoslif_sim.worlds import cache_dir
 
     from ..teach import teach
 
-    settings = _chapter4_settings()
-    camera = EnvConfig.from_overrides(settings.env).camera
-    what = {
-        "settings": settings.model_dump(mode="json"),
-        "seed": int(seed),
-        "version": __version__,
-        "renders": [(r.width_px, r.height_px) for r in CameraModel(camera).renders],
-    }
-    key = hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
+    settings = _chapter4_settings(quick)
     root = cache_dir("models")
     root.mkdir(parents=True, exist_ok=True)
-    path = root / f"chapter4-{key}.shoslif"
+    path = root / f"chapter4-{model_key(settings, seed)}.shoslif"
     if not path.exists():
         agent = make_agent("shoslif-state", {**settings.agent, "random_state": seed})
         teach(
@@ -237,15 +250,18 @@ def bench_evaluation(
     blocks: int = 10,
     seed: int = 0,
     progress: bool = False,
+    quick: bool = False,
 ) -> dict[str, Any]:
+    """The three figures (module docstring) for ``model``, or chapter 4's model (``quick``:
+    the chapter's quick one, taught on ``eb2_corner``) driven on ``world``."""
     from shoslif_sim.registry import load_agent
 
-    path = Path(model) if model else chapter4_model(seed, progress=progress)
+    path = Path(model) if model else chapter4_model(seed, progress=progress, quick=quick)
     agent = load_agent(path)
     cam = agent.learned_camera() or {}
     env_cfg = {f"camera.{k}": v for k, v in cam.items()}
     if not model:  # chapter 4's drive: its lighting and passers-by
-        env_cfg = {**_chapter4_settings().env, **env_cfg}
+        env_cfg = {**_chapter4_settings(quick).env, **env_cfg}
     # after: the default renderer, whatever the model was taught with (before: the reference)
     env_cfg["camera.fisheye_renders"] = None
     camera = EnvConfig.from_overrides(env_cfg).camera
