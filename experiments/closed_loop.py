@@ -189,14 +189,23 @@ def summarise(config: ClosedLoopConfig, outcomes: list[dict]) -> dict[str, Any]:
                 table.append(row)
                 for r in mine:
                     for f in r["drives"][cond]["failures"]:
-                        key = (cond, world, agent, f.get("junction_type") or "none", f["kind"])
+                        key = (cond, world, agent, int(f.get("corner") or 0),
+                               f.get("junction_type") or "none", f["kind"])  # fmt: skip
                         failures[key] = failures.get(key, 0) + 1
     return {
         "table": table,
         "failures": [
-            {"condition": c, "world": w, "agent": a, "junction_type": j, "kind": k, "count": n}
-            for (c, w, a, j, k), n in sorted(failures.items())
-        ],
+            {
+                "condition": c,
+                "world": w,
+                "agent": a,
+                "corner": n_c,
+                "junction_type": j,
+                "kind": k,
+                "count": n,
+            }
+            for (c, w, a, n_c, j, k), n in sorted(failures.items())
+        ],  # fmt: skip
     }
 
 
@@ -217,11 +226,21 @@ def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
         f"{config.seeds}; {config.laps} lap(s) per drive; autonomy from one supervised lap "
         "(1 - interventions x 6 s / time).",
     )  # fmt: skip
-    frows = [[f["condition"], f["world"], f["agent"], f["junction_type"], f["kind"], f["count"]]
-             for f in figures["failures"]]  # fmt: skip
+    frows = [[f["condition"], f["world"], f["agent"], f["corner"], f["junction_type"], f["kind"],
+              f["count"]] for f in figures["failures"]]  # fmt: skip
+    by_type: dict[tuple, int] = {}
+    for f in figures["failures"]:
+        key = (f["condition"], f["agent"], f["junction_type"])
+        by_type[key] = by_type.get(key, 0) + f["count"]
     files["failures"] = write_table(
-        run / "failures", ["condition", "world", "agent", "junction type", "kind", "count"],
-        frows, title="Failures by junction type (over all seeds)",
+        run / "failures",
+        ["condition", "world", "agent", "corner", "junction type", "kind", "count"], frows,
+        title="Failures by corner (over all seeds; the corner being approached or passed)",
+    )  # fmt: skip
+    files["failures_by_type"] = write_table(
+        run / "failures_by_type", ["condition", "agent", "junction type", "failures"],
+        [[c, a, j, n] for (c, a, j), n in sorted(by_type.items())],
+        title="Failures by junction type (over all worlds and seeds)",
     )  # fmt: skip
     if config.outputs.trajectories:
         done = [o["result"] for o in outcomes if o["status"] == "done"]
@@ -263,7 +282,7 @@ def results(run: Path, config, outcomes: list[dict], wall_s: float) -> dict[str,
     write_json(run / "figures.json", figures)
     return {
         "table": figures["table"],
-        "failures_by_junction": figures["failures"],
+        "failures_by_corner": figures["failures"],
         "files": files,
         "headline": headline(figures),
         "table_markdown": (run / "closed_loop.md").read_text(),

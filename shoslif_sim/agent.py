@@ -25,7 +25,14 @@ from sklearn.base import BaseEstimator
 from .base import not_fitted
 from .data import SampleBatch
 from .features import bin_labels
-from .io import ModelFormatError, from_params, json_values, load_model, save_model
+from .io import (
+    ModelFormatError,
+    checked_state,
+    from_params,
+    json_values,
+    load_model,
+    save_model,
+)
 from .preprocess import Preprocessor
 from .protocols import FRAME_KINDS, Agent, Introspection
 from .registry import KIND_PREFIX
@@ -285,10 +292,22 @@ class SHOSLIFAgent(ImageAgent):
     def load(cls, path) -> SHOSLIFAgent:
         agent, header, arrays = cls._open(path)
         tree_arrays = {k[5:]: v for k, v in arrays.items() if k.startswith("tree.")}
-        agent.tree_ = RPTRegressor.from_state(
-            header["meta"]["tree_params"], tree_arrays, header["meta"]
+        tree_params = header["meta"].get("tree_params")
+        if not isinstance(tree_params, dict):
+            raise ModelFormatError(f"{path}: meta.tree_params is missing or not an object")
+        agent.tree_ = checked_state(
+            path, RPTRegressor, {"params": tree_params, "meta": header["meta"]}, tree_arrays
         )
-        agent.labels_ = arrays["labels"]
+        labels = arrays.get("labels")
+        if labels is None or labels.ndim == 0 or len(labels) != len(agent.tree_.X_):
+            raise ModelFormatError(f"{path}: labels missing or not one per sample")
+        agent.labels_ = labels
+        d = len(agent.features(np.zeros(agent.image_shape_, np.uint8)))
+        if d != agent.tree_.n_features_in_:
+            raise ModelFormatError(
+                f"{path}: the tree's samples have {agent.tree_.n_features_in_} features; an "
+                f"image of shape {list(agent.image_shape_)} gives {d}"
+            )
         return agent
 
 

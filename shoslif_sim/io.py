@@ -7,6 +7,14 @@ temporary name and renamed into place, so a crash never leaves half a model unde
 name.  Loading refuses, with a message that says which, a file that is not a zip (truncated or
 corrupted), a header of another format or version, a member whose checksum does not match, or
 an array that would need unpickling.
+
+Model files are exchanged, so loading is bounded before anything is allocated: the header is
+at most ``MAX_HEADER_BYTES``; an array's declared dtype must be a plain number, boolean or
+string type and its declared size at most ``MAX_ARRAY_BYTES`` (all arrays together
+``MAX_MODEL_BYTES``); the zip's own record of the member's size must agree with that
+declaration before the member is read, and it is read in a stream that stops there (a
+decompression bomb is refused from the zip's directory, not after inflating it); the
+``.npy`` header inside must declare the same dtype and shape as the model's header.
 """
 
 from __future__ import annotations
@@ -26,6 +34,13 @@ import numpy as np
 
 FORMAT = "shoslif-sim/model"
 VERSION = 2
+
+MAX_HEADER_BYTES = 16 << 20  # header.json
+MAX_ARRAY_BYTES = 1 << 30  # one array (a tree of 50,000 80 x 60 float32 samples is 0.96 GB)
+MAX_MODEL_BYTES = 4 << 30  # every array of a model together
+MAX_NDIM = 8
+NPY_HEADER_MAX_BYTES = 1 << 16  # an .npy member's own header (numpy writes a few hundred)
+ARRAY_KINDS = "biufcSU"  # booleans, integers, floats, complex, byte and unicode strings
 
 
 class ModelFormatError(ValueError):
@@ -117,13 +132,35 @@ def _open(path: Path) -> zipfile.ZipFile:
         ) from None
 
 
+def _read_member(z: zipfile.ZipFile, name: str, limit: int) -> bytes:
+    """A member's bytes, refused (``ValueError``) when the zip's directory gives it more than
+    ``limit`` bytes, and read in a stream that never goes past that."""
+    info = z.getinfo(name)  # KeyError: missing
+    if info.file_size > limit:
+        raise ValueError(f"holds {info.file_size} bytes, more than the limit of {limit}")
+    with z.open(info) as f:  # zipfile stops at file_size and checks the CRC there
+        data = f.read(limit + 1)
+    if len(data) > limit:  # pragma: no cover - zipfile already stops at file_size
+        raise ValueError(f"holds more than the limit of {limit} bytes")
+    return data
+
+
 def _header(z: zipfile.ZipFile, path: Path, kind) -> dict[str, Any]:
     try:
-        header = json.loads(z.read("header.json"))
+        header = json.loads(_read_member(z, "header.json", MAX_HEADER_BYTES))
     except KeyError:
         raise ModelFormatError(f"{path}: no header.json; not a shoslif-sim model") from None
-    except (zipfile.BadZipFile, json.JSONDecodeError, OSError, EOFError, zlib_error()) as exc:
-        raise ModelFormatError(f"{path}: unreadable header ({exc})") from None
+    except (
+        zipfile.BadZipFile,
+        json.JSONDecodeError,
+        UnicodeDecodeError,
+        ValueError,
+        OSError,
+        EOFError,
+        RecursionError,
+        zlib_error(),
+    ) as exc:
+        raise ModelFormatError(f"{path}: unreadable header ({_short(exc)})") from None
     fmt = header.get("format") if isinstance(header, dict) else None
     if fmt != FORMAT:
         raise ModelFormatError(f"{path}: format {fmt!r}; expected {FORMAT!r}")
@@ -135,9 +172,77 @@ def _header(z: zipfile.ZipFile, path: Path, kind) -> dict[str, Any]:
     kinds = (kind,) if isinstance(kind, str) else kind
     if kinds is not None and header.get("kind") not in kinds:
         raise ModelFormatError(
-            f"{path}: a {header.get('kind')!r} model; expected {' or '.join(map(repr, kinds))}"
+            f"{path}: a {_short(header.get('kind'))} model; "
+            f"expected {' or '.join(map(repr, kinds))}"
         )
+    for field in ("params", "meta", "arrays"):
+        if not isinstance(header.get(field, {}), dict):
+            raise ModelFormatError(
+                f"{path}: header field {field!r} is {type(header[field]).__name__}; "
+                "expected an object"
+            )
     return header
+
+
+def _short(value: Any, n: int = 80) -> str:
+    """``repr(value)`` cut to ``n`` characters: an error quotes a file, never floods."""
+    text = value if isinstance(value, BaseException) else repr(value)
+    text = str(text)
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def _array_spec(path: Path, name: str, spec: Any) -> tuple[np.dtype, tuple[int, ...], str, int]:
+    """The dtype, shape and checksum an array's header entry declares, every bound checked
+    before anything is allocated."""
+    where = f"{path}: array {_short(name, 40)}"
+    if not isinstance(spec, dict):
+        raise ModelFormatError(f"{where}: its header entry is not an object")
+    shape, digest = spec.get("shape"), spec.get("sha256")
+    if not (
+        isinstance(shape, list)
+        and len(shape) <= MAX_NDIM
+        and all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape)
+    ):
+        raise ModelFormatError(f"{where}: shape {_short(shape)} is not a list of sizes")
+    if not isinstance(digest, str):
+        raise ModelFormatError(f"{where}: no sha256")
+    try:
+        dtype = np.dtype(spec.get("dtype"))
+    except (TypeError, ValueError):
+        raise ModelFormatError(f"{where}: dtype {_short(spec.get('dtype'))} is unknown") from None
+    if dtype.kind not in ARRAY_KINDS or dtype.hasobject or dtype.fields is not None:
+        raise ModelFormatError(f"{where}: dtype {dtype.str} refused (needs pickle or structure)")
+    if dtype.itemsize == 0:
+        raise ModelFormatError(f"{where}: dtype {dtype.str} has no size")
+    n = 1
+    for d in shape:
+        n *= d
+    if n * dtype.itemsize > MAX_ARRAY_BYTES:
+        raise ModelFormatError(
+            f"{where}: declares {n * dtype.itemsize} bytes, more than the limit of "
+            f"{MAX_ARRAY_BYTES}"
+        )
+    return dtype, tuple(shape), digest, n * dtype.itemsize
+
+
+def _read_npy(b: bytes, dtype: np.dtype, shape: tuple[int, ...]) -> np.ndarray:
+    """The array of an ``.npy`` member whose own header must declare ``dtype`` and ``shape``
+    (``ValueError`` otherwise), read without pickle."""
+    f = io.BytesIO(b)
+    version = np.lib.format.read_magic(f)
+    if version == (1, 0):
+        got_shape, fortran, got_dtype = np.lib.format.read_array_header_1_0(f)
+    elif version == (2, 0):
+        got_shape, fortran, got_dtype = np.lib.format.read_array_header_2_0(f)
+    else:
+        raise ValueError(f"npy format version {version} refused")
+    if got_dtype != dtype or tuple(got_shape) != shape:
+        raise ValueError(
+            f"its .npy header says {got_dtype.str} {list(got_shape)}, the model's header says "
+            f"{dtype.str} {list(shape)}"
+        )
+    f.seek(0)
+    return np.lib.format.read_array(f, allow_pickle=False)
 
 
 def read_header(path: str | Path, kind: str | tuple[str, ...] | None = None) -> dict[str, Any]:
@@ -176,6 +281,21 @@ def from_params(cls, params: dict[str, Any], path: str | Path):
     return cls(**params)
 
 
+def checked_state(path: str | Path, cls, header: dict[str, Any], arrays: dict[str, np.ndarray]):
+    """``cls.from_state(params, arrays, meta)`` of a loaded model, with the parameters it
+    does not take, a parameter it refuses and a missing or malformed array or field each a
+    one-line :class:`ModelFormatError` naming the file."""
+    params = header.get("params", {})
+    from_params(cls, params, path)  # unknown parameters: another version wrote it
+    try:
+        return cls.from_state(params, arrays, header.get("meta", {}))
+    except ModelFormatError:
+        raise
+    except (ValueError, TypeError, KeyError, IndexError, OverflowError) as exc:
+        what = f"missing field {exc}" if isinstance(exc, KeyError) else _short(exc, 240)
+        raise ModelFormatError(f"{path}: refused ({what})") from None
+
+
 def load_model(
     path: str | Path, kind: str | tuple[str, ...] | None = None
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -183,26 +303,33 @@ def load_model(
     path = Path(path)
     with _open(path) as z:
         header = _header(z, path, kind)
+        specs = {
+            name: _array_spec(path, name, spec) for name, spec in header.get("arrays", {}).items()
+        }
+        total = sum(spec[3] for spec in specs.values())
+        if total > MAX_MODEL_BYTES:
+            raise ModelFormatError(
+                f"{path}: its arrays declare {total} bytes, more than the limit of "
+                f"{MAX_MODEL_BYTES}"
+            )
         arrays = {}
-        for name, spec in header.get("arrays", {}).items():
+        for name, (dtype, shape, digest, nbytes) in specs.items():
+            where = f"{path}: array {_short(name, 40)}"
             member = f"arrays/{name}.npy"
             try:
-                b = z.read(member)
+                b = _read_member(z, member, nbytes + NPY_HEADER_MAX_BYTES)
             except KeyError:
-                raise ModelFormatError(f"{path}: array {name!r} is missing") from None
-            except (zipfile.BadZipFile, OSError, EOFError, zlib_error()) as exc:
-                raise ModelFormatError(f"{path}: array {name!r} is corrupted ({exc})") from None
-            if hashlib.sha256(b).hexdigest() != spec.get("sha256"):
-                raise ModelFormatError(f"{path}: array {name!r} is corrupted (checksum mismatch)")
-            try:
-                a = np.lib.format.read_array(io.BytesIO(b), allow_pickle=False)
+                raise ModelFormatError(f"{where} is missing") from None
             except ValueError as exc:
-                raise ModelFormatError(f"{path}: array {name!r} refused ({exc})") from None
-            if a.dtype.str != spec.get("dtype") or list(a.shape) != spec.get("shape"):
-                raise ModelFormatError(
-                    f"{path}: array {name!r} is {a.dtype.str} {list(a.shape)}, "
-                    f"the header says {spec.get('dtype')} {spec.get('shape')}"
-                )
+                raise ModelFormatError(f"{where}: {exc} for {dtype.str} {list(shape)}") from None
+            except (zipfile.BadZipFile, OSError, EOFError, zlib_error()) as exc:
+                raise ModelFormatError(f"{where} is corrupted ({_short(exc)})") from None
+            if hashlib.sha256(b).hexdigest() != digest:
+                raise ModelFormatError(f"{where} is corrupted (checksum mismatch)")
+            try:
+                a = _read_npy(b, dtype, shape)
+            except (ValueError, EOFError, SyntaxError) as exc:
+                raise ModelFormatError(f"{where} refused ({_short(exc, 200)})") from None
             arrays[name] = a
     return header, arrays
 

@@ -70,7 +70,16 @@ class AgentSpec:
         return agent
 
     def load(self, path) -> Any:
-        return self.cls.load(path)
+        """The agent saved in ``path``; a file whose fields the agent's loader cannot use (a
+        missing field, a malformed or out-of-range value) is a one-line ModelFormatError."""
+        try:
+            return self.cls.load(path)
+        except (ModelFormatError, OSError):
+            raise
+        except (ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError) as exc:
+            what = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)
+            what = what if len(what) <= 240 else what[:237] + "..."
+            raise ModelFormatError(f"{path}: refused ({what})") from None
 
 
 _REGISTERED: dict[str, type] = {}
@@ -161,8 +170,9 @@ def load_agent(path: str | Path) -> Any:
     kind = read_header(path).get("kind")
     name = kind[len(KIND_PREFIX) :] if isinstance(kind, str) else ""
     if not (isinstance(kind, str) and kind.startswith(KIND_PREFIX)) or name not in (agent_names()):
+        shown = repr(kind) if len(repr(kind)) <= 60 else repr(kind)[:57] + "..."
         raise ModelFormatError(
-            f"{path}: a {kind!r} model is not an agent this version can load (registered: "
+            f"{path}: a {shown} model is not an agent this version can load (registered: "
             f"{', '.join(agent_names())})"
         )
     return agent_spec(name).load(path)

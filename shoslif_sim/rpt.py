@@ -87,6 +87,62 @@ class Tree:
             "memory_bytes": int(mem),
         }
 
+    INT_ARRAYS = ("left", "right", "depth", "proj_row", "feature", "size", "node_leaf",
+                  "leaf_start", "leaf_count", "leaf_samples")  # fmt: skip
+
+    def check(self, n_samples: int, n_features: int) -> None:
+        """Refuse (``ValueError`` naming the array) a tree that retrieval could not walk
+        safely: every child, projection row, leaf number and sample index in range, children
+        after their parents (so every descent ends), splits and centres finite. A tree read
+        from a file goes through this before any kernel indexes with it."""
+        n = len(self.left) if np.ndim(self.left) == 1 else -1
+        for a in self.ARRAYS:
+            v = getattr(self, a)
+            if not isinstance(v, np.ndarray):
+                raise ValueError(f"tree.{a} is not an array")
+            want = 2 if a in ("proj", "centers") else 1
+            if v.ndim != want:
+                raise ValueError(f"tree.{a} has {v.ndim} dimensions; expected {want}")
+            if a in self.INT_ARRAYS and v.dtype.kind not in "iu":
+                raise ValueError(f"tree.{a} is {v.dtype}; expected integers")
+        if n < 1:
+            raise ValueError("tree.left: a tree has at least its root")
+        for a in ("right", "depth", "proj_row", "thr", "feature", "size", "node_leaf"):
+            if len(getattr(self, a)) != n:
+                raise ValueError(f"tree.{a} has {len(getattr(self, a))} entries; tree.left {n}")
+        if self.centers.shape != (n, n_features):
+            raise ValueError(f"tree.centers is {list(self.centers.shape)}; expected [{n}, "
+                             f"{n_features}]")  # fmt: skip
+        if self.proj.shape[1:] != (n_features,):
+            raise ValueError(f"tree.proj is {list(self.proj.shape)}; expected [*, {n_features}]")
+        nodes = np.arange(n)
+        leaf = self.left < 0
+        if np.any(leaf != (self.right < 0)):
+            raise ValueError("tree.right: a node has one child")
+        inner = ~leaf
+        for a in ("left", "right"):
+            c = getattr(self, a)[inner]
+            if np.any(c <= nodes[inner]) or np.any(c >= n):
+                raise ValueError(f"tree.{a}: a child index out of range (or before its parent)")
+        pr = self.proj_row[inner]
+        if np.any(pr < 0) or np.any(pr >= len(self.proj)):
+            raise ValueError("tree.proj_row: a row out of range")
+        n_leaves = len(self.leaf_start)
+        if len(self.leaf_count) != n_leaves:
+            raise ValueError("tree.leaf_count: not one per leaf")
+        nl = self.node_leaf[leaf]
+        if np.any(nl < 0) or np.any(nl >= n_leaves):
+            raise ValueError("tree.node_leaf: a leaf number out of range")
+        m = len(self.leaf_samples)
+        if (np.any(self.leaf_start < 0) or np.any(self.leaf_count < 1)
+                or np.any(self.leaf_start + self.leaf_count > m)):  # fmt: skip
+            raise ValueError("tree.leaf_start/leaf_count: a leaf's samples out of range")
+        if np.any(self.leaf_samples < 0) or np.any(self.leaf_samples >= n_samples):
+            raise ValueError("tree.leaf_samples: a sample index out of range")
+        for a in ("thr", "proj", "centers"):
+            if not np.all(np.isfinite(getattr(self, a))):
+                raise ValueError(f"tree.{a}: not finite")
+
 
 def build_tree(
     X: np.ndarray,
@@ -502,10 +558,26 @@ class RPTRegressor(Estimator):
 
     @classmethod
     def from_state(cls, params: dict, arrays: dict[str, np.ndarray], meta: dict):
+        """The estimator of a model file's parameters and arrays, every one checked: the
+        parameters as ``fit`` checks them, the samples finite and the tree walkable
+        (:meth:`Tree.check`); ``ValueError`` naming the field otherwise."""
         est = cls(**params)
+        est._validate_params()
+        missing = [a for a in (*(f"tree.{a}" for a in Tree.ARRAYS), "X", "y") if a not in arrays]
+        if missing:
+            raise ValueError(f"arrays {missing} are missing")
+        if "single_output" not in meta:
+            raise ValueError("meta.single_output is missing")
+        X, y = arrays["X"], arrays["y"]
+        if X.ndim != 2 or X.dtype.kind not in "fiu" or not np.all(np.isfinite(X)):
+            raise ValueError(f"X is {X.dtype} {list(X.shape)}; expected finite samples (n, d)")
+        if y.ndim not in (1, 2) or len(y) != len(X) or y.dtype.kind not in "fiu":
+            raise ValueError(f"y is {y.dtype} {list(y.shape)}; expected {len(X)} rows of numbers")
         est.tree_ = Tree(**{a: arrays[f"tree.{a}"] for a in Tree.ARRAYS})
-        est.X_ = np.ascontiguousarray(arrays["X"], dtype=np.float32)
-        est.y_ = arrays["y"].astype(np.float64)
+        est.tree_.check(len(X), X.shape[1])
+        est.X_ = np.ascontiguousarray(X, dtype=np.float32)
+        est.y_ = y.astype(np.float64)
+        est.y_ = est.y_[:, None] if est.y_.ndim == 1 else est.y_
         est.class_labels_ = arrays.get("class_labels")
         est.single_output_ = bool(meta["single_output"])
         est.n_features_in_ = est.X_.shape[1]
@@ -525,7 +597,7 @@ class RPTRegressor(Estimator):
 
     @classmethod
     def load(cls, path) -> RPTRegressor:
-        from .io import load_model
+        from .io import checked_state, load_model
 
         header, arrays = load_model(path, cls.KIND)
-        return cls.from_state(header["params"], arrays, header["meta"])
+        return checked_state(path, cls, header, arrays)

@@ -162,7 +162,7 @@ def test_ray_gives_the_figures_of_local_workers(worlds, tmp_path):
     local = run_experiment(cfg, [], tmp_path / "local", workers=2, quiet=True)
     on_ray = run_experiment(cfg, [], tmp_path / "ray", workers=2, executor="ray", quiet=True)
     assert local["table"] == on_ray["table"] and not on_ray["failed"]
-    assert local["failures_by_junction"] == on_ray["failures_by_junction"]
+    assert local["failures_by_corner"] == on_ray["failures_by_corner"]
 
 
 def test_intervals_are_students_t():

@@ -357,6 +357,71 @@ def test_save_load_round_trip_and_refused_files(tmp_path, corridor):
         )
 
 
+def test_model_loading_is_bounded_before_anything_is_read(tmp_path, corridor):
+    """A hostile model is refused from its headers: a huge declared array, a decompression
+    bomb (a member far larger than its declared array; the zip's directory says so), an
+    .npy whose own header disagrees with the model's, a header of the wrong shape, a field
+    that would flood the error line."""
+    import hashlib
+    import json
+    import tracemalloc
+    import zipfile
+
+    b, X = corridor
+    path = tmp_path / "tree.shoslif"
+    RPTRegressor(root_feature="mdf", k=4).fit(X, b.heading_correction_deg).save(path)
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    hdr0 = json.loads(members["header.json"])
+
+    def rewrite(name, arrays=None, **fields):
+        hdr = json.loads(json.dumps(hdr0))
+        hdr.update(fields)
+        out = dict(members)
+        for key, (blob, spec) in (arrays or {}).items():
+            out[f"arrays/{key}.npy"] = blob
+            hdr["arrays"][key] = {**spec, "sha256": hashlib.sha256(blob).hexdigest()}
+        out["header.json"] = json.dumps(hdr).encode()
+        with zipfile.ZipFile(tmp_path / name, "w", compression=zipfile.ZIP_DEFLATED) as z:
+            for k, v in out.items():
+                z.writestr(k, v)
+        return tmp_path / name
+
+    def refused(p, match):
+        with pytest.raises(ModelFormatError, match=match) as e:
+            RPTRegressor.load(p)
+        assert "\n" not in str(e.value) and len(str(e.value)) < 400 + len(str(p))
+
+    small = _npy(np.zeros(10, np.float32))
+    refused(rewrite("huge.shoslif", {"X": (small, {"dtype": "<f4", "shape": [10**12]})}),
+            "more than the limit")  # fmt: skip
+    # 64 MiB of zeros (64 KiB compressed) where ten floats are declared
+    bomb = _npy(np.zeros(16 << 20, np.float32))
+    bomb_file = rewrite("bomb.shoslif", {"X": (bomb, {"dtype": "<f4", "shape": [10]})})
+    assert bomb_file.stat().st_size < len(bomb) / 10
+    tracemalloc.start()
+    refused(bomb_file, "more than the limit")
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 4 << 20  # refused before inflating it
+    refused(rewrite("npy.shoslif", {"X": (_npy(np.zeros(10, np.float64)),
+                                          {"dtype": "<f4", "shape": [20]})}),
+            "npy header says <f8")  # fmt: skip
+    refused(rewrite("void.shoslif", {"X": (small, {"dtype": "V8", "shape": [5]})}), "refused")
+    refused(rewrite("shape.shoslif", {"X": (small, {"dtype": "<f4", "shape": [-1]})}),
+            "not a list of sizes")  # fmt: skip
+    refused(rewrite("arrays.shoslif", arrays=None, meta=[1, 2]), "'meta' is list")
+    refused(rewrite("kind.shoslif", kind="k" * 100_000), r"a 'kkkk.*\.\.\. model")
+
+
+def _npy(a: np.ndarray) -> bytes:
+    import io as _io
+
+    buf = _io.BytesIO()
+    np.lib.format.write_array(buf, a, allow_pickle=False)
+    return buf.getvalue()
+
+
 # ------------------------------------------------------------------ the agents
 @pytest.mark.parametrize("name", ["shoslif-mef", "shoslif-mdf"])
 def test_agents_act_save_and_load(tmp_path, corridor, name):

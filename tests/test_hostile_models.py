@@ -1,0 +1,161 @@
+"""Crafted model files, their checksums fixed to match, are refused with one line naming the
+file (issue: untrusted files). Each case would otherwise crash the process in a kernel
+(indices out of range), drive on garbage (NaN samples, a wrong width) or end in a traceback
+(a missing field, a bad parameter)."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from shoslif_sim.data import SampleBatch
+from shoslif_sim.io import ModelFormatError
+from shoslif_sim.registry import load_agent, make_agent
+
+
+@pytest.fixture(scope="module")
+def mdf_model(tmp_path_factory):
+    rng = np.random.default_rng(0)
+    n = 120
+    img = rng.integers(0, 255, (n, 12, 16), dtype=np.uint8)
+    batch = SampleBatch(
+        image=img,
+        prev_state=np.zeros(n),
+        state=np.zeros(n),
+        heading_correction_deg=rng.normal(0, 5, n),
+        speed_mps=np.full(n, 0.4),
+        pose=np.zeros((n, 3)),
+        world=np.array(["w"] * n),
+        episode=np.zeros(n),
+        step=np.arange(n),
+        t_s=np.arange(n) / 6.0,
+    )
+    agent = make_agent("shoslif-mdf", {"k": 4}, seed=0).fit(batch)
+    path = tmp_path_factory.mktemp("models") / "mdf.shoslif"
+    agent.save(path)
+    return path, img
+
+
+def _npy(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def tamper(src, dst, change):
+    """``dst``: ``src`` with ``change(header, arrays)`` applied and every checksum fixed."""
+    with zipfile.ZipFile(src) as z:
+        header = json.loads(z.read("header.json"))
+        arrays = {
+            n[len("arrays/") : -len(".npy")]: np.load(io.BytesIO(z.read(n)), allow_pickle=False)
+            for n in z.namelist()
+            if n.startswith("arrays/")
+        }
+    change(header, arrays)
+    header["arrays"] = {}
+    blobs = {}
+    for name, a in arrays.items():
+        blobs[name] = _npy(a)
+        header["arrays"][name] = {"dtype": a.dtype.str, "shape": list(a.shape),
+                                  "sha256": hashlib.sha256(blobs[name]).hexdigest()}  # fmt: skip
+    with zipfile.ZipFile(dst, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("header.json", json.dumps(header))
+        for name, b in blobs.items():
+            z.writestr(f"arrays/{name}.npy", b)
+    return dst
+
+
+def _set(key, fn):
+    def change(header, arrays):
+        arrays[key] = fn(arrays[key])
+
+    return change
+
+
+def _children_far(a):
+    a = a.copy()
+    a[a >= 0] = 10**9
+    return a
+
+
+def _params(**kw):
+    def change(header, arrays):
+        header["meta"]["tree_params"].update(kw)
+
+    return change
+
+
+def _drop_meta(key):
+    def change(header, arrays):
+        del header["meta"][key]
+
+    return change
+
+
+CASES = {
+    "child indices 10^9": (_set("tree.tree.left", _children_far), "tree.left"),
+    "right child 10^9": (_set("tree.tree.right", _children_far), "tree.right"),
+    "a cycle": (_set("tree.tree.left", lambda a: np.where(a >= 0, 0, a)), "tree.left"),
+    "leaf samples 10^9": (_set("tree.tree.leaf_samples", lambda a: a + 10**9), "leaf_samples"),
+    "leaf start 10^9": (_set("tree.tree.leaf_start", lambda a: a + 10**9), "leaf_start"),
+    "node leaf 10^9": (
+        _set("tree.tree.node_leaf", lambda a: np.where(a >= 0, 10**9, a)),
+        "node_leaf",
+    ),
+    "projection row 10^9": (
+        _set("tree.tree.proj_row", lambda a: np.where(a >= 0, 10**9, a)),
+        "proj_row",
+    ),  # fmt: skip
+    "X with a column too few": (_set("tree.X", lambda a: a[:, :-1]), "features|centers"),
+    "all-NaN X": (_set("tree.X", lambda a: np.full_like(a, np.nan)), "finite"),
+    "NaN thresholds": (_set("tree.tree.thr", lambda a: np.full_like(a, np.nan)), "tree.thr"),
+    "y of the wrong length": (_set("tree.y", lambda a: a[:-3]), "y is"),
+    "labels of the wrong length": (_set("labels", lambda a: a[:-3]), "labels"),
+    "q = -5": (_params(q=-5), "q >= 2"),
+    "k = 0": (_params(k=0), "k must be"),
+    "an unknown tree parameter": (_params(colour=1), "colour"),
+    "meta.tree_params deleted": (_drop_meta("tree_params"), "tree_params"),
+    "meta.single_output deleted": (_drop_meta("single_output"), "single_output"),
+    "tree.left deleted": (lambda h, a: a.pop("tree.tree.left"), "tree.left"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_a_crafted_model_is_refused_in_one_line(mdf_model, tmp_path, case):
+    path, _ = mdf_model
+    change, match = CASES[case]
+    bad = tamper(path, tmp_path / "bad.shoslif", change)
+    with pytest.raises(ModelFormatError, match=match) as e:
+        load_agent(bad)
+    msg = str(e.value)
+    assert msg.startswith(str(bad)) and "\n" not in msg and len(msg) < 400
+
+
+def test_the_untampered_copy_loads_and_acts_alike(mdf_model, tmp_path):
+    """The tampering helper itself changes nothing when it changes nothing."""
+    path, img = mdf_model
+    same = tamper(path, tmp_path / "same.shoslif", lambda h, a: None)
+    a, b = load_agent(path), load_agent(same)
+    assert [a.act(i) for i in img[:10]] == [b.act(i) for i in img[:10]]
+
+
+def test_drive_refuses_indices_out_of_range_without_crashing(mdf_model, tmp_path):
+    """The crafted file that made ``drive`` die with a segmentation fault (exit 139) is a
+    one-line error with exit code 2."""
+    path, _ = mdf_model
+    bad = tamper(path, tmp_path / "segv.shoslif", _set("tree.tree.left", _children_far))
+    proc = subprocess.run(
+        [sys.executable, "-m", "shoslif_sim.experiments.cli", "drive", "--model", str(bad),
+         "--world", "eb2_corner", "--laps", "1"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr[-1000:]
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "tree.left" in lines[0] and "Traceback" not in proc.stderr
