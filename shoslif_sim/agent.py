@@ -340,6 +340,10 @@ class OnlineTreeAgent(ImageAgent):
     def _load_extra(self, arrays: dict[str, np.ndarray]) -> None:
         pass
 
+    def _input_size(self) -> int:
+        """The length of the tree's input vector for an image of the learned shape."""
+        return len(self.features(np.zeros(self.image_shape_, np.uint8)))
+
     def _start_tree(self, tree, image, n_features: int) -> None:
         """Begin learning: the empty tree, and the images' shape fixed by the first one."""
         img = self.check_image(image)
@@ -385,10 +389,19 @@ class OnlineTreeAgent(ImageAgent):
     @classmethod
     def load(cls, path):
         agent, header, arrays = cls._open(path)
-        agent.tree_ = cls._tree_class().from_state(
-            header["meta"]["tree_params"], arrays, header["meta"]
+        tree_params = header["meta"].get("tree_params")
+        if not isinstance(tree_params, dict):
+            raise ModelFormatError(f"{path}: meta.tree_params is missing or not an object")
+        agent.tree_ = checked_state(
+            path, cls._tree_class(), {"params": tree_params, "meta": header["meta"]}, arrays
         )
         agent._load_extra(arrays)
+        d = agent._input_size()
+        if d != agent.tree_.n_features_in_:
+            raise ModelFormatError(
+                f"{path}: the tree's samples have {agent.tree_.n_features_in_} features; an "
+                f"image of shape {list(agent.image_shape_)} gives {d}"
+            )
         return agent
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from .base import check_random_state
 from .eigen import power_method, rqcg, warm_start
-from .online import OnlineTree, TreeNode
+from .online import OnlineTree, TreeNode, check_flat_tree
 from .rpt import kndb_weights
 
 VARIANTS = ("ila0", "ila1", "ila2")
@@ -433,6 +433,22 @@ class IncrementalRPT(OnlineTree):
 
     @classmethod
     def from_state(cls, params: dict, a: dict[str, np.ndarray], meta: dict):
+        """The tree of a model file's parameters and arrays, every one checked first
+        (:func:`~.online.check_flat_tree`, the parameters as ``fit`` checks them)."""
+        check_flat_tree(
+            a, ("macro", "fixed", "depth", "offset", "has_split", "has_mean", "W_size",
+                "w_est_size"), ("H", "M0", "mean"), count="samples_count")  # fmt: skip
+        for k in ("accepted", "times_ms", "W", "w_est"):
+            if k not in a or a[k].ndim != 1:
+                raise ValueError(f"{k} is missing or not a vector")
+        ws, es = a["W_size"], a["w_est_size"]
+        w_total = int((np.maximum(ws, 0) ** 2).sum())
+        if (np.any(ws < -1) or np.any(es < -1) or w_total != len(a["W"])
+                or int(np.maximum(es, 0).sum()) != len(a["w_est"])):  # fmt: skip
+            raise ValueError("W_size/w_est_size: the sizes do not add up to W and w_est")
+        for k in ("seen", "single_output"):
+            if k not in meta:
+                raise ValueError(f"meta.{k} is missing")
         est = cls(**params)
         X, y = a["X"], a["y"]
         est._init(X.shape[1], y.shape[1])
@@ -484,7 +500,7 @@ class IncrementalRPT(OnlineTree):
 
     @classmethod
     def load(cls, path) -> IncrementalRPT:
-        from .io import load_model
+        from .io import checked_state, load_model
 
         header, arrays = load_model(path, cls.KIND)
-        return cls.from_state(header["params"], arrays, header["meta"])
+        return checked_state(path, cls, header, arrays)

@@ -87,3 +87,52 @@ class OnlineTree(Estimator):
         if not (p["random_state"] is None or isinstance(p["random_state"], (int, np.integer))):
             p["random_state"] = None
         return p
+
+
+def check_flat_tree(a: dict[str, np.ndarray], per_node: tuple[str, ...],
+                    vectors: tuple[str, ...], count: str = "count") -> int:  # fmt: skip
+    """Refuse (``ValueError`` naming the array) an on-line tree's saved arrays that would not
+    make a tree: ``X`` and ``y`` finite with one row per sample; ``left``, ``right`` and every
+    ``per_node`` array one entry per node, every ``vectors`` array one finite row of ``d``
+    per node; every node but the root the child of exactly one node that comes before it
+    (so every walk ends); each node's ``count`` of ``samples`` in range and every sample
+    index one of ``X``'s rows. Returns the number of nodes."""
+    missing = [k for k in ("X", "y", "left", "right", "samples", count, *per_node, *vectors)
+               if k not in a]  # fmt: skip
+    if missing:
+        raise ValueError(f"arrays {missing} are missing")
+    X, y = a["X"], a["y"]
+    if X.ndim != 2 or X.dtype.kind not in "fiu" or not np.all(np.isfinite(X)):
+        raise ValueError(f"X is {X.dtype} {list(X.shape)}; expected finite samples (n, d)")
+    if y.ndim != 2 or len(y) != len(X) or y.dtype.kind not in "fiu" or not np.all(np.isfinite(y)):
+        raise ValueError(f"y is {y.dtype} {list(y.shape)}; expected {len(X)} finite rows")
+    left, right = a["left"], a["right"]
+    if left.ndim != 1 or len(left) < 1 or left.dtype.kind not in "iu":
+        raise ValueError("left: not one integer per node")
+    n = len(left)
+    for k in ("right", count, *per_node):
+        if a[k].ndim != 1 or len(a[k]) != n:
+            raise ValueError(f"{k} has shape {list(a[k].shape)}; expected [{n}] (one per node)")
+    for k in ("right", count, "samples"):
+        if a[k].dtype.kind not in "iu":
+            raise ValueError(f"{k} is {a[k].dtype}; expected integers")
+    for k in vectors:
+        v = a[k]
+        if v.shape != (n, X.shape[1]) or v.dtype.kind not in "fiu" or not np.all(np.isfinite(v)):
+            raise ValueError(f"{k} is {v.dtype} {list(v.shape)}; expected finite [{n}, "
+                             f"{X.shape[1]}]")  # fmt: skip
+    leaf = left < 0
+    if np.any(leaf != (right < 0)):
+        raise ValueError("right: a node has one child")
+    nodes = np.arange(n)
+    kids = np.concatenate([left[~leaf], right[~leaf]])
+    if (np.any(left[~leaf] <= nodes[~leaf]) or np.any(right[~leaf] <= nodes[~leaf])
+            or not np.array_equal(np.sort(kids), np.arange(1, n))):  # fmt: skip
+        raise ValueError("left/right: not a tree (a child out of range, before its parent, "
+                         "shared or missing)")  # fmt: skip
+    c, samples = a[count], a["samples"]
+    if np.any(c < 0) or int(c.sum()) != len(samples):
+        raise ValueError(f"{count}: the nodes' sample counts do not add up to samples")
+    if samples.ndim != 1 or np.any(samples < 0) or np.any(samples >= len(X)):
+        raise ValueError("samples: a sample index out of range")
+    return n

@@ -379,4 +379,15 @@ class StateAgent(OnlineTreeAgent):
         return {"transitions": self.transitions_}
 
     def _load_extra(self, arrays: dict[str, np.ndarray]) -> None:
-        self.transitions_ = arrays["transitions"]
+        t = arrays.get("transitions")
+        if (
+            t is None
+            or t.shape != (N_STATES, N_STATES)
+            or t.dtype.kind not in "iu"
+            or np.any(t < 0)
+        ):
+            raise ValueError(f"transitions: expected {N_STATES} x {N_STATES} counts")
+        self.transitions_ = t
+
+    def _input_size(self) -> int:
+        return len(self.input_vector(np.zeros(self.image_shape_, np.uint8), 0))

@@ -20,15 +20,13 @@ from shoslif_sim.io import ModelFormatError
 from shoslif_sim.registry import load_agent, make_agent
 
 
-@pytest.fixture(scope="module")
-def mdf_model(tmp_path_factory):
-    rng = np.random.default_rng(0)
-    n = 120
-    img = rng.integers(0, 255, (n, 12, 16), dtype=np.uint8)
-    batch = SampleBatch(
-        image=img,
-        prev_state=np.zeros(n),
-        state=np.zeros(n),
+def random_samples(seed: int, shape: tuple[int, int], n: int = 120) -> SampleBatch:
+    """``n`` random frames with random states and headings: enough to grow a real tree."""
+    rng = np.random.default_rng(seed)
+    return SampleBatch(
+        image=rng.integers(0, 255, (n, *shape), dtype=np.uint8),
+        prev_state=rng.integers(0, 3, n),
+        state=rng.integers(0, 3, n),
         heading_correction_deg=rng.normal(0, 5, n),
         speed_mps=np.full(n, 0.4),
         pose=np.zeros((n, 3)),
@@ -37,6 +35,12 @@ def mdf_model(tmp_path_factory):
         step=np.arange(n),
         t_s=np.arange(n) / 6.0,
     )
+
+
+@pytest.fixture(scope="module")
+def mdf_model(tmp_path_factory):
+    batch = random_samples(0, (12, 16))
+    img = batch.image
     agent = make_agent("shoslif-mdf", {"k": 4}, seed=0).fit(batch)
     path = tmp_path_factory.mktemp("models") / "mdf.shoslif"
     agent.save(path)
@@ -127,10 +131,8 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
-def test_a_crafted_model_is_refused_in_one_line(mdf_model, tmp_path, case):
-    path, _ = mdf_model
-    change, match = CASES[case]
+def assert_refused(path, tmp_path, change, match) -> None:
+    """The model ``path`` tampered with by ``change`` is refused in one line naming it."""
     bad = tamper(path, tmp_path / "bad.shoslif", change)
     with pytest.raises(ModelFormatError, match=match) as e:
         load_agent(bad)
@@ -138,12 +140,20 @@ def test_a_crafted_model_is_refused_in_one_line(mdf_model, tmp_path, case):
     assert msg.startswith(str(bad)) and "\n" not in msg and len(msg) < 400
 
 
-def test_the_untampered_copy_loads_and_acts_alike(mdf_model, tmp_path):
+def assert_untampered_copy_acts_alike(path, images, tmp_path) -> None:
     """The tampering helper itself changes nothing when it changes nothing."""
-    path, img = mdf_model
     same = tamper(path, tmp_path / "same.shoslif", lambda h, a: None)
     a, b = load_agent(path), load_agent(same)
-    assert [a.act(i) for i in img[:10]] == [b.act(i) for i in img[:10]]
+    assert [a.act(i) for i in images[:10]] == [b.act(i) for i in images[:10]]
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_a_crafted_model_is_refused_in_one_line(mdf_model, tmp_path, case):
+    assert_refused(mdf_model[0], tmp_path, *CASES[case])
+
+
+def test_the_untampered_copy_loads_and_acts_alike(mdf_model, tmp_path):
+    assert_untampered_copy_acts_alike(*mdf_model, tmp_path)
 
 
 def test_drive_refuses_indices_out_of_range_without_crashing(mdf_model, tmp_path):
@@ -159,3 +169,41 @@ def test_drive_refuses_indices_out_of_range_without_crashing(mdf_model, tmp_path
     assert proc.returncode == 2, proc.stderr[-1000:]
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "tree.left" in lines[0] and "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------------ the on-line trees
+@pytest.fixture(scope="module", params=["shoslif-incremental", "shoslif-state"])
+def online_model(request, tmp_path_factory):
+    batch = random_samples(1, (60, 80))
+    params = {"k": 2} if request.param == "shoslif-incremental" else {"leaf_size": 8}
+    agent = make_agent(request.param, params, seed=0).fit(batch)
+    path = tmp_path_factory.mktemp("models") / f"{request.param}.shoslif"
+    agent.save(path)
+    assert not agent.tree_.root_.is_leaf  # the cases below tamper with a real tree
+    return path, batch.image
+
+
+ONLINE_CASES = {
+    "a child 10^9": (_set("left", _children_far), "not a tree"),
+    "a cycle to the root": (_set("right", lambda a: np.where(a >= 0, 0, a)), "not a tree"),
+    "a shared child": (_set("right", lambda a: np.where(a >= 0, a.max(), a)), "not a tree"),
+    "one child": (_set("right", lambda a: np.full_like(a, -1)), "one child"),
+    "a sample 10^9": (_set("samples", lambda a: a + 10**9), "samples"),
+    "counts that do not add up": (_set("samples", lambda a: a[:-1]), "add up"),
+    "all-NaN X": (_set("X", lambda a: np.full_like(a, np.nan)), "finite"),
+    "X with a column too few": (_set("X", lambda a: a[:, :-1]), "expected finite|features"),
+    "y of the wrong length": (_set("y", lambda a: a[:-1]), "y is"),
+    "k = 0": (_params(k=0), ">= 1"),
+    "meta.tree_params deleted": (_drop_meta("tree_params"), "tree_params"),
+    "meta.seen deleted": (_drop_meta("seen"), "seen"),
+    "left deleted": (lambda h, a: a.pop("left"), "left"),
+}
+
+
+@pytest.mark.parametrize("case", list(ONLINE_CASES))
+def test_a_crafted_online_tree_is_refused_in_one_line(online_model, tmp_path, case):
+    assert_refused(online_model[0], tmp_path, *ONLINE_CASES[case])
+
+
+def test_an_untampered_online_tree_loads_and_acts_alike(online_model, tmp_path):
+    assert_untampered_copy_acts_alike(*online_model, tmp_path)
