@@ -174,6 +174,8 @@ class CorridorEnv(gym.Env):
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if getattr(self, "_closed", False):
+            raise RuntimeError("the env is closed; make a new one")
         super().reset(seed=seed)
         options = dict(options or {})
         rz = self.config.randomize
@@ -199,6 +201,8 @@ class CorridorEnv(gym.Env):
         return reading.image, info
 
     def step(self, action):
+        if getattr(self, "_closed", False):
+            raise RuntimeError("the env is closed; make a new one")
         if self._reading is None:
             raise RuntimeError("call reset() before step()")
         cmd = as_command(action)
@@ -295,5 +299,6 @@ class CorridorEnv(gym.Env):
         return compose(self._reading.image, plan, caption(self._info))
 
     def close(self):
+        self._closed = True
         if getattr(self, "backend", None) is not None:
             self.backend.close()

@@ -90,11 +90,16 @@ def as_command(action: Any) -> Command:
         vals = (action.heading_correction_deg, action.speed_mps)
     else:
         try:
-            arr = np.asarray(action, dtype=np.float64)
+            raw = np.asarray(action)
+            arr = raw.astype(np.float64) if raw.dtype.kind in "iuf" else None
         except (TypeError, ValueError):
+            arr = None
+        if (
+            arr is None
+        ):  # strings, booleans, objects: not numbers, even where float() would take them
             raise ValueError(
-                f"malformed action {action!r}: expected [heading_correction_deg, "
-                "speed_mps] or a Command"
+                f"malformed action {_short(action)}: expected two numbers "
+                "[heading_correction_deg, speed_mps] or a Command"
             ) from None
         if arr.shape != (2,):
             raise ValueError(
@@ -102,10 +107,14 @@ def as_command(action: Any) -> Command:
                 "[heading_correction_deg, speed_mps]"
             )
         vals = (arr[0], arr[1])
+    if any(isinstance(x, (bool, np.bool_, str, bytes)) for x in vals):
+        raise ValueError(f"malformed action {_short(action)}: its fields must be numbers")
     try:
         h, v = float(vals[0]), float(vals[1])
     except (TypeError, ValueError):
-        raise ValueError(f"malformed action {action!r}: its fields must be numbers") from None
+        raise ValueError(
+            f"malformed action {_short(action)}: its fields must be numbers"
+        ) from None
     if not (math.isfinite(h) and math.isfinite(v)):
         raise ValueError(
             f"refused action with a non-finite value: heading_correction_deg={h}, speed_mps={v}"
@@ -124,3 +133,9 @@ class Pose2D:
 
     def as_tuple(self) -> tuple[float, float, float]:
         return (self.x_m, self.y_m, self.yaw_rad)
+
+
+def _short(value: Any, n: int = 80) -> str:
+    """``repr(value)`` cut to ``n`` characters, for an error line."""
+    text = repr(value)
+    return text if len(text) <= n else text[: n - 3] + "..."

@@ -141,11 +141,32 @@ def test_two_backends_do_not_share_a_client(tiny_world_file):
 
 
 @pytest.mark.parametrize(
-    "bad", [[float("nan"), 0.4], [0.0, float("inf")], [1.0], "left", [[1.0, 2.0]], None]
+    "bad",
+    [
+        [float("nan"), 0.4],
+        [0.0, float("inf")],
+        [1.0],
+        "left",
+        [[1.0, 2.0]],
+        None,
+        ["1", "0.4"],  # strings that float() would take
+        [True, False],  # booleans are not numbers here
+        np.array([1, 0], bool),
+        [1.0, "0.4"],
+        Command(True, 0.4),
+        Command("1", 0.4),
+        ["x" * 10_000, 0.4],
+    ],
 )
 def test_bad_commands_are_refused(bad):
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError) as e:
         as_command(bad)
+    assert len(str(e.value)) < 300  # one short line, whatever the input
+
+
+@pytest.mark.parametrize("good", [[1, 0], np.array([1.5, 0.4], np.float32), (2.0, np.int64(0))])
+def test_numbers_of_any_numeric_type_are_commands(good):
+    assert as_command(good) == Command(float(good[0]), float(good[1]))
 
 
 def test_robot_limits_are_validated():

@@ -95,7 +95,16 @@ def test_randomisation_changes_the_view():
 
 
 @pytest.mark.parametrize(
-    "bad", [[float("nan"), 0.3], [0.0, float("-inf")], [1.0, 2.0, 3.0], "fast", [[0.0, 0.3]]]
+    "bad",
+    [
+        [float("nan"), 0.3],
+        [0.0, float("-inf")],
+        [1.0, 2.0, 3.0],
+        "fast",
+        [[0.0, 0.3]],
+        ["1", "0.4"],
+        [True, False],
+    ],
 )
 def test_bad_actions_never_reach_the_physics(bad):
     env = CorridorEnv("eb2_corner")
@@ -109,6 +118,16 @@ def test_bad_actions_never_reach_the_physics(bad):
         env.step(np.array([0.0, 0.3], np.float32))  # still usable afterwards
     finally:
         env.close()
+
+
+def test_a_closed_env_says_so():
+    env = CorridorEnv("eb2_corner")
+    env.reset(seed=0)
+    env.close()
+    for call in (lambda: env.step([0.0, 0.3]), lambda: env.reset(seed=0)):
+        with pytest.raises(RuntimeError, match="closed"):
+            call()
+    env.close()  # idempotent
 
 
 def test_out_of_range_actions_are_clipped_and_commands_accepted():
