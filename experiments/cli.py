@@ -73,7 +73,13 @@ def _jsonable(o):
 def common(fn):
     """--seed and --json on every command, and user errors as clean messages."""
 
-    @click.option("--seed", type=int, default=0, show_default=True, help="random seed")
+    @click.option(
+        "--seed",
+        type=click.IntRange(0, 2**63 - 1),
+        default=0,
+        show_default=True,
+        help="random seed (a non-negative integer, as numpy's generators take)",
+    )
     @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
     @wraps(fn)
     def wrapper(*args, **kwargs):
@@ -164,7 +170,27 @@ def parse_randomize(text: str | None) -> dict[str, bool]:
 WORLD_HELP = "eb3_loop, eb2_corner, square_road, random:SEED or a .yaml file"
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class OneLineErrors(click.Group):
+    """Usage errors (an unknown option, a bad value, a missing argument) as one line,
+    ``error: <option>: <what>``, exit code 2, like every other user error of the CLI."""
+
+    def main(self, *args, **kwargs):
+        kwargs["standalone_mode"] = False
+        try:
+            rv = super().main(*args, **kwargs)
+        except click.exceptions.UsageError as exc:
+            click.echo(f"error: {' '.join(exc.format_message().split())}", err=True)
+            sys.exit(EXIT_USAGE)
+        except click.exceptions.Abort:
+            click.echo("error: aborted", err=True)
+            sys.exit(1)
+        except click.exceptions.ClickException as exc:
+            click.echo(f"error: {' '.join(exc.format_message().split())}", err=True)
+            sys.exit(exc.exit_code)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+@click.group(cls=OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
 def main():
     """shoslif-sim: learning-based vision navigation (SHOSLIF-N and baselines) in simulation."""
 

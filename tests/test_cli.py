@@ -407,3 +407,24 @@ def test_teach_refuses_bad_teaching_options_before_writing(tmp_path, tiny_world_
     model = tmp_path / "m.shoslif"
     proc = run("teach", "--world", str(tiny_world_file), "--out", str(model), *args, ok=False)
     assert proc.returncode == 2 and hint in proc.stderr and not model.exists()
+
+
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (["view", "--world", "eb2_corner", "--out", "x.png", "--seed", "-1"], "--seed"),
+        (["drive", "--bogus"], "--bogus"),
+        (["no-such-command"], "no-such-command"),
+        (["view", "--world", "eb2_corner"], "--out"),
+        (["collect", "--world", "eb2_corner", "--laps", "zero", "--out", "d"], "--laps"),
+    ],
+)
+def test_usage_errors_are_one_line(args, says, tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "shoslif_sim.experiments.cli", *args],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+    )  # fmt: skip
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("error: ") and says in lines[0] and "Usage" not in proc.stderr
+    assert not list(tmp_path.iterdir())  # nothing written
