@@ -207,6 +207,17 @@ def test_bad_config_key_is_a_clear_error():
         CorridorEnv("eb2_corner", render_mode="human")
 
 
+@pytest.mark.parametrize(
+    "key", ["camera.near_m", "reward.progress_per_m", "robot.max_speed_mps", "physics.control_hz"]
+)
+@pytest.mark.parametrize("value", [float("inf"), float("nan"), float("-inf")])
+def test_non_finite_settings_are_refused_by_name(key, value):
+    from shoslif_sim.envs.config import EnvConfig
+
+    with pytest.raises(ConfigError, match=f"{key}.*finite"):
+        EnvConfig.from_overrides({key: value})
+
+
 @pytest.mark.parametrize("kind", ["hybrid", "async"])
 def test_vector_env_runs_two_workers(kind):
     venv = envs.make_vector_env("eb2_corner", 2, kind=kind)

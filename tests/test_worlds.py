@@ -277,3 +277,11 @@ def test_every_world_that_validates_also_builds():
             p.disconnect(physicsClientId=cid)
 
     check()
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("nan")])
+def test_a_non_finite_length_is_refused_by_name(tmp_path, value):
+    data = _tiny()
+    data["route"]["segments"][0]["corridor"]["length_m"] = value
+    err = _err(tmp_path, data)
+    assert "length_m" in str(err) and "finite" in str(err) and "\n" not in str(err)

@@ -45,7 +45,7 @@ class WorldSpecError(YamlFileError):
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _check_texture_file(value: str | None, info: ValidationInfo) -> str | None:
@@ -310,7 +310,9 @@ class WorldSpec(_Model):
     passers_by: PassersBy = PassersBy()
     route: Route
 
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False
+    )
 
     def to_dict(self) -> dict:
         return self.model_dump(mode="json", by_alias=True, exclude_none=True)
