@@ -285,3 +285,15 @@ def test_a_non_finite_length_is_refused_by_name(tmp_path, value):
     data["route"]["segments"][0]["corridor"]["length_m"] = value
     err = _err(tmp_path, data)
     assert "length_m" in str(err) and "finite" in str(err) and "\n" not in str(err)
+
+
+def test_did_you_mean_suggests_only_keys_of_that_level(tmp_path):
+    data = _tiny()
+    data["route"]["segments"][0]["corridor"]["colour"] = "red"  # no colour on a corridor
+    assert "did you mean" not in str(_err(tmp_path, data))
+    data = _tiny()
+    data["appearance"] = {"wall": {"colour": [0.5, 0.5, 0.5]}}
+    assert "did you mean 'color'" in str(_err(tmp_path, data))
+    data = _tiny()
+    data["route"]["segmnts"] = data["route"].pop("segments")
+    assert "did you mean 'segments'" in str(_err(tmp_path, data))

@@ -11,6 +11,7 @@ expected, e.g. ``eb3.yaml:14: route.segments[3].junction.type: expected one of .
 from __future__ import annotations
 
 import math
+import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -359,12 +360,42 @@ def parse_world(
     except ValidationError as exc:
         errs = exc.errors()
         # a union's first branch error is the informative one; keep the deepest location
-        err = max(errs, key=lambda e: len(e["loc"]))
+        # an unknown key first: it often explains a missing one (a misspelt required key)
+        unknown = [e for e in errs if e.get("type") == "extra_forbidden"]
+        err = max(unknown or errs, key=lambda e: len(e["loc"]))
         loc = _strip_tags(err["loc"])
         field = loc_to_field(loc)
         raise WorldSpecError(
-            source, field, explain(err, _model_fields()), line_of(node, loc)
+            source, field, explain(err, _fields_at(loc)), line_of(node, loc)
         ) from None
+
+
+def _models_in(annotation) -> list[type[BaseModel]]:
+    """The models an annotation can hold (through Optional, lists, unions, Annotated)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for arg in typing.get_args(annotation) for m in _models_in(arg)]
+
+
+def _fields_at(loc: tuple) -> list[str]:
+    """The keys valid where ``loc``'s last key stands (its parent's model's fields, by their
+    YAML names), so that 'did you mean' never suggests a key of another level; every
+    model's keys where the level cannot be told."""
+    models: list[type[BaseModel]] = [WorldSpec]
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue  # a list's items: the models are already those of its element type
+        nxt = [m2 for m in models if part in _yaml_names(m)
+               for m2 in _models_in(m.model_fields[_yaml_names(m)[part]].annotation)]  # fmt: skip
+        if not nxt:
+            return _model_fields()
+        models = nxt
+    return sorted({name for m in models for name in _yaml_names(m)})
+
+
+def _yaml_names(model: type[BaseModel]) -> dict[str, str]:
+    """{key as written in YAML: field name} of a model (aliases such as 'schema')."""
+    return {(f.alias or name): name for name, f in model.model_fields.items()}
 
 
 def _strip_tags(loc: tuple) -> tuple:
