@@ -297,3 +297,28 @@ def test_did_you_mean_suggests_only_keys_of_that_level(tmp_path):
     data = _tiny()
     data["route"]["segmnts"] = data["route"].pop("segments")
     assert "did you mean 'segments'" in str(_err(tmp_path, data))
+
+
+def test_hostile_yaml_is_refused_quickly_in_one_short_line(tmp_path):
+    """An alias bomb (billion laughs) as the world's name, a recursive alias, a device that
+    never ends and a non-UTF-8 byte: each a one-line refusal naming the file."""
+    import time
+
+    lol = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    lol += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, 9)]
+    cases = {
+        "bomb.yaml": ("\n".join(lol) + "\nname: *a8\n", "expand to more than"),
+        "loop.yaml": ("name: &x [*x]\n", "refers to itself"),
+        "latin1.yaml": ("name: caf\xe9\n".encode("latin-1"), "not UTF-8"),
+    }
+    for name, (text, says) in cases.items():
+        path = tmp_path / name
+        path.write_bytes(text if isinstance(text, bytes) else text.encode())
+        t0 = time.perf_counter()
+        with pytest.raises(WorldSpecError, match=says) as e:
+            load_world(path)
+        assert time.perf_counter() - t0 < 5
+        msg = str(e.value)
+        assert msg.startswith(str(path)) and "\n" not in msg and len(msg) < 300 + len(str(path))
+    with pytest.raises(WorldSpecError, match="larger than"):
+        load_world("/dev/zero")

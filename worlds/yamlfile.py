@@ -16,6 +16,7 @@ from typing import Any
 import yaml
 
 MAX_BYTES = 4 * 2**20  # a configuration or world file is small; anything larger is refused
+MAX_NODES = 100_000  # scalars, lists and mappings once aliases are expanded (a file's own: ~1,000)
 
 
 class YamlFileError(ValueError):
@@ -30,28 +31,70 @@ class YamlFileError(ValueError):
 
 def read_yaml(path: str | Path, error: type[YamlFileError] = YamlFileError):
     """(data, node) of a YAML file; an unreadable, oversized or malformed file is an
-    ``error`` naming the file (and the line, for a syntax error)."""
+    ``error`` naming the file (and the line, for a syntax or decoding error). The file is
+    read at most ``MAX_BYTES`` (a device such as /dev/zero too), and aliases may expand it to
+    at most ``MAX_NODES`` nodes (no alias bomb, no recursive alias)."""
     path = Path(path)
     source = str(path)
     try:
-        if path.stat().st_size > MAX_BYTES:
-            raise error(source, "(file)", f"larger than {MAX_BYTES // 2**20} MiB; not a config")
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_BYTES + 1)
     except OSError as exc:
         raise error(source, "(file)", f"cannot read it: {exc.strerror or exc}") from None
+    if len(raw) > MAX_BYTES:
+        raise error(source, "(file)", f"larger than {MAX_BYTES // 2**20} MiB; not a config")
+    try:
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
         why = f"not UTF-8 text ({exc.reason} at byte {exc.start})"
-        raise error(source, "(file)", why) from None
+        raise error(source, "(file)", why, line) from None
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
+        _check_expansion(node, source, error)
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
-        raise error(
-            source, "(syntax)", f"not valid YAML: {getattr(exc, 'problem', exc)}", line
-        ) from None
+        problem = str(getattr(exc, "problem", exc))
+        problem = problem if len(problem) <= 120 else problem[:117] + "..."
+        raise error(source, "(syntax)", f"not valid YAML: {problem}", line) from None
     return data, node
+
+
+def _check_expansion(root: yaml.Node | None, source: str, error) -> None:
+    """Refuse a node graph whose aliases expand it past ``MAX_NODES`` nodes, or loop."""
+    if root is None:
+        return
+    sizes: dict[int, int] = {}
+    open_: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:  # depth-first, iterative: no recursion limit to hit
+        node, done = stack.pop()
+        key = id(node)
+        if done:
+            open_.discard(key)
+            kids = _children(node)
+            sizes[key] = 1 + sum(sizes[id(k)] for k in kids)
+            if sizes[key] > MAX_NODES:
+                line = node.start_mark.line + 1
+                raise error(source, "(aliases)", f"expand to more than {MAX_NODES} nodes", line)
+            continue
+        if key in sizes:
+            continue
+        if key in open_:
+            raise error(source, "(aliases)", "an alias refers to itself", node.start_mark.line + 1)
+        open_.add(key)
+        stack.append((node, True))
+        stack.extend((k, False) for k in _children(node) if id(k) not in sizes)
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    return []
 
 
 def loc_to_field(loc: tuple) -> str:
