@@ -322,3 +322,21 @@ def test_hostile_yaml_is_refused_quickly_in_one_short_line(tmp_path):
         assert msg.startswith(str(path)) and "\n" not in msg and len(msg) < 300 + len(str(path))
     with pytest.raises(WorldSpecError, match="larger than"):
         load_world("/dev/zero")
+
+
+@pytest.mark.parametrize(
+    "change, says",
+    [
+        (lambda d: d["route"]["segments"][0]["corridor"].update(length_m=1e6), "length_m"),
+        (lambda d: d["route"]["segments"][0]["corridor"].update(width_m=300), "width_m"),
+        (lambda d: d["route"]["segments"].extend(
+            [{"corridor": {"length_m": 400.0}}, {"junction": {"type": "L"}}] * 8), "at most 3000"),
+        (lambda d: d["route"]["segments"].extend([{"junction": {"type": "S"}}] * 600), "segments"),
+        (lambda d: d.update(name="n" * 10_000), "name"),
+    ],
+)  # fmt: skip
+def test_sizes_are_bounded_before_the_layout_is_built(tmp_path, change, says):
+    data = _tiny()
+    change(data)
+    err = str(_err(tmp_path, data))
+    assert says in err and "\n" not in err and len(err) < 600

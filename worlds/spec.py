@@ -31,6 +31,15 @@ from pydantic import (
 from .yamlfile import YamlFileError, explain, line_of, loc_to_field, read_yaml
 
 SCHEMA = "shoslif-sim/world-1"
+
+# Upper bounds of a world (a world file is exchanged, so its sizes are bounded before the
+# layout is built): the shipped and generated worlds stay far inside them (their longest
+# corridor is 92 m, their longest route 339 m and 61 segments).
+MAX_LENGTH_M = 500.0  # one corridor, a branch or a zig-zag's offset
+MAX_WIDTH_M = 20.0  # a corridor's width or a jog's
+MAX_HEIGHT_M = 20.0  # a wall
+MAX_SEGMENTS = 500
+MAX_ROUTE_M = 3000.0  # the corridors of a route together
 JUNCTION_TYPES = ("S", "L", "R", "LZ", "RZ", "T", "X")
 TURNS = ("L", "R", "S")
 
@@ -184,17 +193,17 @@ class Pose(_Model):
 
 
 class Defaults(_Model):
-    width_m: float = Field(2.4, gt=0)
-    wall_height_m: float = Field(2.7, gt=0)
-    branch_length_m: float = Field(6.0, gt=0)
+    width_m: float = Field(2.4, gt=0, le=MAX_WIDTH_M)
+    wall_height_m: float = Field(2.7, gt=0, le=MAX_HEIGHT_M)
+    branch_length_m: float = Field(6.0, gt=0, le=MAX_LENGTH_M)
 
 
 class Corridor(_Model):
     """A straight corridor piece; ``length_m: auto`` lets the layout close a loop."""
 
-    length_m: Annotated[float, Field(gt=0)] | Literal["auto"]
-    width_m: Annotated[float, Field(gt=0)] | None = None
-    wall_height_m: Annotated[float, Field(gt=0)] | None = None
+    length_m: Annotated[float, Field(gt=0, le=MAX_LENGTH_M)] | Literal["auto"]
+    width_m: Annotated[float, Field(gt=0, le=MAX_WIDTH_M)] | None = None
+    wall_height_m: Annotated[float, Field(gt=0, le=MAX_HEIGHT_M)] | None = None
     appearance: AppearanceOverride | None = None
     train: bool = True
 
@@ -210,10 +219,10 @@ class Junction(_Model):
     type: Literal["S", "L", "R", "LZ", "RZ", "T", "X"]
     turn: Literal["L", "R", "S"] | None = None
     branch: Literal["L", "R", "S"] | None = None
-    branch_length_m: Annotated[float, Field(gt=0)] | None = None
-    branch_width_m: Annotated[float, Field(gt=0)] | None = None
-    offset_m: Annotated[float, Field(gt=0)] | None = None
-    jog_width_m: Annotated[float, Field(gt=0)] | None = None
+    branch_length_m: Annotated[float, Field(gt=0, le=MAX_LENGTH_M)] | None = None
+    branch_width_m: Annotated[float, Field(gt=0, le=MAX_WIDTH_M)] | None = None
+    offset_m: Annotated[float, Field(gt=0, le=MAX_LENGTH_M)] | None = None
+    jog_width_m: Annotated[float, Field(gt=0, le=MAX_WIDTH_M)] | None = None
     appearance: AppearanceOverride | None = None
     train: bool = True
 
@@ -293,14 +302,27 @@ class Route(_Model):
     closed: bool = True
     approach_m: float = Field(3.0, gt=0, le=30)
     exit_m: float = Field(1.0, ge=0, le=30)
-    segments: list[Segment] = Field(min_length=1)
+    segments: list[Segment] = Field(min_length=1, max_length=MAX_SEGMENTS)
+
+    @model_validator(mode="after")
+    def _bounded(self):
+        total = sum(
+            seg.corridor.length_m
+            for seg in self.segments
+            if hasattr(seg, "corridor") and seg.corridor.length_m != "auto"
+        )
+        if total > MAX_ROUTE_M:
+            raise ValueError(
+                f"the route's corridors are {total:.0f} m long together; at most {MAX_ROUTE_M:.0f}"
+            )
+        return self
 
 
 class WorldSpec(_Model):
     """A whole floor: geometry (route), appearance, lighting and passers-by."""
 
     schema_: Literal["shoslif-sim/world-1"] = Field(SCHEMA, alias="schema")
-    name: str = Field(min_length=1)
+    name: str = Field(min_length=1, max_length=200)
     description: str = ""
     seed: int = Field(0, ge=0, description="seed of the generated appearance")
     surface: Literal["walls", "road"] = "walls"
