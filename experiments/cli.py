@@ -255,8 +255,13 @@ def collect(
 )
 @click.option("--out", required=True, help="model file to write")
 @click.option("--set", "sets", multiple=True, help="agent parameter key=value")
+@click.option(
+    "--allow-incomplete",
+    is_flag=True,
+    help="train on a dataset whose collection was interrupted (its missing episodes named)",
+)
 @common
-def train(agent_name, data, out, sets, seed, as_json):
+def train(agent_name, data, out, sets, allow_incomplete, seed, as_json):
     """Train an agent on recorded teacher drives."""
     import time
 
@@ -267,7 +272,18 @@ def train(agent_name, data, out, sets, seed, as_json):
     from .datasets import open_dataset
 
     agent = make_agent(agent_name, parse_sets(sets), seed=seed)
-    batch = SampleBatch.concatenate(open_dataset(d).load() for d in data)
+    sets_ = [open_dataset(d) for d in data]
+    for d in sets_:
+        if not d.complete:
+            gone = d.missing_episodes()
+            what = f"episodes {gone} are missing" if gone else "it was not closed"
+            if not allow_incomplete:
+                raise ValueError(
+                    f"{d.path}: an interrupted collection ({what}); collect it again or "
+                    "pass --allow-incomplete"
+                )
+            click.echo(f"warning: {d.path}: an interrupted collection ({what})", err=True)
+    batch = SampleBatch.concatenate(d.load() for d in sets_)
     t0 = time.perf_counter()
     agent.fit(batch)
     fit_s = time.perf_counter() - t0

@@ -8,21 +8,26 @@ Layout of a dataset directory::
 
 Every chunk is written to a temporary file and renamed into place, then the manifest is
 rewritten the same way; so a collection that is killed keeps every episode it finished, and a
-reader never sees half a chunk.  Loading checks the schema version, the fields, the row counts
-and each chunk's checksum, and refuses a mismatch with a message that names the file.
+reader never sees half a chunk.  Loading checks the manifest against its schema
+(:class:`Manifest`), the fields, their dtypes, the row counts and each chunk's checksum, and
+refuses a mismatch with a message that names the file.  A chunk is named
+``episode-NNNNNN.npz`` and lies in the dataset's own folder: a manifest cannot point
+elsewhere (no ``..``, no absolute path, no symbolic link out).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 import time
 import zipfile
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError
 
 from shoslif_sim.data import FIELD_DTYPES, SampleBatch
 from shoslif_sim.io import atomic_file
@@ -34,6 +39,55 @@ MANIFEST = "manifest.json"
 
 class DatasetError(ValueError):
     """A dataset that cannot be read as it claims to be."""
+
+
+CHUNK_NAME = re.compile(r"episode-\d{6}\.npz")
+TEMP_NAME = re.compile(r"\.(manifest\.json|episode-\d{6}\.npz)\..+")  # atomic_file's
+MAX_MANIFEST_BYTES = 64 << 20
+
+
+class _Loose(BaseModel):
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False)
+
+
+class FieldSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    dtype: str = Field(max_length=32)
+    shape: list[StrictInt] = Field(max_length=4)
+
+
+class Entry(_Loose):
+    """One episode: its index, its rows and (when it has rows) its chunk and checksum."""
+
+    index: StrictInt = Field(ge=0)
+    samples: StrictInt = Field(ge=0)
+    file: str | None = Field(None, pattern=CHUNK_NAME.pattern)
+    sha256: str | None = Field(None, pattern=r"[0-9a-f]{64}")
+
+
+class Counts(_Loose):
+    samples: StrictInt = Field(ge=0)
+    episodes: StrictInt = Field(ge=0)
+
+
+class Manifest(_Loose):
+    """What ``manifest.json`` must hold (other keys, the collection's settings, are kept)."""
+
+    schema_: Literal["shoslif-sim/dataset-1"] = Field(alias="schema")
+    complete: bool = False
+    laps: StrictInt | None = Field(None, ge=0)
+    fields: dict[str, FieldSpec] | None
+    counts: Counts
+    episodes: list[Entry]
+
+
+def _manifest_error(mpath: Path, exc: ValidationError) -> DatasetError:
+    err = exc.errors()[0]
+    where = ".".join(str(p) for p in err["loc"]) or "(top level)"
+    got = repr(err.get("input"))
+    got = got if len(got) <= 60 else got[:57] + "..."
+    msg = err.get("msg", "invalid")
+    return DatasetError(f"{mpath}: {where}: {msg}; got {got}")
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -67,11 +121,22 @@ class DatasetWriter:
                     f"{self.path} exists and is not empty; choose another "
                     "--out or pass --overwrite"
                 )
+            try:  # only a dataset this project wrote is overwritten
+                Dataset(self.path)
+            except DatasetError as exc:
+                raise FileExistsError(
+                    f"{self.path} is not a shoslif-sim dataset ({exc}); refusing to overwrite it"
+                ) from None
             ours = [
                 c
                 for c in self.path.iterdir()
                 if c.is_file()
-                and (c.name == MANIFEST or c.suffix == ".npz" or c.name.startswith("."))
+                and not c.is_symlink()
+                and (
+                    c.name == MANIFEST
+                    or CHUNK_NAME.fullmatch(c.name)
+                    or TEMP_NAME.fullmatch(c.name)
+                )
             ]
             foreign = sorted(set(self.path.iterdir()) - set(ours))
             if foreign:  # check everything before deleting anything
@@ -147,18 +212,33 @@ class Dataset:
         if not mpath.is_file():
             raise DatasetError(f"{self.path}: no {MANIFEST}; not a shoslif-sim dataset")
         try:
-            self.manifest = json.loads(mpath.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+            with open(mpath, "rb") as f:
+                raw = f.read(MAX_MANIFEST_BYTES + 1)
+            if len(raw) > MAX_MANIFEST_BYTES:
+                raise DatasetError(f"{mpath}: larger than {MAX_MANIFEST_BYTES >> 20} MiB")
+            self.manifest = json.loads(raw)
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
             raise DatasetError(f"{mpath}: unreadable manifest ({exc})") from None
         if not isinstance(self.manifest, dict) or self.manifest.get("schema") != SCHEMA:
             got = self.manifest.get("schema") if isinstance(self.manifest, dict) else None
-            raise DatasetError(f"{mpath}: schema {got!r}; this version reads {SCHEMA!r}")
+            got = repr(got) if len(repr(got)) <= 60 else repr(got)[:57] + "..."
+            raise DatasetError(f"{mpath}: schema {got}; this version reads {SCHEMA!r}")
         for key in ("episodes", "counts", "fields"):
             if key not in self.manifest:
                 raise DatasetError(f"{mpath}: manifest lacks {key!r}")
+        try:
+            Manifest.model_validate(self.manifest)
+        except ValidationError as exc:
+            raise _manifest_error(mpath, exc) from None
         flds = self.manifest["fields"]
         if flds is not None and set(flds) != set(FIELD_DTYPES):
             raise DatasetError(f"{mpath}: fields {sorted(flds)}; expected {sorted(FIELD_DTYPES)}")
+
+    def missing_episodes(self) -> list[int]:
+        """The episodes a collection set out to record (its ``laps``) and did not finish."""
+        planned = self.manifest.get("laps")
+        done = {int(e["index"]) for e in self.manifest["episodes"]}
+        return [i for i in range(int(planned or 0)) if i not in done]
 
     @property
     def complete(self) -> bool:
@@ -179,6 +259,11 @@ class Dataset:
                 else IMAGE_SHAPE
             )
         path = self.path / entry["file"]
+        if not CHUNK_NAME.fullmatch(str(entry["file"])) or path.is_symlink():
+            raise DatasetError(
+                f"{self.path / MANIFEST}: chunk {str(entry['file'])[:60]!r} is not a chunk of "
+                "this folder (episode-NNNNNN.npz, no link)"
+            )
         if not path.is_file():
             raise DatasetError(f"{path}: chunk listed in the manifest is missing")
         if _sha256(path) != entry.get("sha256"):
@@ -191,6 +276,12 @@ class Dataset:
         missing = set(FIELD_DTYPES) - set(arrays)
         if missing:
             raise DatasetError(f"{path}: chunk lacks fields {sorted(missing)}")
+        for name, want in FIELD_DTYPES.items():
+            got = arrays[name].dtype
+            if (got.kind != "U") if want is np.str_ else (got != np.dtype(want)):
+                raise DatasetError(
+                    f"{path}: field {name} is {got}; a dataset stores {want.__name__}"
+                )
         spec = self.manifest["fields"]
         for name, arr in arrays.items():
             if name in spec and list(arr.shape[1:]) != spec[name]["shape"]:

@@ -169,3 +169,103 @@ def test_a_killed_collection_keeps_its_finished_episodes(tmp_path):
     assert n >= 1
     batch = ds.load()  # every listed episode is whole
     assert len(batch) == sum(e["samples"] for e in ds.episodes) > 0
+
+
+# ------------------------------------------------------------------ untrusted datasets
+def _dataset(tmp_path, name="ds", laps=None, close=True):
+    meta = {"world": "tiny", "seed": 3, **({"laps": laps} if laps is not None else {})}
+    w = DatasetWriter(tmp_path / name, meta)
+    w.add_episode(_batch(5, 1, 0), outcome="goal")
+    if close:
+        w.close()
+    return tmp_path / name
+
+
+def _edit_manifest(ds, change):
+    m = json.loads((ds / "manifest.json").read_text())
+    change(m)
+    (ds / "manifest.json").write_text(json.dumps(m))
+
+
+def test_a_manifest_cannot_point_outside_its_folder(tmp_path):
+    ds = _dataset(tmp_path)
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    chunk = ds / "episode-000000.npz"
+    (outside / "other.npz").write_bytes(chunk.read_bytes())
+    for where in ("../outside/other.npz", str(outside / "other.npz")):
+        _edit_manifest(ds, lambda m, w=where: m["episodes"][0].update(file=w))
+        with pytest.raises(DatasetError, match="file") as e:
+            open_dataset(ds).load()
+        assert "\n" not in str(e.value)
+    _edit_manifest(ds, lambda m: m["episodes"][0].update(file="episode-000000.npz"))
+    chunk.unlink()
+    chunk.symlink_to(outside / "other.npz")  # a link out of the folder
+    with pytest.raises(DatasetError, match="no link"):
+        open_dataset(ds).load()
+
+
+@pytest.mark.parametrize(
+    "change, says",
+    [
+        (lambda m: m.update(fields=None, episodes=[None]), "episodes.0"),
+        (lambda m: m["episodes"][0].update(file=123), "episodes.0.file"),
+        (lambda m: m.update(episodes="all"), "episodes"),
+        (lambda m: m.update(counts={"samples": -1, "episodes": 1}), "counts.samples"),
+        (lambda m: m["episodes"][0].update(sha256=None, samples=True), "episodes.0.samples"),
+        (lambda m: m["fields"]["image"].update(shape="big"), "fields.image.shape"),
+        (lambda m: m.update(schema="x" * 10_000), "schema"),
+    ],
+)
+def test_a_malformed_manifest_is_one_line(tmp_path, change, says):
+    ds = _dataset(tmp_path)
+    _edit_manifest(ds, change)
+    with pytest.raises(DatasetError, match=says) as e:
+        open_dataset(ds).load()
+    assert str(e.value).startswith(str(ds)) and "\n" not in str(e.value)
+    assert len(str(e.value)) < 300 + len(str(ds))
+
+
+def test_images_stored_as_floats_are_refused(tmp_path):
+    ds = _dataset(tmp_path)
+    chunk = ds / "episode-000000.npz"
+    with np.load(chunk, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["image"] = arrays["image"].astype(np.float64)
+    np.savez_compressed(chunk, **arrays)
+    _edit_manifest(ds, lambda m: m["episodes"][0].update(sha256=_sha256(chunk)))
+    with pytest.raises(DatasetError, match="image is float64"):
+        open_dataset(ds).load()
+
+
+def test_overwrite_only_replaces_a_dataset(tmp_path):
+    """--overwrite on a folder that is not a dataset deletes nothing, dotfiles included."""
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    for name in (".env", "weights.npz", "manifest.json"):
+        (folder / name).write_text("the user's")
+    with pytest.raises(FileExistsError, match="not a shoslif-sim dataset"):
+        DatasetWriter(folder, {}, overwrite=True)
+    assert sorted(p.name for p in folder.iterdir()) == [".env", "manifest.json", "weights.npz"]
+    ds = _dataset(tmp_path)
+    (ds / ".env").write_text("secret")
+    with pytest.raises(FileExistsError, match=".env"):
+        DatasetWriter(ds, {}, overwrite=True)
+    assert (ds / ".env").read_text() == "secret" and (ds / "episode-000000.npz").exists()
+    (ds / ".env").unlink()
+    DatasetWriter(ds, {}, overwrite=True)  # a dataset of ours is replaced
+    assert not (ds / "episode-000000.npz").exists()
+
+
+def test_train_refuses_an_interrupted_collection_unless_allowed(tmp_path):
+    ds = _dataset(tmp_path, laps=3, close=False)  # one of three laps, never closed
+    cmd = [sys.executable, "-m", "shoslif_sim.experiments.cli", "train", "--agent",
+           "shoslif-mdf", "--data", str(ds), "--out", str(tmp_path / "m.shoslif")]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "episodes [1, 2] are missing" in proc.stderr
+    assert not (tmp_path / "m.shoslif").exists()
+    proc = subprocess.run([*cmd, "--allow-incomplete"], capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "warning" in proc.stderr and "episodes [1, 2] are missing" in proc.stderr
+    assert (tmp_path / "m.shoslif").exists()
