@@ -18,6 +18,7 @@ import platform
 import re
 import sys
 from functools import wraps
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
@@ -168,6 +169,49 @@ def parse_randomize(text: str | None) -> dict[str, bool]:
 
 
 WORLD_HELP = "eb3_loop, eb2_corner, square_road, random:SEED or a .yaml file"
+IMAGE_MAGIC = {".png": b"\x89PNG", ".gif": b"GIF8"}
+
+
+def check_out(path: str, option: str, kind: str, overwrite: bool = False) -> None:
+    """Check an output path before any work is done (raises ValueError, one line):
+    ``kind`` "model" (an existing file is replaced only with --overwrite, and only if it is
+    a model this project wrote) or "figure" (.png or .gif; an existing file is replaced only
+    if it is such an image). The folder it goes in must be a folder that can be written."""
+    import os
+
+    from shoslif_sim.io import ModelFormatError, read_header
+
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{option} {path}: is a folder; expected a file")
+    if kind == "figure" and p.suffix.lower() not in IMAGE_MAGIC:
+        raise ValueError(f"{option} {path}: expected a .png or .gif file")
+    parent = p.parent if str(p.parent) else Path(".")
+    ancestor = parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ValueError(f"{option} {path}: {ancestor} is a file, not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path}: {ancestor} cannot be written")
+    if not p.exists():
+        return
+    if kind == "model":
+        try:
+            read_header(p)
+        except ModelFormatError:
+            raise ValueError(
+                f"{option} {path}: exists and is not a shoslif-sim model; refusing to replace it"
+            ) from None
+        if not overwrite:
+            raise ValueError(f"{option} {path}: exists; pass --overwrite to replace it")
+    else:
+        with open(p, "rb") as f:
+            head = f.read(8)
+        if not head.startswith(IMAGE_MAGIC[p.suffix.lower()]):
+            raise ValueError(
+                f"{option} {path}: exists and is not a {p.suffix} image; refusing to replace it"
+            )
 
 
 class OneLineErrors(click.Group):
@@ -260,8 +304,9 @@ def collect(
     is_flag=True,
     help="train on a dataset whose collection was interrupted (its missing episodes named)",
 )
+@click.option("--overwrite", is_flag=True, help="replace an existing model file")
 @common
-def train(agent_name, data, out, sets, allow_incomplete, seed, as_json):
+def train(agent_name, data, out, sets, allow_incomplete, overwrite, seed, as_json):
     """Train an agent on recorded teacher drives."""
     import time
 
@@ -271,6 +316,7 @@ def train(agent_name, data, out, sets, allow_incomplete, seed, as_json):
 
     from .datasets import open_dataset
 
+    check_out(out, "--out", "model", overwrite)
     agent = make_agent(agent_name, parse_sets(sets), seed=seed)
     sets_ = [open_dataset(d) for d in data]
     for d in sets_:
@@ -368,6 +414,9 @@ def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_jso
     from shoslif_sim.registry import load_agent
 
     from .drive import drive as run
+
+    if trajectory:
+        check_out(trajectory, "--trajectory", "figure")
 
     agent = load_agent(model)
     cfg = {**parse_sets(sets), **parse_randomize(randomize)}
@@ -467,14 +516,18 @@ def _teaching(options: dict[str, Any], teach_sets) -> TeachingSettings:
     help="env config override key=value, e.g. camera.fisheye=true (the model keeps its "
     "camera for later drives)",
 )
+@click.option("--overwrite", is_flag=True, help="replace an existing model file")
 @common
-def teach(agent_name, world, out, randomize, teach_sets, sets, env_sets, seed, as_json, **opts):
+def teach(
+    agent_name, world, out, randomize, teach_sets, sets, env_sets, overwrite, seed, as_json, **opts
+):
     """On-line learning while the teacher, then the learner, drives."""
     from shoslif_sim.registry import agent_spec, make_agent
 
     from .teach import check_teachable
     from .teach import teach as run
 
+    check_out(out, "--out", "model", overwrite)
     settings = _teaching(opts, teach_sets)
     try:
         check_teachable(agent_spec(agent_name), settings)
@@ -502,6 +555,8 @@ def teach(agent_name, world, out, randomize, teach_sets, sets, env_sets, seed, a
 def view(world, out, steps, sets, seed, as_json):
     """Draw the floor plan with the route and camera views along it."""
     from .view import view_world
+
+    check_out(out, "--out", "figure")
 
     emit(
         view_world(world, out, seed=seed, env_config=parse_sets(sets), gif_steps=steps),

@@ -20,6 +20,7 @@ import json
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -129,6 +130,7 @@ def collect(
     spacing = spacing_m if spacing_m is not None else (0.0 if protocol == "continuous" else 0.4)
     if protocol == "fan" and not 0 < spacing < 0.5:
         raise ValueError(f"the fan protocol records turns in steps of under 0.5 m; got {spacing}")
+    DatasetWriter.check_target(Path(out), overwrite)  # before the work, not after it
     t0 = time.time()
     env = CorridorEnv(world, env_config or {})
     res = CollectResult(path=str(out))

@@ -115,37 +115,8 @@ class DatasetWriter:
 
     def __init__(self, path: str | Path, meta: dict[str, Any], overwrite: bool = False):
         self.path = Path(path)
-        if self.path.exists() and any(self.path.iterdir()):
-            if not overwrite:
-                raise FileExistsError(
-                    f"{self.path} exists and is not empty; choose another "
-                    "--out or pass --overwrite"
-                )
-            try:  # only a dataset this project wrote is overwritten
-                Dataset(self.path)
-            except DatasetError as exc:
-                raise FileExistsError(
-                    f"{self.path} is not a shoslif-sim dataset ({exc}); refusing to overwrite it"
-                ) from None
-            ours = [
-                c
-                for c in self.path.iterdir()
-                if c.is_file()
-                and not c.is_symlink()
-                and (
-                    c.name == MANIFEST
-                    or CHUNK_NAME.fullmatch(c.name)
-                    or TEMP_NAME.fullmatch(c.name)
-                )
-            ]
-            foreign = sorted(set(self.path.iterdir()) - set(ours))
-            if foreign:  # check everything before deleting anything
-                raise FileExistsError(
-                    f"{self.path} holds {foreign[0].name}, which is not part "
-                    "of a dataset; refusing to overwrite it"
-                )
-            for child in ours:
-                child.unlink()
+        for child in self.check_target(self.path, overwrite):
+            child.unlink()
         self.path.mkdir(parents=True, exist_ok=True)
         self.manifest: dict[str, Any] = {
             "schema": SCHEMA,
@@ -157,6 +128,40 @@ class DatasetWriter:
             "episodes": [],
         }
         self._write_manifest()
+
+    @staticmethod
+    def check_target(path: Path, overwrite: bool = False) -> list[Path]:
+        """What writing a dataset to ``path`` would delete (a ``FileExistsError`` if it would
+        lose anything not of a dataset): call it before the work that makes the dataset."""
+        path = Path(path)
+        if path.exists() and not path.is_dir():
+            raise FileExistsError(f"{path} is a file; a dataset is a folder")
+        if not (path.exists() and any(path.iterdir())):
+            return []
+        if not overwrite:
+            raise FileExistsError(
+                f"{path} exists and is not empty; choose another --out or pass --overwrite"
+            )
+        try:  # only a dataset this project wrote is overwritten
+            Dataset(path)
+        except DatasetError as exc:
+            raise FileExistsError(
+                f"{path} is not a shoslif-sim dataset ({exc}); refusing to overwrite it"
+            ) from None
+        ours = [
+            c
+            for c in path.iterdir()
+            if c.is_file()
+            and not c.is_symlink()
+            and (c.name == MANIFEST or CHUNK_NAME.fullmatch(c.name) or TEMP_NAME.fullmatch(c.name))
+        ]
+        foreign = sorted(set(path.iterdir()) - set(ours))
+        if foreign:  # check everything before deleting anything
+            raise FileExistsError(
+                f"{path} holds {foreign[0].name}, which is not part of a dataset; refusing to "
+                "overwrite it"
+            )
+        return ours
 
     def _write_manifest(self) -> None:
         _atomic_write(

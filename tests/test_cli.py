@@ -428,3 +428,28 @@ def test_usage_errors_are_one_line(args, says, tmp_path):
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     assert lines[0].startswith("error: ") and says in lines[0] and "Usage" not in proc.stderr
     assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_outputs_are_checked_before_the_work(tmp_path, tiny_world_file):
+    """An --out that would lose a file or fail at the end is refused at once, in one line,
+    and the file is untouched."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine")
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    world = str(tiny_world_file)
+    cases = [
+        (["teach", "--world", world, "--out", str(notes)], "not a shoslif-sim model"),
+        (["teach", "--world", world, "--out", str(folder)], "is a folder"),
+        (["teach", "--world", world, "--out", str(notes / "m.shoslif")], "is a file"),
+        (["view", "--world", world, "--out", str(notes)], ".png or .gif"),
+        (["view", "--world", world, "--out", str(tmp_path / "v.txt.png")], None),
+        (["collect", "--world", world, "--out", str(notes)], "is a file"),
+    ]
+    (tmp_path / "v.txt.png").write_text("not an image")
+    cases[-2] = (cases[-2][0], "not a .png image")
+    for args, says in cases:
+        proc = run(*args, ok=False)
+        lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+        assert proc.returncode == 2 and len(lines) == 1 and says in lines[0], proc.stderr
+    assert notes.read_text() == "mine" and (tmp_path / "v.txt.png").read_text() == "not an image"
