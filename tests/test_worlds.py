@@ -340,3 +340,26 @@ def test_sizes_are_bounded_before_the_layout_is_built(tmp_path, change, says):
     change(data)
     err = str(_err(tmp_path, data))
     assert says in err and "\n" not in err and len(err) < 600
+
+
+def test_a_corrupt_texture_cache_is_rebuilt_and_an_unwritable_one_avoided(tmp_path, monkeypatch):
+    from shoslif_sim.worlds.textures import atlas_files
+
+    monkeypatch.setenv("SHOSLIF_SIM_CACHE", str(tmp_path / "cache"))
+    lay = load_layout(write_world(tmp_path, _tiny()))
+    first = atlas_files(lay)
+    walls = first["walls"][1]
+    good = walls.read_bytes()
+    for name, cut in (("uvs.npz", 0.5), ("walls.png", 0.3)):
+        f = walls.parent / name
+        f.write_bytes(f.read_bytes()[: int(f.stat().st_size * cut)])
+        with pytest.warns(UserWarning, match=f"corrupt.*{name}"):
+            again = atlas_files(lay)
+        assert walls.read_bytes() == good  # rebuilt, the same
+        assert all(np.array_equal(again[k][2], first[k][2]) for k in first)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv("SHOSLIF_SIM_CACHE", str(blocker / "cache"))  # cannot be made
+    with pytest.warns(UserWarning, match="not writable"):
+        elsewhere = atlas_files(lay)
+    assert elsewhere["walls"][1].read_bytes() == good

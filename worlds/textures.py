@@ -16,6 +16,8 @@ import json
 import math
 import os
 import tempfile
+import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -461,12 +463,24 @@ def atlas_key(lay: Layout, variant: int) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
-def atlas_files(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel], Path, np.ndarray]]:
-    """PNG files of the atlases (cached on disk) with panels and UVs, for the builder."""
-    key = atlas_key(lay, variant)
-    root = cache_dir() / key
-    built = build_atlases(lay, variant) if not (root / "uvs.npz").is_file() else None
-    if built is None:
+SUMS = "sums.json"  # the cache entry's checksums, written last: an entry without it is unfinished
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _cached(lay: Layout, root: Path):
+    """The atlases of a cache entry, or None (with a warning when the entry is there but
+    corrupt: a file missing, truncated or changed since it was written)."""
+    sums_path = root / SUMS
+    if not sums_path.is_file():
+        return None
+    try:
+        sums = json.loads(sums_path.read_text())
+        bad = [name for name, digest in sums.items() if _sha(root / name) != digest]
+        if bad or "uvs.npz" not in sums:
+            raise ValueError(f"{', '.join(bad) or 'uvs.npz'} changed or missing")
         with np.load(root / "uvs.npz", allow_pickle=False) as z:
             uvs = {k: z[k] for k in z.files}
         panels = {
@@ -474,17 +488,44 @@ def atlas_files(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel], P
             "floor": floor_panels(lay),
             "ceiling": floor_panels(lay, ceiling=True),
         }
-        ok = all((root / f"{k}.png").is_file() and len(panels[k]) == len(uvs[k]) for k in uvs)
-        if ok:
-            return {k: (panels[k], root / f"{k}.png", uvs[k]) for k in uvs}
-        built = build_atlases(lay, variant)
+        if any(f"{k}.png" not in sums or len(panels[k]) != len(uvs[k]) for k in uvs):
+            raise ValueError("the atlases do not match the world's panels")
+    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, EOFError) as exc:
+        warnings.warn(f"texture cache {root} is corrupt ({exc}); rebuilding it", stacklevel=3)
+        return None
+    return {k: (panels[k], root / f"{k}.png", uvs[k]) for k in uvs}
+
+
+def atlas_files(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel], Path, np.ndarray]]:
+    """PNG files of the atlases (cached on disk) with panels and UVs, for the builder.
+
+    A cache entry is checksummed (``sums.json``, written last); a corrupt one is rebuilt with
+    a warning, and a cache that cannot be written is replaced by a private temporary folder
+    (the builder needs the PNG files on disk)."""
+    key = atlas_key(lay, variant)
+    root = cache_dir() / key
+    cached = _cached(lay, root)
+    if cached is not None:
+        return cached
+    built = build_atlases(lay, variant)
+    try:
+        return _write_entry(root, built)
+    except OSError as exc:
+        root = Path(tempfile.mkdtemp(prefix="shoslif-sim-textures-"))
+        warnings.warn(f"texture cache not writable ({exc}); using {root}", stacklevel=2)
+        return _write_entry(root, built)
+
+
+def _write_entry(root: Path, built) -> dict[str, tuple[list[Panel], Path, np.ndarray]]:
     root.mkdir(parents=True, exist_ok=True)
+    (root / SUMS).unlink(missing_ok=True)  # unfinished until the sums are written again
     out = {}
     for k, (panels, atlas) in built.items():
         path = root / f"{k}.png"
         fd, tmp = tempfile.mkstemp(suffix=".png", dir=root)
         os.close(fd)
         if not cv2.imwrite(tmp, atlas.image[:, :, ::-1]):
+            os.unlink(tmp)
             raise OSError(f"cannot write texture atlas {tmp}")
         os.replace(tmp, path)
         out[k] = (panels, path, atlas.uvs)
@@ -493,4 +534,9 @@ def atlas_files(lay: Layout, variant: int = 0) -> dict[str, tuple[list[Panel], P
     with open(tmp, "wb") as f:
         np.savez(f, **{k: v[2] for k, v in out.items()})
     os.replace(tmp, root / "uvs.npz")
+    sums = {name: _sha(root / name) for name in ["uvs.npz", *(f"{k}.png" for k in out)]}
+    fd, tmp = tempfile.mkstemp(suffix=".json", dir=root)
+    with os.fdopen(fd, "w") as f:
+        json.dump(sums, f)
+    os.replace(tmp, root / SUMS)
     return out
