@@ -22,6 +22,7 @@ import json
 import re
 import time
 import zipfile
+import zlib
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, Literal
@@ -238,6 +239,8 @@ class Dataset:
         flds = self.manifest["fields"]
         if flds is not None and set(flds) != set(FIELD_DTYPES):
             raise DatasetError(f"{mpath}: fields {sorted(flds)}; expected {sorted(FIELD_DTYPES)}")
+        if flds is None and any(e.get("file") for e in self.manifest["episodes"]):
+            raise DatasetError(f"{mpath}: fields: null, yet episodes have chunks")
 
     def missing_episodes(self) -> list[int]:
         """The episodes a collection set out to record (its ``laps``) and did not finish."""
@@ -276,8 +279,17 @@ class Dataset:
         try:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
-        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
-            raise DatasetError(f"{path}: unreadable chunk ({exc})") from None
+        except (
+            ValueError,
+            OSError,
+            zipfile.BadZipFile,
+            EOFError,
+            RuntimeError,  # an encryption flag
+            NotImplementedError,  # an unknown compression method
+            zlib.error,
+        ) as exc:
+            msg = " ".join(str(exc).split())[:160]
+            raise DatasetError(f"{path}: unreadable chunk ({msg})") from None
         missing = set(FIELD_DTYPES) - set(arrays)
         if missing:
             raise DatasetError(f"{path}: chunk lacks fields {sorted(missing)}")

@@ -53,6 +53,9 @@ def drive_labels(samples: SampleBatch, bin_width: float = 5.0) -> np.ndarray:
     return np.stack([(state != S).astype(np.int64), fine], axis=1)
 
 
+MAX_IMAGE_SHAPE = (960, 1280)  # rows, columns: the largest camera image (CameraConfig)
+
+
 class ImageAgent(BaseEstimator):
     """What every agent shares.
 
@@ -161,9 +164,15 @@ class ImageAgent(BaseEstimator):
         if not (
             isinstance(shape, list)
             and len(shape) in (2, 3)
-            and all(isinstance(v, int) and 0 < v <= 100_000 for v in shape)
+            and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in shape)
+            and shape[0] <= MAX_IMAGE_SHAPE[0]
+            and shape[1] <= MAX_IMAGE_SHAPE[1]
+            and (len(shape) == 2 or shape[2] in (1, 3))
         ):
-            raise ModelFormatError(f"{path}: the model's image_shape is missing or malformed")
+            raise ModelFormatError(
+                f"{path}: the model's image_shape is missing or malformed (at most "
+                f"{MAX_IMAGE_SHAPE[0]} x {MAX_IMAGE_SHAPE[1]} x 3)"
+            )
         agent.image_shape_ = tuple(shape)
         cam = meta.get("camera")
         if cam is not None and not isinstance(cam, dict):

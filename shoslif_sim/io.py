@@ -138,8 +138,12 @@ def _read_member(z: zipfile.ZipFile, name: str, limit: int) -> bytes:
     info = z.getinfo(name)  # KeyError: missing
     if info.file_size > limit:
         raise ValueError(f"holds {info.file_size} bytes, more than the limit of {limit}")
-    with z.open(info) as f:  # zipfile stops at file_size and checks the CRC there
-        data = f.read(limit + 1)
+    try:
+        with z.open(info) as f:  # zipfile stops at file_size and checks the CRC there
+            data = f.read(limit + 1)
+    except (RuntimeError, NotImplementedError, EOFError, zlib_error()) as exc:
+        # an encryption flag, an unknown compression method, a cut or corrupt stream
+        raise zipfile.BadZipFile(str(exc)) from None
     if len(data) > limit:  # pragma: no cover - zipfile already stops at file_size
         raise ValueError(f"holds more than the limit of {limit} bytes")
     return data

@@ -196,6 +196,10 @@ ONLINE_CASES = {
     "k = 0": (_params(k=0), ">= 1"),
     "meta.tree_params deleted": (_drop_meta("tree_params"), "tree_params"),
     "meta.seen deleted": (_drop_meta("seen"), "seen"),
+    "a huge image shape": (
+        lambda h, a: h["meta"].update(image_shape=[10**5, 10**5]),
+        "image_shape",
+    ),  # fmt: skip
     "left deleted": (lambda h, a: a.pop("left"), "left"),
 }
 

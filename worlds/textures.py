@@ -490,7 +490,8 @@ def _cached(lay: Layout, root: Path):
         }
         if any(f"{k}.png" not in sums or len(panels[k]) != len(uvs[k]) for k in uvs):
             raise ValueError("the atlases do not match the world's panels")
-    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, EOFError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, EOFError, RuntimeError,
+            NotImplementedError) as exc:  # fmt: skip
         warnings.warn(f"texture cache {root} is corrupt ({exc}); rebuilding it", stacklevel=3)
         return None
     return {k: (panels[k], root / f"{k}.png", uvs[k]) for k in uvs}

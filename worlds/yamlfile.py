@@ -26,6 +26,7 @@ class YamlFileError(ValueError):
     def __init__(self, source: str, field: str, message: str, line: int | None = None):
         self.source, self.field, self.line = source, field, line
         where = f"{source}:{line}" if line else source
+        message = " ".join(str(message).split())  # one line, whatever the input held
         super().__init__(f"{where}: {field}: {message}")
 
 

@@ -1,0 +1,307 @@
+"""Fuzzing the three loaders of files people exchange: models, datasets and worlds.
+
+Each case mutates a valid file (bit flips, truncation, a byte run overwritten, a field of its
+JSON or YAML swapped for another value, a huge declared size) and loads it. A case passes when
+the file loads as a valid object or is refused with the loader's own one-line error; any
+other exception, a hang (hypothesis's per-case deadline) or a case that allocates more than
+``MEMORY_CAP_BYTES`` (traced by tracemalloc) fails it. ``make test`` runs 700 cases of each of its
+six kinds (4,200 in all); ``FUZZ_CASES=100000 pytest tests/test_fuzz.py -n 0 -s``
+is the long run (200,000 cases a loader), and prints the outcomes by kind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tracemalloc
+import zipfile
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from shoslif_sim.data import SampleBatch
+from shoslif_sim.experiments.datasets import DatasetError, DatasetWriter, open_dataset
+from shoslif_sim.io import ModelFormatError
+from shoslif_sim.registry import load_agent, make_agent
+from shoslif_sim.worlds import WorldSpecError
+from shoslif_sim.worlds.spec import load_world_file
+from tests.conftest import TINY_WORLD
+
+CASES = int(os.environ.get("FUZZ_CASES", "700"))  # per mutation kind and loader
+MEMORY_CAP_BYTES = 256 << 20
+OUTCOMES: dict[str, Counter] = {"model": Counter(), "dataset": Counter(), "world": Counter()}
+
+VALUES = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**70), 2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=40),
+    st.lists(st.integers(-5, 10**12), max_size=4),
+    st.dictionaries(st.text(max_size=8), st.integers(), max_size=3),
+)
+
+
+def _kind(loader: str, message: str) -> str:
+    """A refusal's kind, from its message: the words each loader uses."""
+    if loader == "world":
+        m = re.search(r": \((file|syntax|aliases)\): ", message)
+        return {"file": "file (size, encoding)", "syntax": "YAML syntax",
+                "aliases": "alias expansion"}[m.group(1)] if m else "world value"  # fmt: skip
+    for kind, pattern in (
+        ("not a zip / truncated", r"truncated or corrupted|not a zip|unreadable"),
+        ("checksum", r"checksum"),
+        ("size limit", r"more than the limit|larger than"),
+        ("array or tree check", r"array|tree|samples|X is|y is|labels|not a tree|finite|chunk"),
+        ("header or manifest field", r"header|manifest|schema|format|version|field|meta|param"),
+    ):
+        if re.search(pattern, message):
+            return kind
+    return "other refusal"
+
+
+def _load_within_limits(load, path, errors, loader: str) -> None:
+    outcomes = OUTCOMES[loader]
+    tracemalloc.start()
+    try:
+        load(path)
+        outcomes["loaded"] += 1
+    except errors as exc:
+        msg = str(exc)
+        assert "\n" not in msg and len(msg) < 1000, msg[:2000]
+        outcomes[f"refused: {_kind(loader, msg)}"] += 1
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    assert peak < MEMORY_CAP_BYTES, f"{peak} bytes traced"
+
+
+def _flip(data: bytes, positions: list[int], bit: int) -> bytes:
+    b = bytearray(data)
+    for p in positions:
+        b[p % len(b)] ^= 1 << bit
+    return bytes(b)
+
+
+MUTATIONS = st.one_of(
+    st.tuples(st.just("flip"), st.lists(st.integers(0, 2**31), min_size=1, max_size=8),
+              st.integers(0, 7)),
+    st.tuples(st.just("truncate"), st.floats(0, 1)),
+    st.tuples(st.just("overwrite"), st.integers(0, 2**31), st.binary(min_size=1, max_size=64)),
+)  # fmt: skip
+
+
+def _mutate(data: bytes, m) -> bytes:
+    if m[0] == "flip":
+        return _flip(data, m[1], m[2])
+    if m[0] == "truncate":
+        return data[: int(len(data) * m[1])]
+    start = m[1] % len(data)
+    return data[:start] + m[2] + data[start + len(m[2]) :]
+
+
+def _fuzz_settings():
+    return settings(max_examples=CASES, deadline=2000, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                           HealthCheck.function_scoped_fixture])  # fmt: skip
+
+
+# ------------------------------------------------------------------ the model loader
+@pytest.fixture(scope="module")
+def model_bytes(tmp_path_factory) -> bytes:
+    rng = np.random.default_rng(0)
+    n = 60
+    batch = SampleBatch(
+        image=rng.integers(0, 255, (n, 60, 80), dtype=np.uint8),
+        prev_state=rng.integers(0, 3, n),
+        state=rng.integers(0, 3, n),
+        heading_correction_deg=rng.normal(0, 5, n),
+        speed_mps=np.full(n, 0.4),
+        pose=np.zeros((n, 3)),
+        world=np.array(["w"] * n),
+        episode=np.zeros(n),
+        step=np.arange(n),
+        t_s=np.arange(n) / 6.0,
+    )
+    path = tmp_path_factory.mktemp("fuzz") / "state.shoslif"
+    make_agent("shoslif-state", {"leaf_size": 8}, seed=0).fit(batch).save(path)
+    return path.read_bytes()
+
+
+def _model_header_swap(data: bytes, where: list[str], value) -> bytes:
+    """The model with one field of its header replaced (the checksums left as they are)."""
+    import io
+
+    src = zipfile.ZipFile(io.BytesIO(data))
+    header = json.loads(src.read("header.json"))
+    node = header
+    for k in where[:-1]:
+        node = node.setdefault(k, {}) if isinstance(node, dict) else {}
+    if isinstance(node, dict):
+        node[where[-1]] = value
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as z:
+        for name in src.namelist():
+            body = json.dumps(header) if name == "header.json" else src.read(name)
+            z.writestr(name, body)
+    return out.getvalue()
+
+
+HEADER_FIELDS = st.sampled_from(
+    [["version"], ["kind"], ["params", "k"], ["params", "leaf_size"], ["meta", "tree_params"],
+     ["meta", "image_shape"], ["meta", "seen"], ["arrays", "X", "shape"],
+     ["arrays", "X", "dtype"], ["arrays", "left", "shape"], ["arrays"], ["meta"]]
+)  # fmt: skip
+
+
+def _fuzz_model(tmp_path, data):
+    path = tmp_path / "m.shoslif"
+    path.write_bytes(data)
+    _load_within_limits(load_agent, path, ModelFormatError, "model")
+
+
+def test_fuzz_model_bytes(model_bytes, tmp_path):
+    @_fuzz_settings()
+    @given(MUTATIONS)
+    def case(m):
+        _fuzz_model(tmp_path, _mutate(model_bytes, m))
+
+    case()
+
+
+def test_fuzz_model_header_fields(model_bytes, tmp_path):
+    @_fuzz_settings()
+    @given(HEADER_FIELDS, VALUES)
+    def case(where, value):
+        _fuzz_model(tmp_path, _model_header_swap(model_bytes, where, value))
+
+    case()
+
+
+# ------------------------------------------------------------------ the dataset loader
+@pytest.fixture(scope="module")
+def dataset_files(tmp_path_factory) -> tuple[bytes, bytes]:
+    rng = np.random.default_rng(1)
+    n = 8
+    batch = SampleBatch(
+        image=rng.integers(0, 255, (n, 6, 8), dtype=np.uint8),
+        prev_state=rng.integers(0, 3, n),
+        state=rng.integers(0, 3, n),
+        heading_correction_deg=rng.normal(0, 5, n),
+        speed_mps=np.full(n, 0.4),
+        pose=np.zeros((n, 3)),
+        world=np.array(["w"] * n),
+        episode=np.zeros(n),
+        step=np.arange(n),
+        t_s=np.arange(n) / 6.0,
+    )
+    path = tmp_path_factory.mktemp("fuzz") / "ds"
+    with DatasetWriter(path, {"world": "w", "seed": 0, "laps": 1}) as w:
+        w.add_episode(batch)
+    return (path / "manifest.json").read_bytes(), (path / "episode-000000.npz").read_bytes()
+
+
+def _fuzz_dataset(tmp_path, manifest: bytes, chunk: bytes) -> None:
+    ds = tmp_path / "ds"
+    ds.mkdir(exist_ok=True)
+    (ds / "manifest.json").write_bytes(manifest)
+    (ds / "episode-000000.npz").write_bytes(chunk)
+    _load_within_limits(lambda p: open_dataset(p).load(), ds, DatasetError, "dataset")
+
+
+def test_fuzz_dataset_bytes(dataset_files, tmp_path):
+    manifest, chunk = dataset_files
+
+    @_fuzz_settings()
+    @given(st.booleans(), MUTATIONS)
+    def case(in_manifest, m):
+        if in_manifest:
+            _fuzz_dataset(tmp_path, _mutate(manifest, m), chunk)
+        else:
+            _fuzz_dataset(tmp_path, manifest, _mutate(chunk, m))
+
+    case()
+
+
+MANIFEST_FIELDS = st.sampled_from(
+    [["schema"], ["fields"], ["counts"], ["episodes"], ["laps"], ["complete"],
+     ["counts", "samples"], ["episodes", 0], ["episodes", 0, "file"], ["episodes", 0, "sha256"],
+     ["episodes", 0, "samples"], ["fields", "image"], ["fields", "image", "shape"],
+     ["fields", "image", "dtype"]]
+)  # fmt: skip
+
+
+def test_fuzz_dataset_manifest_fields(dataset_files, tmp_path):
+    manifest, chunk = dataset_files
+
+    @_fuzz_settings()
+    @given(MANIFEST_FIELDS, VALUES)
+    def case(where, value):
+        m = json.loads(manifest)
+        node = m
+        for k in where[:-1]:
+            node = node[k]
+        node[where[-1]] = value
+        _fuzz_dataset(tmp_path, json.dumps(m).encode(), chunk)
+
+    case()
+
+
+# ------------------------------------------------------------------ the world loader
+WORLD_TEXT = yaml.safe_dump(TINY_WORLD, sort_keys=False).encode()
+WORLD_FIELDS = st.sampled_from(
+    [["name"], ["seed"], ["schema"], ["start", "x_m"], ["start", "yaw_deg"], ["route", "closed"],
+     ["route", "segments"], ["route", "segments", 0, "corridor", "length_m"],
+     ["route", "segments", 0, "corridor", "width_m"], ["route", "segments", 1, "junction"],
+     ["route", "segments", 1, "junction", "type"], ["route", "approach_m"], ["appearance"],
+     ["lighting"], ["passers_by"], ["colour"]]
+)  # fmt: skip
+
+
+def _fuzz_world(tmp_path, text: bytes) -> None:
+    path = tmp_path / "w.yaml"
+    path.write_bytes(text)
+    _load_within_limits(load_world_file, path, WorldSpecError, "world")
+
+
+def test_fuzz_world_bytes(tmp_path):
+    @_fuzz_settings()
+    @given(MUTATIONS)
+    def case(m):
+        _fuzz_world(tmp_path, _mutate(WORLD_TEXT, m))
+
+    case()
+
+
+def test_fuzz_world_fields(tmp_path):
+    @_fuzz_settings()
+    @given(WORLD_FIELDS, VALUES)
+    def case(where, value):
+        data = json.loads(json.dumps(TINY_WORLD))
+        node = data
+        for k in where[:-1]:
+            node = node[k]
+        node[where[-1]] = value
+        _fuzz_world(tmp_path, yaml.safe_dump(data, sort_keys=False).encode())
+
+    case()
+
+
+def test_report_fuzz_outcomes():
+    """The outcomes of this session's cases (runs last in the file); printed with -s."""
+    assert any(sum(c.values()) > 0 for c in OUTCOMES.values()), OUTCOMES
+    for loader, counts in OUTCOMES.items():
+        if not counts:
+            continue  # a run of one loader alone (-k)
+        print(f"\nfuzz {loader}: {sum(counts.values())} cases")
+        for k, v in sorted(counts.items()):
+            print(f"  {k}: {v}")
+    out = os.environ.get("FUZZ_REPORT")
+    if out:
+        Path(out).write_text(json.dumps({k: dict(v) for k, v in OUTCOMES.items()}, indent=1))
