@@ -59,3 +59,24 @@ def teacher_drive(env, seed: int = 0, max_steps: int = 50_000, wander: bool = Tr
     ep = Episode(env, pilot, seed=seed, max_steps=max_steps)
     infos = [tick.info for tick in ep]
     return infos + [ep.result.info]
+
+
+def random_samples(seed: int, shape: tuple[int, ...], n: int = 120):
+    """``n`` random frames with random states and headings: enough to grow a real tree."""
+    import numpy as np
+
+    from shoslif_sim.data import SampleBatch
+
+    rng = np.random.default_rng(seed)
+    return SampleBatch(
+        image=rng.integers(0, 255, (n, *shape), dtype=np.uint8),
+        prev_state=rng.integers(0, 3, n),
+        state=rng.integers(0, 3, n),
+        heading_correction_deg=rng.normal(0, 5, n),
+        speed_mps=np.full(n, 0.4),
+        pose=np.zeros((n, 3)),
+        world=np.array(["w"] * n),
+        episode=np.zeros(n),
+        step=np.arange(n),
+        t_s=np.arange(n) / 6.0,
+    )

@@ -19,19 +19,17 @@ import zipfile
 from collections import Counter
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shoslif_sim.data import SampleBatch
 from shoslif_sim.experiments.datasets import DatasetError, DatasetWriter, open_dataset
 from shoslif_sim.io import ModelFormatError
 from shoslif_sim.registry import load_agent, make_agent
 from shoslif_sim.worlds import WorldSpecError
 from shoslif_sim.worlds.spec import load_world_file
-from tests.conftest import TINY_WORLD
+from tests.conftest import TINY_WORLD, random_samples
 
 CASES = int(os.environ.get("FUZZ_CASES", "700"))  # per mutation kind and loader
 MEMORY_CAP_BYTES = 256 << 20
@@ -115,20 +113,7 @@ def _fuzz_settings():
 # ------------------------------------------------------------------ the model loader
 @pytest.fixture(scope="module")
 def model_bytes(tmp_path_factory) -> bytes:
-    rng = np.random.default_rng(0)
-    n = 60
-    batch = SampleBatch(
-        image=rng.integers(0, 255, (n, 60, 80), dtype=np.uint8),
-        prev_state=rng.integers(0, 3, n),
-        state=rng.integers(0, 3, n),
-        heading_correction_deg=rng.normal(0, 5, n),
-        speed_mps=np.full(n, 0.4),
-        pose=np.zeros((n, 3)),
-        world=np.array(["w"] * n),
-        episode=np.zeros(n),
-        step=np.arange(n),
-        t_s=np.arange(n) / 6.0,
-    )
+    batch = random_samples(0, (60, 80), n=60)
     path = tmp_path_factory.mktemp("fuzz") / "state.shoslif"
     make_agent("shoslif-state", {"leaf_size": 8}, seed=0).fit(batch).save(path)
     return path.read_bytes()
@@ -187,20 +172,7 @@ def test_fuzz_model_header_fields(model_bytes, tmp_path):
 # ------------------------------------------------------------------ the dataset loader
 @pytest.fixture(scope="module")
 def dataset_files(tmp_path_factory) -> tuple[bytes, bytes]:
-    rng = np.random.default_rng(1)
-    n = 8
-    batch = SampleBatch(
-        image=rng.integers(0, 255, (n, 6, 8), dtype=np.uint8),
-        prev_state=rng.integers(0, 3, n),
-        state=rng.integers(0, 3, n),
-        heading_correction_deg=rng.normal(0, 5, n),
-        speed_mps=np.full(n, 0.4),
-        pose=np.zeros((n, 3)),
-        world=np.array(["w"] * n),
-        episode=np.zeros(n),
-        step=np.arange(n),
-        t_s=np.arange(n) / 6.0,
-    )
+    batch = random_samples(1, (6, 8), n=8)
     path = tmp_path_factory.mktemp("fuzz") / "ds"
     with DatasetWriter(path, {"world": "w", "seed": 0, "laps": 1}) as w:
         w.add_episode(batch)

@@ -15,26 +15,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from shoslif_sim.data import SampleBatch
 from shoslif_sim.io import ModelFormatError
 from shoslif_sim.registry import load_agent, make_agent
-
-
-def random_samples(seed: int, shape: tuple[int, int], n: int = 120) -> SampleBatch:
-    """``n`` random frames with random states and headings: enough to grow a real tree."""
-    rng = np.random.default_rng(seed)
-    return SampleBatch(
-        image=rng.integers(0, 255, (n, *shape), dtype=np.uint8),
-        prev_state=rng.integers(0, 3, n),
-        state=rng.integers(0, 3, n),
-        heading_correction_deg=rng.normal(0, 5, n),
-        speed_mps=np.full(n, 0.4),
-        pose=np.zeros((n, 3)),
-        world=np.array(["w"] * n),
-        episode=np.zeros(n),
-        step=np.arange(n),
-        t_s=np.arange(n) / 6.0,
-    )
+from tests.conftest import random_samples
 
 
 @pytest.fixture(scope="module")
