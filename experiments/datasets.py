@@ -84,10 +84,13 @@ class Manifest(_Loose):
 
 def _manifest_error(mpath: Path, exc: ValidationError) -> DatasetError:
     err = exc.errors()[0]
-    where = ".".join(str(p) for p in err["loc"]) or "(top level)"
+    parts = [
+        str(p) if re.fullmatch(r"[\w-]{1,40}", str(p)) else repr(str(p)[:20]) for p in err["loc"]
+    ]
+    where = ".".join(parts) or "(top level)"
     got = repr(err.get("input"))
     got = got if len(got) <= 60 else got[:57] + "..."
-    msg = err.get("msg", "invalid")
+    msg = " ".join(str(err.get("msg", "invalid")).split())
     return DatasetError(f"{mpath}: {where}: {msg}; got {got}")
 
 
