@@ -302,6 +302,8 @@ def run_experiment(
         ]  # fmt: skip
         failed = [o["id"] for o in outcomes if o["status"] == "failed"]
         body["failed"] = failed
+        # the cells' own times, whichever invocation ran them (wall_s is this invocation's)
+        body["cells_wall_s"] = round(sum(o["wall_s"] or 0.0 for o in outcomes), 2)
     result = {**base, **body, "wall_s": round(time.perf_counter() - t0, 2),
               "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}  # fmt: skip
     write_json(run / "results.json", result)

@@ -154,6 +154,9 @@ def test_a_killed_run_resumes_without_redoing_finished_cells(worlds, tmp_path):
     assert first.read_bytes() == before  # the finished cell was not run again
     assert len(res["cells"]) == 4 and all(c["status"] == "done" for c in res["cells"])
     assert len(list(run.glob("cells/*.json"))) == 4
+    first_wall = json.loads(before)["wall_s"]  # run by the killed invocation
+    assert res["cells_wall_s"] == pytest.approx(sum(c["wall_s"] for c in res["cells"]), abs=0.05)
+    assert res["cells_wall_s"] >= first_wall > 0
 
 
 def test_ray_gives_the_figures_of_local_workers(worlds, tmp_path):
