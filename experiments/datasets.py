@@ -31,7 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError
 
 from shoslif_sim.data import FIELD_DTYPES, SampleBatch
-from shoslif_sim.io import atomic_file
+from shoslif_sim.io import atomic_file, short
 from shoslif_sim.vocabulary import IMAGE_SHAPE
 
 SCHEMA = "shoslif-sim/dataset-1"
@@ -88,10 +88,8 @@ def _manifest_error(mpath: Path, exc: ValidationError) -> DatasetError:
         str(p) if re.fullmatch(r"[\w-]{1,40}", str(p)) else repr(str(p)[:20]) for p in err["loc"]
     ]
     where = ".".join(parts) or "(top level)"
-    got = repr(err.get("input"))
-    got = got if len(got) <= 60 else got[:57] + "..."
     msg = " ".join(str(err.get("msg", "invalid")).split())
-    return DatasetError(f"{mpath}: {where}: {msg}; got {got}")
+    return DatasetError(f"{mpath}: {where}: {msg}; got {short(err.get('input'), 60)}")
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -230,8 +228,7 @@ class Dataset:
             raise DatasetError(f"{mpath}: unreadable manifest ({exc})") from None
         if not isinstance(self.manifest, dict) or self.manifest.get("schema") != SCHEMA:
             got = self.manifest.get("schema") if isinstance(self.manifest, dict) else None
-            got = repr(got) if len(repr(got)) <= 60 else repr(got)[:57] + "..."
-            raise DatasetError(f"{mpath}: schema {got}; this version reads {SCHEMA!r}")
+            raise DatasetError(f"{mpath}: schema {short(got, 60)}; this version reads {SCHEMA!r}")
         for key in ("episodes", "counts", "fields"):
             if key not in self.manifest:
                 raise DatasetError(f"{mpath}: manifest lacks {key!r}")
@@ -291,8 +288,7 @@ class Dataset:
             NotImplementedError,  # an unknown compression method
             zlib.error,
         ) as exc:
-            msg = " ".join(str(exc).split())[:160]
-            raise DatasetError(f"{path}: unreadable chunk ({msg})") from None
+            raise DatasetError(f"{path}: unreadable chunk ({short(exc, 160)})") from None
         missing = set(FIELD_DTYPES) - set(arrays)
         if missing:
             raise DatasetError(f"{path}: chunk lacks fields {sorted(missing)}")

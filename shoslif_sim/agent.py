@@ -183,6 +183,27 @@ class ImageAgent(BaseEstimator):
         agent.remember_camera(cam)
         return agent, header, arrays
 
+    def _load_tree(self, path, tree_cls, header: dict, arrays: dict[str, np.ndarray]) -> None:
+        """``tree_`` from a model file's ``meta.tree_params`` and arrays, every one checked."""
+        tree_params = header["meta"].get("tree_params")
+        if not isinstance(tree_params, dict):
+            raise ModelFormatError(f"{path}: meta.tree_params is missing or not an object")
+        meta = {"params": tree_params, "meta": header["meta"]}
+        self.tree_ = checked_state(path, tree_cls, meta, arrays)
+
+    def _input_size(self) -> int:
+        """The length of the tree's input vector for an image of the learned shape."""
+        return len(self.features(np.zeros(self.image_shape_, np.uint8)))
+
+    def _check_input_size(self, path) -> None:
+        """Refuse a loaded tree whose samples are not as wide as the learned images make."""
+        d = self._input_size()
+        if d != self.tree_.n_features_in_:
+            raise ModelFormatError(
+                f"{path}: the tree's samples have {self.tree_.n_features_in_} features; an "
+                f"image of shape {list(self.image_shape_)} gives {d}"
+            )
+
     def _check_fitted(self, attr: str) -> None:
         if not hasattr(self, attr):
             raise not_fitted(f"{self.name} agent is not fitted; call fit() first")
@@ -301,22 +322,12 @@ class SHOSLIFAgent(ImageAgent):
     def load(cls, path) -> SHOSLIFAgent:
         agent, header, arrays = cls._open(path)
         tree_arrays = {k[5:]: v for k, v in arrays.items() if k.startswith("tree.")}
-        tree_params = header["meta"].get("tree_params")
-        if not isinstance(tree_params, dict):
-            raise ModelFormatError(f"{path}: meta.tree_params is missing or not an object")
-        agent.tree_ = checked_state(
-            path, RPTRegressor, {"params": tree_params, "meta": header["meta"]}, tree_arrays
-        )
+        agent._load_tree(path, RPTRegressor, header, tree_arrays)
         labels = arrays.get("labels")
         if labels is None or labels.ndim == 0 or len(labels) != len(agent.tree_.X_):
             raise ModelFormatError(f"{path}: labels missing or not one per sample")
         agent.labels_ = labels
-        d = len(agent.features(np.zeros(agent.image_shape_, np.uint8)))
-        if d != agent.tree_.n_features_in_:
-            raise ModelFormatError(
-                f"{path}: the tree's samples have {agent.tree_.n_features_in_} features; an "
-                f"image of shape {list(agent.image_shape_)} gives {d}"
-            )
+        agent._check_input_size(path)
         return agent
 
 
@@ -348,10 +359,6 @@ class OnlineTreeAgent(ImageAgent):
 
     def _load_extra(self, arrays: dict[str, np.ndarray]) -> None:
         pass
-
-    def _input_size(self) -> int:
-        """The length of the tree's input vector for an image of the learned shape."""
-        return len(self.features(np.zeros(self.image_shape_, np.uint8)))
 
     def _start_tree(self, tree, image, n_features: int) -> None:
         """Begin learning: the empty tree, and the images' shape fixed by the first one."""
@@ -398,19 +405,9 @@ class OnlineTreeAgent(ImageAgent):
     @classmethod
     def load(cls, path):
         agent, header, arrays = cls._open(path)
-        tree_params = header["meta"].get("tree_params")
-        if not isinstance(tree_params, dict):
-            raise ModelFormatError(f"{path}: meta.tree_params is missing or not an object")
-        agent.tree_ = checked_state(
-            path, cls._tree_class(), {"params": tree_params, "meta": header["meta"]}, arrays
-        )
+        agent._load_tree(path, cls._tree_class(), header, arrays)
         agent._load_extra(arrays)
-        d = agent._input_size()
-        if d != agent.tree_.n_features_in_:
-            raise ModelFormatError(
-                f"{path}: the tree's samples have {agent.tree_.n_features_in_} features; an "
-                f"image of shape {list(agent.image_shape_)} gives {d}"
-            )
+        agent._check_input_size(path)
         return agent
 
 

@@ -436,19 +436,14 @@ class IncrementalRPT(OnlineTree):
         """The tree of a model file's parameters and arrays, every one checked first
         (:func:`~.online.check_flat_tree`, the parameters as ``fit`` checks them)."""
         check_flat_tree(
-            a, ("macro", "fixed", "depth", "offset", "has_split", "has_mean", "W_size",
-                "w_est_size"), ("H", "M0", "mean"), count="samples_count")  # fmt: skip
-        for k in ("accepted", "times_ms", "W", "w_est"):
-            if k not in a or a[k].ndim != 1:
-                raise ValueError(f"{k} is missing or not a vector")
+            a, meta, ("macro", "fixed", "depth", "offset", "has_split", "has_mean", "W_size",
+                      "w_est_size"), ("H", "M0", "mean"), series=("accepted", "times_ms", "W",
+                      "w_est"), count="samples_count")  # fmt: skip
         ws, es = a["W_size"], a["w_est_size"]
         w_total = int((np.maximum(ws, 0) ** 2).sum())
         if (np.any(ws < -1) or np.any(es < -1) or w_total != len(a["W"])
                 or int(np.maximum(es, 0).sum()) != len(a["w_est"])):  # fmt: skip
             raise ValueError("W_size/w_est_size: the sizes do not add up to W and w_est")
-        for k in ("seen", "single_output"):
-            if k not in meta:
-                raise ValueError(f"meta.{k} is missing")
         est = cls(**params)
         X, y = a["X"], a["y"]
         est._init(X.shape[1], y.shape[1])

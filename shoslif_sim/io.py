@@ -164,7 +164,7 @@ def _header(z: zipfile.ZipFile, path: Path, kind) -> dict[str, Any]:
         RecursionError,
         zlib_error(),
     ) as exc:
-        raise ModelFormatError(f"{path}: unreadable header ({_short(exc)})") from None
+        raise ModelFormatError(f"{path}: unreadable header ({short(exc)})") from None
     fmt = header.get("format") if isinstance(header, dict) else None
     if fmt != FORMAT:
         raise ModelFormatError(f"{path}: format {fmt!r}; expected {FORMAT!r}")
@@ -176,7 +176,7 @@ def _header(z: zipfile.ZipFile, path: Path, kind) -> dict[str, Any]:
     kinds = (kind,) if isinstance(kind, str) else kind
     if kinds is not None and header.get("kind") not in kinds:
         raise ModelFormatError(
-            f"{path}: a {_short(header.get('kind'))} model; "
+            f"{path}: a {short(header.get('kind'))} model; "
             f"expected {' or '.join(map(repr, kinds))}"
         )
     for field in ("params", "meta", "arrays"):
@@ -188,17 +188,17 @@ def _header(z: zipfile.ZipFile, path: Path, kind) -> dict[str, Any]:
     return header
 
 
-def _short(value: Any, n: int = 80) -> str:
-    """``repr(value)`` cut to ``n`` characters: an error quotes a file, never floods."""
-    text = value if isinstance(value, BaseException) else repr(value)
-    text = str(text)
+def short(value: Any, n: int = 80) -> str:
+    """``repr(value)`` (an exception: its message) cut to ``n`` characters, on one line: an
+    error quotes a file, never floods."""
+    text = " ".join(str(value).split()) if isinstance(value, BaseException) else repr(value)
     return text if len(text) <= n else text[: n - 3] + "..."
 
 
 def _array_spec(path: Path, name: str, spec: Any) -> tuple[np.dtype, tuple[int, ...], str, int]:
     """The dtype, shape and checksum an array's header entry declares, every bound checked
     before anything is allocated."""
-    where = f"{path}: array {_short(name, 40)}"
+    where = f"{path}: array {short(name, 40)}"
     if not isinstance(spec, dict):
         raise ModelFormatError(f"{where}: its header entry is not an object")
     shape, digest = spec.get("shape"), spec.get("sha256")
@@ -207,13 +207,13 @@ def _array_spec(path: Path, name: str, spec: Any) -> tuple[np.dtype, tuple[int, 
         and len(shape) <= MAX_NDIM
         and all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape)
     ):
-        raise ModelFormatError(f"{where}: shape {_short(shape)} is not a list of sizes")
+        raise ModelFormatError(f"{where}: shape {short(shape)} is not a list of sizes")
     if not isinstance(digest, str):
         raise ModelFormatError(f"{where}: no sha256")
     try:
         dtype = np.dtype(spec.get("dtype"))
     except (TypeError, ValueError):
-        raise ModelFormatError(f"{where}: dtype {_short(spec.get('dtype'))} is unknown") from None
+        raise ModelFormatError(f"{where}: dtype {short(spec.get('dtype'))} is unknown") from None
     if dtype.kind not in ARRAY_KINDS or dtype.hasobject or dtype.fields is not None:
         raise ModelFormatError(f"{where}: dtype {dtype.str} refused (needs pickle or structure)")
     if dtype.itemsize == 0:
@@ -296,7 +296,7 @@ def checked_state(path: str | Path, cls, header: dict[str, Any], arrays: dict[st
     except ModelFormatError:
         raise
     except (ValueError, TypeError, KeyError, IndexError, OverflowError) as exc:
-        what = f"missing field {exc}" if isinstance(exc, KeyError) else _short(exc, 240)
+        what = f"missing field {exc}" if isinstance(exc, KeyError) else short(exc, 240)
         raise ModelFormatError(f"{path}: refused ({what})") from None
 
 
@@ -318,7 +318,7 @@ def load_model(
             )
         arrays = {}
         for name, (dtype, shape, digest, nbytes) in specs.items():
-            where = f"{path}: array {_short(name, 40)}"
+            where = f"{path}: array {short(name, 40)}"
             member = f"arrays/{name}.npy"
             try:
                 b = _read_member(z, member, nbytes + NPY_HEADER_MAX_BYTES)
@@ -327,13 +327,13 @@ def load_model(
             except ValueError as exc:
                 raise ModelFormatError(f"{where}: {exc} for {dtype.str} {list(shape)}") from None
             except (zipfile.BadZipFile, OSError, EOFError, zlib_error()) as exc:
-                raise ModelFormatError(f"{where} is corrupted ({_short(exc)})") from None
+                raise ModelFormatError(f"{where} is corrupted ({short(exc)})") from None
             if hashlib.sha256(b).hexdigest() != digest:
                 raise ModelFormatError(f"{where} is corrupted (checksum mismatch)")
             try:
                 a = _read_npy(b, dtype, shape)
             except (ValueError, EOFError, SyntaxError) as exc:
-                raise ModelFormatError(f"{where} refused ({_short(exc, 200)})") from None
+                raise ModelFormatError(f"{where} refused ({short(exc, 200)})") from None
             arrays[name] = a
     return header, arrays
 

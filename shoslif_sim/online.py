@@ -89,14 +89,22 @@ class OnlineTree(Estimator):
         return p
 
 
-def check_flat_tree(a: dict[str, np.ndarray], per_node: tuple[str, ...],
-                    vectors: tuple[str, ...], count: str = "count") -> int:  # fmt: skip
+def check_flat_tree(a: dict[str, np.ndarray], meta: dict, per_node: tuple[str, ...],
+                    vectors: tuple[str, ...], series: tuple[str, ...] = ("times_ms",),
+                    count: str = "count") -> int:  # fmt: skip
     """Refuse (``ValueError`` naming the array) an on-line tree's saved arrays that would not
     make a tree: ``X`` and ``y`` finite with one row per sample; ``left``, ``right`` and every
     ``per_node`` array one entry per node, every ``vectors`` array one finite row of ``d``
     per node; every node but the root the child of exactly one node that comes before it
     (so every walk ends); each node's ``count`` of ``samples`` in range and every sample
-    index one of ``X``'s rows. Returns the number of nodes."""
+    index one of ``X``'s rows; every ``series`` array a vector; ``meta`` with the samples
+    seen and the output's kind. Returns the number of nodes."""
+    for k in ("seen", "single_output"):
+        if k not in meta:
+            raise ValueError(f"meta.{k} is missing")
+    for k in series:
+        if k not in a or a[k].ndim != 1:
+            raise ValueError(f"{k} is missing or not a vector")
     missing = [k for k in ("X", "y", "left", "right", "samples", count, *per_node, *vectors)
                if k not in a]  # fmt: skip
     if missing:

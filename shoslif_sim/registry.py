@@ -21,7 +21,7 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from .io import ModelFormatError, read_header
+from .io import ModelFormatError, read_header, short
 
 ENTRY_POINT_GROUP = "shoslif_sim.agents"
 KIND_PREFIX = "agent/"
@@ -77,8 +77,7 @@ class AgentSpec:
         except (ModelFormatError, OSError):
             raise
         except (ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError) as exc:
-            what = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)
-            what = what if len(what) <= 240 else what[:237] + "..."
+            what = f"missing field {exc}" if isinstance(exc, KeyError) else short(exc, 240)
             raise ModelFormatError(f"{path}: refused ({what})") from None
 
 
@@ -170,9 +169,8 @@ def load_agent(path: str | Path) -> Any:
     kind = read_header(path).get("kind")
     name = kind[len(KIND_PREFIX) :] if isinstance(kind, str) else ""
     if not (isinstance(kind, str) and kind.startswith(KIND_PREFIX)) or name not in (agent_names()):
-        shown = repr(kind) if len(repr(kind)) <= 60 else repr(kind)[:57] + "..."
         raise ModelFormatError(
-            f"{path}: a {shown} model is not an agent this version can load (registered: "
-            f"{', '.join(agent_names())})"
+            f"{path}: a {short(kind, 60)} model is not an agent this version can load "
+            f"(registered: {', '.join(agent_names())})"
         )
     return agent_spec(name).load(path)

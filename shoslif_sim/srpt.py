@@ -361,14 +361,9 @@ class SRPTRegressor(OnlineTree):
     def from_state(cls, params: dict, a: dict[str, np.ndarray], meta: dict):
         """The tree of a model file's parameters and arrays, every one checked first
         (:func:`~.online.check_flat_tree`, the parameters as ``fit`` checks them)."""
-        check_flat_tree(a, ("depth", "t", "scale", "has_u"), ("u", "v", "sum"))
-        if "times_ms" not in a or a["times_ms"].ndim != 1:
-            raise ValueError("times_ms is missing or not a vector")
+        check_flat_tree(a, meta, ("depth", "t", "scale", "has_u"), ("u", "v", "sum"))
         if not np.all(np.isfinite(a["scale"])):
             raise ValueError("scale: not finite")
-        for k in ("seen", "single_output"):
-            if k not in meta:
-                raise ValueError(f"meta.{k} is missing")
         est = cls(**params)
         est._init(a["X"].shape[1], a["y"].shape[1])
         n = len(a["X"])
