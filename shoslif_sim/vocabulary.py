@@ -94,9 +94,8 @@ def as_command(action: Any) -> Command:
             arr = raw.astype(np.float64) if raw.dtype.kind in "iuf" else None
         except (TypeError, ValueError):
             arr = None
-        if (
-            arr is None
-        ):  # strings, booleans, objects: not numbers, even where float() would take them
+        # strings, booleans, objects: not numbers, even where float() would take them
+        if arr is None:
             raise ValueError(
                 f"malformed action {_short(action)}: expected two numbers "
                 "[heading_correction_deg, speed_mps] or a Command"
