@@ -28,7 +28,7 @@ import numpy as np
 from shoslif_sim.agent import ImageAgent, drive_labels
 from shoslif_sim.data import SampleBatch
 from shoslif_sim.features import kmeans
-from shoslif_sim.io import ModelFormatError, json_values
+from shoslif_sim.io import ModelFormatError, checked_state, json_values, short, state_array
 from shoslif_sim.vocabulary import Command
 
 from .coding import GaussianCode
@@ -131,15 +131,39 @@ class BaselineAgent(ImageAgent):
 
     @classmethod
     def load(cls, path) -> BaselineAgent:
+        """The agent of a model file, every part checked: the network's arrays and parameters
+        by the network's own ``from_state``, then the output code, the speed levels and the
+        input width against the agent's parameters; a one-line ``ModelFormatError`` naming
+        the file otherwise."""
         agent, header, arrays = cls._open(path)
         meta = header["meta"]
         model_arrays = {k[6:]: v for k, v in arrays.items() if k.startswith("model.")}
+        if not isinstance(meta.get("model_params"), dict):
+            raise ModelFormatError(f"{path}: meta.model_params is missing or not an object")
+        agent.model_ = checked_state(
+            path, cls.MODEL, {"params": meta["model_params"]}, model_arrays
+        )
         try:
-            agent.model_ = cls.MODEL.from_state(meta["model_params"], model_arrays)
-            agent.speed_levels_ = arrays["speed_levels"]
-            agent.n_samples_ = int(meta["n_samples"])
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            raise ModelFormatError(f"{path}: incomplete {cls.name} model ({exc!r})") from None
+            levels = state_array(arrays, "speed_levels", (None,))
+            n_samples = meta.get("n_samples")
+            if not isinstance(n_samples, int) or isinstance(n_samples, bool) or n_samples < 1:
+                raise ValueError(f"meta.n_samples is {short(n_samples)}; expected a count")
+            if not 1 <= len(levels) <= int(agent.max_speed_levels) or np.any(levels < 0):
+                raise ValueError(
+                    f"array speed_levels holds {len(levels)} speeds; expected 1 to "
+                    f"max_speed_levels non-negative ones"
+                )
+            want = agent.code.n_outputs + len(levels)
+            if agent.model_.n_outputs_ != want:
+                raise ValueError(
+                    f"the network has {agent.model_.n_outputs_} outputs; n_outputs and the "
+                    f"speed levels make {want}"
+                )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelFormatError(f"{path}: refused ({short(exc, 240)})") from None
+        agent.speed_levels_ = levels.astype(np.float64)
+        agent.n_samples_ = n_samples
+        agent._check_input_size(path, agent.model_.n_features_in_, "the network's inputs")
         return agent
 
 

@@ -20,10 +20,14 @@ for what the truncated eigenspace keeps; what was discarded is lost.
 
 from __future__ import annotations
 
+from numbers import Integral, Real
+
 import numpy as np
+from sklearn.utils._param_validation import Interval, StrOptions
 
 from shoslif_sim.base import Estimator, check_X, check_y
 from shoslif_sim.features import mef
+from shoslif_sim.io import state_array
 
 
 def _weight(X: np.ndarray, Y: np.ndarray, output_weight) -> float:
@@ -40,19 +44,19 @@ def _weight(X: np.ndarray, Y: np.ndarray, output_weight) -> float:
 class ELVIS(Estimator):
     """Eigenspace regression of outputs from images (ELVIS)."""
 
+    _parameter_constraints = {
+        "n_components": [Interval(Integral, 1, None, closed="left")],
+        "output_weight": [StrOptions({"balanced"}), Interval(Real, 0, None, closed="neither")],
+        "projection": [StrOptions({"lstsq", "dot"})],
+    }
+
     def __init__(self, n_components=20, output_weight="balanced", projection="lstsq"):
         self.n_components = n_components
         self.output_weight = output_weight
         self.projection = projection
 
-    def _check_params(self):
-        if self.projection not in ("lstsq", "dot"):
-            raise ValueError(f"projection must be 'lstsq' or 'dot'; got {self.projection!r}")
-        if int(self.n_components) < 1:
-            raise ValueError(f"n_components must be >= 1; got {self.n_components}")
-
     def fit(self, X, Y):
-        self._check_params()
+        self._validate_params()
         X = check_X(X, estimator=self, dtype=np.float64)
         Y = check_y(Y, len(X))
         Y = Y[:, None] if Y.ndim == 1 else Y
@@ -166,13 +170,32 @@ class ELVIS(Estimator):
         }
 
     @classmethod
-    def from_state(cls, params: dict, arrays: dict[str, np.ndarray]) -> ELVIS:
+    def from_state(cls, params: dict, arrays: dict[str, np.ndarray], meta=None) -> ELVIS:
+        """The eigenspace of a model file, checked: the parameters as ``fit`` checks them; a
+        finite mean and at most ``n_components`` finite eigenvectors of the d + K wide
+        vectors, their eigenvalues non-negative, and a positive finite output weight
+        (``ValueError`` naming the array otherwise)."""
         est = cls(**params)
-        est.mean_ = arrays["mean"]
-        est.vectors_ = arrays["vectors"]
-        est.values_ = arrays["values"]
-        est.weight_ = float(arrays["weight"][0])
-        est.n_seen_ = int(arrays["n_seen"][0])
-        est.n_features_in_, est.n_outputs_ = (int(v) for v in arrays["shape"])
+        est._validate_params()
+        shape = state_array(arrays, "shape", (2,), kinds="iu")
+        d, K = (int(v) for v in shape)
+        if d < 1 or K < 1:
+            raise ValueError(f"array shape is {[d, K]}; expected positive widths")
+        est.mean_ = state_array(arrays, "mean", (d + K,))
+        est.vectors_ = state_array(arrays, "vectors", (d + K, None))
+        k = est.vectors_.shape[1]
+        if not 1 <= k <= int(est.n_components):
+            raise ValueError(f"array vectors has {k} eigenvectors; expected 1 to n_components")
+        est.values_ = state_array(arrays, "values", (k,))
+        weight = state_array(arrays, "weight", (1,))
+        n_seen = state_array(arrays, "n_seen", (1,), kinds="iu")
+        if np.any(est.values_ < 0) or not weight[0] > 0 or n_seen[0] < 1:
+            raise ValueError("eigenvalues, output weight and n_seen must be non-negative, "
+                             "positive and positive")  # fmt: skip
+        est.weight_ = float(weight[0])
+        est.n_seen_ = int(n_seen[0])
+        est.n_features_in_, est.n_outputs_ = d, K
         est._prepare()
+        if not (np.all(np.isfinite(est.map_)) and np.all(np.isfinite(est.offset_))):
+            raise ValueError("the eigenvectors give a map that is not finite")
         return est

@@ -21,10 +21,14 @@ vector and the previous state (one-hot), one output per state, the highest outpu
 
 from __future__ import annotations
 
+from numbers import Integral, Real
+
 import numpy as np
+from sklearn.utils._param_validation import Interval, StrOptions
 
 from shoslif_sim.base import Estimator, check_X, check_y
 from shoslif_sim.features import mef
+from shoslif_sim.io import state_array
 from shoslif_sim.vocabulary import N_STATES
 
 from .train import forward_numpy, trainbpx
@@ -91,6 +95,25 @@ class Perceptron(Estimator):
     trainbpx's parameters (MATLAB's defaults).  ``dtype``, ``n_threads``: torch arithmetic.
     """
 
+    _parameter_constraints = {
+        "hidden": [Interval(Integral, 1, None, closed="left"), "array-like"],
+        "init": [StrOptions({"random", "pcr"})],
+        "n_restarts": [Interval(Integral, 1, None, closed="left")],
+        "epochs": [Interval(Integral, 0, None, closed="left")],
+        "lr": [Interval(Real, 0, None, closed="neither")],
+        "lr_inc": [Interval(Real, 1, None, closed="left")],
+        "lr_dec": [Interval(Real, 0, 1, closed="right")],
+        "momentum": [Interval(Real, 0, 1, closed="left")],
+        "err_ratio": [Interval(Real, 0, None, closed="neither")],
+        "goal_sse": [Interval(Real, 0, None, closed="left")],
+        "init_scale": [Interval(Real, 0, None, closed="neither")],
+        "pcr_gain": [Interval(Real, 0, None, closed="neither")],
+        "dtype": [StrOptions({"float32", "float64"})],
+        "n_threads": [Interval(Integral, 1, None, closed="left"), None],
+        "record_every": [Interval(Integral, 1, None, closed="left")],
+        "random_state": [Interval(Integral, 0, None, closed="left")],
+    }
+
     def __init__(
         self,
         hidden=(4,),
@@ -128,8 +151,12 @@ class Perceptron(Estimator):
         self.random_state = random_state
 
     def _hidden(self) -> tuple[int, ...]:
-        h = (self.hidden,) if isinstance(self.hidden, (int, np.integer)) else tuple(self.hidden)
-        if not h or any(int(u) < 1 for u in h):
+        h = self.hidden.tolist() if isinstance(self.hidden, np.ndarray) else self.hidden
+        h = (h,) if isinstance(h, (int, np.integer)) else h
+        h = tuple(h) if isinstance(h, (list, tuple)) else ()
+        if not h or any(
+            not isinstance(u, (int, np.integer)) or isinstance(u, bool) or u < 1 for u in h
+        ):
             raise ValueError(f"hidden must be one or more positive layer sizes; got {self.hidden}")
         return tuple(int(u) for u in h)
 
@@ -166,6 +193,8 @@ class Perceptron(Estimator):
         )
 
     def fit(self, X, T):
+        self._validate_params()
+        self._hidden()
         X = check_X(X, estimator=self, dtype=np.float64)
         T = check_y(T, len(X))
         T = T[:, None] if T.ndim == 1 else T
@@ -250,14 +279,28 @@ class Perceptron(Estimator):
         return p
 
     @classmethod
-    def from_state(cls, params: dict, arrays: dict[str, np.ndarray]) -> Perceptron:
+    def from_state(cls, params: dict, arrays: dict[str, np.ndarray], meta=None) -> Perceptron:
+        """The network of a model file, checked: the parameters as ``fit`` checks them, one
+        finite weight matrix and bias per layer, each as wide as the layer before it and as
+        ``hidden`` says (``ValueError`` naming the array otherwise)."""
         est = cls(**params)
-        n_layers = len(est._hidden()) + 1
-        est.layers_ = [
-            (arrays[f"W{i}"].astype(np.float32), arrays[f"b{i}"].astype(np.float32))
-            for i in range(n_layers)
-        ]
-        est.sse_ = arrays["sse"]
+        est._validate_params()
+        hidden = est._hidden()
+        n_layers = len(hidden) + 1
+        extra = sorted(set(arrays) - {"sse", *(f"{w}{i}" for w in "Wb" for i in range(n_layers))})
+        if extra:
+            raise ValueError(f"arrays {extra} are not layers of a {hidden} network")
+        layers, fan_in = [], None
+        for i in range(n_layers):
+            fan_out = hidden[i] if i < len(hidden) else None
+            W = state_array(arrays, f"W{i}", (fan_in, fan_out))
+            b = state_array(arrays, f"b{i}", (W.shape[1],))
+            if W.shape[0] < 1 or W.shape[1] < 1:
+                raise ValueError(f"array W{i} is {list(W.shape)}; a layer needs units")
+            layers.append((W.astype(np.float32), b.astype(np.float32)))
+            fan_in = W.shape[1]
+        est.layers_ = layers
+        est.sse_ = state_array(arrays, "sse", (None,), finite=False)
         est.n_features_in_ = est.layers_[0][0].shape[0]
         est.n_outputs_ = est.layers_[-1][0].shape[1]
         return est

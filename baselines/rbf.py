@@ -29,10 +29,14 @@ training samples), unless ``sigma`` is given.
 
 from __future__ import annotations
 
+from numbers import Integral, Real
+
 import numpy as np
+from sklearn.utils._param_validation import Interval, StrOptions
 
 from shoslif_sim.base import Estimator, check_X, check_y
 from shoslif_sim.features import kmeans
+from shoslif_sim.io import state_array
 
 from .mlp import StateClassifier
 
@@ -162,6 +166,16 @@ class RBFNetwork(Estimator):
     (0: plain least squares).
     """
 
+    _parameter_constraints = {
+        "centres": [StrOptions(set(CENTRES))],
+        "n_centres": [Interval(Integral, 1, None, closed="left")],
+        "rho": [Interval(Real, 0, None, closed="left")],
+        "width_scale": [Interval(Real, 0, None, closed="neither")],
+        "sigma": [Interval(Real, 0, None, closed="neither"), None],
+        "ridge": [Interval(Real, 0, None, closed="left")],
+        "random_state": [Interval(Integral, 0, None, closed="left")],
+    }
+
     def __init__(
         self,
         centres="ols",
@@ -209,6 +223,7 @@ class RBFNetwork(Estimator):
         raise ValueError(f"centres must be one of {CENTRES}; got {self.centres!r}")
 
     def fit(self, X, Y, labels=None):
+        self._validate_params()
         X = check_X(X, estimator=self, dtype=np.float64)
         Y = check_y(Y, len(X))
         Y = Y[:, None] if Y.ndim == 1 else Y
@@ -322,18 +337,35 @@ class RBFNetwork(Estimator):
         }
 
     @classmethod
-    def from_state(cls, params: dict, arrays: dict[str, np.ndarray]) -> RBFNetwork:
+    def from_state(cls, params: dict, arrays: dict[str, np.ndarray], meta=None) -> RBFNetwork:
+        """The network of a model file, checked: the parameters as ``fit`` checks them; m
+        finite centres, an (m, K) finite weight matrix and the normal equations' (m, m) and
+        (m, K) sums; a positive finite width (``ValueError`` naming the array otherwise)."""
         est = cls(**params)
-        est.centres_ = arrays["centres"].astype(np.float32)
-        est.centre_index_ = arrays["centre_index"]
-        est.err_ = arrays["err"]
-        est.weights_ = arrays["weights"].astype(np.float64)
-        est.gram_ = arrays["gram"].astype(np.float64)
-        est.cross_ = arrays["cross"].astype(np.float64)
-        est.sigma_ = float(arrays["sigma"][0])
-        est.n_seen_ = int(arrays["n_seen"][0])
-        est.n_features_in_ = est.centres_.shape[1]
-        est.n_outputs_ = est.weights_.shape[1]
+        est._validate_params()
+        C = state_array(arrays, "centres", (None, None))
+        m = len(C)
+        if m < 1 or C.shape[1] < 1:
+            raise ValueError(f"array centres is {list(C.shape)}; the network needs centres")
+        W = state_array(arrays, "weights", (m, None))
+        if W.shape[1] < 1:
+            raise ValueError("array weights has no outputs")
+        K = W.shape[1]
+        sigma = state_array(arrays, "sigma", (1,))
+        n_seen = state_array(arrays, "n_seen", (1,), kinds="iu")
+        s2 = float(sigma[0]) ** 2  # the responses divide by it: a normal positive number
+        if not (sigma[0] > 0 and s2 >= np.finfo(np.float64).tiny) or n_seen[0] < 1:
+            raise ValueError(f"sigma {sigma[0]} and n_seen {n_seen[0]} must be positive")
+        est.centres_ = C.astype(np.float32)
+        est.centre_index_ = state_array(arrays, "centre_index", (None,), kinds="iu")
+        est.err_ = state_array(arrays, "err", (None,), finite=False)
+        est.weights_ = W.astype(np.float64)
+        est.gram_ = state_array(arrays, "gram", (m, m)).astype(np.float64)
+        est.cross_ = state_array(arrays, "cross", (m, K)).astype(np.float64)
+        est.sigma_ = float(sigma[0])
+        est.n_seen_ = int(n_seen[0])
+        est.n_features_in_ = C.shape[1]
+        est.n_outputs_ = K
         return est
 
 

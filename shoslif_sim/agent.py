@@ -32,6 +32,7 @@ from .io import (
     json_values,
     load_model,
     save_model,
+    short,
 )
 from .preprocess import Preprocessor
 from .protocols import FRAME_KINDS, Agent, Introspection
@@ -195,13 +196,18 @@ class ImageAgent(BaseEstimator):
         """The length of the tree's input vector for an image of the learned shape."""
         return len(self.features(np.zeros(self.image_shape_, np.uint8)))
 
-    def _check_input_size(self, path) -> None:
-        """Refuse a loaded tree whose samples are not as wide as the learned images make."""
-        d = self._input_size()
-        if d != self.tree_.n_features_in_:
+    def _check_input_size(self, path, n_features: int | None = None, what="the tree's samples"):
+        """Refuse a loaded model whose inputs (by default the tree's samples) are not as wide
+        as the learned images make."""
+        n = self.tree_.n_features_in_ if n_features is None else n_features
+        try:
+            d = self._input_size()
+        except (ValueError, TypeError) as exc:
+            raise ModelFormatError(f"{path}: refused ({short(exc, 240)})") from None
+        if d != n:
             raise ModelFormatError(
-                f"{path}: the tree's samples have {self.tree_.n_features_in_} features; an "
-                f"image of shape {list(self.image_shape_)} gives {d}"
+                f"{path}: {what} have {n} features; an image of shape "
+                f"{list(self.image_shape_)} gives {d}"
             )
 
     def _check_fitted(self, attr: str) -> None:

@@ -195,6 +195,34 @@ def short(value: Any, n: int = 80) -> str:
     return text if len(text) <= n else text[: n - 3] + "..."
 
 
+def state_array(
+    arrays: dict[str, np.ndarray],
+    name: str,
+    shape: tuple[int | None, ...],
+    kinds: str = "f",
+    finite: bool = True,
+) -> np.ndarray:
+    """``arrays[name]`` of a loaded model, checked before an estimator uses it: present, of a
+    dtype kind in ``kinds`` (``"f"`` floats, ``"iu"`` integers; integers are taken as floats
+    too), with ``len(shape)`` dimensions of the given sizes (``None``: any), and finite.
+    ``ValueError`` naming the array otherwise (``from_state`` turns it into a one-line
+    :class:`ModelFormatError`)."""
+    if name not in arrays:
+        raise ValueError(f"array {name} is missing")
+    a = arrays[name]
+    ok_kind = a.dtype.kind in kinds or (a.dtype.kind in "iu" and "f" in kinds)
+    want = "x".join("n" if s is None else str(s) for s in shape) or "a scalar"
+    if (
+        not ok_kind
+        or a.ndim != len(shape)
+        or any(s is not None and s != n for s, n in zip(shape, a.shape))
+    ):
+        raise ValueError(f"array {name} is {a.dtype} {list(a.shape)}; expected {want} ({kinds})")
+    if finite and a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+        raise ValueError(f"array {name} holds values that are not finite")
+    return a
+
+
 def _array_spec(path: Path, name: str, spec: Any) -> tuple[np.dtype, tuple[int, ...], str, int]:
     """The dtype, shape and checksum an array's header entry declares, every bound checked
     before anything is allocated."""

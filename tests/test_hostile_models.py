@@ -194,3 +194,100 @@ def test_a_crafted_online_tree_is_refused_in_one_line(online_model, tmp_path, ca
 
 def test_an_untampered_online_tree_loads_and_acts_alike(online_model, tmp_path):
     assert_untampered_copy_acts_alike(*online_model, tmp_path)
+
+
+# ------------------------------------------------------------------ the baselines' networks
+BASELINE_PARAMS = {"alvinn": {"epochs": 20}, "robin": {"n_centres": 12}, "elvis": {}}
+
+
+@pytest.fixture(scope="module")
+def baseline_models(tmp_path_factory):
+    """kind -> (kind, model path, images), each network fitted once, when first asked for."""
+    built = {}
+
+    def get(kind):
+        if kind not in built:
+            batch = random_samples(2, (60, 80), n=60)
+            agent = make_agent(kind, BASELINE_PARAMS[kind], seed=0).fit(batch)
+            path = tmp_path_factory.mktemp("models") / f"{kind}.shoslif"
+            agent.save(path)
+            built[kind] = (kind, path, batch.image)
+        return built[kind]
+
+    return get
+
+
+def _model_params(**kw):
+    def change(header, arrays):
+        header["meta"]["model_params"].update(kw)
+
+    return change
+
+
+def _agent_params(**kw):
+    def change(header, arrays):
+        header["params"].update(kw)
+
+    return change
+
+
+def _nan(a):
+    a = a.astype(np.float64)
+    a.flat[len(a.flat) // 2] = np.nan
+    return a
+
+
+BASELINE_CASES = {
+    "any": {
+        "a NaN speed level": (_set("speed_levels", _nan), "speed_levels.*not finite"),
+        "no speed levels": (_set("speed_levels", lambda a: a[:0]), "speed_levels"),
+        "n_outputs that the network does not have": (_agent_params(n_outputs=5), "outputs"),
+        "meta.n_samples deleted": (_drop_meta("n_samples"), "n_samples"),
+        "meta.model_params deleted": (_drop_meta("model_params"), "model_params"),
+        "an unknown network parameter": (_model_params(colour=1), "colour"),
+    },
+    "alvinn": {
+        "a NaN weight": (_set("model.W0", _nan), "W0 holds values that are not finite"),
+        "an infinite bias": (_set("model.b1", lambda a: a + np.inf), "b1"),
+        "a hidden layer narrower than its weights": (_set("model.b0", lambda a: a[:-1]), "b0"),
+        "an output layer of the wrong fan-in": (_set("model.W1", lambda a: a[:-1]), "W1"),
+        "inputs narrower than the images": (_set("model.W0", lambda a: a[:-5]), "inputs"),
+        "an extra layer": (lambda h, a: a.update({"model.W2": a["model.W1"]}), "W2"),
+        "W1 deleted": (lambda h, a: a.pop("model.W1"), "W1 is missing"),
+        "hidden = 0": (_model_params(hidden=[0]), "hidden"),
+        "hidden = [4, 3] for one layer": (_model_params(hidden=[4, 3]), "W1|W2"),
+        "lr = -1": (_model_params(lr=-1), "'lr' parameter"),
+        "dtype = float16": (_model_params(dtype="float16"), "'dtype' parameter"),
+    },
+    "robin": {
+        "a NaN centre": (_set("model.centres", _nan), "centres holds"),
+        "weights for a centre too few": (_set("model.weights", lambda a: a[:-1]), "weights"),
+        "sigma = 0": (_set("model.sigma", lambda a: a * 0), "sigma"),
+        "sigma = 1e-300": (_set("model.sigma", lambda a: a * 0 + 1e-300), "sigma"),
+        "a gram matrix of the wrong size": (_set("model.gram", lambda a: a[:-1]), "gram"),
+        "centres = 'magic'": (_model_params(centres="magic"), "'centres' parameter"),
+        "ridge = -1": (_model_params(ridge=-1.0), "'ridge' parameter"),
+    },
+    "elvis": {
+        "a NaN eigenvector": (_set("model.vectors", _nan), "vectors holds"),
+        "a negative eigenvalue": (_set("model.values", lambda a: a - a.max() - 1), "eigenvalues"),
+        "a mean of the wrong length": (_set("model.mean", lambda a: a[:-1]), "mean"),
+        "a declared width that disagrees": (_set("model.shape", lambda a: a + 1), "mean"),
+        "more eigenvectors than n_components": (_model_params(n_components=1), "n_components"),
+        "n_components = 0": (_model_params(n_components=0), "'n_components' parameter"),
+        "output weight 0": (_set("model.weight", lambda a: a * 0), "output weight"),
+    },
+}
+BASELINE_IDS = [(kind, case) for kind in BASELINE_PARAMS for case in
+                [*BASELINE_CASES["any"], *BASELINE_CASES[kind]]]  # fmt: skip
+
+
+@pytest.mark.parametrize("kind, case", BASELINE_IDS, ids=[f"{k}-{c}" for k, c in BASELINE_IDS])
+def test_a_crafted_baseline_network_is_refused_in_one_line(baseline_models, tmp_path, kind, case):
+    _, path, _ = baseline_models(kind)
+    assert_refused(path, tmp_path, *{**BASELINE_CASES["any"], **BASELINE_CASES[kind]}[case])
+
+
+@pytest.mark.parametrize("kind", list(BASELINE_PARAMS))
+def test_an_untampered_baseline_network_loads_and_acts_alike(baseline_models, tmp_path, kind):
+    assert_untampered_copy_acts_alike(*baseline_models(kind)[1:], tmp_path)
