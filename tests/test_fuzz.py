@@ -4,9 +4,14 @@ Each case mutates a valid file (bit flips, truncation, a byte run overwritten, a
 JSON or YAML swapped for another value, a huge declared size) and loads it. A case passes when
 the file loads as a valid object or is refused with the loader's own one-line error; any
 other exception, a hang (hypothesis's per-case deadline) or a case that allocates more than
-``MEMORY_CAP_BYTES`` (traced by tracemalloc) fails it. ``make test`` runs 700 cases of each of its
-six kinds (4,200 in all); ``FUZZ_CASES=100000 pytest tests/test_fuzz.py -n 0 -s``
-is the long run (200,000 cases a loader), and prints the outcomes by kind.
+``MEMORY_CAP_BYTES`` (traced by tracemalloc) fails it. The process's address space is capped
+too (``RLIMIT_AS``, ``HARD_CAP_BYTES`` above what it held before the first case), so a runaway
+allocation fails its case with ``MemoryError`` instead of waking the OOM killer.
+
+The model cases draw their file from every learner's kind (the trees and the baselines'
+networks). ``make test`` runs ``FUZZ_CASES`` (700) cases of each of the six kinds (4,200 in
+all). The slow-marked long run, ``pytest -m slow tests/test_fuzz.py -n 0 -s``, runs
+``LONG_CASES`` of each kind (100,000 a loader) and prints the outcomes by kind.
 """
 
 from __future__ import annotations
@@ -32,7 +37,16 @@ from shoslif_sim.worlds.spec import load_world_file
 from tests.conftest import TINY_WORLD, random_samples
 
 CASES = int(os.environ.get("FUZZ_CASES", "700"))  # per mutation kind and loader
+LONG_CASES = 50_000  # the slow-marked run: two mutation kinds a loader, 100,000 cases
+BUDGETS = [
+    pytest.param(CASES, id="short"),
+    pytest.param(LONG_CASES, id="long", marks=[pytest.mark.slow, pytest.mark.timeout(0)]),
+]
 MEMORY_CAP_BYTES = 256 << 20
+HARD_CAP_BYTES = 2 << 30
+MODEL_KINDS = ["shoslif-state", "shoslif-mdf", "alvinn", "robin", "elvis"]
+MODEL_PARAMS = {"shoslif-state": {"leaf_size": 8}, "shoslif-mdf": {"k": 2},
+                "alvinn": {"epochs": 20}, "robin": {"n_centres": 12}}  # fmt: skip
 OUTCOMES: dict[str, Counter] = {"model": Counter(), "dataset": Counter(), "world": Counter()}
 
 VALUES = st.one_of(
@@ -44,6 +58,51 @@ VALUES = st.one_of(
     st.lists(st.integers(-5, 10**12), max_size=4),
     st.dictionaries(st.text(max_size=8), st.integers(), max_size=3),
 )
+
+
+def _vm_bytes() -> int:
+    """The process's virtual memory size now (Linux)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmSize:"):
+            return int(line.split()[1]) * 1024
+    raise OSError("no VmSize in /proc/self/status")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def address_space_cap():
+    """``RLIMIT_AS`` at ``HARD_CAP_BYTES`` above the address space held now, for this
+    module's cases; the earlier limit afterwards."""
+    resource = pytest.importorskip("resource")
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    cap = _vm_bytes() + HARD_CAP_BYTES
+    if hard != resource.RLIM_INFINITY:
+        cap = min(cap, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
+    yield cap
+    resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def report_outcomes():
+    """After the module's cases: their outcomes by loader and kind, printed (seen with -s) and
+    written as JSON to ``$FUZZ_REPORT`` when it is set."""
+    yield
+    for loader, counts in OUTCOMES.items():
+        if counts:  # a loader not run (-k) prints nothing
+            print(f"\nfuzz {loader}: {sum(counts.values())} cases")
+            for k, v in sorted(counts.items()):
+                print(f"  {k}: {v}")
+    out = os.environ.get("FUZZ_REPORT")
+    if out:
+        Path(out).write_text(json.dumps({k: dict(v) for k, v in OUTCOMES.items()}, indent=1))
+
+
+def test_the_address_space_cap_is_enforced(address_space_cap):
+    """An allocation past the cap fails with MemoryError (and the process lives on)."""
+    with pytest.raises(MemoryError):
+        import numpy as np
+
+        np.ones(HARD_CAP_BYTES + (1 << 30), dtype=np.uint8)
 
 
 def _kind(loader: str, message: str) -> str:
@@ -104,19 +163,23 @@ def _mutate(data: bytes, m) -> bytes:
     return data[:start] + m[2] + data[start + len(m[2]) :]
 
 
-def _fuzz_settings():
-    return settings(max_examples=CASES, deadline=2000, derandomize=True, database=None,
+def _fuzz_settings(budget: int):
+    return settings(max_examples=budget, deadline=2000, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                            HealthCheck.function_scoped_fixture])  # fmt: skip
 
 
 # ------------------------------------------------------------------ the model loader
 @pytest.fixture(scope="module")
-def model_bytes(tmp_path_factory) -> bytes:
+def model_files(tmp_path_factory) -> dict[str, bytes]:
+    """A valid model file of every learner's kind."""
     batch = random_samples(0, (60, 80), n=60)
-    path = tmp_path_factory.mktemp("fuzz") / "state.shoslif"
-    make_agent("shoslif-state", {"leaf_size": 8}, seed=0).fit(batch).save(path)
-    return path.read_bytes()
+    out = {}
+    for kind in MODEL_KINDS:
+        path = tmp_path_factory.mktemp("fuzz") / f"{kind}.shoslif"
+        make_agent(kind, MODEL_PARAMS.get(kind, {}), seed=0).fit(batch).save(path)
+        out[kind] = path.read_bytes()
+    return out
 
 
 def _model_header_swap(data: bytes, where: list[str], value) -> bytes:
@@ -141,7 +204,12 @@ def _model_header_swap(data: bytes, where: list[str], value) -> bytes:
 HEADER_FIELDS = st.sampled_from(
     [["version"], ["kind"], ["params", "k"], ["params", "leaf_size"], ["meta", "tree_params"],
      ["meta", "image_shape"], ["meta", "seen"], ["arrays", "X", "shape"],
-     ["arrays", "X", "dtype"], ["arrays", "left", "shape"], ["arrays"], ["meta"]]
+     ["arrays", "X", "dtype"], ["arrays", "left", "shape"], ["arrays"], ["meta"],
+     ["params", "n_outputs"], ["params", "view"], ["meta", "model_params"],
+     ["meta", "model_params", "hidden"], ["meta", "model_params", "sigma"],
+     ["meta", "model_params", "n_components"], ["meta", "n_samples"],
+     ["arrays", "model.W0", "shape"], ["arrays", "model.centres", "dtype"],
+     ["arrays", "model.vectors", "shape"], ["arrays", "speed_levels", "shape"]]
 )  # fmt: skip
 
 
@@ -151,20 +219,22 @@ def _fuzz_model(tmp_path, data):
     _load_within_limits(load_agent, path, ModelFormatError, "model")
 
 
-def test_fuzz_model_bytes(model_bytes, tmp_path):
-    @_fuzz_settings()
-    @given(MUTATIONS)
-    def case(m):
-        _fuzz_model(tmp_path, _mutate(model_bytes, m))
+@pytest.mark.parametrize("budget", BUDGETS)
+def test_fuzz_model_bytes(model_files, tmp_path, budget):
+    @_fuzz_settings(budget)
+    @given(st.sampled_from(MODEL_KINDS), MUTATIONS)
+    def case(kind, m):
+        _fuzz_model(tmp_path, _mutate(model_files[kind], m))
 
     case()
 
 
-def test_fuzz_model_header_fields(model_bytes, tmp_path):
-    @_fuzz_settings()
-    @given(HEADER_FIELDS, VALUES)
-    def case(where, value):
-        _fuzz_model(tmp_path, _model_header_swap(model_bytes, where, value))
+@pytest.mark.parametrize("budget", BUDGETS)
+def test_fuzz_model_header_fields(model_files, tmp_path, budget):
+    @_fuzz_settings(budget)
+    @given(st.sampled_from(MODEL_KINDS), HEADER_FIELDS, VALUES)
+    def case(kind, where, value):
+        _fuzz_model(tmp_path, _model_header_swap(model_files[kind], where, value))
 
     case()
 
@@ -187,10 +257,11 @@ def _fuzz_dataset(tmp_path, manifest: bytes, chunk: bytes) -> None:
     _load_within_limits(lambda p: open_dataset(p).load(), ds, DatasetError, "dataset")
 
 
-def test_fuzz_dataset_bytes(dataset_files, tmp_path):
+@pytest.mark.parametrize("budget", BUDGETS)
+def test_fuzz_dataset_bytes(dataset_files, tmp_path, budget):
     manifest, chunk = dataset_files
 
-    @_fuzz_settings()
+    @_fuzz_settings(budget)
     @given(st.booleans(), MUTATIONS)
     def case(in_manifest, m):
         if in_manifest:
@@ -209,10 +280,11 @@ MANIFEST_FIELDS = st.sampled_from(
 )  # fmt: skip
 
 
-def test_fuzz_dataset_manifest_fields(dataset_files, tmp_path):
+@pytest.mark.parametrize("budget", BUDGETS)
+def test_fuzz_dataset_manifest_fields(dataset_files, tmp_path, budget):
     manifest, chunk = dataset_files
 
-    @_fuzz_settings()
+    @_fuzz_settings(budget)
     @given(MANIFEST_FIELDS, VALUES)
     def case(where, value):
         m = json.loads(manifest)
@@ -242,8 +314,9 @@ def _fuzz_world(tmp_path, text: bytes) -> None:
     _load_within_limits(load_world_file, path, WorldSpecError, "world")
 
 
-def test_fuzz_world_bytes(tmp_path):
-    @_fuzz_settings()
+@pytest.mark.parametrize("budget", BUDGETS)
+def test_fuzz_world_bytes(tmp_path, budget):
+    @_fuzz_settings(budget)
     @given(MUTATIONS)
     def case(m):
         _fuzz_world(tmp_path, _mutate(WORLD_TEXT, m))
@@ -251,8 +324,9 @@ def test_fuzz_world_bytes(tmp_path):
     case()
 
 
-def test_fuzz_world_fields(tmp_path):
-    @_fuzz_settings()
+@pytest.mark.parametrize("budget", BUDGETS)
+def test_fuzz_world_fields(tmp_path, budget):
+    @_fuzz_settings(budget)
     @given(WORLD_FIELDS, VALUES)
     def case(where, value):
         data = json.loads(json.dumps(TINY_WORLD))
@@ -263,17 +337,3 @@ def test_fuzz_world_fields(tmp_path):
         _fuzz_world(tmp_path, yaml.safe_dump(data, sort_keys=False).encode())
 
     case()
-
-
-def test_report_fuzz_outcomes():
-    """The outcomes of this session's cases (runs last in the file); printed with -s."""
-    assert any(sum(c.values()) > 0 for c in OUTCOMES.values()), OUTCOMES
-    for loader, counts in OUTCOMES.items():
-        if not counts:
-            continue  # a run of one loader alone (-k)
-        print(f"\nfuzz {loader}: {sum(counts.values())} cases")
-        for k, v in sorted(counts.items()):
-            print(f"  {k}: {v}")
-    out = os.environ.get("FUZZ_REPORT")
-    if out:
-        Path(out).write_text(json.dumps({k: dict(v) for k, v in OUTCOMES.items()}, indent=1))
