@@ -214,6 +214,30 @@ def check_out(path: str, option: str, kind: str, overwrite: bool = False) -> Non
             )
 
 
+def usage_line(exc: click.exceptions.UsageError) -> str:
+    """A click usage error as ``<option>: <what>`` on one line (the option or argument it is
+    about first, as every other user error names its file or option first)."""
+    ex = click.exceptions
+    if isinstance(exc, ex.MissingParameter) and exc.param is not None:
+        what = (
+            f"{exc.param.opts[0] if exc.param.opts else exc.param.name}: missing; it is required"
+        )
+        extra = exc.param.type.get_missing_message(param=exc.param, ctx=exc.ctx)
+        text = f"{what} ({extra})" if extra else what
+    elif isinstance(exc, ex.BadParameter) and exc.param is not None:
+        text = f"{exc.param.get_error_hint(exc.ctx).strip(chr(39))}: {exc.message}"
+    elif isinstance(exc, ex.BadOptionUsage) and not isinstance(exc, ex.NoSuchOption):
+        what = exc.message.replace(f"Option {exc.option_name!r} ", "")
+        text = f"{exc.option_name}: {what}"
+    elif isinstance(exc, ex.NoSuchOption):
+        text = f"{exc.option_name}: no such option"
+        if exc.possibilities:
+            text += f"; did you mean {' or '.join(sorted(exc.possibilities))}?"
+    else:
+        text = exc.format_message()
+    return " ".join(text.split())
+
+
 class OneLineErrors(click.Group):
     """Usage errors (an unknown option, a bad value, a missing argument) as one line,
     ``error: <option>: <what>``, exit code 2, like every other user error of the CLI."""
@@ -223,7 +247,7 @@ class OneLineErrors(click.Group):
         try:
             rv = super().main(*args, **kwargs)
         except click.exceptions.UsageError as exc:
-            click.echo(f"error: {' '.join(exc.format_message().split())}", err=True)
+            click.echo(f"error: {usage_line(exc)}", err=True)
             sys.exit(EXIT_USAGE)
         except click.exceptions.Abort:
             click.echo("error: aborted", err=True)

@@ -412,11 +412,14 @@ def test_teach_refuses_bad_teaching_options_before_writing(tmp_path, tiny_world_
 @pytest.mark.parametrize(
     "args, says",
     [
-        (["view", "--world", "eb2_corner", "--out", "x.png", "--seed", "-1"], "--seed"),
-        (["drive", "--bogus"], "--bogus"),
+        (["view", "--world", "eb2_corner", "--out", "x.png", "--seed", "-1"], "error: --seed: "),
+        (["drive", "--bogus"], "error: --bogus: no such option"),
+        (["drive", "--modle", "m"], "did you mean --model?"),
         (["no-such-command"], "no-such-command"),
-        (["view", "--world", "eb2_corner"], "--out"),
-        (["collect", "--world", "eb2_corner", "--laps", "zero", "--out", "d"], "--laps"),
+        (["view", "--world", "eb2_corner"], "error: --out: missing"),
+        (["collect", "--world", "eb2_corner", "--laps", "zero", "--out", "d"], "error: --laps: "),
+        (["drive", "--model", "m", "--world", "w", "--laps"], "error: --laps: requires"),
+        (["train", "--agent", "nope", "--data", "d", "--out", "m"], "error: --agent: 'nope'"),
     ],
 )
 def test_usage_errors_are_one_line(args, says, tmp_path):
