@@ -153,12 +153,15 @@ class BaselineAgent(ImageAgent):
                     f"array speed_levels holds {len(levels)} speeds; expected 1 to "
                     f"max_speed_levels non-negative ones"
                 )
-            want = agent.code.n_outputs + len(levels)
-            if agent.model_.n_outputs_ != want:
+            k = agent.n_outputs  # checked against the network before the code is built
+            if not isinstance(k, int) or isinstance(k, bool) or k < 3:
+                raise ValueError(f"n_outputs is {short(k)}; expected a count of at least 3")
+            if agent.model_.n_outputs_ != k + len(levels):
                 raise ValueError(
                     f"the network has {agent.model_.n_outputs_} outputs; n_outputs and the "
-                    f"speed levels make {want}"
+                    f"speed levels make {k + len(levels)}"
                 )
+            agent.code  # noqa: B018  (the output code's own check of its parameters)
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFormatError(f"{path}: refused ({short(exc, 240)})") from None
         agent.speed_levels_ = levels.astype(np.float64)

@@ -133,6 +133,9 @@ def _load_within_limits(load, path, errors, loader: str) -> None:
         msg = str(exc)
         assert "\n" not in msg and len(msg) < 1000, msg[:2000]
         outcomes[f"refused: {_kind(loader, msg)}"] += 1
+    except MemoryError:  # past the address-space cap; the traceback would hold the memory
+        tracemalloc.stop()
+        raise AssertionError(f"{loader} case: MemoryError past the address-space cap") from None
     finally:
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()

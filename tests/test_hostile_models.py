@@ -242,6 +242,7 @@ BASELINE_CASES = {
         "a NaN speed level": (_set("speed_levels", _nan), "speed_levels.*not finite"),
         "no speed levels": (_set("speed_levels", lambda a: a[:0]), "speed_levels"),
         "n_outputs that the network does not have": (_agent_params(n_outputs=5), "outputs"),
+        "n_outputs = 10^12 (allocated 23 GB)": (_agent_params(n_outputs=10**12), "outputs"),
         "meta.n_samples deleted": (_drop_meta("n_samples"), "n_samples"),
         "meta.model_params deleted": (_drop_meta("model_params"), "model_params"),
         "an unknown network parameter": (_model_params(colour=1), "colour"),
