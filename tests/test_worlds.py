@@ -299,6 +299,15 @@ def test_did_you_mean_suggests_only_keys_of_that_level(tmp_path):
     assert "did you mean 'segments'" in str(_err(tmp_path, data))
 
 
+@pytest.mark.parametrize("key", ["\n", "a\nb", "x" * 5000, "é:é"])
+def test_an_unknown_key_of_any_text_is_named_on_one_short_line(tmp_path, key):
+    """The long fuzz run's find: a key "\n" put a line break into the field's name."""
+    data = _tiny()
+    data["appearance"] = {key: 0}
+    msg = str(_err(tmp_path, data))
+    assert "unknown key" in msg and "\n" not in msg and len(msg) < 400 + len(str(tmp_path))
+
+
 def test_hostile_yaml_is_refused_quickly_in_one_short_line(tmp_path):
     """An alias bomb (billion laughs) as the world's name, a recursive alias, a device that
     never ends and a non-UTF-8 byte: each a one-line refusal naming the file."""

@@ -28,7 +28,7 @@ from pydantic import (
     model_validator,
 )
 
-from .yamlfile import YamlFileError, explain, line_of, loc_to_field, read_yaml
+from .yamlfile import YamlFileError, _short, explain, line_of, loc_to_field, read_yaml
 
 SCHEMA = "shoslif-sim/world-1"
 
@@ -63,12 +63,14 @@ def _check_texture_file(value: str | None, info: ValidationInfo) -> str | None:
     if value is None:
         return None
     base = (info.context or {}).get("base_dir")
+    if len(value) > 4096 or "\x00" in value:
+        raise ValueError("texture file: not a path (longer than 4096 characters or with NUL)")
     path = Path(value)
     if not path.is_absolute() and base is not None:
         path = Path(base) / path
     if not path.is_file():
         raise ValueError(
-            f"texture file not found: {str(path)!r} (expected an image file "
+            f"texture file not found: {_short(str(path), 200)} (expected an image file "
             "relative to the world file)"
         )
     return str(path.resolve())

@@ -10,6 +10,7 @@ the nearest valid key for an unknown one.
 from __future__ import annotations
 
 import difflib
+import re
 from pathlib import Path
 from typing import Any
 
@@ -104,8 +105,10 @@ def loc_to_field(loc: tuple) -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        else:
+        elif re.fullmatch(r"[A-Za-z_][\w-]{0,63}", str(part)):
             out += ("." if out else "") + str(part)
+        else:  # a key of the file's own making: quoted and cut short, on one line
+            out += f"[{_short(str(part), 40)}]"
     return out or "(top level)"
 
 
@@ -144,7 +147,7 @@ def explain(err: dict, fields: list[str], key: str | None = None) -> str:
         key = key if key is not None else str(err["loc"][-1])
         close = difflib.get_close_matches(key, fields, n=1, cutoff=0.6)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        return f"unknown key {key!r}{hint}"
+        return f"unknown key {_short(key, 60)}{hint}"
     if kind == "missing":
         return "required field is missing"
     if kind in ("literal_error", "enum"):
