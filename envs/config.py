@@ -112,6 +112,35 @@ class RandomizeConfig(_Cfg):
     start_yaw_deg: float = Field(5.0, ge=0, le=45)
 
 
+class SerialConfig(_Cfg):
+    """The serial backend (``backend="serial"``): the link, the camera and the safety limits
+    (ROS 2 ``diff_drive_controller``'s: a command watchdog, velocity and acceleration
+    limits)."""
+
+    port: str | None = Field(
+        None, description="a device path or a pyserial URL (socket://, loop://)"
+    )
+    camera: str | None = Field(None, description="an OpenCV source: device index, file or URL")
+    codec: str = Field("labmate", description="the base's wire protocol (a registered codec)")
+    operator: str = Field(
+        "prompt", description="who places the robot at reset: prompt, none, or the emulator's URL"
+    )
+    baudrate: int = Field(115200, ge=300, le=4_000_000)
+    watchdog_s: float = Field(0.5, gt=0, le=10, description="no command this long: stop")
+    max_accel_mps2: float = Field(0.5, gt=0, le=10)
+    max_yaw_accel_dps2: float = Field(180.0, gt=0, le=3600)
+    link_timeout_s: float = Field(0.5, gt=0, le=10, description="no reply this long: link lost")
+    reconnect_attempts: int = Field(6, ge=0, le=100)
+    backoff_s: float = Field(0.2, gt=0, le=10, description="the first reconnect delay (doubling)")
+    max_backoff_s: float = Field(3.0, gt=0, le=60)
+    healthy_s: float = Field(
+        30.0, gt=0, description="an error after this long without one is a first"
+    )
+    camera_max_age_s: float = Field(0.5, gt=0, le=10)
+    camera_wait_s: float = Field(3.0, gt=0, le=60, description="stopped, waiting for the camera")
+    counts_per_rev: int = Field(2000, ge=1, le=1_000_000, description="encoder counts (roboclaw)")
+
+
 class EnvConfig(_Cfg):
     robot: RobotConfig = RobotConfig()
     camera: CameraConfig = CameraConfig()
@@ -119,6 +148,7 @@ class EnvConfig(_Cfg):
     teacher: TeacherConfig = TeacherConfig()
     reward: RewardConfig = RewardConfig()
     randomize: RandomizeConfig = RandomizeConfig()
+    serial: SerialConfig = SerialConfig()
     laps: int = Field(1, ge=1, le=1000, description="a loop episode ends after this many laps")
     max_action_deg: float = Field(45.0, gt=0, le=180, description="action space bound")
 

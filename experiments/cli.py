@@ -125,6 +125,12 @@ def _backends():
     return RegistryChoice(backend_names)
 
 
+def _codecs():
+    from shoslif_sim.envs.backends.codecs import codec_names
+
+    return RegistryChoice(codec_names)
+
+
 def parse_sets(items: tuple[str, ...], hint: str = "--set") -> dict[str, Any]:
     """``key=value`` pairs (values parsed as YAML scalars) as a flat override dict."""
     from shoslif_sim.envs.config import parse_value
@@ -226,13 +232,19 @@ def usage_line(exc: click.exceptions.UsageError) -> str:
         text = f"{what} ({extra})" if extra else what
     elif isinstance(exc, ex.BadParameter) and exc.param is not None:
         text = f"{exc.param.get_error_hint(exc.ctx).strip(chr(39))}: {exc.message}"
+    elif isinstance(exc, ex.BadParameter) and exc.param_hint:
+        hint = exc.param_hint
+        text = f"{hint if isinstance(hint, str) else ' / '.join(hint)}: {exc.message}"
     elif isinstance(exc, ex.BadOptionUsage) and not isinstance(exc, ex.NoSuchOption):
         what = exc.message.replace(f"Option {exc.option_name!r} ", "")
         text = f"{exc.option_name}: {what}"
     elif isinstance(exc, ex.NoSuchOption):
         text = f"{exc.option_name}: no such option"
         if exc.possibilities:
-            text += f"; did you mean {' or '.join(sorted(exc.possibilities))}?"
+            import difflib
+
+            best = difflib.get_close_matches(exc.option_name, list(exc.possibilities), n=1)
+            text += f"; did you mean {(best or sorted(exc.possibilities))[0]}?"
     else:
         text = exc.format_message()
     return " ".join(text.split())
@@ -430,31 +442,117 @@ def reproduce(artefacts, quick, out, seed, as_json):
 @click.option("--laps", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option("--randomize", default=None, help="comma list: lighting,textures,passers-by")
 @click.option("--backend", type=_backends(), default="sim", show_default=True)
+@click.option("--port", default=None, help="serial backend: a device path or pyserial URL")
+@click.option("--camera", default=None, help="serial backend: an OpenCV source (index, file, URL)")
+@click.option("--codec", type=_codecs(), default=None, help="serial backend: the wire protocol")
+@click.option(
+    "--operator",
+    default=None,
+    help="serial backend: who places the robot at reset: prompt (default), none, or the "
+    "emulator's URL",
+)
 @click.option("--trajectory", default=None, help="write the trajectory over the plan (PNG)")
 @click.option("--set", "sets", multiple=True, help="env config override key=value")
 @common
-def drive(model, world, laps, randomize, backend, trajectory, sets, seed, as_json):
+def drive(model, world, laps, randomize, backend, port, camera, codec, operator, trajectory,
+          sets, seed, as_json):  # fmt: skip
     """Drive laps with a trained agent; failures by lap, corner and pose."""
+    from shoslif_sim.envs.backends.capture import CameraError
+    from shoslif_sim.envs.backends.serial_backend import BackendFinalized, LinkError
     from shoslif_sim.registry import load_agent
 
     from .drive import drive as run
 
     if trajectory:
         check_out(trajectory, "--trajectory", "figure")
+    serial = {f"serial.{k}": v for k, v in
+              (("port", port), ("camera", camera), ("codec", codec), ("operator", operator))
+              if v is not None}  # fmt: skip
+    if backend == "serial":
+        for key, option in (("port", "--port"), ("camera", "--camera")):
+            if f"serial.{key}" not in serial and f"serial.{key}" not in parse_sets(sets):
+                raise click.BadParameter("the serial backend needs it", param_hint=option)
+    elif serial:
+        raise click.BadParameter(f"only with --backend serial; got {backend}",
+                                 param_hint=" / ".join(f"--{k[7:]}" for k in serial))  # fmt: skip
 
     agent = load_agent(model)
-    cfg = {**parse_sets(sets), **parse_randomize(randomize)}
-    res = run(
-        agent,
-        world,
-        laps,
-        seed=seed,
-        env_config=cfg,
-        trajectory_png=trajectory,
-        progress=True,
-        backend=backend,
-    )
+    cfg = {**parse_sets(sets), **parse_randomize(randomize), **serial}
+    try:
+        res = run(
+            agent,
+            world,
+            laps,
+            seed=seed,
+            env_config=cfg,
+            trajectory_png=trajectory,
+            progress=True,
+            backend=backend,
+        )
+    except (LinkError, BackendFinalized, CameraError) as exc:  # the robot, not the user
+        msg = " ".join(str(exc).split())
+        where = port or "serial backend"
+        click.echo(f"error: {msg if msg.startswith(where) else f'{where}: {msg}'}", err=True)
+        sys.exit(1)
     emit({"model": model, **res}, as_json, seed)
+
+
+@main.command()
+@click.option("--world", required=True, help=WORLD_HELP)
+@click.option("--codec", type=_codecs(), default="labmate", show_default=True)
+@click.option("--model", default=None, help="render with the camera this model learned from")
+@click.option(
+    "--fault",
+    default=None,
+    help="comma list of fault probabilities per frame: drop=P,delay=P,corrupt=P,truncate=P,"
+    "delay_s=S",
+)
+@click.option("--http-port", type=click.IntRange(0, 65535), default=0, help="0: any free port")
+@click.option("--set", "sets", multiple=True, help="env config override key=value")
+@common
+def emulate(world, codec, model, fault, http_port, sets, seed, as_json):
+    """A device emulator: the simulated robot of WORLD behind a serial line (a pty speaking
+    CODEC) and an MJPEG camera on 127.0.0.1, until stopped (Ctrl-C)."""
+    import signal
+
+    from shoslif_sim.envs.backends.emulator import DeviceEmulator, Faults
+
+    cfg = parse_sets(sets)
+    if model:
+        from shoslif_sim.io import read_header
+
+        cam = read_header(model).get("meta", {}).get("camera") or {}
+        cfg = {**{f"camera.{k}": v for k, v in cam.items()}, **cfg}
+    faults = {}
+    for item in (fault or "").split(","):
+        if not item.strip():
+            continue
+        key, sep, val = item.partition("=")
+        if not sep or key.strip() not in ("drop", "delay", "corrupt", "truncate", "delay_s"):
+            raise click.BadParameter(f"expected key=value of drop, delay, corrupt, truncate, "
+                                     f"delay_s; got {item!r}", param_hint="--fault")  # fmt: skip
+        try:
+            faults[key.strip()] = float(val)
+        except ValueError:
+            raise click.BadParameter(
+                f"{key}: not a number: {val!r}", param_hint="--fault"
+            ) from None
+    emu = DeviceEmulator(world, codec, cfg, Faults(**faults, seed=seed), http_port)
+    ready = {"port": emu.port, "camera": emu.camera_url, "operator": emu.url, "codec": codec}
+    if as_json:
+        click.echo(json.dumps(ready), nl=True)
+    else:
+        click.echo(f"serial port: {emu.port}\ncamera: {emu.camera_url}\noperator: {emu.url}")
+    sys.stdout.flush()
+    signal.signal(signal.SIGTERM, lambda *a: emu.stopped.set())
+    try:
+        emu.serve()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        status = emu.status()
+        emu.close()
+    emit({"emulated": world, **status}, as_json, seed)
 
 
 _POSITIVE = click.FloatRange(min=0, min_open=True)

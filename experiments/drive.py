@@ -137,12 +137,15 @@ def drive(
         "failures": failures,
         "steps": len(lateral),
         "min_correlation": round(float(min(corrs)), 3) if corrs else None,
+        "pose_source": getattr(env.backend, "pose_source", "ground truth"),
         "camera": {
             k: getattr(env.config.camera, k)
             for k in ("width_px", "height_px", "fov_deg", "fisheye", "tilt_deg")
         },
         "seconds": round(time.perf_counter() - t0, 2),
     }
+    if hasattr(env.backend, "link_stats"):  # a real robot: what its link went through
+        result["link"] = env.backend.link_stats()
     if views:
         result["views"] = shown
     if trajectories:

@@ -30,6 +30,7 @@ import numpy as np
 from shoslif_sim.data import SampleBatch
 from shoslif_sim.envs import CorridorEnv, Driver, time_limit_steps
 from shoslif_sim.envs.backends import require
+from shoslif_sim.envs.backends.base import Stoppable
 from shoslif_sim.protocols import Introspection, Introspective
 from shoslif_sim.vocabulary import IMAGE_SHAPE, Command, Pose2D
 
@@ -403,6 +404,10 @@ class Episode:
                 r.correlations.append(float(status.correlation))
             if cmd is None:
                 r.outcome = "novelty_stop"
+                if isinstance(env.backend, Stoppable):  # a real robot stops now, and says why
+                    corr = status.correlation
+                    why = "" if corr is None else f" (correlation {corr:.2f})"
+                    env.backend.stop(f"novelty stop: the view is unlike anything learned{why}")
                 break
             if self.record_trace:
                 r.trace.append(self._row(info, cmd, status))

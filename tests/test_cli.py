@@ -414,7 +414,7 @@ def test_teach_refuses_bad_teaching_options_before_writing(tmp_path, tiny_world_
     [
         (["view", "--world", "eb2_corner", "--out", "x.png", "--seed", "-1"], "error: --seed: "),
         (["drive", "--bogus"], "error: --bogus: no such option"),
-        (["drive", "--modle", "m"], "did you mean --model?"),
+        (["drive", "--worl", "w"], "did you mean --world?"),
         (["no-such-command"], "no-such-command"),
         (["view", "--world", "eb2_corner"], "error: --out: missing"),
         (["collect", "--world", "eb2_corner", "--laps", "zero", "--out", "d"], "error: --laps: "),

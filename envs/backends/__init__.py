@@ -1,6 +1,8 @@
 """Robot backends behind one interface, and the registry the env builds them from.
 
-``make_backend("sim", layout, config)`` builds the PyBullet simulation; a new backend is
+``make_backend("sim", layout, config)`` builds the PyBullet simulation and
+``make_backend("serial", layout, config)`` a real robot on a serial line with a camera
+(``config.serial``: the port, camera, codec and safety limits); a new backend is
 registered with :func:`register_backend` (a name and a factory ``(layout, config) ->
 RobotBackend``) and is then a choice of ``CorridorEnv(backend=...)``.  Factories import their
 backend's module only when called, so the env imports no simulator itself.
@@ -53,7 +55,14 @@ def _pybullet(layout, config) -> RobotBackend:
     return PyBulletBackend(layout, config.robot, config.camera, config.physics)
 
 
+def _serial(layout, config) -> RobotBackend:
+    from .serial_backend import SerialBackend
+
+    return SerialBackend(config.serial, config.robot, config.camera, config.physics.control_hz)
+
+
 register_backend("sim", _pybullet)
+register_backend("serial", _serial)
 
 __all__ = [
     "CAPABILITIES",

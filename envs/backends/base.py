@@ -12,7 +12,8 @@ What only some backends can do is declared as its own protocol and checked with
   shots of teaching and collection, the image bank);
 * :class:`EpisodeRandomizing`: per-episode appearance (lighting, texture variant,
   passers-by) and the sensor-noise stream, drawn by the env from its ``np_random``;
-* :class:`WithPassersBy`: where the passers-by are (for ``render()``).
+* :class:`WithPassersBy`: where the passers-by are (for ``render()``);
+* :class:`Stoppable`: stop now and say why (a real robot's novelty stop).
 """
 
 from __future__ import annotations
@@ -104,10 +105,19 @@ class WithPassersBy(Protocol):
         ...
 
 
+@runtime_checkable
+class Stoppable(Protocol):
+    """A backend that can be told to stop now, and why (a real robot: the agent's novelty
+    stop reaches the wheels, and the operator sees the reason)."""
+
+    def stop(self, reason: str) -> None: ...
+
+
 CAPABILITIES = {
     "teleport": Teleporting,
     "per-episode randomisation": EpisodeRandomizing,
     "passers-by": WithPassersBy,
+    "stop with a reason": Stoppable,
 }
 
 

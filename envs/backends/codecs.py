@@ -144,7 +144,7 @@ def _finite(*values: float) -> None:
 
 def _clamp_int(v: float, bits: int) -> int:
     hi = (1 << (bits - 1)) - 1
-    return int(max(-hi, min(hi, round(v))))
+    return int(round(max(-hi, min(hi, v))))  # clamped first: a huge finite value saturates
 
 
 # ====================================================================== labmate
@@ -405,8 +405,7 @@ class RoboClawCodec:
         self._enabled = True
 
     def disable(self, link: Link) -> None:
-        self.stop(link)
-        self._enabled = False
+        self._enabled = False  # a RoboClaw has no disable: the host's stop is the last word
 
     def _counts_per_s(self, v_mps: float, omega_radps: float) -> tuple[int, int]:
         g = self.geometry

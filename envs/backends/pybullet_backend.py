@@ -62,6 +62,8 @@ class PyBulletBackend:
     """A :class:`~shoslif_sim.envs.backends.base.RobotBackend` in simulation, with every
     optional capability: ``teleport``, ``configure_episode`` and ``people_positions``."""
 
+    pose_source = "ground truth"
+
     def __init__(
         self,
         world: str | WorldSpec | Layout,
