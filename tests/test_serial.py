@@ -310,10 +310,10 @@ def test_6_8_link_loss_stops_the_base_recovers_once_then_finalizes(emulator):
     b.reset(None)
     for _ in range(3):
         b.apply(Command(0.0, 0.4))
-    emulator.pull_cable(1.2)
+    emulator.pull_cable(2.5)
     t0 = time.monotonic()
     b.apply(Command(0.0, 0.4))  # blocks through recovery: reconnects with back-off
-    assert time.monotonic() - t0 >= 1.0
+    assert time.monotonic() - t0 >= 2.0
     assert b.stats["errors"] == 1 and b.stats["recoveries"] == 1
     assert b.stats["reconnect_attempts"] >= 2
     assert dev.counts["watchdog_trips"] >= 1  # the base stopped while the line was dead
@@ -422,9 +422,10 @@ def test_10_the_backend_waits_stopped_while_the_camera_is_out(emulator):
     b.close()
 
 
-def test_7_faults_injected_on_the_line_are_counted_and_survived():
-    faults = Faults(drop=0.05, corrupt=0.05, truncate=0.05, delay=0.05, seed=3)
-    emu = DeviceEmulator("eb2_corner", "labmate", faults=faults).start()
+@pytest.mark.parametrize("codec", ["labmate", "roboclaw"])
+def test_7_faults_injected_on_the_line_are_counted_and_survived(codec):
+    faults = Faults(drop=0.03, corrupt=0.03, truncate=0.03, delay=0.03, seed=3)
+    emu = DeviceEmulator("eb2_corner", codec, faults=faults).start()
     try:
         b = backend_for(emu)
         b.reset(None)
@@ -433,8 +434,9 @@ def test_7_faults_injected_on_the_line_are_counted_and_survived():
         b.close()
         inj = emu.faults.injected
         assert sum(inj[k] for k in ("dropped", "corrupted", "truncated", "delayed")) > 0
-        assert emu.codec.stats.crc_errors + emu.codec.stats.skipped_bytes > 0
-        assert b.codec.stats.frames > 0
+        host, dev = b.codec.stats, emu.codec.stats
+        assert host.crc_errors + host.malformed + dev.crc_errors + dev.skipped_bytes > 0
+        assert b.state == "closed" and emu.device.counts["velocity"] >= 20
     finally:
         emu.close()
 

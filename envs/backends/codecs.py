@@ -373,27 +373,39 @@ class RoboClawCodec:
         self._enabled = False
 
     # -------------------------------------------------------------- host side
+    RETRIES = 2  # a garbled or missing reply is asked again (as Basicmicro's drivers do)
+
     def _write(self, link: Link, cmd: int, data: bytes = b"", timeout_s: float = 0.2) -> None:
         pkt = bytes([self.address, cmd]) + data
-        link.write(pkt + struct.pack(">H", crc_xmodem(pkt)))
-        ack = link.read(1, timeout_s)
+        pkt += struct.pack(">H", crc_xmodem(pkt))
+        for _ in range(self.RETRIES + 1):
+            link.write(pkt)
+            ack = link.read(1, timeout_s)
+            if ack and ack[0] == ACK:
+                return
+            self.stats.malformed += 1
+            link.read_available()  # whatever is left of a garbled reply
         if not ack:
             raise LinkTimeout(f"roboclaw: no ack to command {cmd}")
-        if ack[0] != ACK:
-            raise CodecError(f"roboclaw: command {cmd} answered {ack[0]:#04x}, not an ack")
+        raise CodecError(f"roboclaw: command {cmd} answered {ack[0]:#04x}, not an ack")
 
     def _read(self, link: Link, cmd: int, fmt: str, timeout_s: float = 0.2) -> tuple:
         pkt = bytes([self.address, cmd])
-        link.write(pkt)
         n = struct.calcsize(fmt) + 2
-        data = link.read(n, timeout_s)
+        for _ in range(self.RETRIES + 1):
+            link.write(pkt)
+            data = link.read(n, timeout_s)
+            if len(data) == n:
+                body, (crc,) = data[:-2], struct.unpack(">H", data[-2:])
+                if crc == crc_xmodem(pkt + body):
+                    return struct.unpack(fmt, body)
+                self.stats.crc_errors += 1
+            else:
+                self.stats.malformed += 1
+            link.read_available()
         if len(data) < n:
             raise LinkTimeout(f"roboclaw: {len(data)} of {n} bytes in reply to command {cmd}")
-        body, (crc,) = data[:-2], struct.unpack(">H", data[-2:])
-        if crc != crc_xmodem(pkt + body):
-            self.stats.crc_errors += 1
-            raise CodecError(f"roboclaw: reply to command {cmd} fails its CRC")
-        return struct.unpack(fmt, body)
+        raise CodecError(f"roboclaw: reply to command {cmd} fails its CRC")
 
     def configure(self, link: Link, watchdog_s: float) -> None:
         _finite(watchdog_s)

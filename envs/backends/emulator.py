@@ -338,7 +338,8 @@ class DeviceEmulator:
         self.stopped = threading.Event()
         self.requests: queue.Queue = queue.Queue()
         self._pulled_until = 0.0
-        self._delayed: list[tuple[float, int, bytes]] = []
+        self._delayed: list[tuple[float, int, bytes]] = []  # to the host, and to the device
+        self._delayed_in: list[tuple[float, int, bytes]] = []
         self._n = 0
         self.server = ThreadingHTTPServer(("127.0.0.1", int(http_port)), _handler(self))
         self.server.daemon_threads = True
@@ -381,8 +382,17 @@ class DeviceEmulator:
     def _receive(self, data: bytes) -> None:
         if self._pulled():
             return
-        data, delayed = self.faults.apply(data)  # inbound faults: delays are dropped too
-        for req in self.codec.feed(data if not delayed else b""):
+        data, delayed = self.faults.apply(data)
+        if delayed:  # it reaches the device later
+            self._n += 1
+            heapq.heappush(
+                self._delayed_in, (time.monotonic() + self.faults.delay_s, self._n, data)
+            )
+            return
+        self._feed(data)
+
+    def _feed(self, data: bytes) -> None:
+        for req in self.codec.feed(data):
             self.device.handle(req)
             self._send(self.codec.reply(req, self.device))
 
@@ -399,6 +409,8 @@ class DeviceEmulator:
             now = time.monotonic()
             while self._delayed and self._delayed[0][0] <= now:
                 self._write(heapq.heappop(self._delayed)[2])
+            while self._delayed_in and self._delayed_in[0][0] <= now:
+                self._feed(heapq.heappop(self._delayed_in)[2])
             wait = max(min(next_tick - now, 0.02), 0.0)
             r, _, _ = select.select([self.master], [], [], wait)
             if r:
