@@ -373,12 +373,13 @@ class RoboClawCodec:
         self._enabled = False
 
     # -------------------------------------------------------------- host side
-    RETRIES = 2  # a garbled or missing reply is asked again (as Basicmicro's drivers do)
+    RETRIES = 3  # a garbled or missing reply is asked again (as Basicmicro's drivers do)
 
     def _write(self, link: Link, cmd: int, data: bytes = b"", timeout_s: float = 0.2) -> None:
         pkt = bytes([self.address, cmd]) + data
         pkt += struct.pack(">H", crc_xmodem(pkt))
         for _ in range(self.RETRIES + 1):
+            link.read_available()  # a late reply to an earlier request is not this one's
             link.write(pkt)
             ack = link.read(1, timeout_s)
             if ack and ack[0] == ACK:
@@ -393,6 +394,7 @@ class RoboClawCodec:
         pkt = bytes([self.address, cmd])
         n = struct.calcsize(fmt) + 2
         for _ in range(self.RETRIES + 1):
+            link.read_available()
             link.write(pkt)
             data = link.read(n, timeout_s)
             if len(data) == n:
