@@ -544,7 +544,10 @@ def emulate(world, codec, model, fault, http_port, sets, seed, as_json):
     else:
         click.echo(f"serial port: {emu.port}\ncamera: {emu.camera_url}\noperator: {emu.url}")
     sys.stdout.flush()
-    signal.signal(signal.SIGTERM, lambda *a: emu.stopped.set())
+    # Ctrl-C and SIGTERM stop it, whatever disposition this process inherited (a parent
+    # may have left SIGINT ignored, as pytest-xdist's workers do)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *a: emu.stopped.set())
     try:
         emu.serve()
     except KeyboardInterrupt:

@@ -171,6 +171,14 @@ def backend_for(emu: DeviceEmulator, **cfg) -> SerialBackend:
     return SerialBackend(sc, control_hz=6.0, install_sigint=False)
 
 
+def moving(emu: DeviceEmulator, **cfg) -> SerialBackend:
+    """A backend on ``emu``, reset and driving straight at 0.4 m/s for one period."""
+    b = backend_for(emu, **cfg)
+    b.reset(None)
+    b.apply(Command(0.0, 0.4))
+    return b
+
+
 def _wait(cond, timeout_s=5.0):
     t0 = time.monotonic()
     while not cond():
@@ -198,9 +206,7 @@ def test_1_no_command_for_the_watchdog_time_stops_the_device(emulator):
 
 
 def test_1_the_host_watchdog_stops_the_base_when_the_host_stops_commanding(emulator):
-    b = backend_for(emulator)
-    b.reset(None)
-    b.apply(Command(0.0, 0.4))
+    b = moving(emulator)
     stops = emulator.device.counts["stop"]
     time.sleep(1.0)  # no command: the host's watchdog sends a stop
     assert b.stats["watchdog_stops"] == 1 and emulator.device.counts["stop"] == stops + 1
@@ -209,9 +215,7 @@ def test_1_the_host_watchdog_stops_the_base_when_the_host_stops_commanding(emula
 
 
 def test_2_a_command_older_than_the_watchdog_time_is_not_sent(emulator):
-    b = backend_for(emulator)
-    b.reset(None)
-    b.apply(Command(0.0, 0.4))
+    b = moving(emulator)
     sent = b.stats["commands_sent"]
     time.sleep(0.7)  # the next command would be computed from a frame 0.7 s old
     b.apply(Command(0.0, 0.4))
@@ -222,9 +226,7 @@ def test_2_a_command_older_than_the_watchdog_time_is_not_sent(emulator):
 
 
 def test_3_a_nan_command_is_refused_and_the_base_stopped(emulator):
-    b = backend_for(emulator)
-    b.reset(None)
-    b.apply(Command(0.0, 0.4))
+    b = moving(emulator)
     n = emulator.device.counts["velocity"]
     for bad in (Command(math.nan, 0.4), Command(0.0, math.inf), [1.0, float("-inf")]):
         with pytest.raises(ValueError):
