@@ -28,7 +28,14 @@ import numpy as np
 from shoslif_sim.agent import ImageAgent, drive_labels
 from shoslif_sim.data import SampleBatch
 from shoslif_sim.features import kmeans
-from shoslif_sim.io import ModelFormatError, checked_state, json_values, short, state_array
+from shoslif_sim.io import (
+    ModelFormatError,
+    checked_state,
+    json_values,
+    refused,
+    short,
+    state_array,
+)
 from shoslif_sim.vocabulary import Command
 
 from .coding import GaussianCode
@@ -163,7 +170,7 @@ class BaselineAgent(ImageAgent):
                 )
             agent.code  # noqa: B018  (the output code's own check of its parameters)
         except (KeyError, TypeError, ValueError) as exc:
-            raise ModelFormatError(f"{path}: refused ({short(exc, 240)})") from None
+            raise refused(path, exc) from None
         agent.speed_levels_ = levels.astype(np.float64)
         agent.n_samples_ = n_samples
         agent._check_input_size(path, agent.model_.n_features_in_, "the network's inputs")

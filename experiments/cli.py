@@ -12,6 +12,7 @@ The choices come from the registries: agents (:mod:`shoslif_sim.registry`), robo
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import platform
@@ -468,16 +469,17 @@ def drive(model, world, laps, randomize, backend, port, camera, codec, operator,
     serial = {f"serial.{k}": v for k, v in
               (("port", port), ("camera", camera), ("codec", codec), ("operator", operator))
               if v is not None}  # fmt: skip
+    overrides = parse_sets(sets)
     if backend == "serial":
         for key, option in (("port", "--port"), ("camera", "--camera")):
-            if f"serial.{key}" not in serial and f"serial.{key}" not in parse_sets(sets):
+            if f"serial.{key}" not in serial and f"serial.{key}" not in overrides:
                 raise click.BadParameter("the serial backend needs it", param_hint=option)
     elif serial:
         raise click.BadParameter(f"only with --backend serial; got {backend}",
                                  param_hint=" / ".join(f"--{k[7:]}" for k in serial))  # fmt: skip
 
     agent = load_agent(model)
-    cfg = {**parse_sets(sets), **parse_randomize(randomize), **serial}
+    cfg = {**overrides, **parse_randomize(randomize), **serial}
     try:
         res = run(
             agent,
@@ -523,20 +525,18 @@ def emulate(world, codec, model, fault, http_port, sets, seed, as_json):
 
         cam = read_header(model).get("meta", {}).get("camera") or {}
         cfg = {**{f"camera.{k}": v for k, v in cam.items()}, **cfg}
-    faults = {}
-    for item in (fault or "").split(","):
-        if not item.strip():
-            continue
-        key, sep, val = item.partition("=")
-        if not sep or key.strip() not in ("drop", "delay", "corrupt", "truncate", "delay_s"):
-            raise click.BadParameter(f"expected key=value of drop, delay, corrupt, truncate, "
-                                     f"delay_s; got {item!r}", param_hint="--fault")  # fmt: skip
-        try:
-            faults[key.strip()] = float(val)
-        except ValueError:
-            raise click.BadParameter(
-                f"{key}: not a number: {val!r}", param_hint="--fault"
-            ) from None
+    faults = parse_sets(tuple(i for i in (fault or "").split(",") if i.strip()), "--fault")
+    for key, val in faults.items():
+        if key not in ("drop", "delay", "corrupt", "truncate", "delay_s"):
+            raise click.BadParameter(f"{key}: expected drop, delay, corrupt, truncate or delay_s",
+                                     param_hint="--fault")  # fmt: skip
+        number = None
+        if not isinstance(val, bool):
+            with contextlib.suppress(TypeError, ValueError):  # "1e-2" is a string to YAML
+                number = float(val)
+        if number is None:
+            raise click.BadParameter(f"{key}: not a number: {val!r}", param_hint="--fault")
+        faults[key] = number
     emu = DeviceEmulator(world, codec, cfg, Faults(**faults, seed=seed), http_port)
     ready = {"port": emu.port, "camera": emu.camera_url, "operator": emu.url, "codec": codec}
     if as_json:

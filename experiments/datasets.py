@@ -62,8 +62,8 @@ class Entry(_Loose):
 
     index: StrictInt = Field(ge=0)
     samples: StrictInt = Field(ge=0)
-    file: str | None = Field(None, pattern=CHUNK_NAME.pattern)
-    sha256: str | None = Field(None, pattern=r"[0-9a-f]{64}")
+    file: str | None = Field(None, pattern=f"^{CHUNK_NAME.pattern}$")  # anchored: the whole name
+    sha256: str | None = Field(None, pattern=r"^[0-9a-f]{64}$")
 
 
 class Counts(_Loose):
@@ -229,9 +229,6 @@ class Dataset:
         if not isinstance(self.manifest, dict) or self.manifest.get("schema") != SCHEMA:
             got = self.manifest.get("schema") if isinstance(self.manifest, dict) else None
             raise DatasetError(f"{mpath}: schema {short(got, 60)}; this version reads {SCHEMA!r}")
-        for key in ("episodes", "counts", "fields"):
-            if key not in self.manifest:
-                raise DatasetError(f"{mpath}: manifest lacks {key!r}")
         try:
             Manifest.model_validate(self.manifest)
         except ValidationError as exc:
@@ -267,7 +264,7 @@ class Dataset:
                 else IMAGE_SHAPE
             )
         path = self.path / entry["file"]
-        if not CHUNK_NAME.fullmatch(str(entry["file"])) or path.is_symlink():
+        if path.is_symlink():  # the name is the schema's (episode-NNNNNN.npz, nothing else)
             raise DatasetError(
                 f"{self.path / MANIFEST}: chunk {str(entry['file'])[:60]!r} is not a chunk of "
                 "this folder (episode-NNNNNN.npz, no link)"

@@ -31,8 +31,8 @@ from .io import (
     from_params,
     json_values,
     load_model,
+    refused,
     save_model,
-    short,
 )
 from .preprocess import Preprocessor
 from .protocols import FRAME_KINDS, Agent, Introspection
@@ -203,7 +203,7 @@ class ImageAgent(BaseEstimator):
         try:
             d = self._input_size()
         except (ValueError, TypeError) as exc:
-            raise ModelFormatError(f"{path}: refused ({short(exc, 240)})") from None
+            raise refused(path, exc) from None
         if d != n:
             raise ModelFormatError(
                 f"{path}: {what} have {n} features; an image of shape "

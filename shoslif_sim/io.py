@@ -144,8 +144,6 @@ def _read_member(z: zipfile.ZipFile, name: str, limit: int) -> bytes:
     except (RuntimeError, NotImplementedError, EOFError, zlib_error()) as exc:
         # an encryption flag, an unknown compression method, a cut or corrupt stream
         raise zipfile.BadZipFile(str(exc)) from None
-    if len(data) > limit:  # pragma: no cover - zipfile already stops at file_size
-        raise ValueError(f"holds more than the limit of {limit} bytes")
     return data
 
 
@@ -313,6 +311,16 @@ def from_params(cls, params: dict[str, Any], path: str | Path):
     return cls(**params)
 
 
+LOAD_ERRORS = (ValueError, TypeError, KeyError, IndexError, OverflowError)
+
+
+def refused(path: str | Path, exc: BaseException) -> ModelFormatError:
+    """The one-line refusal of a model file whose fields a loader could not use (one of
+    :data:`LOAD_ERRORS`): a missing field by its name, any other error cut short."""
+    what = f"missing field {exc}" if isinstance(exc, KeyError) else short(exc, 240)
+    return ModelFormatError(f"{path}: refused ({what})")
+
+
 def checked_state(path: str | Path, cls, header: dict[str, Any], arrays: dict[str, np.ndarray]):
     """``cls.from_state(params, arrays, meta)`` of a loaded model, with the parameters it
     does not take, a parameter it refuses and a missing or malformed array or field each a
@@ -323,9 +331,8 @@ def checked_state(path: str | Path, cls, header: dict[str, Any], arrays: dict[st
         return cls.from_state(params, arrays, header.get("meta", {}))
     except ModelFormatError:
         raise
-    except (ValueError, TypeError, KeyError, IndexError, OverflowError) as exc:
-        what = f"missing field {exc}" if isinstance(exc, KeyError) else short(exc, 240)
-        raise ModelFormatError(f"{path}: refused ({what})") from None
+    except LOAD_ERRORS as exc:
+        raise refused(path, exc) from None
 
 
 def load_model(

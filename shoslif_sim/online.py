@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Estimator, check_X, check_y
+from .io import state_array
 
 
 class TreeNode:
@@ -109,11 +110,8 @@ def check_flat_tree(a: dict[str, np.ndarray], meta: dict, per_node: tuple[str, .
                if k not in a]  # fmt: skip
     if missing:
         raise ValueError(f"arrays {missing} are missing")
-    X, y = a["X"], a["y"]
-    if X.ndim != 2 or X.dtype.kind not in "fiu" or not np.all(np.isfinite(X)):
-        raise ValueError(f"X is {X.dtype} {list(X.shape)}; expected finite samples (n, d)")
-    if y.ndim != 2 or len(y) != len(X) or y.dtype.kind not in "fiu" or not np.all(np.isfinite(y)):
-        raise ValueError(f"y is {y.dtype} {list(y.shape)}; expected {len(X)} finite rows")
+    X = state_array(a, "X", (None, None))
+    state_array(a, "y", (len(X), None))
     left, right = a["left"], a["right"]
     if left.ndim != 1 or len(left) < 1 or left.dtype.kind not in "iu":
         raise ValueError("left: not one integer per node")

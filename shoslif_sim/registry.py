@@ -21,7 +21,7 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from .io import ModelFormatError, read_header, short
+from .io import LOAD_ERRORS, ModelFormatError, read_header, refused, short
 
 ENTRY_POINT_GROUP = "shoslif_sim.agents"
 KIND_PREFIX = "agent/"
@@ -76,9 +76,8 @@ class AgentSpec:
             return self.cls.load(path)
         except (ModelFormatError, OSError):
             raise
-        except (ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError) as exc:
-            what = f"missing field {exc}" if isinstance(exc, KeyError) else short(exc, 240)
-            raise ModelFormatError(f"{path}: refused ({what})") from None
+        except (*LOAD_ERRORS, AttributeError) as exc:
+            raise refused(path, exc) from None
 
 
 _REGISTERED: dict[str, type] = {}

@@ -24,6 +24,7 @@ import numpy as np
 from . import _kernels as K
 from .base import Estimator, check_random_state, check_X, check_y
 from .features import bin_labels, dkl, dominant_mef, hierarchical_labels, kmeans
+from .io import state_array
 
 FEATURES = ("mef", "mdf")
 
@@ -568,9 +569,7 @@ class RPTRegressor(Estimator):
             raise ValueError(f"arrays {missing} are missing")
         if "single_output" not in meta:
             raise ValueError("meta.single_output is missing")
-        X, y = arrays["X"], arrays["y"]
-        if X.ndim != 2 or X.dtype.kind not in "fiu" or not np.all(np.isfinite(X)):
-            raise ValueError(f"X is {X.dtype} {list(X.shape)}; expected finite samples (n, d)")
+        X, y = state_array(arrays, "X", (None, None)), arrays["y"]
         if y.ndim not in (1, 2) or len(y) != len(X) or y.dtype.kind not in "fiu":
             raise ValueError(f"y is {y.dtype} {list(y.shape)}; expected {len(X)} rows of numbers")
         est.tree_ = Tree(**{a: arrays[f"tree.{a}"] for a in Tree.ARRAYS})

@@ -38,6 +38,7 @@ import numpy as np
 from .agent import OnlineTreeAgent
 from .base import not_fitted
 from .data import SampleBatch
+from .io import state_array
 from .preprocess import GLOBAL_SHAPE, attention_windows, global_view, normalise
 from .protocols import Introspection
 from .srpt import SRPTRegressor
@@ -379,13 +380,8 @@ class StateAgent(OnlineTreeAgent):
         return {"transitions": self.transitions_}
 
     def _load_extra(self, arrays: dict[str, np.ndarray]) -> None:
-        t = arrays.get("transitions")
-        if (
-            t is None
-            or t.shape != (N_STATES, N_STATES)
-            or t.dtype.kind not in "iu"
-            or np.any(t < 0)
-        ):
+        t = state_array(arrays, "transitions", (N_STATES, N_STATES), kinds="iu")
+        if np.any(t < 0):
             raise ValueError(f"transitions: expected {N_STATES} x {N_STATES} counts")
         self.transitions_ = t
 

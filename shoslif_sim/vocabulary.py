@@ -21,6 +21,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .io import short
+
 # ---------------------------------------------------------------------------------- states
 STATE_NAMES = ("S", "A", "L", "LZ", "R", "RZ")
 S, A, L, LZ, R, RZ = range(6)
@@ -97,7 +99,7 @@ def as_command(action: Any) -> Command:
         # strings, booleans, objects: not numbers, even where float() would take them
         if arr is None:
             raise ValueError(
-                f"malformed action {_short(action)}: expected two numbers "
+                f"malformed action {short(action)}: expected two numbers "
                 "[heading_correction_deg, speed_mps] or a Command"
             ) from None
         if arr.shape != (2,):
@@ -107,13 +109,11 @@ def as_command(action: Any) -> Command:
             )
         vals = (arr[0], arr[1])
     if any(isinstance(x, (bool, np.bool_, str, bytes)) for x in vals):
-        raise ValueError(f"malformed action {_short(action)}: its fields must be numbers")
+        raise ValueError(f"malformed action {short(action)}: its fields must be numbers")
     try:
         h, v = float(vals[0]), float(vals[1])
     except (TypeError, ValueError):
-        raise ValueError(
-            f"malformed action {_short(action)}: its fields must be numbers"
-        ) from None
+        raise ValueError(f"malformed action {short(action)}: its fields must be numbers") from None
     if not (math.isfinite(h) and math.isfinite(v)):
         raise ValueError(
             f"refused action with a non-finite value: heading_correction_deg={h}, speed_mps={v}"
@@ -132,9 +132,3 @@ class Pose2D:
 
     def as_tuple(self) -> tuple[float, float, float]:
         return (self.x_m, self.y_m, self.yaw_rad)
-
-
-def _short(value: Any, n: int = 80) -> str:
-    """``repr(value)`` cut to ``n`` characters, for an error line."""
-    text = repr(value)
-    return text if len(text) <= n else text[: n - 3] + "..."

@@ -28,7 +28,9 @@ from pydantic import (
     model_validator,
 )
 
-from .yamlfile import YamlFileError, _short, explain, line_of, loc_to_field, read_yaml
+from shoslif_sim.io import short
+
+from .yamlfile import YamlFileError, explain, line_of, loc_to_field, read_yaml
 
 SCHEMA = "shoslif-sim/world-1"
 
@@ -70,7 +72,7 @@ def _check_texture_file(value: str | None, info: ValidationInfo) -> str | None:
         path = Path(base) / path
     if not path.is_file():
         raise ValueError(
-            f"texture file not found: {_short(str(path), 200)} (expected an image file "
+            f"texture file not found: {short(str(path), 200)} (expected an image file "
             "relative to the world file)"
         )
     return str(path.resolve())

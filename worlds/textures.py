@@ -24,6 +24,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from shoslif_sim.io import atomic_file
+
 from .layout import Cell, Layout
 
 PANEL_M = 2.0
@@ -530,14 +532,9 @@ def _write_entry(root: Path, built) -> dict[str, tuple[list[Panel], Path, np.nda
             raise OSError(f"cannot write texture atlas {tmp}")
         os.replace(tmp, path)
         out[k] = (panels, path, atlas.uvs)
-    fd, tmp = tempfile.mkstemp(suffix=".npz", dir=root)
-    os.close(fd)
-    with open(tmp, "wb") as f:
+    with atomic_file(root / "uvs.npz") as f:
         np.savez(f, **{k: v[2] for k, v in out.items()})
-    os.replace(tmp, root / "uvs.npz")
     sums = {name: _sha(root / name) for name in ["uvs.npz", *(f"{k}.png" for k in out)]}
-    fd, tmp = tempfile.mkstemp(suffix=".json", dir=root)
-    with os.fdopen(fd, "w") as f:
+    with atomic_file(root / SUMS, "w") as f:
         json.dump(sums, f)
-    os.replace(tmp, root / SUMS)
     return out

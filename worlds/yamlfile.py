@@ -12,9 +12,10 @@ from __future__ import annotations
 import difflib
 import re
 from pathlib import Path
-from typing import Any
 
 import yaml
+
+from shoslif_sim.io import short
 
 MAX_BYTES = 4 * 2**20  # a configuration or world file is small; anything larger is refused
 MAX_NODES = 100_000  # scalars, lists and mappings once aliases are expanded (a file's own: ~1,000)
@@ -108,7 +109,7 @@ def loc_to_field(loc: tuple) -> str:
         elif re.fullmatch(r"[A-Za-z_][\w-]{0,63}", str(part)):
             out += ("." if out else "") + str(part)
         else:  # a key of the file's own making: quoted and cut short, on one line
-            out += f"[{_short(str(part), 40)}]"
+            out += f"[{short(str(part), 40)}]"
     return out or "(top level)"
 
 
@@ -133,11 +134,6 @@ def line_of(node: yaml.Node | None, loc: tuple) -> int | None:
     return line
 
 
-def _short(value: Any, limit: int = 120) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
 def explain(err: dict, fields: list[str], key: str | None = None) -> str:
     """One pydantic error in plain words, with 'did you mean' (among ``fields``) for an
     unknown key (``key``, the last part of the location unless given); the offending value
@@ -147,15 +143,15 @@ def explain(err: dict, fields: list[str], key: str | None = None) -> str:
         key = key if key is not None else str(err["loc"][-1])
         close = difflib.get_close_matches(key, fields, n=1, cutoff=0.6)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        return f"unknown key {_short(key, 60)}{hint}"
+        return f"unknown key {short(key, 60)}{hint}"
     if kind == "missing":
         return "required field is missing"
     if kind in ("literal_error", "enum"):
         return (
             f"expected {err.get('ctx', {}).get('expected', 'one of the allowed values')}; "
-            f"got {_short(err.get('input'))}"
+            f"got {short(err.get('input'), 120)}"
         )
     msg = err.get("msg", "invalid value").removeprefix("Value error, ")
     if kind in ("value_error", "assertion_error", "segment_kind"):
         return msg
-    return f"{msg}; got {_short(err.get('input'))}"
+    return f"{msg}; got {short(err.get('input'), 120)}"

@@ -18,6 +18,7 @@ What only some backends can do is declared as its own protocol and checked with
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -37,6 +38,16 @@ class Reading:
     collided: bool  # contact with a wall (or off the road) in this period
     t_s: float  # time since the reset
     detail: dict[str, Any] = field(default_factory=dict)
+
+
+def body_speeds(command: Command, robot, dt_s: float) -> tuple[float, float]:
+    """(v, omega) of a command for a differential drive (DESIGN.md, Command): ``v`` the speed
+    clipped to ``[0, robot.max_speed_mps]``, ``omega = radians(heading_correction_deg) /
+    dt_s`` clipped to the yaw-rate limit. Every backend turns commands into speeds so."""
+    v = min(max(float(command.speed_mps), 0.0), robot.max_speed_mps)
+    wmax = math.radians(robot.max_yaw_rate_dps)
+    omega = min(max(math.radians(command.heading_correction_deg) / dt_s, -wmax), wmax)
+    return v, omega
 
 
 @dataclass(frozen=True)

@@ -349,6 +349,26 @@ class WheelGeometry:
     def m_per_count(self) -> float:
         return 2 * math.pi * self.wheel_radius_m / self.counts_per_rev
 
+    def wheel_counts_per_s(self, v_mps: float, omega_radps: float) -> tuple[float, float]:
+        """The left and right wheels' speeds, in counts per second, of body speeds."""
+        half = omega_radps * self.wheel_base_m / 2
+        return (v_mps - half) / self.m_per_count, (v_mps + half) / self.m_per_count
+
+    def body_speeds(self, left_cps: float, right_cps: float) -> tuple[float, float]:
+        """(v, omega) of the wheels' speeds in counts per second."""
+        left, right = left_cps * self.m_per_count, right_cps * self.m_per_count
+        return (left + right) / 2, (right - left) / self.wheel_base_m
+
+    def advance(self, pose: Pose2D, d_left: int, d_right: int) -> tuple[Pose2D, float, float]:
+        """Dead reckoning: (the pose after the wheels turned ``d_left`` and ``d_right``
+        counts, the distance and the turn), the arc taken at its mid heading."""
+        dl, dr = d_left * self.m_per_count, d_right * self.m_per_count
+        ds, dth = (dl + dr) / 2, (dr - dl) / self.wheel_base_m
+        mid = pose.yaw_rad + dth / 2
+        moved = Pose2D(pose.x_m + ds * math.cos(mid), pose.y_m + ds * math.sin(mid),
+                       pose.yaw_rad + dth)  # fmt: skip
+        return moved, ds, dth
+
 
 class RoboClawCodec:
     """The ``roboclaw`` packet serial protocol (module docstring; ``docs/serial.md``).
@@ -422,9 +442,7 @@ class RoboClawCodec:
         self._enabled = False  # a RoboClaw has no disable: the host's stop is the last word
 
     def _counts_per_s(self, v_mps: float, omega_radps: float) -> tuple[int, int]:
-        g = self.geometry
-        left = (v_mps - omega_radps * g.wheel_base_m / 2) / g.m_per_count
-        right = (v_mps + omega_radps * g.wheel_base_m / 2) / g.m_per_count
+        left, right = self.geometry.wheel_counts_per_s(v_mps, omega_radps)
         return _clamp_int(left, 32), _clamp_int(right, 32)
 
     def drive(self, link: Link, v_mps: float, omega_radps: float) -> None:
@@ -450,14 +468,8 @@ class RoboClawCodec:
         now = self.clock()
         left, right = _signed32(m1), _signed32(m2)
         if self._last is not None:
-            g = self.geometry
-            dl = (left - self._last[0]) * g.m_per_count
-            dr = (right - self._last[1]) * g.m_per_count
-            ds, dth = (dl + dr) / 2, (dr - dl) / g.wheel_base_m
-            p = self._pose
-            mid = p.yaw_rad + dth / 2
-            self._pose = Pose2D(
-                p.x_m + ds * math.cos(mid), p.y_m + ds * math.sin(mid), p.yaw_rad + dth
+            self._pose, ds, dth = self.geometry.advance(
+                self._pose, left - self._last[0], right - self._last[1]
             )
             dt = max(now - self._last[2], 1e-6)
             self._speed = (ds / dt, dth / dt)

@@ -150,9 +150,7 @@ class EmulatedDevice:
         kind, v = req.kind, req.values
         if kind == "velocity":
             if "left_cps" in v:  # roboclaw: wheel speeds in counts per second
-                m = self.geometry.m_per_count
-                left, right = v["left_cps"] * m, v["right_cps"] * m
-                speed = ((left + right) / 2, (right - left) / self.geometry.wheel_base_m)
+                speed = self.geometry.body_speeds(v["left_cps"], v["right_cps"])
             else:
                 speed = (v["v_mps"], v["omega_radps"])
             self.setpoint = speed
@@ -194,15 +192,9 @@ class EmulatedDevice:
 
     def _integrate(self) -> None:
         left, right = self.encoder_counts()
-        m, b = self.geometry.m_per_count, self.geometry.wheel_base_m
-        dl, dr = (left - self._last_counts[0]) * m, (right - self._last_counts[1]) * m
+        dl, dr = left - self._last_counts[0], right - self._last_counts[1]
         self._last_counts = (left, right)
-        ds, dth = (dl + dr) / 2, (dr - dl) / b
-        p = self._odom
-        mid = p.yaw_rad + dth / 2
-        self._odom = Pose2D(
-            p.x_m + ds * math.cos(mid), p.y_m + ds * math.sin(mid), p.yaw_rad + dth
-        )
+        self._odom = self.geometry.advance(self._odom, dl, dr)[0]
 
     def state(self) -> DeviceState:
         return DeviceState(time.monotonic() - self.t0, self._odom, self.speeds[0], self.speeds[1],

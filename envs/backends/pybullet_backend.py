@@ -22,7 +22,7 @@ from shoslif_sim.worlds import Layout, WorldSpec, load_layout
 from shoslif_sim.worlds.builder import World, build, hide_collision_geometry
 
 from ..config import CameraConfig, PhysicsConfig, RobotConfig
-from .base import Lighting, Reading
+from .base import Lighting, Reading, body_speeds
 from .camera import CameraModel
 from .pybullet_people import PassersBy
 
@@ -198,9 +198,7 @@ class PyBulletBackend:
     def wheel_targets(self, command: Command) -> tuple[float, float, float, float]:
         """(v, omega, left, right): the command as body and wheel speeds, within the limits."""
         rc = self.robot_cfg
-        v = min(max(float(command.speed_mps), 0.0), rc.max_speed_mps)
-        wmax = math.radians(rc.max_yaw_rate_dps)
-        omega = min(max(math.radians(command.heading_correction_deg) / self.dt_s, -wmax), wmax)
+        v, omega = body_speeds(command, rc, self.dt_s)
         left = (v - omega * rc.wheel_base_m / 2) / rc.wheel_radius_m
         right = (v + omega * rc.wheel_base_m / 2) / rc.wheel_radius_m
         return v, omega, left, right

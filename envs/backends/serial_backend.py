@@ -52,7 +52,7 @@ from typing import Any
 from shoslif_sim.vocabulary import Command, Pose2D, as_command
 
 from ..config import CameraConfig, RobotConfig, SerialConfig
-from .base import Reading
+from .base import Reading, body_speeds
 from .capture import CameraError, CaptureCamera
 from .codecs import CodecError, LinkTimeout, WheelGeometry, make_codec
 
@@ -343,9 +343,6 @@ class SerialBackend:
             self._last_send = time.monotonic()
 
     def _send_speeds(self, v: float, omega: float) -> None:
-        if not (math.isfinite(v) and math.isfinite(omega)):
-            self.stats["refused_non_finite"] += 1
-            raise ValueError(f"non-finite speeds ({v}, {omega}) are never sent")
         with self._lock:
             if v == 0.0 and omega == 0.0:
                 self._send_stop()
@@ -359,10 +356,7 @@ class SerialBackend:
         """(v, omega) to send for ``command``: the simulation's conversion, clamped to the
         robot's limits, then ramped at the acceleration limits over ``dt_s`` from the last
         speeds sent."""
-        rc = self.robot_cfg
-        v = min(max(float(command.speed_mps), 0.0), rc.max_speed_mps)
-        wmax = math.radians(rc.max_yaw_rate_dps)
-        omega = min(max(math.radians(command.heading_correction_deg) / self.dt_s, -wmax), wmax)
+        v, omega = body_speeds(command, self.robot_cfg, self.dt_s)
         dv = self.cfg.max_accel_mps2 * dt_s
         dw = math.radians(self.cfg.max_yaw_accel_dps2) * dt_s
         v0, w0 = self._sent
