@@ -433,8 +433,18 @@ def reproduce(artefacts, quick, out, seed, as_json):
         wanted = resolve(artefacts)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="ARTEFACT") from None
-    results = run(out, wanted, seed=seed, quick=quick)
-    emit({"out": out, "artefacts": wanted, "results": results}, as_json, seed)
+    res = run(out, wanted, seed=seed, quick=quick)
+    if as_json:
+        emit({"out": out, **res}, as_json, seed)
+        return
+    for name, a in res["artefacts"].items():
+        click.echo(f"{name}: {a['path']}")
+        for text, c in a["checks"].items():
+            mark = "✓" if c["holds"] else "✗"
+            click.echo(f"  {mark} {text} (thesis: {c['thesis']}; ours: {c['ours']})")
+    held = sum(v for a in res["artefacts"].values() for v in a["claims"].values())
+    total = sum(len(a["claims"]) for a in res["artefacts"].values())
+    click.echo(f"claims: {held} of {total} hold ({Path(out) / 'claims.md'}); {res['seconds']} s")
 
 
 @main.command()

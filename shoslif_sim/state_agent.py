@@ -198,6 +198,22 @@ class StateAgent(OnlineTreeAgent):
         heading = self.tree_.output(idx, dist)[1]  # the nearest's: the tree's
         return idx, dist, int(state), float(heading)  # interpolation is "nearest"
 
+    def answer(self, images, prev_states) -> tuple[np.ndarray, np.ndarray]:
+        """The observation-driven model (4.3) as a mapping: for each (I_t, s_{t-1}), the
+        current state s_t and the heading the tree retrieves, as driving retrieves them (over
+        ``k`` competitive paths) but without the vote or the novelty stop; the state
+        prediction of section 4.6.3 (Table 4.1)."""
+        if not hasattr(self, "tree_"):
+            raise not_fitted(f"{self.name} agent has learned nothing yet")
+        prev = np.asarray(prev_states).reshape(-1)
+        if len(prev) != len(images):
+            raise ValueError(f"{len(images)} images but {len(prev)} previous states")
+        states = np.empty(len(prev), np.int64)
+        headings = np.empty(len(prev), np.float64)
+        for i, (img, ps) in enumerate(zip(images, prev)):
+            _, _, states[i], headings[i] = self._answer(self.input_vector(img, int(ps)))
+        return states, headings
+
     def learn(self, image, prev_state: int, state: int, heading_correction_deg: float) -> bool:
         """Section 4.5: discard the sample when the retrieved one has the same current state
         and a heading within tolerance (``tolerance_for(state)``); otherwise learn it.
@@ -308,6 +324,24 @@ class StateAgent(OnlineTreeAgent):
             self.learn_drive_frame(img, int(ps), int(st), float(h))
             last = (ep, step)
         self.end_drive()
+        return self
+
+    def memorize(self, samples: SampleBatch) -> StateAgent:
+        """A tree of every sample given, none discarded: the tree "trained with" a set of
+        (I_t, s_{t-1}, s_t, c_t) in section 4.6 (Set 1's ~500 samples), where teaching keeps
+        only the samples it answers wrongly (:meth:`learn`)."""
+        for a in ("tree_", "transitions_", "image_shape_"):
+            self.__dict__.pop(a, None)
+        self._learned_images(samples)
+        for img, ps, st, h in zip(
+            samples.image, samples.prev_state, samples.state, samples.heading_correction_deg
+        ):
+            x = self.input_vector(img, int(ps))
+            if not hasattr(self, "tree_"):
+                self._start_tree(self._tree(), img, len(x))
+                self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
+            self.tree_.learn_one(x, np.array([float(st), float(h)]), force=True)
+            self.transitions_[int(ps), int(st)] += 1
         return self
 
     def fit(self, samples: SampleBatch) -> StateAgent:

@@ -15,9 +15,19 @@ CHAPTER_OF = {a.name: c for c, arts in chapters().items() for a in arts}
 
 
 @pytest.fixture(scope="session")
-def quick(tmp_path_factory):
+def made(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
     return out, reproduce(out, (), seed=0, quick=True)
+
+
+@pytest.fixture(scope="session")
+def quick(made):
+    """The run's figures by chapter: what the chapter shared, then each artefact's figures."""
+    out, res = made
+    by = {c: dict(shared) for c, shared in res["chapters"].items()}
+    for name, a in res["artefacts"].items():
+        by[a["chapter"]][name] = a["figures"]
+    return out, by
 
 
 def _paths(obj):
@@ -40,7 +50,7 @@ def test_every_artefact_runs_and_writes_what_it_says(quick, name):
     r = res[chapter][name]
     assert isinstance(r, dict) and r.get("wall_s", -1) >= 0
     saved = json.loads((out / chapter / "results.json").read_text())
-    assert saved[name] == json.loads(json.dumps(r))
+    assert {k: v for k, v in saved[name].items() if k != "claims"} == json.loads(json.dumps(r))
     if "skipped" in r:  # the quick world lacks what it draws (fig-4.10: corner 4)
         assert name == "fig-4.10" and "corner 4" in r["skipped"], r
         return
@@ -51,12 +61,41 @@ def test_every_artefact_runs_and_writes_what_it_says(quick, name):
         assert Path(p).stat().st_size > 100, p
 
 
+@pytest.mark.parametrize("name", artefact_names())
+def test_every_artefact_states_claims_that_its_figures_decide(made, name):
+    """At least one claim; each is decided by the artefact's figures: with no figures it
+    cannot be evaluated (no constant), and on the quick run's it gives a verdict, the thesis's
+    figure and ours, in the JSON and in the Markdown."""
+    from shoslif_sim.experiments.chapters import _ARTEFACTS
+
+    out, res = made
+    claims = _ARTEFACTS[name].claims
+    assert claims, f"{name} declares no claim"
+    a = res["artefacts"][name]
+    assert "skipped" in a["figures"] or (a["path"] and Path(a["path"]).exists())
+    assert list(a["claims"]) == [c.text for c in claims]
+    md = (out / "claims.md").read_text()
+    for c in claims:
+        for probe in ({}, {"skipped": "x"}):
+            with pytest.raises((KeyError, IndexError, TypeError)):
+                c.holds(probe)
+        got = a["checks"][c.text]
+        assert isinstance(got["holds"], bool) and got["holds"] == a["claims"][c.text]
+        assert got["thesis"] and got["ours"]
+        if "skipped" not in a["figures"]:
+            assert got["ours"] != "-", got  # measured
+            assert got["holds"] == bool(c.holds(a["figures"]))
+        mark = "✓" if got["holds"] else "✗"
+        assert f"| {name} | {c.text.replace('|', chr(92) + '|')} | {mark} |" in md
+
+
 def test_a_chapters_name_stands_for_its_artefacts_and_unknown_names_are_refused():
     assert resolve(["chapter4"]) == [
         "closed-loop", "fig-4.8", "fig-4.9", "fig-4.10", "table-b.1", "fig-4.13",
+        "networks-loop",
     ]  # fmt: skip
     assert resolve(["fig-2.14", "chapter3", "fig-2.14"]) == [
-        "fig-2.14", "table-3.1", "fig-3.5", "fig-3.8",
+        "fig-2.14", "fig-3.4", "table-3.1", "fig-3.5", "fig-3.8",
     ]  # fmt: skip
     assert resolve([]) == artefact_names()
     with pytest.raises(ValueError, match="unknown artefact.*fig-9.99"):
@@ -101,11 +140,19 @@ def test_chapter4_numbers_and_models(quick):
 
 
 def test_ann_comparison_numbers(quick):
+    from shoslif_sim.registry import agent_names
+
     _, res = quick
     ann = res["ann"]
-    assert all(
-        0 <= v <= 100 for acc in ann["table-4.1"]["ours_percent"].values() for v in acc.values()
-    )
+    t41 = ann["table-4.1"]
+    assert set(t41["ours_percent"]) == {"set1->set1", "set1->set2", "set2->set1", "set2->set2"}
+    for acc in t41["ours_percent"].values():
+        assert set(acc) == {"MLP", "RBFN", "SHOSLIF", "majority"}
+        assert all(0 <= v <= 100 for v in acc.values())
+    # Set 2 is what the taught navigator kept; the same loop and states in quick mode
+    assert t41["sizes"]["set2"] == t41["shoslif_kept"]["set2"] > 0
+    assert t41["teaching"]["world"] == "eb3_loop"
     assert ann["fig-2.22"]["errors"]["SHOSLIF-N"]["train"]["mean_deg"] == 0.0
     assert ann["fig-4.16"]["sse_final"] < ann["fig-4.16"]["sse_initial"]
-    assert set(ann["table-4.2"]["ours_ms"]) == {"mlp", "rbf", "shoslif", "elvis"}
+    assert set(ann["table-4.2"]["ours_ms"]) == set(agent_names())
+    assert set(ann["table-4.3"]["exponents"]) == {"MLP", "RBFN", "SHOSLIF-N"}

@@ -373,7 +373,8 @@ def test_bench_incremental_and_chapter3_quick(tmp_path):
     )
     out = tmp_path / "rep"
     res = last_json(run("reproduce", "--quick", "table-3.1", "--out", str(out), "--json"))
-    t = res["results"]["chapter3"]["table-3.1"]["ours"]
+    t = res["artefacts"]["table-3.1"]["figures"]["ours"]
+    assert res["artefacts"]["table-3.1"]["claims"] and res["seconds"] > 0
     assert t["accepted"] == 90 and t["macro"] >= 1 and t["nodes"] == t["macro"] + t["micro"]
     assert (out / "chapter3" / "table_3_1.md").exists()
 

@@ -16,6 +16,7 @@ in ``chapter2/``).
 
 from __future__ import annotations
 
+import contextlib
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -25,13 +26,14 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from shoslif_sim.baselines.coding import GaussianCode
 from shoslif_sim.baselines.mlp import Perceptron
-from shoslif_sim.rpt import RPTRegressor
+from shoslif_sim.baselines.rbf import RBFNetwork
+from shoslif_sim.preprocess import GLOBAL_SHAPE
 
 from ..benchmarks.baselines import THESIS as BENCH_THESIS
-from ..benchmarks.baselines import Networks, response_times, set2_study
+from ..benchmarks.baselines import Networks, set2_study
 from ..benchmarks.baselines import shoslif_tree as _shoslif
 from ..report import save_figure, write_json, write_table
-from . import ArtefactContext, artefact
+from . import ArtefactContext, Claim, artefact
 
 THESIS = {
     **BENCH_THESIS,
@@ -111,11 +113,17 @@ def _set1(d, seed: int, per_class: int):
 
 
 class StateClassifiers(BaseModel):
+    """Table 4.1's networks (section 4.6.3): a three-layer perceptron for each pair of
+    ``hidden`` sizes (the thesis: 4-15, then 4-10 units), each trained for each of ``epochs``
+    (best of ``restarts`` random starts), the one with the most balanced accuracy on the
+    training and the test set kept (the thesis's "simple cross-validation"); an RBF network
+    of ``rbf_centres`` OLS centres."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    hidden: list[int] = Field(min_length=1)
+    hidden: list[list[int]] = Field(min_length=1)
+    epochs: list[int] = Field(min_length=1)
     restarts: int = Field(ge=1)
-    epochs: int = Field(ge=1)
     rbf_centres: int = Field(ge=1)
 
 
@@ -126,16 +134,46 @@ class Occasion(BaseModel):
     spacing_m: float = Field(gt=0)
 
 
-class Chapter4Sets(BaseModel):
-    """Section 4.6's Set 1 and Set 2: teacher laps of ``world`` on two occasions; with
-    ``stand_in`` chapter 2's sets stand in (a smoke test: the loop's laps take a while)."""
+class Chapter4Data(BaseModel):
+    """Section 4.6's sets (:mod:`experiments.chapter4_sets`) on chapter 4's world, camera,
+    randomisation, navigator and teaching (``configs/chapter4.yaml``), ``teaching`` and
+    ``env`` overriding them: Set 2 the samples kept by the teaching, Set 1 a continuous lap
+    on the occasion ``seed + set1.seed_offset``, Set A ``set_a_per_class`` straight views of
+    each heading class."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    set1: Occasion
+    set_a_per_class: int = Field(ge=1)
+    teaching: dict[str, Any] = {}
+    env: dict[str, Any] = {}
+
+
+class Set3(BaseModel):
+    """Set 3 / Set C (sections 2.7, 4.6.1): views of a square route in five heading classes
+    (``per_class`` each) from a fan-protocol lap of ``world``; an RBF network of
+    ``rbf_centres`` forced centres fits it (the thesis: about 20)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     world: str
-    set1: Occasion
-    set2: Occasion
-    stand_in: bool = False
+    per_class: int = Field(ge=1)
+    rbf_centres: int = Field(ge=1)
+    seed_offset: int = Field(ge=0)
+
+
+class Complexity(BaseModel):
+    """Table 4.3's complexity columns, measured: act time and model memory of each method at
+    ``n`` learned samples (input ``base_shape``) and at input shapes ``shapes`` (``base_n``
+    samples), ``reps`` timed acts each."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    n: list[int] = Field(min_length=2)
+    base_shape: tuple[int, int]
+    shapes: list[tuple[int, int]] = Field(min_length=2)
+    base_n: int = Field(ge=2)
+    reps: int = Field(ge=1)
 
 
 class Settings(BaseModel):
@@ -151,7 +189,9 @@ class Settings(BaseModel):
     pcr_epochs: int = Field(ge=1)
     state_classifier: StateClassifiers
     response_reps: int = Field(ge=1)
-    chapter4_sets: Chapter4Sets
+    chapter4_sets: Chapter4Data
+    set3: Set3
+    complexity: Complexity
     quick: dict[str, Any] = {}
 
 
@@ -220,48 +260,144 @@ class Context(ArtefactContext):
         return set2_study(X, self.code.encode(y), self.nets, self.R, self.E, self.seed)
 
     @cached_property
-    def chapter4_sets(self) -> dict[str, Any]:
-        return chapter4_sets(self.settings.chapter4_sets, self.seed, self.d)
+    def set3_figures(self) -> dict[str, Any]:
+        return _set3_figures(self)
 
     @cached_property
-    def state_classifiers(self) -> dict[str, dict[str, Any]]:
-        """Table 4.1's classifiers, each trained on one of the two sets."""
-        from shoslif_sim.baselines.mlp import MLPStateClassifier
-        from shoslif_sim.baselines.rbf import RBFStateClassifier
+    def study_a(self) -> Perceptron:
+        """The random restarts on chapter 4's Set A."""
+        X, y, _ = self.set_a
+        return set2_study(X, self.code.encode(y), self.nets, self.R, self.E, self.seed)
 
-        sc = self.settings.state_classifier
-        out = {}
-        for name, (X, prev, state) in self.state_data.items():
-            out[name] = {
-                "MLP": MLPStateClassifier(
-                    hidden=tuple(sc.hidden), init="random", n_restarts=sc.restarts,
-                    epochs=sc.epochs, random_state=self.seed,
-                ).fit(X, prev, state),
-                "RBFN": RBFStateClassifier("ols", sc.rbf_centres, random_state=self.seed).fit(
-                    X, prev, state
-                ),
-            }  # fmt: skip
-        return out
+    @cached_property
+    def chapter4(self):
+        """Chapter 4's settings, with this comparison's overrides of its teaching and env."""
+        from ..config import CONFIG_DIR, load_config
+        from . import _merged, chapter_settings
+
+        base = chapter_settings("chapter4", load_config(CONFIG_DIR / "chapter4.yaml").settings)
+        over = self.settings.chapter4_sets
+        data = base.model_dump(mode="json")
+        data["teaching"] = _merged(data["teaching"], over.teaching)
+        data["env"] = {**data["env"], **over.env}
+        return type(base).model_validate(data)
+
+    @cached_property
+    def sets(self):
+        """Section 4.6's Set 1, Set 2 (and the agent that kept it) and Set A's candidates."""
+        from ..chapter4_sets import chapter4_sets
+
+        occ = self.settings.chapter4_sets.set1
+        return chapter4_sets(self.chapter4, self.seed, occ.seed_offset, occ.spacing_m)
+
+    @cached_property
+    def set_a(self):
+        """Set A (Figs. 4.15, 4.16): (vectors, headings, classes) of straight views."""
+        batch, cls = self.sets.set_a(self.settings.chapter4_sets.set_a_per_class, self.seed)
+        return _features(batch.image), batch.heading_correction_deg.astype(np.float64), cls
 
     @cached_property
     def state_data(self) -> dict[str, tuple]:
-        from shoslif_sim.preprocess import Preprocessor
+        """Each set as the networks see it: (30 x 40 global views, previous states, states,
+        headings); the perceptron and the RBF network take (I_t, s_{t-1}) (Fig. 4.14)."""
+        out = {}
+        for k in ("set1", "set2"):
+            b = getattr(self.sets, k)
+            out[k] = (
+                _features(b.image),
+                b.prev_state.astype(np.int64),
+                b.state.astype(np.int64),
+                b.heading_correction_deg.astype(np.float64),
+            )
+        return out
 
-        pre = Preprocessor("global", "zscore")
-        sets = self.chapter4_sets
-        return {
-            k: (pre.transform(sets[k].image), sets[k].prev_state, sets[k].state)
-            for k in ("set1", "set2")
-        }
+    @cached_property
+    def shoslif_state(self) -> dict[str, Any]:
+        """State-based SHOSLIF-N "trained with" each set (section 4.6): on Set 2 the taught
+        agent (Set 2 is what it kept), on Set 1 the same navigator's tree of every Set 1
+        sample."""
+        from shoslif_sim.registry import make_agent
+
+        a1 = make_agent("shoslif-state", {**self.chapter4.agent, "random_state": self.seed})
+        return {"set1": a1.memorize(self.sets.set1), "set2": self.sets.agent}
+
+    @cached_property
+    def state_classifiers(self) -> dict[str, dict[str, Any]]:
+        """Table 4.1's classifiers, each trained on one set, the perceptron's size and epochs
+        chosen by the balanced accuracy on its training set and the other set."""
+        from shoslif_sim.baselines.rbf import RBFStateClassifier
+
+        sc = self.settings.state_classifier
+        data = self.state_data
+        out = {}
+        for tr, te in (("set1", "set2"), ("set2", "set1")):
+            X, prev, state, _ = data[tr]
+            mlp, chosen = _balanced_mlp(data[tr][:3], data[te][:3], sc, self.seed)
+            out[tr] = {
+                "MLP": mlp,
+                "RBFN": RBFStateClassifier("ols", sc.rbf_centres, random_state=self.seed).fit(
+                    X, prev, state
+                ),
+                "SHOSLIF": self.shoslif_state[tr],
+                "mlp_choice": chosen,
+            }
+        return out
+
+    @cached_property
+    def set3(self):
+        """Set 3: (vectors, headings, classes) of square-route views in five heading
+        classes."""
+        from ..collect import cached_collection
+        from .chapter2 import fan_classes
+
+        s3 = self.settings.set3
+        lap = cached_collection(s3.world, 1, "fan", self.seed + s3.seed_offset, 0.4).load()
+        cls = fan_classes(lap, s3.world)
+        rng = np.random.default_rng(self.seed + 3)
+        idx = np.concatenate(
+            [np.sort(rng.choice(np.nonzero(cls == k)[0], min(s3.per_class, int((cls == k).sum())),
+                                replace=False)) for k in range(5)]
+        )  # fmt: skip
+        b = lap[idx]
+        return _features(b.image), b.heading_correction_deg.astype(np.float64), cls[idx]
 
 
-@artefact("fig-2.20")
-def fig_2_20(c: Context) -> dict[str, Any]:
-    """Set 1: 100 random restarts (SSE of each, the best circled), the targets of the five
-    classes, the error histogram of the best and its outputs over the targets per class."""
+def _features(images) -> np.ndarray:
+    """The networks' image input: the 30 x 40 global view, normalised (sections 2.7, 4.6)."""
+    from shoslif_sim.preprocess import Preprocessor
+
+    return Preprocessor("global", "zscore").transform(images)
+
+
+def _balanced_mlp(train, test, sc: StateClassifiers, seed: int):
+    """Section 4.6.3's perceptron: for every hidden size and epoch count, the best of
+    ``restarts`` random starts; kept: the one whose worse accuracy of the two sets is the
+    highest (ties: the first in the grid's order, hidden sizes as listed and epochs
+    ascending).  Returns it and the grid.  The test set takes part in the choice, as in the
+    thesis."""
+    from shoslif_sim.baselines.mlp import MLPStateClassifier
+
+    best, grid = None, []
+    for hidden in sc.hidden:
+        for epochs in sorted(sc.epochs):
+            m = MLPStateClassifier(
+                hidden=tuple(hidden), init="random", n_restarts=sc.restarts, epochs=epochs,
+                random_state=seed,
+            ).fit(*train)  # fmt: skip
+            acc = (m.score(*train), m.score(*test))
+            grid.append({"hidden": list(hidden), "epochs": epochs,
+                         "train_percent": round(100 * acc[0], 2),
+                         "other_percent": round(100 * acc[1], 2)})  # fmt: skip
+            if best is None or min(acc) > best[0] + 1e-12:
+                best = (min(acc), m, grid[-1])
+    return best[1], {"chosen": best[2], "grid": grid}
+
+
+def _restarts_figure(c: Context, X, y, cls, net: Perceptron, title: str, png: Path) -> dict:
+    """Figs. 2.20 / 4.15: random restarts on a set of five heading classes (the SSE of each,
+    the best circled), the mean targets of the classes, the error histogram of the best and
+    its outputs over the targets per class."""
     plt = _plt()
-    idx, X, y, cls = c.set1
-    net = c.study1
     T = c.code.encode(y)
     outs = net.predict(X)
     h = c.code.decode(outs)
@@ -275,7 +411,8 @@ def fig_2_20(c: Context) -> dict[str, Any]:
     ax = fig.add_subplot(gs[0, 2])
     units = c.code.centres_deg
     for k in range(5):
-        ax.plot(units, T[cls == k].mean(0), label=f"class {k}")
+        if np.any(cls == k):
+            ax.plot(units, T[cls == k].mean(0), label=f"class {k}")
     ax.set_title("(b) mean target per class", fontsize=9)
     ax.set_xlabel("output unit (deg)", fontsize=8)
     ax.legend(fontsize=6)
@@ -288,33 +425,161 @@ def fig_2_20(c: Context) -> dict[str, Any]:
             ax.plot(units, t, ":", lw=0.8, color="k")
         ax.set_title(f"(d{k + 1}) class {k} ({[10, 5, 0, -5, -10][k]} deg)", fontsize=8)
         ax.set_ylim(-0.4, 1.4)
-    fig.suptitle(
-        f"Fig. 2.20: Set 1 ({len(X)} straight-corridor images, 5 classes), 4 hidden "
-        "units, 21 outputs; random initial weights",
-        fontsize=9,
-    )
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
+    return {**_restart_figures(net, h - y, X), "png": save_figure(fig, png)}
+
+
+def _restart_figures(net: Perceptron, err, X) -> dict[str, Any]:
     sse = net.sse_
-    res = {
+    return {
         "n": int(len(X)),
         "restarts": int(len(sse)),
-        "epochs": c.E,
+        "epochs": int(net.epochs),
         "sse": [round(float(v), 4) for v in sse],
         "sse_min": round(float(sse.min()), 4),
         "sse_median": round(float(np.median(sse)), 4),
         "sse_max": round(float(sse.max()), 4),
         "trials_within_2x_best": int(np.sum(sse <= 2 * sse.min())),
         "best_trial": int(np.argmin(sse)),
-        "best_errors": _err_stats(h - y),
-        "png": save_figure(fig, c.out / "fig_2_20.png"),
-        "thesis": "only a few of 100 trials reach a small SSE; the best fits the training "
-        "set (Fig. 2.20, qualitative)",
+        "best_errors": _err_stats(err),
+    }
+
+
+def _set3_figures(c: Context) -> dict[str, Any]:
+    """Set 3 (the square route's synthetic views) as the thesis used it: the random restarts
+    ("consistent results", section 2.7.1) and an RBF network of about 20 forced centres
+    ("zero error ... for the training set", section 2.7.2)."""
+    X, y, cls = c.set3
+    T = c.code.encode(y)
+    net = set2_study(X, T, c.nets, c.R, c.E, c.seed)
+    s3 = c.settings.set3
+    rbf = RBFNetwork("forced", s3.rbf_centres, width_scale=c.nets.rbf_width_scale,
+                     random_state=c.seed).fit(X, T, labels=cls)  # fmt: skip
+    return {
+        "world": s3.world,
+        "restarts": _restart_figures(net, c.code.decode(net.predict(X)) - y, X),
+        "rbf_centres": int(len(rbf.centres_)),
+        "rbf_errors": _err_stats(c.code.decode(rbf.predict(X)) - y),
+    }
+
+
+def _few_reach(key: str):
+    return lambda f: f[key]["trials_within_2x_best"] < f[key]["restarts"] / 2
+
+
+def _reach_text(key: str):
+    return lambda f: (
+        f"{f[key]['trials_within_2x_best']} of {f[key]['restarts']} trials within 2x the best "
+        f"SSE ({f[key]['sse_min']}; median {f[key]['sse_median']})"
+    )
+
+
+FEW_RESTARTS = "only a few random starts reach a small SSE (within 2x the best: under half)"
+
+
+@artefact(
+    "fig-2.20",
+    claims=[
+        Claim(FEW_RESTARTS, "a few of 100 trials (Fig. 2.20(a))", _few_reach("set1"),
+              _reach_text("set1")),
+        Claim("the best trial fits the training set (|error| <= 2.5 deg on most images)",
+              "Fig. 2.20(c): errors concentrated near 0",
+              lambda f: f["set1"]["best_errors"]["within_2_5_deg"] >= 0.9,
+              lambda f: f"{f['set1']['best_errors']['within_2_5_deg']:.0%} within 2.5 deg"),
+        Claim("Set 3 (synthetic square route) gives consistent results: few starts reach a "
+              "small SSE", "section 2.7.1, qualitative", _few_reach("set3_restarts"),
+              _reach_text("set3_restarts")),
+        Claim("an RBF network of about 20 centres has zero training error on Set 1 and Set 3 "
+              "(every image within 1 deg, half the output resolution)",
+              "section 2.7.2: zero error with about 20 centres",
+              lambda f: max(f["rbf_set1_errors"]["max_deg"], f["set3"]["rbf_errors"]["max_deg"])
+              <= 1.0,
+              lambda f: f"max |error| {f['rbf_set1_errors']['max_deg']} deg (Set 1), "
+              f"{f['set3']['rbf_errors']['max_deg']} deg (Set 3), "
+              f"{f['set3']['rbf_centres']} centres",
+              lambda f: f"{f['set3']['rbf_centres']} centres for {f['set1']['n']} (Set 1) and "
+              f"{f['set3']['restarts']['n']} (Set 3) images: the images that are not centres "
+              f"are interpolated (mean |error| {f['rbf_set1_errors']['mean_deg']} and "
+              f"{f['set3']['rbf_errors']['mean_deg']} deg; within 2.5 deg "
+              f"{f['rbf_set1_errors']['within_2_5_deg']:.0%} and "
+              f"{f['set3']['rbf_errors']['within_2_5_deg']:.0%})"),
+    ],
+)  # fmt: skip
+def fig_2_20(c: Context) -> dict[str, Any]:
+    """Set 1: 100 random restarts (SSE of each, the best circled), the targets of the five
+    classes, the error histogram of the best and its outputs over the targets per class;
+    beside it Set 3 (the square route) and the RBF networks of about 20 centres."""
+    idx, X, y, cls = c.set1
+    set1 = _restarts_figure(
+        c, X, y, cls, c.study1,
+        f"Fig. 2.20: Set 1 ({len(X)} straight-corridor images, 5 classes), 4 hidden "
+        "units, 21 outputs; random initial weights",
+        c.out / "fig_2_20.png",
+    )  # fmt: skip
+    s3 = c.settings.set3
+    rbf = RBFNetwork("forced", s3.rbf_centres, width_scale=c.nets.rbf_width_scale,
+                     random_state=c.seed).fit(X, c.code.encode(y), labels=cls)  # fmt: skip
+    set3 = c.set3_figures
+    res = {
+        "set1": {k: v for k, v in set1.items() if k != "png"},
+        "set3": set3,
+        "set3_restarts": set3["restarts"],
+        "rbf_set1_errors": _err_stats(c.code.decode(rbf.predict(X)) - y),
+        "png": set1["png"],
     }
     write_json(c.out / "fig_2_20.json", res)
     return res
 
 
-@artefact("fig-2.21")
+@artefact(
+    "fig-4.15",
+    claims=[
+        Claim(FEW_RESTARTS, "a few of 100 trials (Fig. 4.15(a))", _few_reach("set_a"),
+              _reach_text("set_a")),
+        Claim("Sets B and C give consistent results: few starts reach a small SSE",
+              "section 4.6.1, qualitative",
+              lambda f: f["set_b"]["trials_within_2x_best"] < f["set_b"]["restarts"] / 2
+              and f["set_c"]["trials_within_2x_best"] < f["set_c"]["restarts"] / 2,
+              lambda f: f"Set B {f['set_b']['trials_within_2x_best']} of "
+              f"{f['set_b']['restarts']}, Set C {f['set_c']['trials_within_2x_best']} of "
+              f"{f['set_c']['restarts']} within 2x the best"),
+    ],
+)  # fmt: skip
+def fig_4_15(c: Context) -> dict[str, Any]:
+    """Set A of chapter 4 (straight views of the loop through the fish-eye, five heading
+    classes): 100 random restarts, as Fig. 2.20; Sets B and C beside it."""
+    X, y, cls = c.set_a
+    set_a = _restarts_figure(
+        c, X, y, cls, c.study_a,
+        f"Fig. 4.15: Set A ({len(X)} straight views of {c.sets.world}, 5 classes, "
+        f"{c.chapter4.env.get('camera.fov_deg', '')}-degree fish-eye), 4 hidden units, 21 "
+        "outputs; random initial weights",
+        c.out / "fig_4_15.png",
+    )  # fmt: skip
+    sse_b = c.study2.sse_
+    res = {
+        "set_a": {k: v for k, v in set_a.items() if k != "png"},
+        "set_b": {"restarts": int(len(sse_b)), "trials_within_2x_best":
+                  int(np.sum(sse_b <= 2 * sse_b.min()))},
+        "set_c": c.set3_figures["restarts"],
+        "classes": np.bincount(cls, minlength=5).tolist(),
+        "png": set_a["png"],
+    }  # fmt: skip
+    write_json(c.out / "fig_4_15.json", res)
+    return res
+
+
+@artefact(
+    "fig-2.21",
+    claims=[
+        Claim("convergence to a reasonable solution is difficult from random initial weights "
+              "(within 2x the best SSE: under half the starts)", "Fig. 2.21, 100 trials",
+              lambda f: f["trials_within_2x_best"] < f["restarts"] / 2,
+              lambda f: f"{f['trials_within_2x_best']} of {f['restarts']} within 2x the best "
+              f"SSE ({f['sse_min']}; median {f['sse_median']})"),
+    ],
+)  # fmt: skip
 def fig_2_21(c: Context) -> dict[str, Any]:
     """Set 2 (318 images): the SSE of 100 random restarts, their training curves, and the
     error histogram of the best on the training set."""
@@ -366,16 +631,31 @@ def fig_2_21(c: Context) -> dict[str, Any]:
     return res
 
 
-@artefact("fig-4.16")
+@artefact(
+    "fig-4.16",
+    claims=[
+        Claim("from a PCR initialisation training converges quickly to a very small SSE: "
+              "below the best random start's at the same epoch",
+              "Fig. 4.16: very small SSE in 1000 epochs",
+              lambda f: f["sse_final"] < f["random_at_same_epoch"]["sse_min"],
+              lambda f: f"SSE {f['sse_final']} after {f['epochs']} epochs; best random start "
+              f"{f['random_at_same_epoch']['sse_min']}"),
+        Claim("the PCR-started network's outputs are smooth and each class compact: every "
+              "training image within 2.5 deg", "Fig. 4.16, qualitative",
+              lambda f: f["errors"]["within_2_5_deg"] >= 1.0,
+              lambda f: f"{f['errors']['within_2_5_deg']:.0%} within 2.5 deg, max "
+              f"{f['errors']['max_deg']} deg"),
+    ],
+)  # fmt: skip
 def fig_4_16(c: Context) -> dict[str, Any]:
-    """Set A from a PCR initialisation, 1000 epochs: outputs over targets, and its training
-    record beside the random restarts' (Fig. 4.16)."""
+    """Chapter 4's Set A from a PCR initialisation, 1000 epochs: outputs over targets, and
+    its training record beside the random restarts' (Fig. 4.16)."""
     plt = _plt()
-    idx, X, y, cls = c.set1
+    X, y, cls = c.set_a
     T = c.code.encode(y)
     E = c.settings.pcr_epochs_set_a
     net = c.nets.pcr_mlp(c.seed, E, record_every=1).fit(X, T)
-    rand = c.study1
+    rand = c.study_a
     outs = net.predict(X)
     h = c.code.decode(outs)
     fig, axs = plt.subplots(1, 3, figsize=(15, 4))
@@ -443,7 +723,23 @@ def _subspace_cosines(A: np.ndarray, B: np.ndarray) -> list[float]:
     return [round(float(s), 4) for s in np.linalg.svd(qa.T @ qb, compute_uv=False)]
 
 
-@artefact("fig-4.17")
+@artefact(
+    "fig-4.17",
+    claims=[
+        Claim("back-propagation from a PCR start moves the first-layer weights towards linear "
+              "discriminant analysis: their subspace is closer to the discriminant vectors' "
+              "than the PCR start was (mean cosine of the principal angles)",
+              "Fig. 4.17: similar to LDA",
+              lambda f: np.mean(f["cosines_trained_vs_lda"]) > np.mean(f["cosines_pcr_vs_lda"]),
+              lambda f: f"mean cosine {np.mean(f['cosines_trained_vs_lda']):.3f} after "
+              f"training, {np.mean(f['cosines_pcr_vs_lda']):.3f} at the PCR start",
+              lambda f: f"training lowered the SSE from {f['sse_initial']} to {f['sse_final']} "
+              f"by moving the weights {f['weight_change_ratio']:.0%} of their norm, away from "
+              "the discriminant subspace (largest cosine "
+              f"{max(f['cosines_trained_vs_lda'])}): fitting the 21 heading outputs is not "
+              "separating the six classes"),
+    ],
+)  # fmt: skip
 def fig_4_17(c: Context) -> dict[str, Any]:
     """First-layer weights as 30 x 40 images: after PCR, after back-propagation, and the first
     five discriminant vectors of the six classes (Fig. 4.17)."""
@@ -517,7 +813,41 @@ def _comparison(
     return {"errors": res, "bins_deg": ERR_BINS_DEG.tolist(), "png": save_figure(fig, png)}
 
 
-@artefact("fig-2.22")
+def _mean(f, name, part):
+    return f["errors"][name][part]["mean_deg"]
+
+
+@artefact(
+    "fig-2.22",
+    claims=[
+        Claim("SHOSLIF-N is perfect on the training set (every error 0)", "Fig. 2.22(a)",
+              lambda f: f["errors"]["SHOSLIF-N"]["train"]["max_deg"] == 0.0,
+              lambda f: f"max |error| {f['errors']['SHOSLIF-N']['train']['max_deg']} deg"),
+        Claim("SHOSLIF-N gives the better heading accuracy on the test set than the MLP and "
+              "the RBF network", "Fig. 2.22, qualitative",
+              lambda f: _mean(f, "SHOSLIF-N", "test") < min(_mean(f, "best MLP", "test"),
+                                                            _mean(f, "best RBF", "test")),
+              lambda f: "mean |error| on the test set: SHOSLIF-N "
+              f"{_mean(f, 'SHOSLIF-N', 'test')}, MLP {_mean(f, 'best MLP', 'test')}, RBF "
+              f"{_mean(f, 'best RBF', 'test')} deg",
+              lambda f: "the single path (k = 1, as the thesis compared it) answers with one "
+              "learned image's heading, whose heading classes are 5 deg apart, while the "
+              "networks interpolate: within 2.5 deg SHOSLIF-N "
+              f"{f['errors']['SHOSLIF-N']['test']['within_2_5_deg']:.0%}, MLP "
+              f"{f['errors']['best MLP']['test']['within_2_5_deg']:.0%}"),
+        Claim("the MLP and the RBF network are comparable on the test set (mean errors within "
+              "a factor 1.5)", "Fig. 2.22(b), (c)",
+              lambda f: max(_mean(f, "best MLP", "test"), _mean(f, "best RBF", "test"))
+              <= 1.5 * min(_mean(f, "best MLP", "test"), _mean(f, "best RBF", "test")),
+              lambda f: f"MLP {_mean(f, 'best MLP', 'test')}, RBF "
+              f"{_mean(f, 'best RBF', 'test')} deg"),
+        Claim("the RBF network is a bit worse than the MLP on the training set",
+              "Fig. 2.22(b), (c)",
+              lambda f: _mean(f, "best RBF", "train") > _mean(f, "best MLP", "train"),
+              lambda f: f"mean |error| on the training set: RBF "
+              f"{_mean(f, 'best RBF', 'train')}, MLP {_mean(f, 'best MLP', 'train')} deg"),
+    ],
+)  # fmt: skip
 def fig_2_22(c: Context) -> dict[str, Any]:
     """SHOSLIF-N, the best of the random-restart perceptrons (Fig. 2.21's circle) and a
     forced-clustering RBF network with 60 centres, on Set 2 and the 204 test images."""
@@ -559,192 +889,466 @@ def fig_2_22(c: Context) -> dict[str, Any]:
     return res
 
 
-def chapter4_sets(sets: Chapter4Sets, seed: int, d=None) -> dict[str, Any]:
-    """Section 4.6's Set 1 (~500 samples) and Set 2 (~300): teacher laps of the loop on two
-    occasions (seeds), a frame every ``spacing_m``; with ``stand_in``, chapter 2's sets ``d``
-    stand in."""
-    from ..collect import cached_collection
+def _network_heading_models(c: Context, train: str) -> dict[str, Any]:
+    """The heading mappers of section 4.6 trained on one set, (I_t, s_{t-1}) -> c_t with
+    Gaussian-coded outputs: a PCR-initialised perceptron, an OLS-centred RBF network and
+    ELVIS beside them."""
+    from shoslif_sim.baselines.mlp import state_inputs
 
-    if sets.stand_in:
-        return {"set1": d.learn, "set2": d.test, "source": "chapter-2 sets (stand-in)"}
-    out: dict[str, Any] = {}
-    for name, occ in (("set1", sets.set1), ("set2", sets.set2)):
-        lap = cached_collection(sets.world, 1, "continuous", seed + occ.seed_offset, occ.spacing_m)
-        out[name] = lap.load()
-    out["source"] = f"{sets.world} teacher laps"
-    return out
-
-
-def _chapter4_models(train, seed: int, code: GaussianCode, nets: Networks, epochs: int):
-    from shoslif_sim.agent import drive_labels
-    from shoslif_sim.preprocess import Preprocessor
-
-    pre = Preprocessor("global", "zscore")
-    X = pre.transform(train.image)
-    y = train.heading_correction_deg.astype(np.float64)
-    T = code.encode(y)
-    labels = drive_labels(train)
-    tree = _shoslif(X, y, labels, seed)
-    net = nets.pcr_mlp(seed, epochs).fit(X, T)
-    rbf = nets.rbf(seed).fit(X, T)
-    elvis = nets.elvis().fit(X, T)
-    return pre, {"SHOSLIF-N": tree, "best MLP": net, "best RBF": rbf, "ELVIS": elvis}
-
-
-@artefact("fig-4.18")
-def fig_4_18(c: Context) -> dict[str, Any]:
-    """Chapter 4's comparison: trained on Set 1, tested on Set 2: SHOSLIF-N, a PCR-initialised
-    perceptron and an OLS-centred RBF network (ELVIS beside)."""
-    sets = c.chapter4_sets
-    code = c.code
-    pre, models = _chapter4_models(sets["set1"], c.seed, code, c.nets, c.settings.pcr_epochs)
-    Xtr, Xte = pre.transform(sets["set1"].image), pre.transform(sets["set2"].image)
-    preds = {}
-    for name, m in models.items():
-        f = (
-            m.predict
-            if isinstance(m, RPTRegressor)
-            else (lambda mm: lambda X: code.decode(mm.predict(X)))(m)
-        )
-        preds[name] = (f(Xtr), f(Xte))
-    notes = {
-        "SHOSLIF-N": "MDF tree over Set 1, nearest neighbour",
-        "best MLP": "4 hidden units, PCR initialisation",
-        "best RBF": f"OLS centres ({len(models['best RBF'].centres_)})",
-        "ELVIS": "40 eigenvectors",
+    X, prev, _, y = c.state_data[train]
+    Z, T = state_inputs(X, prev), c.code.encode(y)
+    return {
+        "best MLP": c.nets.pcr_mlp(c.seed, c.settings.pcr_epochs).fit(Z, T),
+        "best RBF": c.nets.rbf(c.seed).fit(Z, T),
+        "ELVIS": c.nets.elvis().fit(Z, T),
     }
-    truth = (
-        sets["set1"].heading_correction_deg.astype(np.float64),
-        sets["set2"].heading_correction_deg.astype(np.float64),
-    )
+
+
+def _holds_better(f, part):
+    s = _mean(f, "SHOSLIF", part)
+    return s < min(_mean(f, "best MLP", part), _mean(f, "best RBF", part))
+
+
+@artefact(
+    "fig-4.18",
+    claims=[
+        Claim("SHOSLIF always gets perfect retrieval for the training set (every error 0)",
+              "Fig. 4.18, left column",
+              lambda f: f["errors"]["SHOSLIF"]["train"]["max_deg"] == 0.0,
+              lambda f: f"max |error| {f['errors']['SHOSLIF']['train']['max_deg']} deg, "
+              f"{f['errors']['SHOSLIF']['train']['within_2_5_deg']:.0%} within 2.5 deg",
+              lambda f: f"{f['shoslif_kept']} of {f['n_train']} training samples in the tree; "
+              f"retrieval over k = {f['k']} competitive paths need not find an image's own "
+              "sample when another lies nearer in the tree's partition"),
+        Claim("SHOSLIF is better than MLP and RBFN on the test set (mean |heading error|)",
+              "Fig. 4.18, right column", lambda f: _holds_better(f, "test"),
+              lambda f: f"SHOSLIF {_mean(f, 'SHOSLIF', 'test')}, MLP "
+              f"{_mean(f, 'best MLP', 'test')}, RBFN {_mean(f, 'best RBF', 'test')} deg",
+              lambda f: "Set 2 is what teaching kept, the frames a learner answered wrongly: "
+              f"{1 - f['state_share_s']['set2']:.0%} of it outside state S against "
+              f"{1 - f['state_share_s']['set1']:.0%} of Set 1, so nearest-sample retrieval "
+              "meets views it has few neighbours for, where the networks interpolate"),
+    ],
+)  # fmt: skip
+def fig_4_18(c: Context) -> dict[str, Any]:
+    """Chapter 4's comparison: trained on Set 1, tested on Set 2: state-based SHOSLIF-N, a
+    PCR-initialised perceptron and an OLS-centred RBF network (ELVIS beside), each mapping
+    (I_t, s_{t-1}) to the heading."""
+    from shoslif_sim.baselines.mlp import state_inputs
+
+    sets, code = c.sets, c.code
+    nets = _network_heading_models(c, "set1")
+    agent = c.shoslif_state["set1"]
+    preds = {"SHOSLIF": tuple(agent.answer(b.image, b.prev_state)[1]
+                              for b in (sets.set1, sets.set2))}  # fmt: skip
+    for name, m in nets.items():
+        preds[name] = tuple(
+            code.decode(m.predict(state_inputs(c.state_data[k][0], c.state_data[k][1])))
+            for k in ("set1", "set2")
+        )
+    notes = {
+        "SHOSLIF": f"state-based SHOSLIF-N, a tree of Set 1's {agent.n_learned} samples, "
+        f"k = {agent.k}",
+        "best MLP": f"{c.nets.hidden} hidden units, PCR initialisation, "
+        f"{c.settings.pcr_epochs} epochs",
+        "best RBF": f"OLS centres ({len(nets['best RBF'].centres_)})",
+        "ELVIS": f"{c.nets.elvis_components} eigenvectors",
+    }
+    truth = (c.state_data["set1"][3], c.state_data["set2"][3])
     res = _comparison(
         preds,
         truth,
-        f"Fig. 4.18: trained on Set 1 ({len(Xtr)}), tested on Set 2 "
-        f"({len(Xte)}); {sets['source']}",
+        f"Fig. 4.18: trained on Set 1 ({len(truth[0])}), tested on Set 2 ({len(truth[1])}); "
+        f"{sets.world}, (I_t, s_t-1) -> heading",
         c.out / "fig_4_18.png",
         notes,
     )
-    res["source"] = sets["source"]
-    res["thesis"] = (
-        "SHOSLIF perfect on the training set and better than MLP and RBFN (Fig. 4.18, qualitative)"
-    )
+    res.update(n_train=len(truth[0]), n_test=len(truth[1]), shoslif_kept=int(agent.n_learned),
+               k=int(agent.k),
+               state_share_s={k: round(float(np.mean(c.state_data[k][2] == 0)), 3)
+                              for k in ("set1", "set2")})  # fmt: skip
     write_json(c.out / "fig_4_18.json", res)
     return res
 
 
-@artefact("table-4.1")
+def _acc(f, key, method):
+    return f["ours_percent"][key][method]
+
+
+@artefact(
+    "table-4.1",
+    claims=[
+        Claim("state-based SHOSLIF performs better than both MLP and RBFN (every crossing)",
+              "Table 4.1: SHOSLIF 100 / 89.1 / 87.1 / 100 %, above MLP and RBFN in each row",
+              lambda f: all(a["SHOSLIF"] > max(a["MLP"], a["RBFN"])
+                            for a in f["ours_percent"].values()),
+              lambda f: "; ".join(f"{k}: SHOSLIF {a['SHOSLIF']}, MLP {a['MLP']}, RBFN "
+                                  f"{a['RBFN']} %" for k, a in f["ours_percent"].items()),
+              lambda f: "not above both in " + ", ".join(
+                  f"{k} (SHOSLIF {a['SHOSLIF']}, best other {max(a['MLP'], a['RBFN'])} %)"
+                  for k, a in f["ours_percent"].items()
+                  if a["SHOSLIF"] <= max(a["MLP"], a["RBFN"]))),
+        Claim("SHOSLIF predicts the states of its own training set perfectly",
+              "Table 4.1: 100 % (Set1->Set1, Set2->Set2)",
+              lambda f: _acc(f, "set1->set1", "SHOSLIF") == 100.0
+              and _acc(f, "set2->set2", "SHOSLIF") == 100.0,
+              lambda f: f"{_acc(f, 'set1->set1', 'SHOSLIF')} and "
+              f"{_acc(f, 'set2->set2', 'SHOSLIF')} %"),
+        Claim("Set 1 is more redundant: training with Set 1 does better on the disjoint set "
+              "than training with Set 2, for every method",
+              "Table 4.1: Set1->Set2 above Set2->Set1 for MLP, RBFN and SHOSLIF",
+              lambda f: all(_acc(f, "set1->set2", m) > _acc(f, "set2->set1", m)
+                            for m in ("MLP", "RBFN", "SHOSLIF")),
+              lambda f: "; ".join(f"{m}: {_acc(f, 'set1->set2', m)} against "
+                                  f"{_acc(f, 'set2->set1', m)} %"
+                                  for m in ("MLP", "RBFN", "SHOSLIF")),
+              lambda f: "the two sets are not alike in difficulty: Set 2 holds the kept, hard "
+              "frames (always its commonest state: "
+              f"{_acc(f, 'set1->set2', 'majority')} %), Set 1 is mostly straight corridor "
+              f"(the commonest state: {_acc(f, 'set2->set1', 'majority')} %)"),
+    ],
+)  # fmt: skip
 def table_4_1(c: Context) -> dict[str, Any]:
-    """State prediction (I_t, s_{t-1}) -> s_t (section 4.6.3): a three-layer perceptron and an
-    OLS-centred RBF classifier, trained on one set and tested on both, then the other way."""
-    sets, data, sc = c.chapter4_sets, c.state_data, c.settings.state_classifier
+    """State prediction (I_t, s_{t-1}) -> s_t (section 4.6.3): a three-layer perceptron (its
+    size and epochs by the balanced train/test check), an OLS-centred RBF classifier and
+    state-based SHOSLIF-N, trained on one set and tested on both, then the other way; beside
+    them the rate of always answering the training set's commonest state."""
+    data, sc = c.state_data, c.settings.state_classifier
     th = THESIS["table_4_1"]
     rows, ours = [], {}
     for tr, te in (("set1", "set1"), ("set1", "set2"), ("set2", "set1"), ("set2", "set2")):
         key = f"{tr}->{te}"
         models = c.state_classifiers[tr]
-        acc = {n: round(100 * m.score(*data[te]), 2) for n, m in models.items()}
-        majority = int(np.bincount(data[tr][2].astype(int), minlength=6).argmax())
-        acc["majority"] = round(100 * float(np.mean(data[te][2] == majority)), 2)
+        X, prev, state, _ = data[te]
+        acc = {n: round(100 * models[n].score(X, prev, state), 2) for n in ("MLP", "RBFN")}
+        b = getattr(c.sets, te)
+        pred = models["SHOSLIF"].answer(b.image, b.prev_state)[0]
+        acc["SHOSLIF"] = round(100 * float(np.mean(pred == state)), 2)
+        majority = int(np.bincount(data[tr][2], minlength=6).argmax())
+        acc["majority"] = round(100 * float(np.mean(state == majority)), 2)
         ours[key] = acc
-        rows.append(
-            [
-                tr.replace("set", "Set"),
-                te.replace("set", "Set"),
-                acc["MLP"],
-                acc["RBFN"],
-                acc["majority"],
-                th[key]["MLP"],
-                th[key]["RBFN"],
-                th[key]["SHOSLIF"],
-            ]
-        )
+        rows.append([tr.replace("set", "Set"), te.replace("set", "Set"), acc["MLP"],
+                     acc["RBFN"], acc["SHOSLIF"], acc["majority"], th[key]["MLP"],
+                     th[key]["RBFN"], th[key]["SHOSLIF"]])  # fmt: skip
+    n1, n2 = len(data["set1"][0]), len(data["set2"][0])
+    choice = {k: c.state_classifiers[k]["mlp_choice"] for k in ("set1", "set2")}
     files = write_table(
         c.out / "table_4_1",
-        [
-            "train",
-            "test",
-            "MLP % (ours)",
-            "RBFN % (ours)",
-            "always the commonest state % (ours)",
-            "MLP % (thesis)",
-            "RBFN % (thesis)",
-            "SHOSLIF % (thesis)",
-        ],
+        ["train", "test", "MLP % (ours)", "RBFN % (ours)", "SHOSLIF % (ours)",
+         "commonest state % (ours)", "MLP % (thesis)", "RBFN % (thesis)",
+         "SHOSLIF % (thesis)"],
         rows,
         title="Table 4.1: state prediction accuracy",
-        note=f"Ours on {sets['source']} ({len(data['set1'][0])} and "
-        f"{len(data['set2'][0])} samples): a {'-'.join(map(str, sc.hidden))} hidden-unit "
-        f"perceptron (best of {sc.restarts} random starts) and an RBF network with "
-        f"{sc.rbf_centres} OLS centres, input the image and the previous state.  State-based "
-        "SHOSLIF is not part of the baselines.",
-    )
+        note=f"Ours on {c.sets.world} through the {c.chapter4.env.get('camera.fov_deg')}-degree "
+        f"fish-eye: Set 1 {n1} samples (a continuous teacher lap), Set 2 {n2} (the samples "
+        "state-based SHOSLIF-N kept in teaching).  MLP: "
+        + "; ".join(f"trained on {k.replace('set', 'Set ')}, {v['chosen']['hidden']} hidden "
+                    f"units, {v['chosen']['epochs']} epochs" for k, v in choice.items())
+        + f" (best of {sc.restarts} random starts each, chosen by the balanced accuracy); "
+        f"RBFN {sc.rbf_centres} OLS centres; the networks' input the 30 x 40 view and the "
+        "previous state.",
+    )  # fmt: skip
     res = {
         "ours_percent": ours,
         "thesis_percent": th,
-        "source": sets["source"],
-        "states_in_sets": {k: sets[k].state_counts() for k in ("set1", "set2")},
+        "sizes": {"set1": n1, "set2": n2},
+        "thesis_sizes": {"set1": 500, "set2": 300},
+        "states_in_sets": {k: getattr(c.sets, k).state_counts() for k in ("set1", "set2")},
+        "mlp_choice": choice,
+        "shoslif_kept": {k: int(c.shoslif_state[k].n_learned) for k in ("set1", "set2")},
+        "teaching": c.sets.teaching,
         "files": files,
     }
     write_json(c.out / "table_4_1.json", res)
     return res
 
 
-@artefact("table-4.2")
+THESIS_ACT = {"alvinn": "mlp", "robin": "rbf", "shoslif-state": "shoslif"}
+
+
+def _ms(f, agent):
+    return f["ours_ms"][agent]
+
+
+@artefact(
+    "table-4.2",
+    claims=[
+        Claim("the MLP responds fastest of the three (MLP < SHOSLIF < RBFN)",
+              "Table 4.2: MLP 5.9, SHOSLIF 28.3, RBFN 84.0 ms",
+              lambda f: _ms(f, "alvinn") < min(_ms(f, "shoslif-state"), _ms(f, "robin")),
+              lambda f: f"alvinn {_ms(f, 'alvinn')}, shoslif-state "
+              f"{_ms(f, 'shoslif-state')}, robin {_ms(f, 'robin')} ms"),
+        Claim("the RBFN responds slowest of the three", "Table 4.2: RBFN 84.0 ms",
+              lambda f: _ms(f, "robin") > max(_ms(f, "shoslif-state"), _ms(f, "alvinn")),
+              lambda f: f"robin {_ms(f, 'robin')} ms against shoslif-state "
+              f"{_ms(f, 'shoslif-state')} and alvinn {_ms(f, 'alvinn')} ms",
+              lambda f: f"robin's {f['robin_centres']} centres cost {f['robin_centres']} x "
+              f"{f['network_inputs']} multiply-adds; shoslif-state searches {f['shoslif_k']} "
+              f"paths of a tree of {f['n_train']} samples {f['shoslif_inputs']} long"),
+        Claim("state-based SHOSLIF responds in real time (above the 6 Hz its robot drove at)",
+              "28.3 ms on a SPARC-10; 6 Hz driving (section 4.5)",
+              lambda f: 1000.0 / _ms(f, "shoslif-state") > 6.0,
+              lambda f: f"{1000.0 / _ms(f, 'shoslif-state'):.0f} Hz"),
+    ],
+)  # fmt: skip
 def table_4_2(c: Context) -> dict[str, Any]:
-    """Per-query response times after training on Set 2, ours beside the thesis's."""
-    d = c.d
-    mlp = c.nets.pcr_mlp(c.seed, c.settings.pcr_epochs).fit(d.X_learn, c.T)
-    rbf = c.nets.rbf(c.seed).fit(d.X_learn, c.T)
-    models = {
-        "mlp": mlp,
-        "rbf": rbf,
-        "shoslif": _shoslif(d.X_learn, c.y, d.learn_class, c.seed),
-        "elvis": c.nets.elvis().fit(d.X_learn, c.T),
-    }
-    ms = response_times(models, c.code, d.X_test.astype(np.float32), reps=c.settings.response_reps)
+    """The response time of every registered agent trained on Set 2 (state-based SHOSLIF-N:
+    the one that kept it), per act (a camera image in, a command out), timed in the same run
+    on Set 1's images, interleaved; ratios to state-based SHOSLIF-N beside the thesis's."""
+    from shoslif_sim.registry import agent_names, make_agent
+
+    from ..timing import median_ms
+
+    sets = c.sets
+    agents = {}
+    for name in agent_names():
+        if name == "shoslif-state":
+            agents[name] = sets.agent
+            continue
+        a = make_agent(name)
+        if "random_state" in a.get_params():
+            a.set_params(random_state=c.seed)
+        agents[name] = a.fit(sets.set2)
+    queries = sets.set1.image
+    for a in agents.values():  # warm caches and lazy state
+        a.reset_state()
+        for img in queries[:5]:
+            a.act(img)
+    blocks, per = 5, {k: [] for k in agents}
+    with contextlib.ExitStack() as stack:
+        for a in agents.values():
+            if hasattr(a, "novelty_stop"):
+                stack.enter_context(_attr(a, "novelty_stop", False))  # every act retrieves
+        reps = max(1, c.settings.response_reps // blocks)
+        for _ in range(blocks):
+            for k, a in agents.items():
+                per[k].append(median_ms(a.act, queries, reps))
+    ms = {k: round(float(np.median(v)), 4) for k, v in per.items()}
     th = THESIS["table_4_2_ms"]
-    rows = [
-        [
-            "response time (ms)",
-            ms["mlp"],
-            ms["rbf"],
-            ms["shoslif"],
-            ms["elvis"],
-            th["mlp"],
-            th["rbf"],
-            th["shoslif"],
-        ],
-        [
-            "ratio to SHOSLIF",
-            round(ms["mlp"] / ms["shoslif"], 3),
-            round(ms["rbf"] / ms["shoslif"], 3),
-            1,
-            round(ms["elvis"] / ms["shoslif"], 3),
-            round(th["mlp"] / th["shoslif"], 3),
-            round(th["rbf"] / th["shoslif"], 3),
-            1,
-        ],
-    ]
+    ref = ms["shoslif-state"]
+    rows = []
+    for k in agents:
+        t = THESIS_ACT.get(k)
+        rows.append([k, ms[k], round(ms[k] / ref, 3), th[t] if t else "",
+                     round(th[t] / th["shoslif"], 3) if t else ""])  # fmt: skip
     files = write_table(
         c.out / "table_4_2",
-        [
-            "",
-            "MLP (ours)",
-            "RBFN (ours)",
-            "SHOSLIF (ours)",
-            "ELVIS (ours)",
-            "MLP (thesis)",
-            "RBFN (thesis)",
-            "SHOSLIF (thesis)",
-        ],
+        ["agent", "act (ms, ours)", "ratio to shoslif-state (ours)", "thesis (ms)",
+         "ratio to SHOSLIF (thesis)"],
         rows,
-        title=f"Table 4.2: response time after training on Set 2 ({len(c.y)} images)",
-        note=f"Ours: median per query on this machine, 30 x 40 vector to heading "
-        f"(MLP 4 hidden units, RBFN {len(rbf.centres_)} OLS centres, "
-        "SHOSLIF the MDF tree, ELVIS 40 eigenvectors).  Thesis: "
-        f"{THESIS['table_4_2_machine']}.",
-    )
-    res = {"ours_ms": ms, "thesis_ms": th, "rbf_centres": int(len(rbf.centres_)), "files": files}
+        title=f"Table 4.2: response time after training on Set 2 ({len(sets.set2)} samples)",
+        note="Ours: the median of per-act times on this machine, an 80 x 60 fish-eye image "
+        "in and a command out (preprocessing, retrieval or the network, the command), the "
+        f"agents interleaved in {blocks} blocks.  Thesis: {THESIS['table_4_2_machine']}, the "
+        "mapping alone (MLP, RBFN, SHOSLIF).",
+    )  # fmt: skip
+    robin = agents["robin"]
+    res = {
+        "ours_ms": ms, "thesis_ms": th, "n_train": len(sets.set2), "files": files,
+        "robin_centres": int(len(robin.model_.centres_)),
+        "network_inputs": int(np.prod(GLOBAL_SHAPE)),
+        "shoslif_k": int(sets.agent.k), "shoslif_inputs": int(sets.agent.tree_.n_features_in_),
+    }  # fmt: skip
     write_json(c.out / "table_4_2.json", res)
+    return res
+
+
+@contextlib.contextmanager
+def _attr(obj, name, value):
+    old = getattr(obj, name)
+    setattr(obj, name, value)
+    try:
+        yield obj
+    finally:
+        setattr(obj, name, old)
+
+
+THESIS_COMPLEXITY = {
+    "MLP": {"local": "global", "parametric": "yes", "hierarchical": "non/few",
+            "time": "O(d x h)", "space": "O(d x h)", "convergence": "trials, PCR",
+            "incremental": "yes, memory loss"},
+    "RBFN": {"local": "global", "parametric": "yes", "hierarchical": "non/few",
+             "time": "O(d x c)", "space": "O(d x c)", "convergence": "OLS",
+             "incremental": "hard"},
+    "SHOSLIF-N": {"local": "local", "parametric": "no", "hierarchical": "full",
+                  "time": "O(d x log n)", "space": "O(d x n)", "convergence": "yes",
+                  "incremental": "feasible"},
+}  # fmt: skip
+
+
+def log_exponent(n0: float, n1: float) -> float:
+    """The growth exponent that log n shows between n0 and n1: the slope of log(log n)
+    against log n (O(log n) is no power of n; over a finite range it looks like one)."""
+    return float((np.log(np.log(n1)) - np.log(np.log(n0))) / (np.log(n1) - np.log(n0)))
+
+
+def _exponent(xs, ys) -> float:
+    return round(float(np.polyfit(np.log(xs), np.log(ys), 1)[0]), 3)
+
+
+def _complexity_models(X, y, c: Context, centres: int) -> dict[str, Any]:
+    from shoslif_sim.srpt import SRPTRegressor
+
+    T = c.code.encode(y)
+    ag = c.chapter4.agent
+    tree = SRPTRegressor(leaf_size=int(ag.get("leaf_size", 8)), k=int(ag.get("k", 1)),
+                         random_state=c.seed).fit(X, y[:, None])  # fmt: skip
+    return {
+        "MLP": (c.nets.pcr_mlp(c.seed, 20).fit(X, T), lambda m: m.output_one),
+        "RBFN": (RBFNetwork("ols", centres, random_state=c.seed).fit(X, T),
+                 lambda m: m.output_one),
+        "SHOSLIF-N": (tree, lambda m: lambda x: m.output(*m.retrieve(x))),
+    }  # fmt: skip
+
+
+def _resized(images, shape) -> np.ndarray:
+    """The images resized to ``shape`` (rows, columns), each a z-scored vector."""
+    import cv2
+
+    from shoslif_sim.preprocess import normalise
+
+    rows = [cv2.resize(np.asarray(im, np.float32), (shape[1], shape[0]),
+                       interpolation=cv2.INTER_AREA).reshape(-1) for im in images]  # fmt: skip
+    return normalise(np.array(rows), "zscore").astype(np.float64)
+
+
+def _measure(cells: dict[Any, tuple[dict[str, Any], np.ndarray]], reps: int, blocks: int = 5):
+    """Act time (median ms) and bytes of every model of every cell (a size: its models and
+    queries), the cells interleaved in ``blocks`` rounds so that a busy machine slows them
+    alike."""
+    from ..timing import median_ms
+
+    fns = {}
+    for cell, (models, queries) in cells.items():
+        for name, (m, act) in models.items():
+            f = act(m)
+            for q in queries[:5]:
+                f(q)
+            fns[cell, name] = (f, queries, m)
+    times = {k: [] for k in fns}
+    for _ in range(blocks):
+        for k, (f, queries, _) in fns.items():
+            times[k].append(median_ms(f, queries, max(1, reps // blocks)))
+    out: dict[Any, dict[str, dict[str, float]]] = {}
+    for (cell, name), (_, _, m) in fns.items():
+        out.setdefault(cell, {})[name] = {
+            "act_ms": float(np.median(times[cell, name])),
+            "bytes": int(sum(np.asarray(a).nbytes for a in m.state_arrays().values())),
+        }
+    return out
+
+
+def _exponent_claim(col: str, var: str, desc: str) -> Claim:
+    """Table 4.3's complexity column ``col`` (time, space) in ``var`` (n, d): every method's
+    fitted exponent within 0.3 of the thesis's O(.)."""
+
+    def holds(f):
+        return all(
+            abs(f["exponents"][m][col][var] - f["expected"][m][col][var]) <= 0.3
+            for m in f["exponents"]
+        )
+
+    def ours(f):
+        return "; ".join(
+            f"{m} {f['exponents'][m][col][var]} (thesis {f['expected'][m][col][var]})"
+            for m in f["exponents"]
+        )
+
+    def why(f):
+        key = "act_ms" if col == "time" else "bytes"
+        by = f[f"by_{var}"]
+        lo, hi = min(by, key=float), max(by, key=float)
+        return "; ".join(
+            f"{m}: {by[lo][m][key]:.4g} at {var} = {lo}, {by[hi][m][key]:.4g} at {var} = {hi}"
+            for m in f["exponents"]
+            if abs(f["exponents"][m][col][var] - f["expected"][m][col][var]) > 0.3
+        )
+
+    return Claim(
+        f"{col}: the fitted growth exponent in {var} is the thesis's within 0.3 for MLP, "
+        "RBFN and SHOSLIF-N",
+        f"Table 4.3: {desc}",
+        holds,
+        ours,
+        why,
+    )
+
+
+@artefact(
+    "table-4.3",
+    claims=[
+        _exponent_claim("time", "n", "time O(d h), O(d c), O(d log n)"),
+        _exponent_claim("time", "d", "time O(d h), O(d c), O(d log n)"),
+        _exponent_claim("space", "n", "space O(d h), O(d c), O(d n)"),
+        _exponent_claim("space", "d", "space O(d h), O(d c), O(d n)"),
+    ],
+)
+def table_4_3(c: Context) -> dict[str, Any]:
+    """The qualitative comparison (Table 4.3) with its complexity columns measured: the act
+    time and the model memory of the perceptron (h = 4), the RBF network (c fixed) and
+    SHOSLIF-N's stochastic tree (chapter 4's leaf size and k) against the number of learned
+    samples n and the input dimension d, each fitted by a power law, beside the thesis's
+    O(.)."""
+    cx = c.settings.complexity
+    sets = c.sets
+    from shoslif_sim.data import SampleBatch
+
+    pool = SampleBatch.concatenate([sets.set2, sets.set1, sets.fans])
+    ns = [n for n in cx.n if n <= len(pool)]
+    centres = min(c.nets.rbf_centres, min(ns))
+    rng = np.random.default_rng(c.seed)
+    order = rng.permutation(len(pool))
+    y = pool.heading_correction_deg.astype(np.float64)
+    X_base = _resized(pool.image, cx.base_shape)
+    held_out = order[-min(200, len(pool)) :]
+    by_n = _measure(
+        {n: (_complexity_models(X_base[order[:n]], y[order[:n]], c, centres), X_base[held_out])
+         for n in ns},
+        cx.reps,
+    )  # fmt: skip
+    base = order[: min(cx.base_n, len(pool))]
+    cells = {}
+    for shape in cx.shapes:
+        Xs = _resized(pool.image, shape)
+        cells[int(Xs.shape[1])] = (_complexity_models(Xs[base], y[base], c, centres),
+                                   Xs[held_out])  # fmt: skip
+    by_d = _measure(cells, cx.reps)
+    methods = list(THESIS_COMPLEXITY)
+    ds = sorted(by_d)
+    lg = round(log_exponent(min(ns), max(ns)), 3)
+    expected = {
+        "MLP": {"time": {"n": 0.0, "d": 1.0}, "space": {"n": 0.0, "d": 1.0}},
+        "RBFN": {"time": {"n": 0.0, "d": 1.0}, "space": {"n": 0.0, "d": 1.0}},
+        "SHOSLIF-N": {"time": {"n": lg, "d": 1.0}, "space": {"n": 1.0, "d": 1.0}},
+    }
+    key = {"time": "act_ms", "space": "bytes"}
+    exps = {
+        m: {col: {"n": _exponent(ns, [by_n[n][m][key[col]] for n in ns]),
+                  "d": _exponent(ds, [by_d[d][m][key[col]] for d in ds])}
+            for col in ("time", "space")}
+        for m in methods
+    }  # fmt: skip
+    th = THESIS_COMPLEXITY
+    rows = [[m, th[m]["local"], th[m]["parametric"], th[m]["hierarchical"], th[m]["time"],
+             f"n^{exps[m]['time']['n']}, d^{exps[m]['time']['d']}", th[m]["space"],
+             f"n^{exps[m]['space']['n']}, d^{exps[m]['space']['d']}", th[m]["convergence"],
+             th[m]["incremental"]] for m in methods]  # fmt: skip
+    files = write_table(
+        c.out / "table_4_3",
+        ["", "local/global", "parametric", "hierarchical", "time (thesis)", "time (ours)",
+         "space (thesis)", "space (ours)", "correct convergence", "incremental"],
+        rows,
+        title="Table 4.3: qualitative comparison, the complexity columns measured",
+        note=f"Ours: the median act time and the model's bytes, fitted by a power law over n "
+        f"= {ns} learned samples (d = {int(np.prod(cx.base_shape))}) and over d = {ds} "
+        f"({len(base)} samples, the images resized); views of {sets.world} (Sets 1, 2 and "
+        f"the fan shots).  MLP h = {c.nets.hidden}, RBFN c = {centres}, SHOSLIF-N the "
+        f"stochastic tree of chapter 4.  Over this range log n grows as n^{lg}.",
+    )  # fmt: skip
+    res = {
+        "n": ns, "d": ds, "by_n": {str(k): v for k, v in by_n.items()},
+        "by_d": {str(k): v for k, v in by_d.items()}, "exponents": exps,
+        "expected": expected, "thesis": th, "files": files,
+    }  # fmt: skip
+    write_json(c.out / "table_4_3.json", res)
     return res

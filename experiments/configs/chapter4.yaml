@@ -11,6 +11,7 @@ settings:
   world: eb3_loop
   laps: 10             # consecutive laps of the state-based agent
   stateless_laps: 3
+  network_laps: 3      # consecutive laps of each network of section 4.6 (networks, below)
   # the thesis's camera had a 3.6 mm fish-eye lens (appendix B); with the default 60-degree
   # pinhole the left turns and the LZ look alike in the attention windows
   env:
@@ -30,6 +31,15 @@ settings:
     global_taper: 1.0
   stateless:           # shoslif-mdf
     k: 4
+  # section 4.6.3: the MLP (ALVINN) and the RBF network (ROBIN), trained on the frames of the
+  # same teacher drive as the stateless agent, with their defaults (as the closed-loop
+  # benchmark trains them)
+  networks:
+    alvinn:
+      hidden: 4        # tanh hidden units (ALVINN's 4)
+      epochs: 2000     # trainbpx epochs from the PCR initialisation
+    robin:
+      n_centres: 60    # centres chosen by orthogonal least squares
   teaching:
     rounds: 1          # the teacher's lap, then one lap driven by the learner
     fan:
@@ -44,3 +54,4 @@ settings:
     world: eb2_corner
     laps: 1
     stateless_laps: 1
+    network_laps: 1
