@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from shoslif_sim.data import SampleBatch
+from shoslif_sim.data import SampleBatch, draw_per_class
 from shoslif_sim.vocabulary import S
 
 from .rollout import frames_to_batch
@@ -50,13 +50,7 @@ class Chapter4Sets:
         it has."""
         cls = heading_classes(self.fans.heading_correction_deg)
         rng = np.random.default_rng(seed + 1)
-        idx = np.concatenate(
-            [
-                np.sort(rng.choice(np.nonzero(cls == k)[0], min(per_class, int((cls == k).sum())),
-                                   replace=False))
-                for k in range(len(HEADING_CLASSES_DEG))
-            ]
-        )  # fmt: skip
+        idx = draw_per_class(cls, per_class, rng, len(HEADING_CLASSES_DEG))
         return self.fans[idx], cls[idx]
 
 

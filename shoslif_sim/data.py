@@ -113,3 +113,15 @@ class SampleBatch:
     def state_counts(self) -> dict[str, int]:
         c = np.bincount(self.state.astype(int), minlength=N_STATES)
         return {str(i): int(c[i]) for i in range(N_STATES)}
+
+
+def draw_per_class(labels, per_class: int, rng: np.random.Generator, n_classes: int) -> np.ndarray:
+    """Indices of ``per_class`` samples of each class 0..n_classes-1 drawn without replacement
+    (all of a class that has fewer), each class's in increasing order, class by class: the
+    thesis's sets of so many images a heading class (section 2.7's Set 1, Set 3)."""
+    labels = np.asarray(labels)
+    parts = []
+    for k in range(n_classes):
+        members = np.nonzero(labels == k)[0]
+        parts.append(np.sort(rng.choice(members, min(per_class, len(members)), replace=False)))
+    return np.concatenate(parts).astype(np.int64)

@@ -198,11 +198,12 @@ class StateAgent(OnlineTreeAgent):
         heading = self.tree_.output(idx, dist)[1]  # the nearest's: the tree's
         return idx, dist, int(state), float(heading)  # interpolation is "nearest"
 
-    def answer(self, images, prev_states) -> tuple[np.ndarray, np.ndarray]:
+    def answer(self, images, prev_states, return_index: bool = False):
         """The observation-driven model (4.3) as a mapping: for each (I_t, s_{t-1}), the
         current state s_t and the heading the tree retrieves, as driving retrieves them (over
         ``k`` competitive paths) but without the vote or the novelty stop; the state
-        prediction of section 4.6.3 (Table 4.1)."""
+        prediction of section 4.6.3 (Table 4.1).  With ``return_index``, also the index of
+        each retrieved sample (in learning order)."""
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         prev = np.asarray(prev_states).reshape(-1)
@@ -210,9 +211,11 @@ class StateAgent(OnlineTreeAgent):
             raise ValueError(f"{len(images)} images but {len(prev)} previous states")
         states = np.empty(len(prev), np.int64)
         headings = np.empty(len(prev), np.float64)
+        index = np.empty(len(prev), np.int64)
         for i, (img, ps) in enumerate(zip(images, prev)):
-            _, _, states[i], headings[i] = self._answer(self.input_vector(img, int(ps)))
-        return states, headings
+            idx, _, states[i], headings[i] = self._answer(self.input_vector(img, int(ps)))
+            index[i] = idx[0]
+        return (states, headings, index) if return_index else (states, headings)
 
     def learn(self, image, prev_state: int, state: int, heading_correction_deg: float) -> bool:
         """Section 4.5: discard the sample when the retrieved one has the same current state

@@ -94,3 +94,73 @@ def test_a_claim_reports_its_verdict_and_why_and_the_markdown_marks_it(tmp_path)
     md = write_claims(tmp_path / "c.md", {"x": {"claims": {c.text: c.check({"a": 2})}}})
     text = md.read_text()
     assert "0 of 1 hold" in text and "| x | a \\| b is small | ✗ | thesis: 1 | a = 2 |" in text
+
+
+def test_draw_per_class_draws_so_many_of_each_class_without_replacement():
+    from shoslif_sim.data import draw_per_class
+
+    labels = np.array([0] * 7 + [1] * 2 + [2] * 9)
+    idx = draw_per_class(labels, 3, np.random.default_rng(0), 3)
+    assert np.bincount(labels[idx]).tolist() == [3, 2, 3]  # class 1 has only 2
+    assert len(set(idx.tolist())) == len(idx)
+
+
+def _ann_claims(name):
+    from shoslif_sim.experiments.chapters import _ARTEFACTS, artefact_names
+
+    assert name in artefact_names()
+    return {c.text: c for c in _ARTEFACTS[name].claims}
+
+
+def _restarts(within_2x, best_within):
+    return {"restarts": 100, "trials_within_2x_best": within_2x, "sse_min": 1.0,
+            "sse_median": 9.0, "best_errors": {"within_2_5_deg": best_within}}  # fmt: skip
+
+
+def test_the_ann_claims_decide_both_ways_from_the_figures():
+    # Table 4.1: SHOSLIF above both networks in every crossing, else the rows say where not
+    [better, own, redundant] = _ann_claims("table-4.1").values()
+    rows = {k: {"MLP": 80.0, "RBFN": 85.0, "SHOSLIF": 90.0, "majority": 50.0}
+            for k in ("set1->set1", "set1->set2", "set2->set1", "set2->set2")}  # fmt: skip
+    f = {"ours_percent": rows}
+    assert better.check(f)["holds"]
+    rows["set2->set1"]["MLP"] = 90.0  # a tie is not "better"
+    got = better.check(f)
+    assert not got["holds"] and "set2->set1 (SHOSLIF 90.0, best other 90.0 %)" in got["why"]
+    assert not own.check(f)["holds"]
+    rows["set1->set1"]["SHOSLIF"] = rows["set2->set2"]["SHOSLIF"] = 100.0
+    assert own.check(f)["holds"]
+    rows["set1->set2"].update(MLP=95.0, RBFN=95.0, SHOSLIF=99.0)
+    assert redundant.check(f)["holds"]
+    rows["set1->set2"]["RBFN"] = 10.0
+    assert not redundant.check(f)["holds"]
+    # Table 4.2: the ordering of the act times
+    fastest, slowest, realtime = _ann_claims("table-4.2").values()
+    f = {"ours_ms": {"alvinn": 1.0, "shoslif-state": 2.0, "robin": 3.0}, "robin_centres": 60,
+         "network_inputs": 1200, "shoslif_k": 8, "n_train": 5, "shoslif_inputs": 2406}  # fmt: skip
+    assert fastest.check(f)["holds"] and slowest.check(f)["holds"] and realtime.check(f)["holds"]
+    f["ours_ms"].update(robin=0.5, **{"shoslif-state": 200.0})
+    assert not fastest.check(f)["holds"] and not slowest.check(f)["holds"]
+    assert not realtime.check(f)["holds"]  # 5 Hz
+    # the restarts: the best must fit and under half come within 2x of it
+    few = _ann_claims("fig-2.20")[next(iter(_ann_claims("fig-2.20")))]
+    assert few.check({"set1": _restarts(10, 0.95)})["holds"]
+    assert not few.check({"set1": _restarts(60, 0.95)})["holds"]
+    assert not few.check({"set1": _restarts(10, 0.5)})["holds"]  # the best does not fit
+
+
+def test_the_exponent_claims_tell_log_n_from_sqrt_n():
+    claims = list(_ann_claims("table-4.3").values())
+    time_n = claims[0]
+    exps = {m: {"time": {"n": 0.0, "d": 1.0}, "space": {"n": 0.0, "d": 1.0}}
+            for m in ("MLP", "RBFN")}  # fmt: skip
+    exps["SHOSLIF-N"] = {"time": {"n": 0.18, "d": 1.0}, "space": {"n": 1.0, "d": 1.0}}
+    import copy
+
+    f = {"exponents": copy.deepcopy(exps), "expected": exps,
+         "by_n": {"64": {m: {"act_ms": 1.0, "bytes": 1} for m in exps},
+                  "1024": {m: {"act_ms": 2.0, "bytes": 1} for m in exps}}}  # fmt: skip
+    assert all(c.check(f)["holds"] for c in claims)
+    f["exponents"]["SHOSLIF-N"]["time"]["n"] = 0.5  # sqrt n is not log n
+    got = time_n.check(f)
+    assert not got["holds"] and got["why"].startswith("SHOSLIF-N: 1 at n = 64, 2 at n = 1024")

@@ -217,8 +217,9 @@ def test_fig_2_16_drives_the_route_and_draws_it_over_the_plan(tmp_path, data):
     path.write_text(yaml.safe_dump(world, sort_keys=False))
     st = _settings("chapter2")
     st = st.model_copy(update={"sets": st.sets.model_copy(update={"world": str(path)})})
-    ctx = _context(ch2, tmp_path, st, data=data)
+    ctx = _context(ch2, tmp_path, st, data=data, real_runs={"batch": data.learn})
     f = ch2.fig_2_16(ctx)
+    assert f["learning_images"] == len(data.learn)  # the real runs' set
     assert (tmp_path / "fig_2_16.png").stat().st_size > 1000
     assert len(f["reached_s_m"]) == f["laps"] == st.navigation.laps
     assert f["trained_end_m"] == pytest.approx(6.0, abs=0.05)

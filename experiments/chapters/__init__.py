@@ -69,9 +69,15 @@ class Claim:
         except (KeyError, IndexError, TypeError) as exc:
             reason = figures.get("skipped") or f"the figure {exc} was not measured"
             return {"holds": False, "thesis": self.thesis, "ours": "-", "why": str(reason)}
+        except Exception as exc:  # noqa: BLE001 - a claim that cannot be decided is reported
+            why = f"not decided: {type(exc).__name__}: {exc}"
+            return {"holds": False, "thesis": self.thesis, "ours": "-", "why": why}
         out = {"holds": holds, "thesis": self.thesis, "ours": ours}
         if not holds and self.why is not None:
-            out["why"] = str(self.why(figures))
+            try:
+                out["why"] = str(self.why(figures))
+            except Exception as exc:  # noqa: BLE001
+                out["why"] = f"(the reason could not be computed: {type(exc).__name__}: {exc})"
         return out
 
 

@@ -27,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from shoslif_sim.baselines.coding import GaussianCode
 from shoslif_sim.baselines.mlp import Perceptron
 from shoslif_sim.baselines.rbf import RBFNetwork
+from shoslif_sim.data import draw_per_class
 from shoslif_sim.preprocess import GLOBAL_SHAPE
 
 from ..benchmarks.baselines import THESIS as BENCH_THESIS
@@ -96,20 +97,7 @@ def _sse_panel(ax, sse, title):
 def _set1(d, seed: int, per_class: int):
     """Set 1 / Set A of sections 2.7 and 4.6.1: straight-corridor images, ``per_class`` of each
     of the five heading classes (100 in the thesis)."""
-    rng = np.random.default_rng(seed + 1)
-    idx = np.concatenate(
-        [
-            np.sort(
-                rng.choice(
-                    np.nonzero(d.learn_class == c)[0],
-                    min(per_class, int((d.learn_class == c).sum())),
-                    replace=False,
-                )
-            )
-            for c in range(5)
-        ]
-    )
-    return idx
+    return draw_per_class(d.learn_class, per_class, np.random.default_rng(seed + 1), 5)
 
 
 class StateClassifiers(BaseModel):
@@ -353,11 +341,7 @@ class Context(ArtefactContext):
         s3 = self.settings.set3
         lap = cached_collection(s3.world, 1, "fan", self.seed + s3.seed_offset, 0.4).load()
         cls = fan_classes(lap, s3.world)
-        rng = np.random.default_rng(self.seed + 3)
-        idx = np.concatenate(
-            [np.sort(rng.choice(np.nonzero(cls == k)[0], min(s3.per_class, int((cls == k).sum())),
-                                replace=False)) for k in range(5)]
-        )  # fmt: skip
+        idx = draw_per_class(cls, s3.per_class, np.random.default_rng(self.seed + 3), 5)
         b = lap[idx]
         return _features(b.image), b.heading_correction_deg.astype(np.float64), cls[idx]
 
@@ -465,17 +449,26 @@ def _set3_figures(c: Context) -> dict[str, Any]:
 
 
 def _few_reach(key: str):
-    return lambda f: f[key]["trials_within_2x_best"] < f[key]["restarts"] / 2
+    """The best start fits (90 % of the images within 2.5 deg: a small SSE, in the heading's
+    terms) and fewer than half the starts come within twice its SSE."""
+    return lambda f: (
+        f[key]["best_errors"]["within_2_5_deg"] >= 0.9
+        and f[key]["trials_within_2x_best"] < f[key]["restarts"] / 2
+    )
 
 
 def _reach_text(key: str):
     return lambda f: (
         f"{f[key]['trials_within_2x_best']} of {f[key]['restarts']} trials within 2x the best "
-        f"SSE ({f[key]['sse_min']}; median {f[key]['sse_median']})"
+        f"SSE ({f[key]['sse_min']}; median {f[key]['sse_median']}); the best: "
+        f"{f[key]['best_errors']['within_2_5_deg']:.0%} of images within 2.5 deg"
     )
 
 
-FEW_RESTARTS = "only a few random starts reach a small SSE (within 2x the best: under half)"
+FEW_RESTARTS = (
+    "only a few random starts reach a small SSE (the best fits 90 % of the images within 2.5 "
+    "deg; under half the starts come within 2x its SSE)"
+)
 
 
 @artefact(
@@ -487,8 +480,8 @@ FEW_RESTARTS = "only a few random starts reach a small SSE (within 2x the best: 
               "Fig. 2.20(c): errors concentrated near 0",
               lambda f: f["set1"]["best_errors"]["within_2_5_deg"] >= 0.9,
               lambda f: f"{f['set1']['best_errors']['within_2_5_deg']:.0%} within 2.5 deg"),
-        Claim("Set 3 (synthetic square route) gives consistent results: few starts reach a "
-              "small SSE", "section 2.7.1, qualitative", _few_reach("set3_restarts"),
+        Claim("Set 3 (synthetic square route) gives consistent results: " + FEW_RESTARTS[5:],
+              "section 2.7.1, qualitative", _few_reach("set3_restarts"),
               _reach_text("set3_restarts")),
         Claim("an RBF network of about 20 centres has zero training error on Set 1 and Set 3 "
               "(every image within 1 deg, half the output resolution)",
@@ -537,13 +530,10 @@ def fig_2_20(c: Context) -> dict[str, Any]:
     claims=[
         Claim(FEW_RESTARTS, "a few of 100 trials (Fig. 4.15(a))", _few_reach("set_a"),
               _reach_text("set_a")),
-        Claim("Sets B and C give consistent results: few starts reach a small SSE",
+        Claim("Sets B and C give consistent results: " + FEW_RESTARTS[5:],
               "section 4.6.1, qualitative",
-              lambda f: f["set_b"]["trials_within_2x_best"] < f["set_b"]["restarts"] / 2
-              and f["set_c"]["trials_within_2x_best"] < f["set_c"]["restarts"] / 2,
-              lambda f: f"Set B {f['set_b']['trials_within_2x_best']} of "
-              f"{f['set_b']['restarts']}, Set C {f['set_c']['trials_within_2x_best']} of "
-              f"{f['set_c']['restarts']} within 2x the best"),
+              lambda f: _few_reach("set_b")(f) and _few_reach("set_c")(f),
+              lambda f: f"Set B: {_reach_text('set_b')(f)}; Set C: {_reach_text('set_c')(f)}"),
     ],
 )  # fmt: skip
 def fig_4_15(c: Context) -> dict[str, Any]:
@@ -557,11 +547,11 @@ def fig_4_15(c: Context) -> dict[str, Any]:
         "outputs; random initial weights",
         c.out / "fig_4_15.png",
     )  # fmt: skip
-    sse_b = c.study2.sse_
+    set_b = _restart_figures(c.study2, c.code.decode(c.study2.predict(c.d.X_learn)) - c.y,
+                             c.d.X_learn)  # fmt: skip
     res = {
         "set_a": {k: v for k, v in set_a.items() if k != "png"},
-        "set_b": {"restarts": int(len(sse_b)), "trials_within_2x_best":
-                  int(np.sum(sse_b <= 2 * sse_b.min()))},
+        "set_b": {k: v for k, v in set_b.items() if k != "sse"},
         "set_c": c.set3_figures["restarts"],
         "classes": np.bincount(cls, minlength=5).tolist(),
         "png": set_a["png"],
@@ -574,8 +564,10 @@ def fig_4_15(c: Context) -> dict[str, Any]:
     "fig-2.21",
     claims=[
         Claim("convergence to a reasonable solution is difficult from random initial weights "
-              "(within 2x the best SSE: under half the starts)", "Fig. 2.21, 100 trials",
-              lambda f: f["trials_within_2x_best"] < f["restarts"] / 2,
+              "(the best fits 90 % of the images within 2.5 deg; under half the starts come "
+              "within 2x its SSE)", "Fig. 2.21, 100 trials",
+              lambda f: f["best_errors_train"]["within_2_5_deg"] >= 0.9
+              and f["trials_within_2x_best"] < f["restarts"] / 2,
               lambda f: f"{f['trials_within_2x_best']} of {f['restarts']} within 2x the best "
               f"SSE ({f['sse_min']}; median {f['sse_median']})"),
     ],
@@ -736,8 +728,7 @@ def _subspace_cosines(A: np.ndarray, B: np.ndarray) -> list[float]:
               lambda f: f"training lowered the SSE from {f['sse_initial']} to {f['sse_final']} "
               f"by moving the weights {f['weight_change_ratio']:.0%} of their norm, away from "
               "the discriminant subspace (largest cosine "
-              f"{max(f['cosines_trained_vs_lda'])}): fitting the 21 heading outputs is not "
-              "separating the six classes"),
+              f"{max(f['cosines_trained_vs_lda'])})"),
     ],
 )  # fmt: skip
 def fig_4_17(c: Context) -> dict[str, Any]:
@@ -831,8 +822,8 @@ def _mean(f, name, part):
               f"{_mean(f, 'SHOSLIF-N', 'test')}, MLP {_mean(f, 'best MLP', 'test')}, RBF "
               f"{_mean(f, 'best RBF', 'test')} deg",
               lambda f: "the single path (k = 1, as the thesis compared it) answers with one "
-              "learned image's heading, whose heading classes are 5 deg apart, while the "
-              "networks interpolate: within 2.5 deg SHOSLIF-N "
+              "learned image's heading, and the learning set's straight headings are 5 deg "
+              "apart: within 2.5 deg SHOSLIF-N "
               f"{f['errors']['SHOSLIF-N']['test']['within_2_5_deg']:.0%}, MLP "
               f"{f['errors']['best MLP']['test']['within_2_5_deg']:.0%}"),
         Claim("the MLP and the RBF network are comparable on the test set (mean errors within "
@@ -917,17 +908,18 @@ def _holds_better(f, part):
               lambda f: f["errors"]["SHOSLIF"]["train"]["max_deg"] == 0.0,
               lambda f: f"max |error| {f['errors']['SHOSLIF']['train']['max_deg']} deg, "
               f"{f['errors']['SHOSLIF']['train']['within_2_5_deg']:.0%} within 2.5 deg",
-              lambda f: f"{f['shoslif_kept']} of {f['n_train']} training samples in the tree; "
-              f"retrieval over k = {f['k']} competitive paths need not find an image's own "
-              "sample when another lies nearer in the tree's partition"),
+              lambda f: f"{f['shoslif_kept']} of {f['n_train']} training samples in the tree, but "
+              f"retrieval over k = {f['k']} competitive paths is approximate: "
+              f"{f['own_retrieved']:.0%} of the training images retrieve their own sample"),
         Claim("SHOSLIF is better than MLP and RBFN on the test set (mean |heading error|)",
               "Fig. 4.18, right column", lambda f: _holds_better(f, "test"),
               lambda f: f"SHOSLIF {_mean(f, 'SHOSLIF', 'test')}, MLP "
               f"{_mean(f, 'best MLP', 'test')}, RBFN {_mean(f, 'best RBF', 'test')} deg",
               lambda f: "Set 2 is what teaching kept, the frames a learner answered wrongly: "
               f"{1 - f['state_share_s']['set2']:.0%} of it outside state S against "
-              f"{1 - f['state_share_s']['set1']:.0%} of Set 1, so nearest-sample retrieval "
-              "meets views it has few neighbours for, where the networks interpolate"),
+              f"{1 - f['state_share_s']['set1']:.0%} of Set 1; the median errors: SHOSLIF "
+              f"{f['errors']['SHOSLIF']['test']['median_deg']}, MLP "
+              f"{f['errors']['best MLP']['test']['median_deg']} deg"),
     ],
 )  # fmt: skip
 def fig_4_18(c: Context) -> dict[str, Any]:
@@ -939,8 +931,8 @@ def fig_4_18(c: Context) -> dict[str, Any]:
     sets, code = c.sets, c.code
     nets = _network_heading_models(c, "set1")
     agent = c.shoslif_state["set1"]
-    preds = {"SHOSLIF": tuple(agent.answer(b.image, b.prev_state)[1]
-                              for b in (sets.set1, sets.set2))}  # fmt: skip
+    _, h_train, own = agent.answer(sets.set1.image, sets.set1.prev_state, return_index=True)
+    preds = {"SHOSLIF": (h_train, agent.answer(sets.set2.image, sets.set2.prev_state)[1])}
     for name, m in nets.items():
         preds[name] = tuple(
             code.decode(m.predict(state_inputs(c.state_data[k][0], c.state_data[k][1])))
@@ -964,7 +956,7 @@ def fig_4_18(c: Context) -> dict[str, Any]:
         notes,
     )
     res.update(n_train=len(truth[0]), n_test=len(truth[1]), shoslif_kept=int(agent.n_learned),
-               k=int(agent.k),
+               k=int(agent.k), own_retrieved=round(float(np.mean(own == np.arange(len(own)))), 4),
                state_share_s={k: round(float(np.mean(c.state_data[k][2] == 0)), 3)
                               for k in ("set1", "set2")})  # fmt: skip
     write_json(c.out / "fig_4_18.json", res)
@@ -1003,9 +995,10 @@ def _acc(f, key, method):
                                   f"{_acc(f, 'set2->set1', m)} %"
                                   for m in ("MLP", "RBFN", "SHOSLIF")),
               lambda f: "the two sets are not alike in difficulty: Set 2 holds the kept, hard "
-              "frames (always its commonest state: "
-              f"{_acc(f, 'set1->set2', 'majority')} %), Set 1 is mostly straight corridor "
-              f"(the commonest state: {_acc(f, 'set2->set1', 'majority')} %)"),
+              "frames (always answering Set 1's commonest state scores "
+              f"{_acc(f, 'set1->set2', 'majority')} % on it), Set 1 is mostly straight "
+              f"corridor (Set 2's commonest state scores {_acc(f, 'set2->set1', 'majority')} % "
+              "on it)"),
     ],
 )  # fmt: skip
 def table_4_1(c: Context) -> dict[str, Any]:
@@ -1073,7 +1066,7 @@ def _ms(f, agent):
 @artefact(
     "table-4.2",
     claims=[
-        Claim("the MLP responds fastest of the three (MLP < SHOSLIF < RBFN)",
+        Claim("the MLP responds fastest of the three",
               "Table 4.2: MLP 5.9, SHOSLIF 28.3, RBFN 84.0 ms",
               lambda f: _ms(f, "alvinn") < min(_ms(f, "shoslif-state"), _ms(f, "robin")),
               lambda f: f"alvinn {_ms(f, 'alvinn')}, shoslif-state "
@@ -1238,13 +1231,17 @@ def _measure(cells: dict[Any, tuple[dict[str, Any], np.ndarray]], reps: int, blo
     return out
 
 
+EXPONENT_TOLERANCE = 0.15  # half the gap between log n (n^0.18 over 64-1024) and sqrt(n)
+
+
 def _exponent_claim(col: str, var: str, desc: str) -> Claim:
     """Table 4.3's complexity column ``col`` (time, space) in ``var`` (n, d): every method's
-    fitted exponent within 0.3 of the thesis's O(.)."""
+    fitted exponent within :data:`EXPONENT_TOLERANCE` of the thesis's O(.), tight enough to
+    tell O(log n) from O(sqrt n) over the sizes measured."""
 
     def holds(f):
         return all(
-            abs(f["exponents"][m][col][var] - f["expected"][m][col][var]) <= 0.3
+            abs(f["exponents"][m][col][var] - f["expected"][m][col][var]) <= EXPONENT_TOLERANCE
             for m in f["exponents"]
         )
 
@@ -1261,12 +1258,12 @@ def _exponent_claim(col: str, var: str, desc: str) -> Claim:
         return "; ".join(
             f"{m}: {by[lo][m][key]:.4g} at {var} = {lo}, {by[hi][m][key]:.4g} at {var} = {hi}"
             for m in f["exponents"]
-            if abs(f["exponents"][m][col][var] - f["expected"][m][col][var]) > 0.3
+            if abs(f["exponents"][m][col][var] - f["expected"][m][col][var]) > EXPONENT_TOLERANCE
         )
 
     return Claim(
-        f"{col}: the fitted growth exponent in {var} is the thesis's within 0.3 for MLP, "
-        "RBFN and SHOSLIF-N",
+        f"{col}: the fitted growth exponent in {var} is the thesis's within "
+        f"{EXPONENT_TOLERANCE} for MLP, RBFN and SHOSLIF-N",
         f"Table 4.3: {desc}",
         holds,
         ours,
@@ -1294,19 +1291,25 @@ def table_4_3(c: Context) -> dict[str, Any]:
     from shoslif_sim.data import SampleBatch
 
     pool = SampleBatch.concatenate([sets.set2, sets.set1, sets.fans])
-    ns = [n for n in cx.n if n <= len(pool)]
+    n_queries = min(200, len(pool) // 4)  # queries the models never learned
+    ns = [n for n in cx.n if n <= len(pool) - n_queries]
+    if len(ns) < 2 or cx.base_n > len(pool) - n_queries:
+        raise ValueError(
+            f"complexity: {len(pool)} views hold too few for n = {cx.n} and base_n = "
+            f"{cx.base_n} besides {n_queries} queries"
+        )
     centres = min(c.nets.rbf_centres, min(ns))
     rng = np.random.default_rng(c.seed)
     order = rng.permutation(len(pool))
     y = pool.heading_correction_deg.astype(np.float64)
     X_base = _resized(pool.image, cx.base_shape)
-    held_out = order[-min(200, len(pool)) :]
+    held_out = order[-n_queries:]
     by_n = _measure(
         {n: (_complexity_models(X_base[order[:n]], y[order[:n]], c, centres), X_base[held_out])
          for n in ns},
         cx.reps,
     )  # fmt: skip
-    base = order[: min(cx.base_n, len(pool))]
+    base = order[: cx.base_n]
     cells = {}
     for shape in cx.shapes:
         Xs = _resized(pool.image, shape)

@@ -313,9 +313,10 @@ TABLE_2_1_CLAIMS = [
         lambda f: f"{_tree(f, 'mef')['leaves']} leaves for {f['learning_images']} images",
     ),
     Claim(
-        "The MDF tree stops where a node's images share one class: far fewer leaves than images",
+        "The MDF tree stops where a node's images share one class: far fewer leaves than images "
+        "(under half)",
         "35 leaves for 318 images",
-        lambda f: _tree(f, "mdf")["leaves"] < f["learning_images"],
+        lambda f: _tree(f, "mdf")["leaves"] < 0.5 * f["learning_images"],
         lambda f: f"{_tree(f, 'mdf')['leaves']} leaves for {f['learning_images']} images",
     ),
     Claim(
@@ -1228,16 +1229,18 @@ FIG_2_16_CLAIMS = [
 
 @artefact("fig-2.16", claims=FIG_2_16_CLAIMS)
 def fig_2_16(ctx: Context) -> dict[str, Any]:
-    """A sample autonomous navigation: the agent trained on the learning set drives the route
-    of the trained corridor and on through the part never learned, over the plan with the
-    places where learning images were taken (section 2.6.6, Fig. 2.16)."""
+    """A sample autonomous navigation: the agent trained on the images of the three learning
+    drives (Table 2.2's set) drives the route of the trained corridor and on through the part
+    never learned, over the plan with the places where learning images were taken (section
+    2.6.6, Fig. 2.16)."""
     from shoslif_sim.registry import make_agent
 
     from ..drive import drive
 
-    d, out, nav, world = ctx.data, ctx.out, ctx.settings.navigation, ctx.settings.sets.world
+    out, nav, world = ctx.out, ctx.settings.navigation, ctx.settings.sets.world
+    learned = ctx.real_runs["batch"]  # section 2.6.6: the 363 images of three drives
     agent = make_agent(nav.agent, {**nav.params, "random_state": ctx.seed})
-    agent.fit(d.learn)
+    agent.fit(learned)
     r = drive(
         agent,
         world,
@@ -1263,7 +1266,7 @@ def fig_2_16(ctx: Context) -> dict[str, Any]:
     res = {
         "agent": nav.agent,
         "params": dict(nav.params),
-        "learning_images": int(len(d.learn)),
+        "learning_images": int(len(learned)),
         "laps": nav.laps,
         "laps_completed": r["laps_completed"],
         "collisions": r["collisions"],
@@ -1277,9 +1280,9 @@ def fig_2_16(ctx: Context) -> dict[str, Any]:
         "png": plot_navigation(
             lay,
             r,
-            d.learn,
+            learned,
             out / "fig_2_16.png",
-            f"Fig. 2.16: {nav.agent} trained on {len(d.learn)} images: "
+            f"Fig. 2.16: {nav.agent} trained on {len(learned)} images: "
             f"{r['laps_completed']} of {nav.laps} drives to the end; the trained part ends at "
             f"{end_m:.0f} m of {length_m:.0f}",
         ),

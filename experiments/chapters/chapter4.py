@@ -1011,7 +1011,8 @@ NETWORKS_LOOP_CLAIMS = [
         ),
     ),
     Claim(
-        "A single turn is learned with few problems: each network makes the route's first corner",
+        "A single turn gives few problems: each network, trained on the whole loop, gets past "
+        "the route's first corner",
         thesis="few problems in training the network to make a single turn",
         holds=lambda f: (
             bool(f["networks"]) and all(d["passed_first_corner"] for d in f["networks"].values())
