@@ -470,9 +470,14 @@ def _subspace_figures(ctx: Context) -> dict[str, Any]:
     for name, pans in panels.items():
         fig, axs = plt.subplots(1, 2, figsize=(10, 4.4))
         ratios = {}
+        straight_ratios = {}
         for ax, (title, Z, cls) in zip(axs, pans):
             fr = fisher_ratio(Z, cls)
-            ratios["mef" if "MEF" in title else "mdf"] = round(fr, 3)
+            key = "mef" if "MEF" in title else "mdf"
+            ratios[key] = round(fr, 3)
+            # the five straight classes alone in the same projection (Figs. 2.12, 2.13 are
+            # compared with these: the same classes, in their own subspaces)
+            straight_ratios[key] = round(fisher_ratio(Z[cls < 5], cls[cls < 5]), 3)
             _scatter(ax, Z, cls, f"{title}\nFisher ratio trace(Sw^-1 Sb) = {fr:.2f}")
         fig.suptitle(
             f"Fig. {name[4:].replace('_', '.')} (digits: classes 0-4 "
@@ -480,7 +485,11 @@ def _subspace_figures(ctx: Context) -> dict[str, Any]:
             fontsize=9,
         )
         fig.tight_layout()
-        res[name] = {"fisher_ratio": ratios, "png": save_figure(fig, out / f"{name}.png")}
+        res[name] = {
+            "fisher_ratio": ratios,
+            "fisher_ratio_straight": straight_ratios,
+            "png": save_figure(fig, out / f"{name}.png"),
+        }
     res["mdf_space_dims"] = {"all_classes_m": int(D.m), "straight_only_m": int(D2.m)}
     res["thesis"] = (
         "MDF subspace separates the classes (tighter clusters, farther apart) "
@@ -495,13 +504,17 @@ def _fr(f: dict[str, Any], key: str = "fisher_ratio") -> dict[str, float]:
     return f[key]
 
 
-def _subspace(ctx: Context, name: str, **others: str) -> dict[str, Any]:
+def _subspace(ctx: Context, name: str, straight: bool = False, **others: str) -> dict[str, Any]:
     """One of Figs. 2.10-2.13: its panels' Fisher ratios and PNG, with the Fisher ratios of
-    the figures ``others`` (key -> figure) it is compared with."""
+    the figures ``others`` (key -> figure) it is compared with; with ``straight``, theirs of
+    the five straight classes alone, so that the ratios compare the same classes."""
     sf = ctx.subspace_figures
     return {
         **sf[name],
-        **{k: sf[v]["fisher_ratio"] for k, v in others.items()},
+        **{
+            k: sf[v]["fisher_ratio_straight" if straight else "fisher_ratio"]
+            for k, v in others.items()
+        },
         "mdf_space_dims": sf["mdf_space_dims"],
         "thesis": sf["thesis"],
     }
@@ -575,15 +588,15 @@ def fig_2_11(ctx: Context) -> dict[str, Any]:
             "'each class in Fig. 2.12(b) groups tighter and between class distance is larger'",
             lambda f: _fr(f)["mdf"] > _fr(f, "all_classes")["mdf"],
             lambda f: (
-                f"MDF Fisher ratio {_fr(f)['mdf']:.1f} (five straight classes) against "
-                f"{_fr(f, 'all_classes')['mdf']:.1f} (all six)"
+                f"MDF Fisher ratio of the five straight classes {_fr(f)['mdf']:.1f} in their "
+                f"own subspace against {_fr(f, 'all_classes')['mdf']:.1f} in the six classes'"
             ),
         ),
     ],
 )
 def fig_2_12(ctx: Context) -> dict[str, Any]:
     """The straight learning images in their own MEF and MDF subspaces (section 2.6.3)."""
-    return _subspace(ctx, "fig_2_12", all_classes="fig_2_10")
+    return _subspace(ctx, "fig_2_12", straight=True, all_classes="fig_2_10")
 
 
 @artefact(
@@ -602,8 +615,8 @@ def fig_2_12(ctx: Context) -> dict[str, Any]:
             "'the test images now group more tightly than that in Fig. 2.11'",
             lambda f: _fr(f)["mdf"] > _fr(f, "all_classes")["mdf"],
             lambda f: (
-                f"MDF Fisher ratio {_fr(f)['mdf']:.1f} against "
-                f"{_fr(f, 'all_classes')['mdf']:.1f} (Fig. 2.11)"
+                f"MDF Fisher ratio of the straight test images {_fr(f)['mdf']:.1f} against "
+                f"{_fr(f, 'all_classes')['mdf']:.1f} in Fig. 2.11's subspace"
             ),
         ),
     ],
@@ -611,7 +624,7 @@ def fig_2_12(ctx: Context) -> dict[str, Any]:
 def fig_2_13(ctx: Context) -> dict[str, Any]:
     """The straight test images in the subspaces of the straight learning images (section
     2.6.3)."""
-    return _subspace(ctx, "fig_2_13", all_classes="fig_2_11")
+    return _subspace(ctx, "fig_2_13", straight=True, all_classes="fig_2_11")
 
 
 def _predict(tree: RPTRegressor, X: np.ndarray, k: int) -> np.ndarray:
