@@ -141,24 +141,16 @@ def _load_batch(path) -> SampleBatch | None:
         return None  # absent or unreadable: made again
 
 
-def chapter4_sets(
-    chapter4, seed: int, set1_seed_offset: int, set1_spacing_m: float, progress: bool = False
-) -> Chapter4Sets:
-    """Teach (or take from the cache) state-based SHOSLIF-N as ``chapter4`` (the chapter-4
-    ``Settings``) says, recording the samples it keeps (Set 2) and the teacher lap's straight
-    fan views (Set A's candidates); collect Set 1 on another occasion."""
+def _taught(chapter4, seed: int, root, key: str, progress: bool):
+    """The taught agent, Set 2, the fan views and the teaching's record, from the cache or
+    made and cached (atomically: each file complete or absent)."""
     from shoslif_sim.registry import load_agent, make_agent
     from shoslif_sim.vocabulary import IMAGE_SHAPE
-    from shoslif_sim.worlds import cache_dir
 
-    from .collect import cached_collection
     from .report import atomic_write_text
     from .teach import teach
 
     world, env = chapter4.world, dict(chapter4.env)
-    root = cache_dir("models")
-    root.mkdir(parents=True, exist_ok=True)
-    key = _key(chapter4, seed, "ann-sets-v1")
     model_path = root / f"ann-set2-{key}.shoslif"
     set2_path, fans_path, info_path = (root / f"ann-{n}-{key}" for n in ("set2", "fans", "info"))
     set2, fans = _load_batch(set2_path), _load_batch(fans_path)
@@ -190,6 +182,28 @@ def chapter4_sets(
         _save_batch(fans_path, fans, meta)
         agent.save(model_path)  # atomic
         atomic_write_text(info_path, json.dumps(taught))
+    return agent, set2, fans, taught
+
+
+def chapter4_sets(
+    chapter4, seed: int, set1_seed_offset: int, set1_spacing_m: float, progress: bool = False
+) -> Chapter4Sets:
+    """Teach (or take from the cache) state-based SHOSLIF-N as ``chapter4`` (the chapter-4
+    ``Settings``) says, recording the samples it keeps (Set 2) and the teacher lap's straight
+    fan views (Set A's candidates); collect Set 1 on another occasion."""
+    import fcntl
+
+    from shoslif_sim.worlds import cache_dir
+
+    from .collect import cached_collection
+
+    world, env = chapter4.world, dict(chapter4.env)
+    root = cache_dir("models")
+    root.mkdir(parents=True, exist_ok=True)
+    key = _key(chapter4, seed, "ann-sets-v1")
+    with open(root / f"ann-{key}.lock", "w") as lock:  # one process teaches, others wait
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        agent, set2, fans, taught = _taught(chapter4, seed, root, key, progress)
     set1 = cached_collection(
         world, 1, "continuous", seed + set1_seed_offset, set1_spacing_m, env_config=env
     ).load()

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shoslif_sim.experiments.chapters import artefact_names, chapters, reproduce, resolve
+from shoslif_sim.experiments.chapters import _paths, artefact_names, chapters, reproduce, resolve
 
 CHAPTER_OF = {a.name: c for c, arts in chapters().items() for a in arts}
 
@@ -28,19 +28,6 @@ def quick(made):
     for name, a in res["artefacts"].items():
         by[a["chapter"]][name] = a["figures"]
     return out, by
-
-
-def _paths(obj):
-    """Every file path named in an artefact's result."""
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            if k in ("png", "markdown", "csv", "figure") and isinstance(v, str):
-                yield v
-            else:
-                yield from _paths(v)
-    elif isinstance(obj, list):
-        for v in obj:
-            yield from _paths(v)
 
 
 @pytest.mark.parametrize("name", artefact_names())
