@@ -465,6 +465,21 @@ def _reach_text(key: str):
     )
 
 
+def _budget_why(*keys: str):
+    """Why a restarts claim fails: each set's budget beside the thesis's, and what it got."""
+
+    def why(f):
+        return "; ".join(
+            f"{k}: {f[k]['restarts']} starts of {f[k]['epochs']} epochs (the thesis: 100 of "
+            f"10,000); the best fits {f[k]['best_errors']['within_2_5_deg']:.0%} of "
+            f"{f[k]['n']} images within 2.5 deg, {f[k]['trials_within_2x_best']} starts within "
+            "2x its SSE"
+            for k in keys
+        )
+
+    return why
+
+
 FEW_RESTARTS = (
     "only a few random starts reach a small SSE (the best fits 90 % of the images within 2.5 "
     "deg; under half the starts come within 2x its SSE)"
@@ -475,14 +490,15 @@ FEW_RESTARTS = (
     "fig-2.20",
     claims=[
         Claim(FEW_RESTARTS, "a few of 100 trials (Fig. 2.20(a))", _few_reach("set1"),
-              _reach_text("set1")),
+              _reach_text("set1"), _budget_why("set1")),
         Claim("the best trial fits the training set (|error| <= 2.5 deg on most images)",
               "Fig. 2.20(c): errors concentrated near 0",
               lambda f: f["set1"]["best_errors"]["within_2_5_deg"] >= 0.9,
-              lambda f: f"{f['set1']['best_errors']['within_2_5_deg']:.0%} within 2.5 deg"),
+              lambda f: f"{f['set1']['best_errors']['within_2_5_deg']:.0%} within 2.5 deg",
+              _budget_why("set1")),
         Claim("Set 3 (synthetic square route) gives consistent results: " + FEW_RESTARTS[5:],
               "section 2.7.1, qualitative", _few_reach("set3_restarts"),
-              _reach_text("set3_restarts")),
+              _reach_text("set3_restarts"), _budget_why("set3_restarts")),
         Claim("an RBF network of about 20 centres has zero training error on Set 1 and Set 3 "
               "(every image within 1 deg, half the output resolution)",
               "section 2.7.2: zero error with about 20 centres",
@@ -529,11 +545,12 @@ def fig_2_20(c: Context) -> dict[str, Any]:
     "fig-4.15",
     claims=[
         Claim(FEW_RESTARTS, "a few of 100 trials (Fig. 4.15(a))", _few_reach("set_a"),
-              _reach_text("set_a")),
+              _reach_text("set_a"), _budget_why("set_a")),
         Claim("Sets B and C give consistent results: " + FEW_RESTARTS[5:],
               "section 4.6.1, qualitative",
               lambda f: _few_reach("set_b")(f) and _few_reach("set_c")(f),
-              lambda f: f"Set B: {_reach_text('set_b')(f)}; Set C: {_reach_text('set_c')(f)}"),
+              lambda f: f"Set B: {_reach_text('set_b')(f)}; Set C: {_reach_text('set_c')(f)}",
+              _budget_why("set_b", "set_c")),
     ],
 )  # fmt: skip
 def fig_4_15(c: Context) -> dict[str, Any]:
@@ -569,7 +586,10 @@ def fig_4_15(c: Context) -> dict[str, Any]:
               lambda f: f["best_errors_train"]["within_2_5_deg"] >= 0.9
               and f["trials_within_2x_best"] < f["restarts"] / 2,
               lambda f: f"{f['trials_within_2x_best']} of {f['restarts']} within 2x the best "
-              f"SSE ({f['sse_min']}; median {f['sse_median']})"),
+              f"SSE ({f['sse_min']}; median {f['sse_median']})",
+              lambda f: f"{f['restarts']} starts of {f['epochs']} epochs (the thesis: 100 of "
+              f"10,000): the best fits {f['best_errors_train']['within_2_5_deg']:.0%} of the "
+              f"images within 2.5 deg, {f['trials_within_2x_best']} within 2x its SSE"),
     ],
 )  # fmt: skip
 def fig_2_21(c: Context) -> dict[str, Any]:
@@ -631,11 +651,17 @@ def fig_2_21(c: Context) -> dict[str, Any]:
               "Fig. 4.16: very small SSE in 1000 epochs",
               lambda f: f["sse_final"] < f["random_at_same_epoch"]["sse_min"],
               lambda f: f"SSE {f['sse_final']} after {f['epochs']} epochs; best random start "
-              f"{f['random_at_same_epoch']['sse_min']}"),
+              f"{f['random_at_same_epoch']['sse_min']}",
+              lambda f: f"after {f['epochs']} epochs (the thesis: 1000) the SSE fell from "
+              f"{f['sse_initial']} to {f['sse_final']}"),
         Claim("the PCR-started network's outputs are smooth and each class compact: every "
               "training image within 2.5 deg", "Fig. 4.16, qualitative",
               lambda f: f["errors"]["within_2_5_deg"] >= 1.0,
               lambda f: f"{f['errors']['within_2_5_deg']:.0%} within 2.5 deg, max "
+              f"{f['errors']['max_deg']} deg",
+              lambda f: f"after {f['epochs']} epochs (the thesis: 1000), SSE {f['sse_final']}: "
+              f"{f['errors']['n'] - round(f['errors']['within_2_5_deg'] * f['errors']['n'])} "
+              f"of {f['errors']['n']} images beyond 2.5 deg, the farthest at "
               f"{f['errors']['max_deg']} deg"),
     ],
 )  # fmt: skip
@@ -808,6 +834,11 @@ def _mean(f, name, part):
     return f["errors"][name][part]["mean_deg"]
 
 
+def _test_ratio(f) -> float:
+    a, b = _mean(f, "best MLP", "test"), _mean(f, "best RBF", "test")
+    return max(a, b) / min(a, b)
+
+
 @artefact(
     "fig-2.22",
     claims=[
@@ -831,12 +862,17 @@ def _mean(f, name, part):
               lambda f: max(_mean(f, "best MLP", "test"), _mean(f, "best RBF", "test"))
               <= 1.5 * min(_mean(f, "best MLP", "test"), _mean(f, "best RBF", "test")),
               lambda f: f"MLP {_mean(f, 'best MLP', 'test')}, RBF "
-              f"{_mean(f, 'best RBF', 'test')} deg"),
+              f"{_mean(f, 'best RBF', 'test')} deg",
+              lambda f: f"the ratio is {_test_ratio(f):.2f}; the MLP: "
+              f"{f['errors']['best MLP']['model']}; the RBF network: "
+              f"{f['errors']['best RBF']['model']}"),
         Claim("the RBF network is a bit worse than the MLP on the training set",
               "Fig. 2.22(b), (c)",
               lambda f: _mean(f, "best RBF", "train") > _mean(f, "best MLP", "train"),
               lambda f: f"mean |error| on the training set: RBF "
-              f"{_mean(f, 'best RBF', 'train')}, MLP {_mean(f, 'best MLP', 'train')} deg"),
+              f"{_mean(f, 'best RBF', 'train')}, MLP {_mean(f, 'best MLP', 'train')} deg",
+              lambda f: f"the MLP ({f['errors']['best MLP']['model']}) fits the training set "
+              f"less closely than the RBF network ({f['errors']['best RBF']['model']})"),
     ],
 )  # fmt: skip
 def fig_2_22(c: Context) -> dict[str, Any]:
@@ -1081,7 +1117,8 @@ def _ms(f, agent):
         Claim("state-based SHOSLIF responds in real time (above the 6 Hz its robot drove at)",
               "28.3 ms on a SPARC-10; 6 Hz driving (section 4.5)",
               lambda f: 1000.0 / _ms(f, "shoslif-state") > 6.0,
-              lambda f: f"{1000.0 / _ms(f, 'shoslif-state'):.0f} Hz"),
+              lambda f: f"{1000.0 / _ms(f, 'shoslif-state'):.0f} Hz",
+              lambda f: f"{_ms(f, 'shoslif-state')} ms a frame on this machine"),
     ],
 )  # fmt: skip
 def table_4_2(c: Context) -> dict[str, Any]:
