@@ -60,6 +60,16 @@ def write_table(
     return {"markdown": str(md_path), "csv": str(csv_path)}
 
 
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (no display needed): for every figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def save_figure(fig, path: str | Path, dpi: int = 100) -> str:
     import matplotlib.pyplot as plt
 

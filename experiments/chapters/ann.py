@@ -33,7 +33,7 @@ from shoslif_sim.preprocess import GLOBAL_SHAPE
 from ..benchmarks.baselines import THESIS as BENCH_THESIS
 from ..benchmarks.baselines import Networks, set2_study
 from ..benchmarks.baselines import shoslif_tree as _shoslif
-from ..report import save_figure, write_json, write_table
+from ..report import pyplot, save_figure, write_json, write_table
 from . import ArtefactContext, Claim, artefact
 
 THESIS = {
@@ -49,15 +49,6 @@ THESIS = {
 
 # ----------------------------------------------------------------------------- reproduce
 ERR_BINS_DEG = np.arange(0, 20.5, 1.0)  # |error| bins; larger errors go in the last
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _err_stats(err: np.ndarray) -> dict[str, Any]:
@@ -381,7 +372,7 @@ def _restarts_figure(c: Context, X, y, cls, net: Perceptron, title: str, png: Pa
     """Figs. 2.20 / 4.15: random restarts on a set of five heading classes (the SSE of each,
     the best circled), the mean targets of the classes, the error histogram of the best and
     its outputs over the targets per class."""
-    plt = _plt()
+    plt = pyplot()
     T = c.code.encode(y)
     outs = net.predict(X)
     h = c.code.decode(outs)
@@ -595,7 +586,7 @@ def fig_4_15(c: Context) -> dict[str, Any]:
 def fig_2_21(c: Context) -> dict[str, Any]:
     """Set 2 (318 images): the SSE of 100 random restarts, their training curves, and the
     error histogram of the best on the training set."""
-    plt = _plt()
+    plt = pyplot()
     net = c.study2
     h = c.code.decode(net.predict(c.d.X_learn))
     fig, axs = plt.subplots(1, 3, figsize=(14, 4))
@@ -618,19 +609,11 @@ def fig_2_21(c: Context) -> dict[str, Any]:
         fontsize=9,
     )
     fig.tight_layout()
-    sse = net.sse_
+    stats = _restart_figures(net, h - c.y, c.d.X_learn)
     res = {
-        "n": int(len(c.y)),
-        "restarts": int(len(sse)),
-        "epochs": c.E,
+        **{k: v for k, v in stats.items() if k != "best_errors"},
         "seconds": round(float(net.train_seconds_), 2),
-        "sse": [round(float(v), 4) for v in sse],
-        "sse_min": round(float(sse.min()), 4),
-        "sse_median": round(float(np.median(sse)), 4),
-        "sse_max": round(float(sse.max()), 4),
-        "trials_within_2x_best": int(np.sum(sse <= 2 * sse.min())),
-        "best_trial": int(net.best_restart_),
-        "best_errors_train": _err_stats(h - c.y),
+        "best_errors_train": stats["best_errors"],
         "png": save_figure(fig, c.out / "fig_2_21.png"),
         "thesis": {
             "cpu_days": THESIS["set2_study"]["cpu_days"],
@@ -668,7 +651,7 @@ def fig_2_21(c: Context) -> dict[str, Any]:
 def fig_4_16(c: Context) -> dict[str, Any]:
     """Chapter 4's Set A from a PCR initialisation, 1000 epochs: outputs over targets, and
     its training record beside the random restarts' (Fig. 4.16)."""
-    plt = _plt()
+    plt = pyplot()
     X, y, cls = c.set_a
     T = c.code.encode(y)
     E = c.settings.pcr_epochs_set_a
@@ -762,7 +745,7 @@ def fig_4_17(c: Context) -> dict[str, Any]:
     five discriminant vectors of the six classes (Fig. 4.17)."""
     from shoslif_sim.features import dkl
 
-    plt = _plt()
+    plt = pyplot()
     E = c.settings.pcr_epochs
     net = c.nets.pcr_mlp(c.seed, E).fit(c.d.X_learn, c.T)
     W0 = net.initial_layers_[0][0].astype(np.float64)
@@ -813,7 +796,7 @@ def _comparison(
     png: Path,
     notes: dict[str, str],
 ) -> dict[str, Any]:
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(len(models), 2, figsize=(9, 2.6 * len(models)), sharex=True)
     res = {}
     for r, (name, (tr, te)) in enumerate(models.items()):

@@ -29,7 +29,7 @@ from shoslif_sim.worlds import load_layout
 from shoslif_sim.worlds.geometry import wrap_angle
 
 from ..collect import FAN_PROTOCOL_OFFSETS_DEG
-from ..report import save_figure, write_json, write_table
+from ..report import pyplot, save_figure, write_json, write_table
 from ..timing import median_ms
 from . import ArtefactContext, Claim, artefact
 
@@ -422,10 +422,7 @@ def _subspaces(X, cls, tau: float):
 def _subspace_figures(ctx: Context) -> dict[str, Any]:
     """MEF and MDF subspaces: learning and test samples, with the Fisher ratio of each."""
     d, out = ctx.data, ctx.out
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     res: dict[str, Any] = {}
     tau = ctx.settings.tau
@@ -701,10 +698,7 @@ def fig_2_14(ctx: Context) -> dict[str, Any]:
     """Heading-error histograms on the test set: MEF tree k=1, MDF tree k=1, MDF tree with
     k competitive paths (KCDB) (section 2.6.5)."""
     d, out, k = ctx.data, ctx.out, ctx.settings.kcdb_k
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     trees = ctx.trees
     truth = d.test.heading_correction_deg.astype(np.float64)
@@ -802,10 +796,7 @@ def _scene(cls: int) -> str:
 
 def plot_retrievals(d: Chapter2Data, examples: list[dict[str, Any]], path) -> str:
     """Fig. 2.15's three rows: the queries, the MDF RPT's retrievals, the MEF RPT's."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     n = len(examples)
     fig, axs = plt.subplots(3, n, figsize=(1.9 * n, 5.2), squeeze=False)
@@ -1147,10 +1138,7 @@ def trained_part_m(lay) -> tuple[float, float]:
 def plot_navigation(lay, drive_result: dict, learn: SampleBatch, path, title: str) -> str:
     """The drives over the plan: the untrained cells hatched, the learning images' places
     circled, each drive's path (blue to its goal, red to a cross where it failed)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from matplotlib.patches import Patch, Rectangle
 
     from ..view import draw_plan

@@ -28,7 +28,7 @@ from shoslif_sim.preprocess import Preprocessor
 from shoslif_sim.vocabulary import S
 
 from ..benchmarks.incremental import bench_incremental
-from ..report import save_figure, write_json, write_table
+from ..report import pyplot, save_figure, write_json, write_table
 from ..rollout import Episode, Frame, TeacherPilot, drive_frame
 from . import ArtefactContext, Claim, artefact
 
@@ -255,10 +255,7 @@ def timing_summary(times_ms: np.ndarray, rebuilds: list[int], seen: int) -> dict
 
 def plot_timing_record(records: dict[str, dict[str, Any]], path, P1: int, P2: int) -> str:
     """One panel per ILA: the learning time of each accepted image, rebuilds marked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axs = plt.subplots(1, len(records), figsize=(4.2 * len(records), 3.4), squeeze=False)
     for ax, (v, r) in zip(axs[0], records.items()):
@@ -509,10 +506,7 @@ def fig_3_5(ctx: Context) -> dict[str, Any]:
     (section 3.5, Fig. 3.5)."""
     agent, out, seed, st = ctx.agent, ctx.out, ctx.seed, ctx.settings
     P = st.competitive_paths
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     imgs, truth, corner = test_images(st.world, seed + 5000, st.test_straight, st.test_corner)
     X = Preprocessor(agent.view, agent.normalize).transform(imgs)

@@ -36,7 +36,7 @@ from shoslif_sim.vocabulary import CONTROL_HZ, STATE_NAMES
 from shoslif_sim.worlds import load_layout
 
 from ..drive import drive, plot_trajectory_panels
-from ..report import atomic_write_text, save_figure, write_json, write_table
+from ..report import atomic_write_text, pyplot, save_figure, write_json, write_table
 from ..rollout import frames_to_batch
 from ..teach import TeachingSettings, teach
 from . import ArtefactContext, Claim, artefact
@@ -504,10 +504,7 @@ FIG_4_8_CLAIMS = [
 def fig_4_8(ctx: Context) -> dict[str, Any]:
     """The state sequence over consecutive laps, with the corners marked."""
     r, out = ctx.run, ctx.out
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     tr = r["state_drive"]["trace"]
     fig, ax = plt.subplots(figsize=(14, 3.4))
@@ -615,10 +612,7 @@ FIG_4_9_CLAIMS = [
 def fig_4_9(ctx: Context) -> dict[str, Any]:
     """Heading commands with their states at corners, and in a straight."""
     r, out, lay = ctx.run, ctx.out, ctx.layout
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     tr = r["state_drive"]["trace"]
     entries = _corner_entries(lay)
@@ -725,10 +719,7 @@ def fig_4_10(ctx: Context) -> dict[str, Any]:
             f"### Fig. 4.10: trajectories around corner 4 (RZ)\n\nNot drawn: {why}.\n",
         )
         return {"skipped": why, "markdown": str(note)}
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from ..view import draw_plan
 
@@ -915,10 +906,7 @@ FIG_4_13_CLAIMS = [
 def fig_4_13(ctx: Context) -> dict[str, Any]:
     """The learning time of each learned sample; the retrieval rate."""
     r, out = ctx.run, ctx.out
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     t = np.array(r["agent"].learning_times_ms)
     fig, ax = plt.subplots(figsize=(8, 3.2))
