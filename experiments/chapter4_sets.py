@@ -11,8 +11,11 @@ chapter-4 loop, with chapter 4's camera (the fish-eye) and randomisation.
   and -10 degrees of correction), drawn from the fan shots of the teacher's lap of the same
   teaching (the thesis: 100, 20 a class).
 
-Teaching the loop takes minutes, so the taught agent and its kept samples are cached
-(``cache_dir("models")``, keyed by everything that made them); Set 1 is a cached collection.
+Teaching the loop takes minutes, so chapter 4's teaching is made once (:func:`taught_loop`):
+chapter 4 drives the agent and trains the stateless agent and the networks on its teacher
+frames, and this comparison takes its sets from it.  It is cached (``cache_dir("models")``,
+keyed by everything that made it, the package's code included); Set 1 is a cached
+collection.
 """
 
 from __future__ import annotations
@@ -141,9 +144,45 @@ def _load_batch(path) -> SampleBatch | None:
         return None  # absent or unreadable: made again
 
 
-def _taught(chapter4, seed: int, root, key: str, progress: bool):
-    """The taught agent, Set 2, the fan views and the teaching's record, from the cache or
-    made and cached (atomically: each file complete or absent)."""
+@dataclass
+class TaughtLoop:
+    """Chapter 4's teaching of state-based SHOSLIF-N, made once and shared: the taught agent
+    (as loaded from its saved model, so that a cached and a fresh teaching drive alike), the
+    samples it kept (Set 2), the teacher lap's straight fan views (Set A's candidates), every
+    frame the teacher's drive presented (``teacher``: what the stateless agent and the
+    networks of section 4.6 learn), the teaching's record and how long it took."""
+
+    agent: Any
+    set2: SampleBatch
+    fans: SampleBatch
+    teacher: SampleBatch
+    taught: dict[str, Any]
+    teach_s: float
+
+
+def source_digest() -> str:
+    """A hash of the package's Python sources: a cached teaching is made again when the code
+    that taught it changed (the version number alone does not change in a source tree)."""
+    from importlib import resources
+
+    h = hashlib.sha256()
+    packages = ("shoslif_sim", "shoslif_sim.envs", "shoslif_sim.envs.backends",
+                "shoslif_sim.worlds", "shoslif_sim.baselines", "shoslif_sim.experiments",
+                "shoslif_sim.experiments.chapters")  # fmt: skip
+    for pkg in packages:
+        root = resources.files(pkg)
+        for f in sorted((e for e in root.iterdir() if e.name.endswith(".py")),
+                        key=lambda e: e.name):  # fmt: skip
+            h.update(f"{pkg}/{f.name}\0".encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _taught(chapter4, seed: int, root, key: str, progress: bool) -> TaughtLoop:
+    """The teaching, from the cache or made and cached (atomically: each file complete or
+    absent; the model last, so that a model on disk means its sets are too)."""
+    import time
+
     from shoslif_sim.registry import load_agent, make_agent
     from shoslif_sim.vocabulary import IMAGE_SHAPE
 
@@ -151,60 +190,69 @@ def _taught(chapter4, seed: int, root, key: str, progress: bool):
     from .teach import teach
 
     world, env = chapter4.world, dict(chapter4.env)
-    model_path = root / f"ann-set2-{key}.shoslif"
-    set2_path, fans_path, info_path = (root / f"ann-{n}-{key}" for n in ("set2", "fans", "info"))
-    set2, fans = _load_batch(set2_path), _load_batch(fans_path)
-    agent = None
-    if set2 is not None and fans is not None and model_path.exists() and info_path.exists():
-        agent = load_agent(model_path)
-        taught = json.loads(info_path.read_text())
-    if agent is None:
-        agent = make_agent("shoslif-state", {**chapter4.agent, "random_state": seed})
-        record: list = []
-        with KeptRecorder(agent) as kept:
-            taught = teach(agent, world, chapter4.teaching, seed=seed, env_config=env,
-                           check_env_config=env, record=record, progress=progress)  # fmt: skip
-        taught = {k: v for k, v in taught.items() if k != "tree"}
-        set2 = kept.batch(world, IMAGE_SHAPE)
-        if len(set2) != agent.n_learned:
-            raise RuntimeError(
-                f"recorded {len(set2)} kept samples; the agent has {agent.n_learned}"
-            )
-        straight = [f for f in record if f.state == S == f.prev_state]
-        fans = frames_to_batch(
-            [f for i, f in enumerate(straight) if f.kind == "shot"
-             or (i + 1 < len(straight) and straight[i + 1].kind == "shot")],
-            world,
-            IMAGE_SHAPE,
-        )  # fmt: skip
-        meta = {"world": world, "what": "ann sets", "key": key}
-        _save_batch(set2_path, set2, meta)
-        _save_batch(fans_path, fans, meta)
-        agent.save(model_path)  # atomic
-        atomic_write_text(info_path, json.dumps(taught))
-    return agent, set2, fans, taught
+    model_path = root / f"chapter4-model-{key}.shoslif"
+    paths = {n: root / f"chapter4-{n}-{key}" for n in ("set2", "fans", "teacher", "info")}
+    if model_path.exists() and paths["info"].exists():
+        batches = {n: _load_batch(paths[n]) for n in ("set2", "fans", "teacher")}
+        if all(b is not None for b in batches.values()):
+            info = json.loads(paths["info"].read_text())
+            return TaughtLoop(load_agent(model_path), **batches, taught=info["taught"],
+                              teach_s=float(info["teach_s"]))  # fmt: skip
+    agent = make_agent("shoslif-state", {**chapter4.agent, "random_state": seed})
+    record: list = []
+    t0 = time.perf_counter()
+    with KeptRecorder(agent) as kept:
+        taught = teach(agent, world, chapter4.teaching, seed=seed, env_config=env,
+                       check_env_config=env, record=record, progress=progress)  # fmt: skip
+    teach_s = time.perf_counter() - t0
+    taught = {k: v for k, v in taught.items() if k != "tree"}
+    set2 = kept.batch(world, IMAGE_SHAPE)
+    if len(set2) != agent.n_learned:
+        raise RuntimeError(f"recorded {len(set2)} kept samples; the agent has {agent.n_learned}")
+    straight = [f for f in record if f.state == S == f.prev_state]
+    fans = frames_to_batch(
+        [f for i, f in enumerate(straight) if f.kind == "shot"
+         or (i + 1 < len(straight) and straight[i + 1].kind == "shot")],
+        world,
+        IMAGE_SHAPE,
+    )  # fmt: skip
+    teacher = frames_to_batch(record, world, IMAGE_SHAPE)
+    meta = {"world": world, "what": "chapter 4's teaching", "key": key}
+    for name, batch in (("set2", set2), ("fans", fans), ("teacher", teacher)):
+        _save_batch(paths[name], batch, meta)
+    atomic_write_text(paths["info"], json.dumps({"taught": taught, "teach_s": teach_s}))
+    agent.save(model_path)  # atomic, and last
+    return TaughtLoop(load_agent(model_path), set2, fans, teacher, taught, teach_s)
+
+
+def taught_loop(chapter4, seed: int, progress: bool = False) -> TaughtLoop:
+    """Teach (or take from the cache) state-based SHOSLIF-N as ``chapter4`` (the chapter-4
+    ``Settings``) says, recording the samples it keeps and the frames the teacher presented.
+    Chapter 4 and the ANN comparison share it: with the same world, env, navigator, teaching,
+    seed and code, the loop is taught once (``cache_dir("models")/chapter4-*``)."""
+    import fcntl
+
+    from shoslif_sim.worlds import cache_dir
+
+    root = cache_dir("models")
+    root.mkdir(parents=True, exist_ok=True)
+    key = _key(chapter4, seed, f"chapter4-teaching-v2-{source_digest()}")
+    with open(root / f"chapter4-{key}.lock", "w") as lock:  # one process teaches, others wait
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return _taught(chapter4, seed, root, key, progress)
 
 
 def chapter4_sets(
     chapter4, seed: int, set1_seed_offset: int, set1_spacing_m: float, progress: bool = False
 ) -> Chapter4Sets:
-    """Teach (or take from the cache) state-based SHOSLIF-N as ``chapter4`` (the chapter-4
-    ``Settings``) says, recording the samples it keeps (Set 2) and the teacher lap's straight
-    fan views (Set A's candidates); collect Set 1 on another occasion."""
-    import fcntl
-
-    from shoslif_sim.worlds import cache_dir
-
+    """Section 4.6's sets: chapter 4's teaching (:func:`taught_loop`) gives Set 2 and Set A's
+    candidates; Set 1 is collected on another occasion."""
     from .collect import cached_collection
 
-    world, env = chapter4.world, dict(chapter4.env)
-    root = cache_dir("models")
-    root.mkdir(parents=True, exist_ok=True)
-    key = _key(chapter4, seed, "ann-sets-v1")
-    with open(root / f"ann-{key}.lock", "w") as lock:  # one process teaches, others wait
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        agent, set2, fans, taught = _taught(chapter4, seed, root, key, progress)
+    t = taught_loop(chapter4, seed, progress)
     set1 = cached_collection(
-        world, 1, "continuous", seed + set1_seed_offset, set1_spacing_m, env_config=env
-    ).load()
-    return Chapter4Sets(set1, set2, agent, fans, taught, world, env)
+        chapter4.world, 1, "continuous", seed + set1_seed_offset, set1_spacing_m,
+        env_config=dict(chapter4.env),
+    ).load()  # fmt: skip
+    env = dict(chapter4.env)
+    return Chapter4Sets(set1, t.set2, t.agent, t.fans, t.taught, chapter4.world, env)

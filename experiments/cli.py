@@ -182,8 +182,9 @@ IMAGE_MAGIC = {".png": b"\x89PNG", ".gif": b"GIF8"}
 def check_out(path: str, option: str, kind: str, overwrite: bool = False) -> None:
     """Check an output path before any work is done (raises ValueError, one line):
     ``kind`` "model" (an existing file is replaced only with --overwrite, and only if it is
-    a model this project wrote) or "figure" (.png or .gif; an existing file is replaced only
-    if it is such an image). The folder it goes in must be a folder that can be written."""
+    a model this project wrote), "figure" (.png or .gif; an existing file is replaced only
+    if it is such an image) or "trace" (.csv; only a drive trace is replaced).  The folder it goes
+    in must be a folder that can be written."""
     import os
 
     from shoslif_sim.io import ModelFormatError, read_header
@@ -193,6 +194,8 @@ def check_out(path: str, option: str, kind: str, overwrite: bool = False) -> Non
         raise ValueError(f"{option} {path}: is a folder; expected a file")
     if kind == "figure" and p.suffix.lower() not in IMAGE_MAGIC:
         raise ValueError(f"{option} {path}: expected a .png or .gif file")
+    if kind == "trace" and p.suffix.lower() != ".csv":
+        raise ValueError(f"{option} {path}: expected a .csv file")
     parent = p.parent if str(p.parent) else Path(".")
     ancestor = parent
     while not ancestor.exists() and ancestor != ancestor.parent:
@@ -212,6 +215,15 @@ def check_out(path: str, option: str, kind: str, overwrite: bool = False) -> Non
             ) from None
         if not overwrite:
             raise ValueError(f"{option} {path}: exists; pass --overwrite to replace it")
+    elif kind == "trace":
+        from .drive import TRACE_CSV_HEADER
+
+        with open(p, "rb") as f:
+            head = f.read(len(TRACE_CSV_HEADER))
+        if head != TRACE_CSV_HEADER:
+            raise ValueError(
+                f"{option} {path}: exists and is not a drive trace; refusing to replace it"
+            )
     else:
         with open(p, "rb") as f:
             head = f.read(8)
@@ -463,10 +475,16 @@ def reproduce(artefacts, quick, out, seed, as_json):
     "emulator's URL",
 )
 @click.option("--trajectory", default=None, help="write the trajectory over the plan (PNG)")
+@click.option(
+    "--trace",
+    default=None,
+    help="write every step (CSV): the pose, the command, the teacher's and the agent's state, "
+    "and the retrieved sample with its labels",
+)
 @click.option("--set", "sets", multiple=True, help="env config override key=value")
 @common
 def drive(model, world, laps, randomize, backend, port, camera, codec, operator, trajectory,
-          sets, seed, as_json):  # fmt: skip
+          trace, sets, seed, as_json):  # fmt: skip
     """Drive laps with a trained agent; failures by lap, corner and pose."""
     from shoslif_sim.envs.backends.capture import CameraError
     from shoslif_sim.envs.backends.serial_backend import BackendFinalized, LinkError
@@ -476,6 +494,8 @@ def drive(model, world, laps, randomize, backend, port, camera, codec, operator,
 
     if trajectory:
         check_out(trajectory, "--trajectory", "figure")
+    if trace:
+        check_out(trace, "--trace", "trace")
     serial = {f"serial.{k}": v for k, v in
               (("port", port), ("camera", camera), ("codec", codec), ("operator", operator))
               if v is not None}  # fmt: skip
@@ -500,12 +520,17 @@ def drive(model, world, laps, randomize, backend, port, camera, codec, operator,
             trajectory_png=trajectory,
             progress=True,
             backend=backend,
+            trace=bool(trace),
         )
     except (LinkError, BackendFinalized, CameraError) as exc:  # the robot, not the user
         msg = " ".join(str(exc).split())
         where = port or "serial backend"
         click.echo(f"error: {msg if msg.startswith(where) else f'{where}: {msg}'}", err=True)
         sys.exit(1)
+    if trace:
+        from .drive import write_trace
+
+        res["trace"] = write_trace(trace, res.pop("trace"), agent)
     emit({"model": model, **res}, as_json, seed)
 
 

@@ -94,21 +94,22 @@ def run_cell(cell: dict) -> dict:
     world, seed = cell["world"], cell["seed"]
     agent, learned = learn(entry, config, world, seed)
     first_cell = seed == config.seeds[0]
+    drive_seeds = config.drive_seeds or [seed + 1]
     drives, files = {}, {}
     for k, (name, overrides) in enumerate(config.conditions.items()):
         env = {**config.env, **overrides}
         gif = config.outputs.gif_steps if (first_cell and k == 0) else 0
-        d = drive(agent, world, config.laps, seed=seed + 1, env_config=env, views=gif,
-                  trajectories=config.outputs.trajectories)  # fmt: skip
-        summary = {m: d.get(m) for m in METRICS if m in d}
-        summary["failures"] = d["failures"]
-        summary["steps"], summary["seconds"] = d["steps"], d["seconds"]
-        summary["trajectories"] = d.get("trajectories", [])
+        per = {}
+        for j, ds in enumerate(drive_seeds):
+            per[ds] = drive(agent, world, config.laps, seed=ds, env_config=env,
+                            views=gif if j == 0 else 0,
+                            trajectories=config.outputs.trajectories)  # fmt: skip
+        summary = _drives_summary(per)
         if config.supervised:
             sup = supervised_lap(
                 agent,
                 world,
-                seed=seed + 1,
+                seed=drive_seeds[0],
                 env_config=env,
                 safe_lateral_m=config.teaching.intervention.safe_lateral_m,
                 safe_heading_deg=config.teaching.intervention.safe_heading_deg,
@@ -116,6 +117,7 @@ def run_cell(cell: dict) -> dict:
             summary["autonomy"] = sup["autonomy"]
             summary["supervised"] = sup
         drives[name] = summary
+        d = per[drive_seeds[0]]
         if gif and d.get("views"):
             frames = [
                 annotated_view(img, f"{_state(st)} {cmd[0]:+5.1f} deg {cmd[1]:.2f} m/s", scale=3)
@@ -124,6 +126,28 @@ def run_cell(cell: dict) -> dict:
             files[f"gifs/{cell['id']}.gif"] = _gif_bytes(frames)
     return {"world": config.worlds[_world_index(config, world)], "agent": entry.key,
             "seed": seed, "learned": learned, "drives": drives, "_files": files}  # fmt: skip
+
+
+def _drives_summary(per: dict[int, dict]) -> dict[str, Any]:
+    """One condition's drives (drive seed -> :func:`~.drive.drive`'s result) as a cell's
+    figures: each metric, averaged over the drives when there are several; every failure
+    (with its drive seed); and per drive seed its laps, collisions and novelty stops."""
+    ds = list(per)
+    out: dict[str, Any] = {}
+    for m in METRICS:
+        vals = [per[s][m] for s in ds if per[s].get(m) is not None]
+        if vals:
+            out[m] = vals[0] if len(ds) == 1 else float(np.mean(vals))
+    out["failures"] = [{**f, "drive_seed": s} for s in ds for f in per[s]["failures"]]
+    out["steps"] = int(sum(per[s]["steps"] for s in ds))
+    out["seconds"] = round(float(sum(per[s]["seconds"] for s in ds)), 2)
+    out["trajectories"] = [t for s in ds for t in per[s].get("trajectories", [])]
+    out["by_drive_seed"] = {
+        str(s): {k: per[s].get(k) for k in ("laps", "laps_completed", "collisions",
+                                             "novelty_stops", "route_completion")}
+        for s in ds
+    }  # fmt: skip
+    return out
 
 
 def _world_index(config: ClosedLoopConfig, world: str) -> int:
@@ -192,8 +216,10 @@ def summarise(config: ClosedLoopConfig, outcomes: list[dict]) -> dict[str, Any]:
                         key = (cond, world, agent, int(f.get("corner") or 0),
                                f.get("junction_type") or "none", f["kind"])  # fmt: skip
                         failures[key] = failures.get(key, 0) + 1
-    return {
-        "table": table,
+    out: dict[str, Any] = {"table": table}
+    if config.drive_seeds:
+        out["drive_seeds"] = _by_drive_seed(config, done)
+    return out | {
         "failures": [
             {
                 "condition": c,
@@ -207,6 +233,33 @@ def summarise(config: ClosedLoopConfig, outcomes: list[dict]) -> dict[str, Any]:
             for (c, w, a, n_c, j, k), n in sorted(failures.items())
         ],  # fmt: skip
     }
+
+
+def _by_drive_seed(config: ClosedLoopConfig, done: list[dict]) -> list[dict[str, Any]]:
+    """Per condition, world, agent and learning seed: what learning kept, and the laps of
+    each drive seed (of ``config.laps``), how many drives completed every lap, and the
+    failures by junction type."""
+    rows = []
+    for cond in config.conditions:
+        for world in config.worlds:
+            for agent in (a.key for a in config.agents):
+                for r in sorted((r for r in done if r["world"] == world and r["agent"] == agent),
+                                key=lambda r: r["seed"]):  # fmt: skip
+                    d = r["drives"][cond]
+                    by_type: dict[str, int] = {}
+                    for f in d["failures"]:
+                        t = f.get("junction_type") or "none"
+                        by_type[t] = by_type.get(t, 0) + 1
+                    laps = {s: v["laps_completed"] for s, v in d["by_drive_seed"].items()}
+                    rows.append({
+                        "condition": cond, "world": world, "agent": agent, "seed": r["seed"],
+                        "samples": r["learned"].get("samples"),
+                        "teaching_laps": r["learned"].get("rounds"),
+                        "laps": laps, "of_laps": config.laps,
+                        "full_drives": sum(v == config.laps for v in laps.values()),
+                        "failures_by_type": dict(sorted(by_type.items())),
+                    })  # fmt: skip
+    return rows
 
 
 def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
@@ -242,6 +295,21 @@ def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
         [[c, a, j, n] for (c, a, j), n in sorted(by_type.items())],
         title="Failures by junction type (over all worlds and seeds)",
     )  # fmt: skip
+    if figures.get("drive_seeds"):
+        files["drive_seeds"] = write_table(
+            run / "drive_seeds",
+            ["condition", "world", "agent", "seed", "samples", "teaching laps",
+             "laps per drive seed", "drives with every lap", "failures by junction type"],
+            [[r["condition"], r["world"], r["agent"], r["seed"], r["samples"],
+              r["teaching_laps"] if r["teaching_laps"] is not None else "-",
+              " ".join(f"{s}:{n}" for s, n in r["laps"].items()),
+              f"{r['full_drives']} of {len(r['laps'])}",
+              ", ".join(f"{t} {n}" for t, n in r["failures_by_type"].items()) or "none"]
+             for r in figures["drive_seeds"]],
+            title=f"{config.experiment}: laps of {config.laps} per drive seed",
+            note="Each learned agent drives once per drive seed (drive seed:laps completed); "
+            "teaching laps: the teacher's lap and the learner rounds (agents that train: -).",
+        )  # fmt: skip
     if config.outputs.trajectories:
         done = [o["result"] for o in outcomes if o["status"] == "done"]
         files["trajectories"] = []
@@ -283,6 +351,7 @@ def results(run: Path, config, outcomes: list[dict], wall_s: float) -> dict[str,
     return {
         "table": figures["table"],
         "failures_by_corner": figures["failures"],
+        **({"drive_seeds": figures["drive_seeds"]} if "drive_seeds" in figures else {}),
         "files": files,
         "headline": headline(figures),
         "table_markdown": (run / "closed_loop.md").read_text(),

@@ -179,7 +179,9 @@ class ClosedLoopConfig(_Teaches, _Base):
     ``env``: env settings of every drive, collection and teaching; ``learn_env``: more of them
     while learning (collection and teaching); ``conditions``: the drives' conditions by name,
     each env settings on top of ``env`` (e.g. ``randomised: {randomize.lighting: true}``);
-    ``laps``: consecutive laps per drive; ``supervised``: also one supervised lap per
+    ``laps``: consecutive laps per drive; ``drive_seeds``: the drives of each learned agent
+    under each condition, one per seed (each its own start, lighting and passers-by; default:
+    one drive, with the cell's seed + 1); ``supervised``: also one supervised lap per
     condition, the teacher taking over when the robot strays, for the autonomy figure."""
 
     kind: Literal["closed_loop"]
@@ -191,6 +193,7 @@ class ClosedLoopConfig(_Teaches, _Base):
     teaching: TeachingSettings = TeachingSettings()
     data: DataSettings = DataSettings()
     laps: int = Field(1, ge=1, le=1000)
+    drive_seeds: list[Annotated[int, Field(ge=0)]] | None = Field(None, min_length=1)
     supervised: bool = True
     outputs: Outputs = Outputs()
 
@@ -207,6 +210,13 @@ class ClosedLoopConfig(_Teaches, _Base):
         return v
 
     _teach = model_validator(mode="after")(_Teaches._teachable)
+
+    @field_validator("drive_seeds")
+    @classmethod
+    def _distinct_drives(cls, v):
+        if v is not None and len(set(v)) != len(v):
+            raise ValueError("drive seeds must be distinct")
+        return v
 
     @field_validator("agents")
     @classmethod

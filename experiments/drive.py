@@ -228,6 +228,37 @@ def _draw_trajectories(ax, traj) -> None:
             ax.plot(pts[-1, 0], pts[-1, 1], "x", color="#d03020", ms=10, mew=2)
 
 
+TRACE_LABELS = ("retrieved_prev_state", "retrieved_state", "retrieved_heading_deg")
+TRACE_CSV_HEADER = ",".join(TRACE_COLUMNS).encode()
+
+
+def write_trace(path: str | Path, trace: dict[str, np.ndarray], agent=None) -> str:
+    """A drive's ``trace`` as CSV, written atomically: one row a step, the columns of
+    :data:`~.rollout.TRACE_COLUMNS`, then, for an agent that can say what it learned
+    (``sample_labels``), the retrieved sample's previous state, state and heading (the
+    diagnosis of a missed junction: what was retrieved, from which state, and what it said).
+    States are codes (0-5: S A L LZ R RZ; -1: none)."""
+    from .report import atomic_write_text
+
+    cols = {c: trace[c] for c in TRACE_COLUMNS}
+    labels = getattr(agent, "sample_labels", None)
+    if labels is not None:
+        idx = cols["retrieved"].astype(np.int64)
+        got = labels(np.maximum(idx, 0))
+        for name, v in zip(TRACE_LABELS, got):
+            cols[name] = np.where(idx >= 0, v, np.nan if name.endswith("_deg") else -1)
+    ints = {"teacher_state", "agent_state", "corner", "predicted_state", "retrieved",
+            "retrieved_prev_state", "retrieved_state"}  # fmt: skip
+    lines = [",".join(cols)]
+    for row in zip(*cols.values()):
+        lines.append(",".join(
+            str(int(v)) if c in ints and np.isfinite(v) else f"{float(v):.6g}"
+            for c, v in zip(cols, row)
+        ))  # fmt: skip
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return str(path)
+
+
 def plot_trajectories(lay, traj, path, title: str) -> str:
     """The laps ``traj`` (``[(xy points, outcome)]``) over the floor plan ``lay``."""
     import matplotlib

@@ -283,6 +283,8 @@ TRACE_COLUMNS = (
     "teacher_correction_deg",
     "agent_state",
     "corner",
+    "predicted_state",  # the retrieval's answer before the vote (state-based agents)
+    "retrieved",  # the index of the retrieved sample, in learning order (tree agents)
 )
 
 
@@ -449,6 +451,8 @@ class Episode:
             g("teacher_correction_deg", nan),
             -1 if status.state is None else status.state,
             g("corner", 0),
+            status.answer.get("predicted_state", -1),
+            status.answer.get("index", -1),
         )
 
 

@@ -7,8 +7,9 @@ the teacher's labels and learned where the learner's retrieval is wrong, and the
 takes the joystick as :class:`InterventionSettings` says.  This is the thesis's "continue to
 learn at each location until all presented samples are rejected", and the DAgger scheme of
 aggregating expert labels on the learner's own states.  After each round the learner drives
-the route alone, and teaching stops once a round learned nothing and the learner completed
-the route.
+the route alone.  Teaching stops, as the thesis's did, once the robot drives without help: after
+a learner round in which the teacher never took the joystick (or nothing was learned) and the
+learner then completed the route alone; else after ``rounds`` learner rounds.
 
 Everything a user sets about teaching is one typed object, :class:`TeachingSettings`, with
 its defaults here and nowhere else; the CLI, :func:`teach` and the chapters use it.
@@ -98,8 +99,9 @@ class InterventionSettings(_Settings):
 
 
 class TeachingSettings(_Settings):
-    """How a learner is taught: ``rounds`` learner rounds after the teacher's, the fan shots,
-    the interventions and the recovery frames.
+    """How a learner is taught: at most ``rounds`` learner rounds after the teacher's (fewer
+    when the learner drives without help, see the module docstring), the fan shots, the
+    interventions and the recovery frames.
 
     ``recover_every_m`` (state-based learners only): during the teacher's drive, every so
     many metres of a straight (S after S), the frame is also presented with A as the previous
@@ -283,7 +285,8 @@ def teach(
                     f"({check['route_completion']:.0%})",
                     flush=True,
                 )
-            if rnd > 0 and accepted == 0 and check["laps_completed"] == 1:
+            unaided = ep.result.interventions == 0 or accepted == 0
+            if rnd > 0 and unaided and check["laps_completed"] == 1:
                 break
     finally:
         env.close()

@@ -352,6 +352,16 @@ class StateAgent(OnlineTreeAgent):
             self.__dict__.pop(a, None)
         return self.partial_fit(samples)
 
+    def sample_labels(self, indices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The labels of learned samples (indices in learning order): their previous states
+        (from the state fields of their input vectors), current states and headings."""
+        if not hasattr(self, "tree_"):
+            raise not_fitted(f"{self.name} agent has learned nothing yet")
+        idx = np.asarray(indices, dtype=np.int64)
+        X, y = self.tree_.X_, self.tree_.y_
+        prev = np.argmax(np.asarray(X[idx])[:, -N_STATES:], axis=1)
+        return prev.astype(np.int64), y[idx, 0].astype(np.int64), y[idx, 1].astype(np.float64)
+
     def correlation(self, x: np.ndarray, idx: int) -> float:
         """Correlation of the image parts of an input and a learned sample: with normalised
         windows, 1 - d^2 / (|x|^2 + |y|^2) over the image part (0 for unrelated images)."""
@@ -392,6 +402,7 @@ class StateAgent(OnlineTreeAgent):
         self._state = vote(self._history, self._state, int(self.vote_min))
         self._last = {
             "predicted_state": int(predicted),
+            "index": int(idx[0]),  # the retrieved sample, in learning order
             "state": int(self._state),
             "distance": float(dist[0]),
             "correlation": corr,

@@ -291,6 +291,7 @@ def test_fig_4_9_claims_both_ways():
             "corners": corners,
             "left_turns": [c for c, v in corners.items() if v["type"] == "L"],
             "rz_turn_order": order,
+            "rz_on_route": "RZ" in [t for t, _ in peaks.values()],
             "straight_max_abs_deg": straight_max,
             "straight_std_deg": 1.0,
         }
@@ -307,6 +308,9 @@ def test_fig_4_9_claims_both_ways():
         "ours": "no RZ on eb2_corner",
         "why": "eb2_corner has no RZ",
     }
+    short = {**figs({"1": ("T", 30.0)}, None, 1), "rz_on_route": True}  # stopped before it
+    assert claims[1].check(short)["why"] == "the drive shown did not reach the RZ"
+    assert claims[1].check(short)["ours"] == "not reached"
 
 
 # ------------------------------------------------------------------------------ Fig. 4.10

@@ -106,9 +106,11 @@ def test_chapter4_numbers_and_models(quick):
     cl = ch4["closed-loop"]
     for agent in ("state_based", "stateless"):
         assert cl[agent]["laps"] == 1 and 0 < cl[agent]["route_completion"] <= 1
-    assert cl["laps_taught"] == 2 and cl["learned_samples"] == ch4["table-b.1"]["learned"]
+    # the quick teaching: the teacher's lap alone
+    assert cl["laps_taught"] == 1 and cl["learned_samples"] == ch4["table-b.1"]["learned"]
     tr = np.array(ch4["table-b.1"]["transitions"])
-    assert tr[0, 1] > 0 and tr[1, 2] > 0  # S -> A -> L on eb2_corner
+    # the loop's states: S -> A, then A -> L (corners 1, 2, 5, 6), LZ (3) and RZ (4)
+    assert tr[0, 1] > 0 and tr[1, 2] > 0 and tr[1, 3] > 0 and tr[1, 5] > 0
     assert ch4["fig-4.13"]["samples"] == cl["learned_samples"]
     from shoslif_sim.experiments.chapters import chapter_settings
     from shoslif_sim.experiments.config import CONFIG_DIR, load_config
@@ -117,7 +119,10 @@ def test_chapter4_numbers_and_models(quick):
     assert ch4["settings"] == chapter_settings("chapter4", shipped, quick=True).model_dump(
         mode="json"
     )
-    assert ch4["settings"]["world"] == "eb2_corner" and ch4["settings"]["laps"] == 1
+    # quick mode runs the full run's protocol on the full run's loop, smaller
+    full = chapter_settings("chapter4", shipped).model_dump(mode="json")
+    assert ch4["settings"]["world"] == full["world"] == "eb3_loop"
+    assert ch4["settings"]["agent"] == full["agent"] and ch4["settings"]["laps"] == 1
     # both agents learned, and keep, the thesis's fish-eye camera
     from shoslif_sim.registry import load_agent
 
@@ -139,6 +144,8 @@ def test_ann_comparison_numbers(quick):
     # Set 2 is what the taught navigator kept; the same loop and states in quick mode
     assert t41["sizes"]["set2"] == t41["shoslif_kept"]["set2"] > 0
     assert t41["teaching"]["world"] == "eb3_loop"
+    # one teaching of the loop, shared with chapter 4: its navigator kept the same samples
+    assert t41["shoslif_kept"]["set2"] == res["chapter4"]["table-b.1"]["learned"]
     assert ann["fig-2.22"]["errors"]["SHOSLIF-N"]["train"]["mean_deg"] == 0.0
     assert ann["fig-4.16"]["sse_final"] < ann["fig-4.16"]["sse_initial"]
     assert set(ann["table-4.2"]["ours_ms"]) == set(agent_names())

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 
@@ -280,9 +281,29 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     cam = taught.learned_camera()
     assert cam["fisheye"] is True and cam["fov_deg"] == 120
     assert taught.transitions_[1, 0] >= 1  # recovery frames: A -> S
-    out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file), "--json"))
+    trace = tmp_path / "trace.csv"
+    out = last_json(run("drive", "--model", str(model), "--world", str(tiny_world_file),
+                        "--trace", str(trace), "--json"))  # fmt: skip
     assert out["laps_completed"] + len(out["failures"]) == 1
     assert out["camera"]["fisheye"] is True and out["camera"]["fov_deg"] == 120
+    # the trace: every step, with the retrieved sample's labels as the model holds them
+    import csv
+
+    rows = list(csv.DictReader(trace.open()))
+    assert out["trace"] == str(trace) and len(rows) == out["steps"] + len(out["failures"])
+    idx = np.array([int(r["retrieved"]) for r in rows])
+    prev, state, heading = taught.sample_labels(idx)
+    assert (idx >= 0).all() and idx.max() < taught.n_learned
+    assert [int(r["retrieved_state"]) for r in rows] == state.tolist()
+    assert [int(r["retrieved_prev_state"]) for r in rows] == prev.tolist()
+    # the tree answers with the retrieved sample's state, before the vote
+    assert [int(r["predicted_state"]) for r in rows] == state.tolist()
+    assert np.allclose([float(r["retrieved_heading_deg"]) for r in rows], heading, atol=1e-4)
+    # the labels of every sample against the transitions the agent counted as it learned
+    p_all, s_all, _ = taught.sample_labels(np.arange(taught.n_learned))
+    counts = np.zeros((6, 6), np.int64)
+    np.add.at(counts, (p_all, s_all), 1)
+    assert np.array_equal(counts, taught.transitions_)
     out = last_json(
         run(
             "drive",
@@ -452,6 +473,7 @@ def test_outputs_are_checked_before_the_work(tmp_path, tiny_world_file):
     ]
     (tmp_path / "v.txt.png").write_text("not an image")
     cases[-2] = (cases[-2][0], "not a .png image")
+    cases.append((["drive", "--model", "m", "--world", world, "--trace", str(notes)], ".csv"))
     for args, says in cases:
         proc = run(*args, ok=False)
         lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]

@@ -159,6 +159,45 @@ def test_a_killed_run_resumes_without_redoing_finished_cells(worlds, tmp_path):
     assert res["cells_wall_s"] >= first_wall > 0
 
 
+def test_drive_seeds_drive_each_learned_agent_once_per_seed(worlds, tmp_path):
+    """With ``drive_seeds`` each cell drives once per drive seed: its figures are the drives'
+    mean, its failures carry their drive seed, and the per-drive-seed table counts the laps
+    of each; one drive seed equal to the cell's seed + 1 gives the default's figures."""
+    from shoslif_sim.experiments.closed_loop import learn
+    from shoslif_sim.experiments.drive import drive
+
+    tiny, _ = worlds
+    cfg = _tiny_config(tmp_path, tiny, "[0]")
+    two = run_experiment(cfg, ["drive_seeds=[1, 5]", "laps=2", "agents=[shoslif-mdf]"],
+                         tmp_path / "two", quiet=True)  # fmt: skip
+    (cell,) = [json.loads(p.read_text()) for p in Path(two["run_dir"]).glob("cells/*.json")]
+    plain = cell["result"]["drives"]["plain"]
+    by = plain["by_drive_seed"]
+    assert set(by) == {"1", "5"} and all(v["laps"] == 2 for v in by.values())
+    # each drive seed's drive is the drive of the cell's agent with that seed
+    config = load_config(cfg, ["drive_seeds=[1, 5]", "laps=2", "agents=[shoslif-mdf]"])
+    agent, _ = learn(config.agents[0], config, config.worlds[0], 0)
+    alone = {s: drive(agent, config.worlds[0], 2, seed=s) for s in (1, 5)}
+    for s, d in alone.items():
+        assert by[str(s)]["laps_completed"] == d["laps_completed"]
+        assert by[str(s)]["route_completion"] == d["route_completion"]
+    mean = (alone[1]["route_completion"] + alone[5]["route_completion"]) / 2
+    assert plain["route_completion"] == pytest.approx(mean)
+    assert len(plain["failures"]) == sum(len(d["failures"]) for d in alone.values())
+    assert all(f["drive_seed"] in (1, 5) for f in plain["failures"])
+    (row,) = two["drive_seeds"]
+    full = sum(d["laps_completed"] == 2 for d in alone.values())
+    assert row["laps"] == {"1": alone[1]["laps_completed"], "5": alone[5]["laps_completed"]}
+    assert row["full_drives"] == full and row["of_laps"] == 2
+    assert (Path(two["run_dir"]) / "drive_seeds.md").is_file()
+    one = run_experiment(cfg, ["drive_seeds=[1]", "agents=[shoslif-mdf]"], tmp_path / "one",
+                         quiet=True)  # fmt: skip
+    default = run_experiment(cfg, ["agents=[shoslif-mdf]"], tmp_path / "default", quiet=True)
+    assert one["table"] == default["table"] and "drive_seeds" not in default
+    with pytest.raises(ConfigFileError, match="drive seeds must be distinct"):
+        load_config(cfg, ["drive_seeds=[1, 1]"])
+
+
 def test_ray_gives_the_figures_of_local_workers(worlds, tmp_path):
     tiny, _ = worlds
     cfg = _tiny_config(tmp_path, tiny, "[3]")

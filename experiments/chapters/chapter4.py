@@ -37,8 +37,7 @@ from shoslif_sim.worlds import load_layout
 
 from ..drive import drive, plot_trajectory_panels
 from ..report import atomic_write_text, pyplot, save_figure, write_json, write_table
-from ..rollout import frames_to_batch
-from ..teach import TeachingSettings, teach
+from ..teach import TeachingSettings
 from . import ArtefactContext, Claim, artefact
 
 # Table B.1 of the thesis (appendix B): the state transitions of the 272 training samples of
@@ -148,24 +147,14 @@ def run_state_experiment(
     """Teach ``shoslif-state`` as ``settings`` say, train the stateless ``shoslif-mdf`` on
     the frames of the same teacher drive, and let both drive consecutive laps.  The teacher
     frames are returned as ``batch`` (a SampleBatch), for the networks of section 4.6."""
+    from ..chapter4_sets import taught_loop
+
     world, env = settings.world, settings.env
     out.mkdir(parents=True, exist_ok=True)
-    agent = make_agent("shoslif-state", {**settings.agent, "random_state": seed})
-    record: list = []
-    t0 = time.perf_counter()
-    taught = teach(
-        agent,
-        world,
-        settings.teaching,
-        seed=seed,
-        env_config=env,
-        check_env_config=env,
-        record=record,
-        progress=progress,
-    )
-    teach_s = time.perf_counter() - t0
+    # the teaching is shared with the ANN comparison (made once, cached)
+    t = taught_loop(settings, seed, progress)
+    agent, taught, teach_s, batch = t.agent, t.taught, t.teach_s, t.teacher
     agent.save(out / "shoslif_state.shoslif")
-    batch = frames_to_batch(record, world)
     stateless = make_agent("shoslif-mdf", {**settings.stateless, "random_state": seed})
     stateless.fit(batch)
     stateless.remember_camera(agent.learned_camera())  # it learned from the same frames
@@ -189,7 +178,7 @@ def run_state_experiment(
         trajectory_png=out / "stateless_laps.png",
     )
     # the retrieval rate: one act per frame, timed on frames of the drive's own kind
-    imgs = np.array([f.image for f in record[:: max(1, len(record) // 300)]])
+    imgs = batch.image[:: max(1, len(batch) // 300)]
     agent.reset_state()
     ts = []
     for img in imgs:
@@ -204,7 +193,7 @@ def run_state_experiment(
         "state_drive": state_drive,
         "stateless_drive": stateless_drive,
         "act_ms_median": float(np.median(ts)) * 1e3,
-        "teacher_frames": len(record),
+        "teacher_frames": len(batch),
         "batch": batch,
     }
 
@@ -583,11 +572,15 @@ FIG_4_9_CLAIMS = [
         "Around corner 4, the RZ, the robot turned right then left (Fig. 4.9(b))",
         thesis="right then left",
         holds=lambda f: f["rz_turn_order"] == "right then left",
-        ours=lambda f: f["rz_turn_order"] or f"no RZ on {f['world']}",
+        ours=lambda f: (
+            f["rz_turn_order"] or ("not reached" if f["rz_on_route"] else f"no RZ on {f['world']}")
+        ),
         why=lambda f: (
-            f"{f['world']} has no RZ"
-            if f["rz_turn_order"] is None
-            else f"its commands turned {f['rz_turn_order']}"
+            f"its commands turned {f['rz_turn_order']}"
+            if f["rz_turn_order"] is not None
+            else "the drive shown did not reach the RZ"
+            if f["rz_on_route"]
+            else f"{f['world']} has no RZ"
         ),
     ),
     Claim(
@@ -660,6 +653,7 @@ def fig_4_9(ctx: Context) -> dict[str, Any]:
     res["left_turns"] = [c for c, v in res["corners"].items() if v["type"] == "L"]
     rz = [v for v in res["corners"].values() if v["type"] == "RZ"]
     res["rz_turn_order"] = rz[0]["turn_order"] if rz else None
+    res["rz_on_route"] = any(typ == "RZ" for _, typ, _ in picks)
     for c, v in res["corners"].items():  # as before: one entry per corner shown
         res[f"corner_{c}"] = {"type": v["type"], "max_command_deg": v["max_command_deg"]}
     axs[0].legend(fontsize=7)

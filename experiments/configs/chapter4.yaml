@@ -50,8 +50,11 @@ settings:
     intervention:
       mode: safety     # the teacher takes the joystick when the robot strays
     recover_every_m: 5.0
-  quick:               # --quick: the chapter-2 corner instead of the loop, one lap each
-    world: eb2_corner
+  quick:               # --quick: the same loop and states, smaller: one lap each, the
+    # teacher's lap alone (no learner round), sparser fans, and the fish-eye made of two
+    # yawed renders instead of the reference renderer (as the ann chapter's quick sets)
     laps: 1
     stateless_laps: 1
     network_laps: 1
+    teaching: {rounds: 0, fan: {every_m: 10.0, turn_every_m: 1.5}}
+    env: {camera.fisheye_renders: null}
