@@ -12,7 +12,9 @@ Input vector (Fig. 4.5), ``2 x 30 x 40 + 6`` long:
   normalised (zero mean, unit variance); with ``global_taper`` t > 0 the global view's columns
   are then weighted by 1 - t (1 - hann), 1 in the middle and nearly 1 - t at the edges, and
   the view normalised again (the fish-eye's edges show the near walls, whose doors otherwise
-  outweigh the small shift of the vanishing point that a heading error makes);
+  outweigh the small shift of the vanishing point that a heading error makes); after a turn
+  state (L, LZ, R, RZ) the taper is ``turn_taper`` when it is set, since in a turn the edges
+  show the corridor being turned into (``docs/experiments/any_floor.md``);
 * the previous state as six binary fields times ``state_weight``: two samples with different
   previous states are ``state_weight * sqrt(2)`` apart on top of their image distance (with
   the default 20, about the image distance of views some metres apart), so that retrieval keeps
@@ -114,6 +116,7 @@ class StateAgent(OnlineTreeAgent):
         straight_tolerance_deg: float | None = None,
         discard_by: str = "nearest",
         global_taper: float = 0.0,
+        turn_taper: float | None = None,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -133,6 +136,7 @@ class StateAgent(OnlineTreeAgent):
         self.transition_lag = transition_lag
         self.normalize = normalize
         self.global_taper = global_taper
+        self.turn_taper = turn_taper
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
@@ -149,21 +153,26 @@ class StateAgent(OnlineTreeAgent):
             )
         else:  # the global view, then zeros
             g = normalise(global_view(img).reshape(1, -1), self.normalize)[0]
-            if self.global_taper:
-                g = normalise(
-                    (g.reshape(GLOBAL_SHAPE) * self._taper()).reshape(1, -1), self.normalize
-                )[0]
+            t = self._taper_for(int(prev_state))
+            if t:
+                g = normalise((g.reshape(GLOBAL_SHAPE) * _taper_weights(t)).reshape(1, -1),
+                              self.normalize)[0]  # fmt: skip
             part = np.concatenate([g, np.zeros_like(g)])
         fields = np.zeros(N_STATES)
         fields[int(prev_state)] = float(self.state_weight)
         return np.concatenate([part.astype(np.float64), fields])
 
-    def _taper(self) -> np.ndarray:
-        """Column weights of the global view (see ``_taper_weights``), checked."""
-        t = float(self.global_taper)
-        if not 0.0 <= t <= 1.0:
-            raise ValueError(f"global_taper must be in [0, 1]; got {self.global_taper!r}")
-        return _taper_weights(t)
+    def _taper_for(self, prev_state: int) -> float:
+        """The taper of the global view after ``prev_state`` (see ``_taper_weights``):
+        ``turn_taper`` in a turn state (L, LZ, R, RZ) when it is set, else
+        ``global_taper``; checked."""
+        for name in ("global_taper", "turn_taper"):
+            v = getattr(self, name)
+            if v is not None and not 0.0 <= float(v) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1]; got {v!r}")
+        if prev_state not in (S, A) and self.turn_taper is not None:
+            return float(self.turn_taper)
+        return float(self.global_taper)
 
     def _tree(self) -> SRPTRegressor:
         # outputs: [state, heading]; learn-or-reject is decided by learn() (same state and a

@@ -27,7 +27,7 @@ from tests.conftest import TINY_WORLD, write_world
 # what makes a shipped config tiny: one seed, the tiny worlds, one short lap, no teaching round
 TINY = {
     "closed_loop": ["seeds=[0]", "laps=1", "data.laps=1", "teaching.rounds=0",
-                    "outputs.gif_steps=4"],
+                    "outputs.gif_steps=4", "drive_seeds=[1, 2]"],
     "memory_loss": ["seeds=[0]", "data.laps=1"],
 }  # fmt: skip
 
@@ -73,8 +73,13 @@ def test_every_shipped_config_runs_on_a_tiny_budget(path, worlds, tmp_path):
     if kind == "closed_loop":
         for r in res["table"]:
             assert 0 <= r["route_completion"]["mean"] <= 1 and r["seeds"] == 1
-            assert r["autonomy"]["mean"] is not None
+            assert (r["autonomy"]["mean"] is not None) == config.supervised
         assert list(run.glob("trajectories_*.png")) and list((run / "gifs").glob("*.gif"))
+        # every cell drove once per drive seed, and the table says how many laps each did
+        assert {(r["world"], r["agent"]) for r in res["drive_seeds"]} == {
+            (w, a) for w in [tiny] for a in agents
+        }
+        assert all(set(r["laps"]) == {"1", "2"} for r in res["drive_seeds"])
     else:
         for r in res["table"]:
             assert r["a_before"]["mean"] >= 0 and r["retention"]["mean"] > 0

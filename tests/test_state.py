@@ -84,6 +84,18 @@ def test_the_global_taper_weights_the_columns_of_the_global_view():
     assert moved[1] < 0.3 * moved[0]
     with pytest.raises(ValueError, match="global_taper"):
         StateAgent(global_taper=1.5).input_vector(img, S)
+    # turn_taper: the taper after a turn state (L, LZ, R, RZ); in S it is global_taper's
+    for turn in (2, 3, 4, 5):
+        tt = StateAgent(global_taper=1.0, turn_taper=0.0)
+        assert np.array_equal(tt.input_vector(img, turn)[:2400],
+                              StateAgent().input_vector(img, turn)[:2400])  # fmt: skip
+        assert np.array_equal(tt.input_vector(img, S), StateAgent(global_taper=1.0)
+                              .input_vector(img, S))  # fmt: skip
+        half = StateAgent(global_taper=0.0, turn_taper=0.5).input_vector(img, turn)
+        assert np.array_equal(half[:2400], StateAgent(global_taper=0.5).input_vector(img, S)
+                              [:2400])  # fmt: skip
+    with pytest.raises(ValueError, match="turn_taper"):
+        StateAgent(turn_taper=-0.1).input_vector(img, S)
 
 
 # ------------------------------------------------------------------ Oja and the SRPT
