@@ -597,8 +597,8 @@ _POSITIVE = click.FloatRange(min=0, min_open=True)
 # the teach options: (option, the teaching setting it sets, click's keywords); defaults are
 # the settings' own (TeachingSettings)
 TEACH_OPTIONS = (
-    ("--rounds", "rounds", dict(type=click.IntRange(min=0), help="learner rounds after the "
-     "teacher's")),
+    ("--rounds", "rounds", dict(type=click.IntRange(min=0), help="at most so many learner "
+     "rounds after the teacher's (fewer once the learner drives a round unaided)")),
     ("--intervene", "intervention.mode", dict(type=click.Choice(["gap", "safety"]),
      help="when the teacher takes the joystick in learner rounds")),
     ("--fan-every", "fan.every_m", dict(type=_POSITIVE, help="fan shots every so many metres "

@@ -276,8 +276,10 @@ def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
     files["table"] = write_table(
         run / "closed_loop", header, rows, title=f"{config.experiment}: closed loop",
         note=f"Mean ± standard deviation [95 % interval, Student's t] over the seeds "
-        f"{config.seeds}; {config.laps} lap(s) per drive; autonomy from one supervised lap "
-        "(1 - interventions x 6 s / time).",
+        f"{config.seeds}; {config.laps} lap(s) per drive"
+        + (f", each seed's figure the mean of its drives on drive seeds {config.drive_seeds}"
+           if config.drive_seeds else "")
+        + "; autonomy from one supervised lap (1 - interventions x 6 s / time).",
     )  # fmt: skip
     frows = [[f["condition"], f["world"], f["agent"], f["corner"], f["junction_type"], f["kind"],
               f["count"]] for f in figures["failures"]]  # fmt: skip
