@@ -183,8 +183,8 @@ def check_out(path: str, option: str, kind: str, overwrite: bool = False) -> Non
     """Check an output path before any work is done (raises ValueError, one line):
     ``kind`` "model" (an existing file is replaced only with --overwrite, and only if it is
     a model this project wrote), "figure" (.png or .gif; an existing file is replaced only
-    if it is such an image) or "trace" (.csv; only a drive trace is replaced).  The folder it goes
-    in must be a folder that can be written."""
+    if it is such an image) or "trace" (.csv; only a drive trace is replaced).  The folder
+    it goes in must be a folder that can be written."""
     import os
 
     from shoslif_sim.io import ModelFormatError, read_header

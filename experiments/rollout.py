@@ -284,7 +284,7 @@ TRACE_COLUMNS = (
     "agent_state",
     "corner",
     "predicted_state",  # the retrieval's answer before the vote (state-based agents)
-    "retrieved",  # the index of the retrieved sample, in learning order (tree agents)
+    "retrieved",  # the index of the retrieved sample, in learning order (state-based agents)
 )
 
 
