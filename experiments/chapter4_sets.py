@@ -250,9 +250,8 @@ def chapter4_sets(
     from .collect import cached_collection
 
     t = taught_loop(chapter4, seed, progress)
-    set1 = cached_collection(
-        chapter4.world, 1, "continuous", seed + set1_seed_offset, set1_spacing_m,
-        env_config=dict(chapter4.env),
-    ).load()  # fmt: skip
     env = dict(chapter4.env)
+    set1 = cached_collection(
+        chapter4.world, 1, "continuous", seed + set1_seed_offset, set1_spacing_m, env_config=env
+    ).load()
     return Chapter4Sets(set1, t.set2, t.agent, t.fans, t.taught, chapter4.world, env)

@@ -18,7 +18,7 @@ import numpy as np
 from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.protocols import CameraAware
 
-from .report import save_figure
+from .report import pyplot, save_figure
 from .rollout import (
     TRACE_COLUMNS,
     AgentPilot,
@@ -261,10 +261,7 @@ def write_trace(path: str | Path, trace: dict[str, np.ndarray], agent=None) -> s
 
 def plot_trajectories(lay, traj, path, title: str) -> str:
     """The laps ``traj`` (``[(xy points, outcome)]``) over the floor plan ``lay``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from .view import draw_plan
 
@@ -281,10 +278,7 @@ def plot_trajectories(lay, traj, path, title: str) -> str:
 def plot_trajectory_panels(lay, panels: dict[str, list], path, title: str) -> str:
     """One panel per agent (``{name: [(xy points, outcome)]}``) over the same floor plan,
     each titled with how many of its laps reached their goal."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from .view import draw_plan
 

@@ -15,7 +15,7 @@ from shoslif_sim.ila import IncrementalRPT
 from shoslif_sim.preprocess import Preprocessor
 
 from ..imagebank import corridor_images
-from ..report import save_figure
+from ..report import pyplot, save_figure
 
 # the thesis's Fig. 3.8: P1 = 150, P2 = 30, 400 samples, on a SPARC-20/model61
 THESIS = {
@@ -90,10 +90,7 @@ def bench_incremental(
 
 
 def plot_times(records, large, path, P1, P2) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axs = plt.subplots(1, 4, figsize=(16, 3.6))
     for ax, (v, rec) in zip(axs, records.items()):

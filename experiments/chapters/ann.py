@@ -842,8 +842,7 @@ def _test_ratio(f) -> float:
               f"{f['errors']['best MLP']['test']['within_2_5_deg']:.0%}"),
         Claim("the MLP and the RBF network are comparable on the test set (mean errors within "
               "a factor 1.5)", "Fig. 2.22(b), (c)",
-              lambda f: max(_mean(f, "best MLP", "test"), _mean(f, "best RBF", "test"))
-              <= 1.5 * min(_mean(f, "best MLP", "test"), _mean(f, "best RBF", "test")),
+              lambda f: _test_ratio(f) <= 1.5,
               lambda f: f"MLP {_mean(f, 'best MLP', 'test')}, RBF "
               f"{_mean(f, 'best RBF', 'test')} deg",
               lambda f: f"the ratio is {_test_ratio(f):.2f}; the MLP: "
