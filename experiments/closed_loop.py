@@ -144,7 +144,9 @@ def _drives_summary(per: dict[int, dict]) -> dict[str, Any]:
     out["trajectories"] = [t for s in ds for t in per[s].get("trajectories", [])]
     out["by_drive_seed"] = {
         str(s): {k: per[s].get(k) for k in ("laps", "laps_completed", "collisions",
-                                             "novelty_stops", "route_completion")}
+                                             "novelty_stops", "route_completion",
+                                             "memory_growth", "retrieval_rate_ratio",
+                                             "per_lap")}
         for s in ds
     }  # fmt: skip
     return out
@@ -250,7 +252,8 @@ def _by_drive_seed(config: ClosedLoopConfig, done: list[dict]) -> list[dict[str,
                     for f in d["failures"]:
                         t = f.get("junction_type") or "none"
                         by_type[t] = by_type.get(t, 0) + 1
-                    laps = {s: v["laps_completed"] for s, v in d["by_drive_seed"].items()}
+                    by = d["by_drive_seed"]
+                    laps = {s: v["laps_completed"] for s, v in by.items()}
                     rows.append({
                         "condition": cond, "world": world, "agent": agent, "seed": r["seed"],
                         "samples": r["learned"].get("samples"),
@@ -258,8 +261,16 @@ def _by_drive_seed(config: ClosedLoopConfig, done: list[dict]) -> list[dict[str,
                         "laps": laps, "of_laps": config.laps,
                         "full_drives": sum(v == config.laps for v in laps.values()),
                         "failures_by_type": dict(sorted(by_type.items())),
+                        "memory_growth": {s: v.get("memory_growth") for s, v in by.items()},
+                        "retrieval_rate_ratio": {s: v.get("retrieval_rate_ratio")
+                                                 for s, v in by.items()},
                     })  # fmt: skip
     return rows
+
+
+def _per_seed(values: dict[str, float | None], fmt: str) -> str:
+    """``drive seed:figure`` for each drive seed, ``-`` where there is none."""
+    return " ".join(f"{s}:{'-' if v is None else fmt.format(v)}" for s, v in values.items())
 
 
 def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
@@ -301,16 +312,22 @@ def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
         files["drive_seeds"] = write_table(
             run / "drive_seeds",
             ["condition", "world", "agent", "seed", "samples", "teaching laps",
-             "laps per drive seed", "drives with every lap", "failures by junction type"],
+             "laps per drive seed", "drives with every lap", "failures by junction type",
+             "memory growth", "retrieval rate ratio"],
             [[r["condition"], r["world"], r["agent"], r["seed"], r["samples"],
               r["teaching_laps"] if r["teaching_laps"] is not None else "-",
               " ".join(f"{s}:{n}" for s, n in r["laps"].items()),
               f"{r['full_drives']} of {len(r['laps'])}",
-              ", ".join(f"{t} {n}" for t, n in r["failures_by_type"].items()) or "none"]
+              ", ".join(f"{t} {n}" for t, n in r["failures_by_type"].items()) or "none",
+              _per_seed(r["memory_growth"], "{:+.1%}"),
+              _per_seed(r["retrieval_rate_ratio"], "{:.3f}")]
              for r in figures["drive_seeds"]],
             title=f"{config.experiment}: laps of {config.laps} per drive seed",
             note="Each learned agent drives once per drive seed (drive seed:laps completed); "
-            "teaching laps: the teacher's lap and the learner rounds (agents that train: -).",
+            "teaching laps: the teacher's lap and the learner rounds (agents that train: -); "
+            "memory growth: the process's resident memory from the end of the first lap to the "
+            "end of the last; retrieval rate ratio: the agent's retrievals per second of its "
+            "own time, second half of the laps over the first (- with one lap).",
         )  # fmt: skip
     if config.outputs.trajectories:
         done = [o["result"] for o in outcomes if o["status"] == "done"]

@@ -5,11 +5,18 @@ novelty stop (the agent says the view is unlike anything it learned, and stops),
 limit.  After a failure the robot is put back at the start of the route for the next lap, so
 ``laps_completed`` counts the laps driven without fault and ``failures`` says where the others
 went wrong (the corner and junction being approached or passed, and the pose).
+
+Each lap also has a row in ``per_lap``: its wall time, the agent's decisions per second of its
+own time (its retrieval rate), its worst correlation and the process's resident memory at the
+lap's end.  A long drive (issue 21's soak: 30 consecutive laps of a loop in one episode) then
+shows whether retrieval slows down or memory grows as the laps go by: ``memory_growth`` and
+``retrieval_rate_ratio`` sum it up.
 """
 
 from __future__ import annotations
 
 import time
+from array import array
 from pathlib import Path
 from typing import Any
 
@@ -60,9 +67,9 @@ def drive(
     env = CorridorEnv(world, {**base_cfg, "laps": 1}, backend=backend)
     lay = env.layout
     L = lay.length_m
-    lateral, heading_err, progress_m = [], [], 0.0
+    lateral, heading_err, progress_m = array("d"), array("d"), 0.0
     failures, traj, completed, novelty, collisions = [], [], 0, 0, 0
-    corrs: list[float] = []
+    corrs = array("d")
     rows: list[tuple] = []
     t_offset = 0.0
     bar = None
@@ -70,7 +77,8 @@ def drive(
         from tqdm import tqdm
 
         bar = tqdm(total=laps, unit="lap", desc=f"drive {world}", leave=False)
-    pilot = AgentPilot(agent)
+    pilot = _TimedPilot(agent)
+    meter = _LapMeter(pilot, lay.closed)
     shown: list = []
     t0 = time.perf_counter()
     try:
@@ -90,8 +98,9 @@ def drive(
                 seed=env_seed,
                 trace=trace,
                 views=views if first else 0,
-                on_step=_lap_counter(lay, bar),
+                on_step=meter.on_step(_lap_counter(lay, bar)),
             ).run()
+            meter.end_episode(r.outcome)
             if first and views:
                 shown = r.views
             info = r.info
@@ -103,12 +112,12 @@ def drive(
                 else min(max(info.get("route_progress_m", 0.0) - n_done * L, 0.0), L)
             )
             progress_m += n_done * L + partial
-            lateral += r.lateral_m
-            heading_err += r.heading_err_deg
-            corrs += r.correlations
+            lateral.extend(r.lateral_m)
+            heading_err.extend(r.heading_err_deg)
+            corrs.extend(r.correlations)
             rows += [(t_offset + row[0], *row[1:]) for row in r.trace]
             if r.trajectory:  # a backend that knows the pose
-                traj.append((np.array(r.trajectory), r.outcome))
+                traj.append((r.points(), r.outcome))
             t_offset += float(info["t_s"]) + 1.0
             lap += n_done
             if r.outcome != "goal":
@@ -143,6 +152,7 @@ def drive(
             for k in ("width_px", "height_px", "fov_deg", "fisheye", "tilt_deg")
         },
         "seconds": round(time.perf_counter() - t0, 2),
+        **meter.summary(),
     }
     if hasattr(env.backend, "link_stats"):  # a real robot: what its link went through
         result["link"] = env.backend.link_stats()
@@ -203,6 +213,110 @@ def supervised_lap(
         else None,
         "steps": r.steps,
     }
+
+
+def rss_mib() -> float | None:
+    """The process's resident memory now, in MiB (Linux's ``/proc/self/statm``); None where
+    the system does not say."""
+    try:
+        with open("/proc/self/statm") as f:
+            pages = int(f.read().split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    import os
+
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+class _TimedPilot(AgentPilot):
+    """An :class:`AgentPilot` that keeps the agent's own time per decision and the
+    correlations of its retrievals, for :class:`_LapMeter`."""
+
+    def __init__(self, agent):
+        super().__init__(agent)
+        self.agent_s, self.decisions, self.min_corr = 0.0, 0, np.inf
+
+    def command(self, obs, info, prev_state):
+        t = time.perf_counter()
+        cmd = super().command(obs, info, prev_state)
+        self.agent_s += time.perf_counter() - t
+        self.decisions += 1
+        if self._status.correlation is not None:
+            self.min_corr = min(self.min_corr, float(self._status.correlation))
+        return cmd
+
+
+class _LapMeter:
+    """A row per lap of a drive (see the module docstring).  A lap of a loop closes when the
+    env's lap count goes up; a failed lap, or a lap of an open route, when its episode ends."""
+
+    def __init__(self, pilot: _TimedPilot, closed: bool):
+        self.pilot, self.closed = pilot, closed
+        self.rows: list[dict[str, Any]] = []
+        self._open()
+
+    def _open(self) -> None:
+        p = self.pilot
+        self.t0, self.agent_s0, self.decisions0 = time.perf_counter(), p.agent_s, p.decisions
+        p.min_corr = np.inf
+        self.steps = 0
+
+    def _close(self, outcome: str) -> None:
+        p = self.pilot
+        agent_s, n = p.agent_s - self.agent_s0, p.decisions - self.decisions0
+        rss = rss_mib()
+        self.rows.append(
+            {
+                "lap": len(self.rows),
+                "outcome": outcome,
+                "steps": self.steps,
+                "wall_s": round(time.perf_counter() - self.t0, 3),
+                "retrievals_per_s": round(n / agent_s, 2) if agent_s > 0 else None,
+                "min_correlation": round(p.min_corr, 4) if np.isfinite(p.min_corr) else None,
+                "rss_mib": None if rss is None else round(rss, 2),
+            }
+        )
+        self._open()
+
+    def on_step(self, then):
+        """An ``on_step`` that counts the lap's steps, closes a lap of a loop when the env's
+        lap count goes up, then calls ``then`` (the progress bar's, or None)."""
+        ep_laps = [0]
+
+        def on_step(info: dict) -> None:
+            self.steps += 1
+            if self.closed and info.get("lap", 0) > ep_laps[0]:
+                ep_laps[0] = info["lap"]
+                self._close("goal")
+            if then is not None:
+                then(info)
+
+        return on_step
+
+    def end_episode(self, outcome: str) -> None:
+        """The episode is over: its unfinished lap (or an open route's lap) closes with its
+        outcome; a lap the loop's count already closed is not counted twice."""
+        if self.steps or not self.closed:
+            self._close(outcome)
+        else:
+            self._open()
+
+    def summary(self) -> dict[str, Any]:
+        """``per_lap``; ``memory_growth``: the resident memory's relative growth from the end
+        of the first lap (the warm-up's allocations done) to the end of the last;
+        ``retrieval_rate_ratio``: the mean retrieval rate of the second half of the laps over
+        that of the first half (1: no slow-down).  None with fewer than 2 laps."""
+        rows = self.rows
+        rss = [r["rss_mib"] for r in rows if r["rss_mib"] is not None]
+        rates = [r["retrievals_per_s"] for r in rows if r["retrievals_per_s"] is not None]
+        half = len(rates) // 2
+        return {
+            "per_lap": rows,
+            "memory_growth": round(rss[-1] / rss[0] - 1.0, 4) if len(rss) >= 2 else None,
+            "retrieval_rate_ratio": (
+                round(float(np.mean(rates[half:]) / np.mean(rates[:half])), 4) if half else None
+            ),
+        }
 
 
 def _lap_counter(lay, bar):

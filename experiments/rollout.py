@@ -20,6 +20,7 @@ and the tests all drive through these.
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -295,19 +296,26 @@ class EpisodeResult:
     ``outcome``: ``goal`` (the end of an open route, or the env's laps of a loop),
     ``collision``, ``novelty_stop`` (the pilot stopped), ``time_limit`` (``max_steps``), or
     ``end_of_training_part`` (with ``stop_untrained``, the route's untrained part reached).
-    The per-step lists and the trajectory need a backend that knows the pose."""
+    The per-step figures and the trajectory need a backend that knows the pose
+    (:meth:`points` gives the trajectory as an (n, 2) array)."""
 
     outcome: str = "time_limit"
     steps: int = 0
     info: dict[str, Any] = field(default_factory=dict)
-    lateral_m: list[float] = field(default_factory=list)
-    heading_err_deg: list[float] = field(default_factory=list)
-    trajectory: list[tuple[float, float]] = field(default_factory=list)
+    # the per-step figures are packed arrays of doubles, so a long episode (a 30-lap soak)
+    # costs 8 bytes a figure, not a Python float's 32; ``trajectory`` is x, y, x, y, ...
+    lateral_m: array = field(default_factory=lambda: array("d"))
+    heading_err_deg: array = field(default_factory=lambda: array("d"))
+    trajectory: array = field(default_factory=lambda: array("d"))
     junctions: list[int] = field(default_factory=list)
-    correlations: list[float] = field(default_factory=list)
+    correlations: array = field(default_factory=lambda: array("d"))
     trace: list[tuple] = field(default_factory=list)
     views: list[tuple] = field(default_factory=list)  # (image, command, pilot's state)
     interventions: int = 0
+
+    def points(self) -> np.ndarray:
+        """The trajectory's (x, y) points, one row per frame."""
+        return np.frombuffer(self.trajectory, dtype=np.float64).reshape(-1, 2).copy()
 
     @property
     def laps(self) -> int:
@@ -382,7 +390,7 @@ class Episode:
         pilot.start(env, info)
         prev = info.get("state", -1)
         if "x_m" in info:
-            r.trajectory.append((info["x_m"], info["y_m"]))
+            r.trajectory.extend((info["x_m"], info["y_m"]))
         for index in range(self.max_steps):
             if (
                 self.stop_untrained
@@ -423,7 +431,7 @@ class Episode:
                 r.lateral_m.append(abs(info["lateral_m"]))
                 r.heading_err_deg.append(abs(info["heading_error_deg"]))
             if "x_m" in info:
-                r.trajectory.append((info["x_m"], info["y_m"]))
+                r.trajectory.extend((info["x_m"], info["y_m"]))
             if self.on_step is not None:
                 self.on_step(info)
             if terminated or truncated:

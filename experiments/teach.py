@@ -91,11 +91,18 @@ class InterventionSettings(_Settings):
     where the learner's command differs from the teacher's by more than the learner's
     tolerance.  ``safety``: once the robot is more than ``safe_lateral_m`` off the centre line
     or ``safe_heading_deg`` off its direction, until it is back within half of both (the
-    learner then meets, and is taught, its own mistakes, as in DAgger)."""
+    learner then meets, and is taught, its own mistakes, as in DAgger).
+
+    ``learn``: which frames of the learner's drive are presented to it.  ``all``: every one
+    (the thesis's "continue to learn at each location until all presented samples are
+    rejected"; DAgger).  ``taken``: only those on which the teacher holds the joystick, as in
+    human-gated DAgger (HG-DAgger, Kelly et al. 2019): the learner is taught where its driving
+    needed help, not at every frame where its command merely differs from the teacher's."""
 
     mode: Literal["gap", "safety"] = "gap"
     safe_lateral_m: float = Field(0.35, gt=0)
     safe_heading_deg: float = Field(25.0, gt=0)
+    learn: Literal["all", "taken"] = "all"
 
 
 class TeachingSettings(_Settings):
@@ -142,11 +149,12 @@ class SupervisedPilot(Pilot):
         prev = prev_state if own is None else own
         c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
         c_l = agent.act(obs)
-        self.accepted += agent.learn_frame(obs, prev, info["state"], *c_t, kind="correction")
         if st.mode == "safety":
             self.taking = self.rule(info)
         else:
             self.taking = agent.correction_needed(c_l, *c_t)
+        if st.learn == "all" or self.taking:
+            self.accepted += agent.learn_frame(obs, prev, info["state"], *c_t, kind="correction")
         if self.taking:  # the teacher takes the joystick
             self.interventions += 1
             return Command(*c_t)
@@ -155,22 +163,24 @@ class SupervisedPilot(Pilot):
 
 def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) -> tuple:
     """The teacher drives: every frame is presented (the previous state is the teacher's),
-    with recovery frames and fan shots; returns (frames, accepted)."""
+    with recovery frames and fan shots; returns (frames, {kind: samples learned}) for the
+    kinds ``drive``, ``recovery`` and ``shot``."""
     fan = settings.fan
     every_recover = settings.recover_every_m
-    frames = accepted = 0
+    frames = 0
+    kept = {"drive": 0, "recovery": 0, "shot": 0}
     last_fan = last_recover = -np.inf
     for obs, info, prev, _ in ep:
         frames += 1
         f = drive_frame(obs, info, prev)
-        accepted += _present(agent, f, record)
+        kept["drive"] += _present(agent, f, record)
         progress_m = info["route_progress_m"]
         if (
             every_recover
             and info["state"] == S == prev
             and (progress_m - last_recover >= float(every_recover))
         ):
-            accepted += _present(agent, replace(f, prev_state=A, kind="recovery"), None)
+            kept["recovery"] += _present(agent, replace(f, prev_state=A, kind="recovery"), None)
             last_recover = progress_m
         in_turn = bool(info["state"] != S and fan.turn_every_m)
         every = fan.turn_every_m if in_turn else fan.every_m
@@ -183,9 +193,9 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
                 fan.turn_shift_m if in_turn else fan.shift_m,
             )
             for s in shots:
-                accepted += _present(agent, s, record)
+                kept["shot"] += _present(agent, s, record)
             last_fan = progress_m
-    return frames, accepted
+    return frames, kept
 
 
 def _present(agent, f: Frame, record: list | None) -> int:
@@ -251,10 +261,11 @@ def teach(
             with agent.teacher_watching():
                 ep = Episode(env, pilot, seed=env_seed)
                 if teacher:
-                    frames, accepted = _teacher_round(env, ep, agent, settings, record)
+                    frames, kept = _teacher_round(env, ep, agent, settings, record)
                 else:
                     frames = sum(1 for _ in ep)
-                    accepted = pilot.accepted
+                    kept = {"correction": pilot.accepted}
+                accepted = sum(kept.values())
                 agent.end_drive()
             check = drive(
                 agent,
@@ -269,6 +280,7 @@ def teach(
                     "driver": "teacher" if teacher else "learner",
                     "frames": frames,
                     "accepted": int(accepted),
+                    "accepted_by_kind": kept,
                     "interventions": ep.result.interventions,
                     "accepted_total": agent.n_learned,
                     "outcome": ep.result.outcome,

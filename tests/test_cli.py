@@ -226,6 +226,12 @@ def test_teach_then_drive(tmp_path, tiny_world_file):
         assert key in out
     assert out["laps"] == 2 and out["laps_completed"] + len(out["failures"]) == 2
     assert 0 < out["route_completion"] <= 1 and (tmp_path / "t.png").exists()
+    # a row per lap: an open route's lap is an episode; its outcome is the failure's kind
+    rows = out["per_lap"]
+    assert [r["lap"] for r in rows] == [0, 1] and sum(r["steps"] for r in rows) == out["steps"]
+    kinds = {f["lap"]: f["kind"] for f in out["failures"]}
+    assert [r["outcome"] for r in rows] == [kinds.get(i, "goal") for i in (0, 1)]
+    assert all(r["retrievals_per_s"] > 0 for r in rows)
 
 
 def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path, tiny_world_file):
@@ -268,6 +274,11 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     )
     r0, r1 = res["rounds"]
     assert res["accepted_samples"] == r0["accepted"] + r1["accepted"]
+    # the teacher's samples by where they came from: its drive frames, recovery frames, fans
+    kinds = r0["accepted_by_kind"]
+    assert set(kinds) == {"drive", "recovery", "shot"} and sum(kinds.values()) == r0["accepted"]
+    assert kinds["drive"] > 0 and kinds["shot"] > 0 and kinds["recovery"] > 0
+    assert r1["accepted_by_kind"] == {"correction": r1["accepted"]}
     fan = res["teaching"]["fan"]
     assert fan["turn_offsets_deg"] == [-15.0, 15.0] and fan["turn_shift_m"] == [0.2, -0.2]
     assert fan["offsets_deg"] == [-10.0, 25.0] and fan["shift_m"] == [0.0, 0.3]

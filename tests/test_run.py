@@ -186,6 +186,10 @@ def test_drive_seeds_drive_each_learned_agent_once_per_seed(worlds, tmp_path):
     for s, d in alone.items():
         assert by[str(s)]["laps_completed"] == d["laps_completed"]
         assert by[str(s)]["route_completion"] == d["route_completion"]
+        # each drive's laps, one row each, as the drive itself splits them
+        rows = by[str(s)]["per_lap"]
+        assert [r["outcome"] for r in rows] == [r["outcome"] for r in d["per_lap"]]
+        assert [r["steps"] for r in rows] == [r["steps"] for r in d["per_lap"]]
     mean = (alone[1]["route_completion"] + alone[5]["route_completion"]) / 2
     assert plain["route_completion"] == pytest.approx(mean)
     assert len(plain["failures"]) == sum(len(d["failures"]) for d in alone.values())

@@ -546,3 +546,40 @@ def test_retrieval_caches_never_go_stale():
     # and the k = 1 answer is an exact search within its leaf
     idx, dist = t.retrieve(queries[0], 1)
     assert np.isclose(dist[0], np.linalg.norm(t.X_[idx[0]] - queries[0]))
+
+
+@pytest.mark.parametrize("learn, presented", [("all", [0, 1, 2, 3, 4]), ("taken", [1, 2])])
+def test_a_learner_round_presents_every_frame_or_only_those_the_teacher_takes(learn, presented):
+    """``intervention.learn``: ``all`` presents every frame of the learner's drive (DAgger);
+    ``taken`` only those on which the safety rule has the teacher drive (HG-DAgger), with
+    the teacher's labels.  The rule takes at 0.35 m off the centre line and hands back
+    below half of it."""
+    from shoslif_sim.experiments.teach import InterventionSettings, SupervisedPilot
+    from shoslif_sim.vocabulary import Command
+
+    class Fake:
+        def __init__(self):
+            self.frames = []
+
+        def reset_state(self):
+            pass
+
+        def act(self, obs):
+            return Command(0.0, 0.4)
+
+        def learn_frame(self, image, prev, state, heading, speed, kind):
+            self.frames.append((image, prev, state, heading, kind))
+            return 1
+
+    agent = Fake()
+    pilot = SupervisedPilot(agent, InterventionSettings(mode="safety", learn=learn))
+    pilot.start(None, {})
+    cmds = []
+    for i, lateral in enumerate([0.0, 0.5, 0.2, 0.1, 0.0]):
+        info = {"lateral_m": lateral, "heading_error_deg": 0.0, "state": S,
+                "teacher_correction_deg": -10.0 * i, "teacher_speed_mps": 0.5}  # fmt: skip
+        cmds.append(pilot.command(i, info, S))
+    assert [f[0] for f in agent.frames] == presented
+    assert all(f[3] == -10.0 * f[0] and f[4] == "correction" for f in agent.frames)
+    assert pilot.accepted == len(presented) and pilot.interventions == 2
+    assert [c.heading_correction_deg for c in cmds] == [0.0, -10.0, -20.0, 0.0, 0.0]
