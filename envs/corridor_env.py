@@ -40,6 +40,7 @@ Image libraries
 from __future__ import annotations
 
 import math
+from array import array
 from typing import Any
 
 import gymnasium as gym
@@ -116,7 +117,10 @@ class CorridorEnv(gym.Env):
         self._plan: FloorPlan | None = None
         self._reading: Reading | None = None
         self._info: dict[str, Any] = {}
-        self._trail: list[tuple[float, float]] = []
+        # the path driven this episode, x, y, x, y, ... (packed doubles), for render() only:
+        # an env that does not render keeps nothing per step, so a long episode (a soak of
+        # many laps) does not grow
+        self._trail = array("d")
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -194,7 +198,9 @@ class CorridorEnv(gym.Env):
         self._s_prev = self._s0
         self._progress_m = 0.0
         self._prev_state = label.state if label else S
-        self._trail = [(reading.pose.x_m, reading.pose.y_m)] if reading.pose else []
+        self._trail = array("d")
+        if reading.pose and self.render_mode == "rgb_array":
+            self._trail.extend((reading.pose.x_m, reading.pose.y_m))
         self._steps = 0
         info = self._make_info(reading, label, {"progress": 0.0, "collision": 0.0}, False)
         self._reading, self._info = reading, info
@@ -222,7 +228,8 @@ class CorridorEnv(gym.Env):
                 ds = (ds + L / 2) % L - L / 2
             self._s_prev = label.s_m
             self._progress_m += ds
-            self._trail.append((reading.pose.x_m, reading.pose.y_m))
+            if self.render_mode == "rgb_array":
+                self._trail.extend((reading.pose.x_m, reading.pose.y_m))
         rc = self.config.reward
         rewards = {
             "progress": ds * rc.progress_per_m,
@@ -295,7 +302,7 @@ class CorridorEnv(gym.Env):
             self.backend.people_positions() if isinstance(self.backend, WithPassersBy) else None
         )
         pose = self._reading.pose.as_tuple() if self._reading.pose else None
-        plan = self._plan.draw(np.array(self._trail), pose, people)
+        plan = self._plan.draw(np.array(self._trail, np.float64).reshape(-1, 2), pose, people)
         return compose(self._reading.image, plan, caption(self._info))
 
     def close(self):

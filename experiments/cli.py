@@ -617,6 +617,9 @@ TEACH_OPTIONS = (
     ("--recover-every", "recover_every_m", dict(type=_POSITIVE, help="state-based learners: "
      "every so many metres of straight, the frame also with A as the previous state, "
      "labelled S")),
+    ("--transition-margin", "transition_margin_m", dict(type=click.FloatRange(min=0),
+     help="state-based learners: an answer of a state the route has within so many metres "
+     "of the frame is not a mistake")),
 )  # fmt: skip
 
 
@@ -692,7 +695,9 @@ def teach(
     try:
         check_teachable(agent_spec(agent_name), settings)
     except ValueError as e:
-        raise click.BadParameter(str(e), param_hint="--agent / --recover-every") from None
+        raise click.BadParameter(
+            str(e), param_hint="--agent / --recover-every / --transition-margin"
+        ) from None
     agent = make_agent(agent_name, parse_sets(sets), seed=seed)
     res = run(
         agent,

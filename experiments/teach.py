@@ -115,12 +115,20 @@ class TeachingSettings(_Settings):
     state and labelled S: section 4.5's "train all the state transitions" for the one
     transition a straight-corridor view can be mistaken into.  A driving agent that confirms
     a false A in a corridor then looks through the attention windows at corridor views that
-    say S, and the vote takes it back."""
+    say S, and the vote takes it back.
+
+    ``transition_margin_m`` (state-based learners only): a frame whose retrieved sample has
+    one of the states the route has within this distance of the frame (the state across a
+    nearby zone boundary) and a heading within tolerance is rejected as known.  The teacher's
+    zones have sharp boundaries, a convention at the scale of a metre; without a margin, most
+    of what the learner rounds keep is answers a few frames early or late at a boundary,
+    which the vote's delay absorbs when driving (``docs/experiments/any_floor.md``)."""
 
     rounds: int = Field(8, ge=0, le=1000)
     fan: FanSettings = FanSettings()
     intervention: InterventionSettings = InterventionSettings()
     recover_every_m: float | None = Field(None, gt=0)
+    transition_margin_m: float = Field(0.0, ge=0, le=10)
 
     @classmethod
     def from_overrides(cls, overrides: dict[str, Any] | None = None) -> TeachingSettings:
@@ -133,14 +141,18 @@ class SupervisedPilot(Pilot):
     """A learner round: the learner drives and every frame is presented to it with the
     teacher's labels; the teacher takes over as ``intervention`` says."""
 
-    def __init__(self, agent, intervention: InterventionSettings):
+    def __init__(
+        self, agent, intervention: InterventionSettings, transition_margin_m: float = 0.0
+    ):
         self.agent, self.settings = agent, intervention
         self.accepted = self.interventions = 0
         self.taking = False
         self.rule = SafetyRule(intervention.safe_lateral_m, intervention.safe_heading_deg)
+        self.near = _NearStates(transition_margin_m)
 
     def start(self, env, info) -> None:
         self.agent.reset_state()
+        self.near.layout = getattr(env, "layout", None)  # a route's, to find near states
 
     def command(self, obs, info, prev_state) -> Command:
         agent, st = self.agent, self.settings
@@ -154,7 +166,9 @@ class SupervisedPilot(Pilot):
         else:
             self.taking = agent.correction_needed(c_l, *c_t)
         if st.learn == "all" or self.taking:
-            self.accepted += agent.learn_frame(obs, prev, info["state"], *c_t, kind="correction")
+            self.accepted += agent.learn_frame(
+                obs, prev, info["state"], *c_t, kind="correction", **self.near(info)
+            )
         if self.taking:  # the teacher takes the joystick
             self.interventions += 1
             return Command(*c_t)
@@ -167,20 +181,24 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
     kinds ``drive``, ``recovery`` and ``shot``."""
     fan = settings.fan
     every_recover = settings.recover_every_m
+    near = _NearStates(settings.transition_margin_m, env.layout)
     frames = 0
     kept = {"drive": 0, "recovery": 0, "shot": 0}
     last_fan = last_recover = -np.inf
     for obs, info, prev, _ in ep:
         frames += 1
         f = drive_frame(obs, info, prev)
-        kept["drive"] += _present(agent, f, record)
+        around = near(info)  # the shots below are taken at the same arc length
+        kept["drive"] += _present(agent, f, record, around)
         progress_m = info["route_progress_m"]
         if (
             every_recover
             and info["state"] == S == prev
             and (progress_m - last_recover >= float(every_recover))
         ):
-            kept["recovery"] += _present(agent, replace(f, prev_state=A, kind="recovery"), None)
+            kept["recovery"] += _present(
+                agent, replace(f, prev_state=A, kind="recovery"), None, around
+            )
             last_recover = progress_m
         in_turn = bool(info["state"] != S and fan.turn_every_m)
         every = fan.turn_every_m if in_turn else fan.every_m
@@ -193,36 +211,59 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
                 fan.turn_shift_m if in_turn else fan.shift_m,
             )
             for s in shots:
-                kept["shot"] += _present(agent, s, record)
+                kept["shot"] += _present(agent, s, record, around)
             last_fan = progress_m
     return frames, kept
 
 
-def _present(agent, f: Frame, record: list | None) -> int:
+class _NearStates:
+    """``transition_margin_m``'s keyword for ``learn_frame``: ``{"near_states": ...}``, the
+    states the route has within the margin of the frame's arc length (none without one)."""
+
+    def __init__(self, margin_m: float, layout=None):
+        self.margin_m, self.layout = float(margin_m), layout
+
+    def __call__(self, info: dict) -> dict[str, Any]:
+        if not self.margin_m or self.layout is None or "s_m" not in info:
+            return {}
+        return {"near_states": self.layout.states_near(info["s_m"], self.margin_m)}
+
+
+def _present(agent, f: Frame, record: list | None, near: dict | None = None) -> int:
     """Present a frame to the learner as its kind says (and to ``record``); how many samples
-    it learned."""
+    it learned.  ``near``: :class:`_NearStates`' keyword."""
     if record is not None:
         record.append(f)
     return int(
         agent.learn_frame(
-            f.image, f.prev_state, f.state, f.heading_correction_deg, f.speed_mps, kind=f.kind
+            f.image,
+            f.prev_state,
+            f.state,
+            f.heading_correction_deg,
+            f.speed_mps,
+            kind=f.kind,
+            **(near or {}),
         )
     )
 
 
 def check_teachable(spec: AgentSpec, settings: TeachingSettings) -> None:
     """Refuse (``ValueError``) to teach an agent that does not learn on-line, or to give
-    recovery frames to one that does not learn states."""
+    recovery frames or a transition margin to one that does not learn states."""
     if "teaching" not in spec.capabilities:
         raise ValueError(
             f"{spec.name} does not learn on-line; teach takes one of "
             f"{', '.join(agent_names('teaching'))}"
         )
-    if settings.recover_every_m and "states" not in spec.capabilities:
-        raise ValueError(
-            f"recovery frames (recover_every_m) are for state-based learners "
-            f"({', '.join(agent_names('states'))}), not {spec.name}"
-        )
+    for key, what in (
+        ("recover_every_m", "recovery frames (recover_every_m) are"),
+        ("transition_margin_m", "a transition margin (transition_margin_m) is"),
+    ):
+        if getattr(settings, key) and "states" not in spec.capabilities:
+            raise ValueError(
+                f"{what} for state-based learners "
+                f"({', '.join(agent_names('states'))}), not {spec.name}"
+            )
 
 
 def teach(
@@ -257,7 +298,11 @@ def teach(
     try:
         for rnd, (env_seed, rng) in enumerate(episode_seeds(seed, settings.rounds + 1)):
             teacher = rnd == 0 or agent.n_learned == 0
-            pilot = TeacherPilot(rng) if teacher else SupervisedPilot(agent, settings.intervention)
+            pilot = (
+                TeacherPilot(rng)
+                if teacher
+                else SupervisedPilot(agent, settings.intervention, settings.transition_margin_m)
+            )
             with agent.teacher_watching():
                 ep = Episode(env, pilot, seed=env_seed)
                 if teacher:

@@ -128,7 +128,11 @@ class OnlineLearner(Protocol):
         kind: str = "drive",
     ) -> int:
         """Present one frame with the teacher's labels (``kind`` one of FRAME_KINDS); returns
-        how many samples were learned from it (0: rejected, the learner already knew)."""
+        how many samples were learned from it (0: rejected, the learner already knew).
+
+        A learner of states may also take ``near_states`` (teaching's
+        ``transition_margin_m``): the states the route has near the frame, any of which its
+        answer may give without the frame counting as a mistake."""
         ...
 
     def end_drive(self) -> None:

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 from collections import deque
+from collections.abc import Collection
 from functools import lru_cache
 
 import numpy as np
@@ -226,9 +227,21 @@ class StateAgent(OnlineTreeAgent):
             index[i] = idx[0]
         return (states, headings, index) if return_index else (states, headings)
 
-    def learn(self, image, prev_state: int, state: int, heading_correction_deg: float) -> bool:
+    def learn(
+        self,
+        image,
+        prev_state: int,
+        state: int,
+        heading_correction_deg: float,
+        near_states: Collection[int] = (),
+    ) -> bool:
         """Section 4.5: discard the sample when the retrieved one has the same current state
         and a heading within tolerance (``tolerance_for(state)``); otherwise learn it.
+
+        ``near_states``: states that also count as the same (the states the route has within
+        teaching's ``transition_margin_m`` of the frame).  A zone's boundary is where the
+        teacher draws it; a few frames either side of it, an answer of the neighbouring state
+        is what the vote's delay absorbs when driving, not a mistake to learn.
 
         ``discard_by``: how "the retrieved one" is found.  ``"nearest"``: one path down the
         tree (a near-tie explores both sides).  ``"output"``: as driving finds it, over ``k``
@@ -244,9 +257,8 @@ class StateAgent(OnlineTreeAgent):
         t = self.tree_
         if t.n_ > 0:
             _, _, r_state, r_head = self._answer(x, None if self.discard_by == "output" else 1)
-            if int(r_state) == int(state) and abs(
-                r_head - heading_correction_deg
-            ) <= self.tolerance_for(state):
+            same = int(r_state) == int(state) or int(r_state) in near_states
+            if same and abs(r_head - heading_correction_deg) <= self.tolerance_for(state):
                 t.skip_one()  # seen, and discarded
                 return False
         t.learn_one(x, c, force=True)  # counts it as seen
@@ -254,7 +266,12 @@ class StateAgent(OnlineTreeAgent):
         return True
 
     def learn_drive_frame(
-        self, image, prev_state: int, state: int, heading_correction_deg: float
+        self,
+        image,
+        prev_state: int,
+        state: int,
+        heading_correction_deg: float,
+        near_states: Collection[int] = (),
     ) -> int:
         """Learn a frame of a teacher drive, in driving order; returns how many were learned.
 
@@ -263,7 +280,7 @@ class StateAgent(OnlineTreeAgent):
         transition as the previous state: a driving agent confirms a transition only after
         the voting's delay, so it must know where to go when it still is in the old state.
         """
-        n = int(self.learn(image, prev_state, state, heading_correction_deg))
+        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states))
         trace = getattr(self, "_trace", None)
         if int(prev_state) != int(state):
             trace = self._trace = [int(prev_state), int(state), 0]
@@ -271,16 +288,23 @@ class StateAgent(OnlineTreeAgent):
             old, new, age = trace
             if int(state) == new and age < int(self.transition_lag):
                 if age > 0:
-                    n += int(self.learn(image, old, state, heading_correction_deg))
+                    n += int(self.learn(image, old, state, heading_correction_deg, near_states))
                 trace[2] += 1
             else:
                 self._trace = None
         return n
 
-    def learn_shot(self, image, prev_state: int, state: int, heading_correction_deg: float) -> int:
+    def learn_shot(
+        self,
+        image,
+        prev_state: int,
+        state: int,
+        heading_correction_deg: float,
+        near_states: Collection[int] = (),
+    ) -> int:
         """Learn an extra view of the drive's current position (a fan shot): like the drive's
         own frame, it is also presented with the old state while a transition is recent."""
-        n = int(self.learn(image, prev_state, state, heading_correction_deg))
+        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states))
         trace = getattr(self, "_trace", None)
         # the drive frame of this position has already advanced the trace's age
         if (
@@ -289,18 +313,26 @@ class StateAgent(OnlineTreeAgent):
             and 1 <= trace[2] <= int(self.transition_lag)
             and int(prev_state) != trace[0]
         ):
-            n += int(self.learn(image, trace[0], state, heading_correction_deg))
+            n += int(self.learn(image, trace[0], state, heading_correction_deg, near_states))
         return n
 
     def learn_frame(
-        self, image, prev_state, state, heading_correction_deg, speed_mps=0.0, kind="drive"
+        self,
+        image,
+        prev_state,
+        state,
+        heading_correction_deg,
+        speed_mps=0.0,
+        kind="drive",
+        near_states: Collection[int] = (),
     ) -> int:
         """One frame of teaching (the OnlineLearner protocol): a drive frame as
         :meth:`learn_drive_frame`, a fan shot as :meth:`learn_shot`, a frame of the learner's
-        own drive or a recovery frame as :meth:`learn`.  The speed is not learned: the
-        navigator's speed follows from its state and heading (section 4.5)."""
+        own drive or a recovery frame as :meth:`learn` (``near_states``: see there).  The
+        speed is not learned: the navigator's speed follows from its state and heading
+        (section 4.5)."""
         kind = self._kind(kind)
-        args = (image, prev_state, state, heading_correction_deg)
+        args = (image, prev_state, state, heading_correction_deg, frozenset(near_states))
         if kind == "drive":
             return self.learn_drive_frame(*args)
         if kind == "shot":

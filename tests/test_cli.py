@@ -263,6 +263,8 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
             "0,0.3",
             "--recover-every",
             "2",
+            "--transition-margin",
+            "0.5",
             "--randomize",
             "lighting",
             "--env-set",
@@ -283,6 +285,7 @@ def test_teach_the_state_agent_with_fan_shots_and_safety_interventions(tmp_path,
     assert fan["turn_offsets_deg"] == [-15.0, 15.0] and fan["turn_shift_m"] == [0.2, -0.2]
     assert fan["offsets_deg"] == [-10.0, 25.0] and fan["shift_m"] == [0.0, 0.3]
     assert res["teaching"]["recover_every_m"] == 2.0
+    assert res["teaching"]["transition_margin_m"] == 0.5
     assert res["teaching"]["intervention"]["mode"] == "safety"
     assert 0 <= r1["interventions"] < r1["frames"]
     # the model keeps the camera it learned with, and a drive uses it unless overridden

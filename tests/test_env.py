@@ -449,3 +449,26 @@ def test_stable_baselines3_trains_ppo_with_a_cnn_policy_on_the_env(tiny_world_fi
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(action.astype(np.float32))
     env.close()
+
+
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+def test_only_an_env_that_renders_keeps_the_path_and_the_drawing_shows_it(render_mode):
+    """The floor plan's trail is the path driven since the reset (x, y of every step); an env
+    that does not render keeps nothing per step, so a long episode does not grow."""
+    env = CorridorEnv("eb2_corner", render_mode=render_mode)
+    try:
+        _, info = env.reset(seed=0)
+        xy = [(info["x_m"], info["y_m"])]
+        for _ in range(40):
+            _, _, _, _, info = env.step([info["teacher_correction_deg"], 0.4])
+            xy.append((info["x_m"], info["y_m"]))
+        kept = np.array(env._trail).reshape(-1, 2)
+        if render_mode is None:
+            assert len(kept) == 0 and env.render() is None
+        else:
+            assert np.array_equal(kept, np.array(xy))
+            before = env.render()
+            env._trail = type(env._trail)("d", kept[:1].ravel())  # the path gone: not drawn
+            assert not np.array_equal(env.render(), before)
+    finally:
+        env.close()

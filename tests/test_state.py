@@ -207,6 +207,66 @@ def test_teach_refuses_an_unknown_intervention_rule():
         teach(StateAgent(), "eb2_corner", {"rounds": 1, "intervention.mode": "sometimes"})
 
 
+def test_a_state_across_a_near_boundary_is_not_a_mistake():
+    """near_states: a retrieved sample whose state is one of them, with the heading within
+    tolerance, rejects the frame; a state not among them, or a heading beyond tolerance,
+    is learned as without them."""
+    rng = np.random.default_rng(5)
+    first = rng.integers(0, 255, (60, 80), dtype=np.uint8)
+    again = np.clip(first.astype(int) + rng.integers(-3, 4, first.shape), 0, 255).astype(np.uint8)
+
+    def second(state, heading, near):
+        ag = StateAgent(tolerance_deg=5.0)
+        assert ag.learn(first, S, A, 0.0)  # the view was learned as A
+        return ag.learn(again, S, state, heading, near_states=near), ag.n_learned
+
+    assert second(S, 2.0, frozenset({S, A})) == (False, 1)
+    assert second(S, 2.0, frozenset()) == (True, 2)
+    assert second(S, 2.0, frozenset({S, L})) == (True, 2)
+    assert second(S, 9.0, frozenset({S, A})) == (True, 2)  # 9 degrees: beyond tolerance
+    assert second(A, 2.0, frozenset()) == (False, 1)  # the same state: known, as ever
+
+
+def test_teaching_gives_the_learner_the_states_near_each_frame(tiny_world_file):
+    """transition_margin_m: the teacher's drive frames carry the route's states within the
+    margin of their arc length, their fan shots the same; a learner round's frames too."""
+    from types import SimpleNamespace
+
+    from shoslif_sim.experiments.teach import InterventionSettings, SupervisedPilot, teach
+    from shoslif_sim.worlds import load_layout
+
+    class Near(StateAgent):
+        def learn_frame(self, *args, kind="drive", near_states=(), **kw):
+            self.got.append((kind, frozenset(near_states)))
+            return super().learn_frame(*args, kind=kind, near_states=near_states, **kw)
+
+    agent, record = Near(tolerance_deg=3.0), []
+    agent.got = []
+    settings = {"rounds": 0, "transition_margin_m": 1.0, "fan.turn_every_m": 0.5,
+                "fan.turn_offsets_deg": [10.0]}  # fmt: skip
+    teach(agent, str(tiny_world_file), settings, seed=2, record=record)
+    lay = load_layout(str(tiny_world_file))
+    got = [g for g in agent.got if g[0] in ("drive", "shot")]
+    assert [g[0] for g in got] == [f.kind for f in record]
+    last = None
+    for (kind, near), f in zip(got, record):
+        if kind == "drive":
+            s = lay.centre.project(*f.pose[:2]).s_m
+            last = lay.states_near(s, 1.0)
+        assert near == last  # a shot: its drive frame's
+        assert kind == "shot" or f.state in near
+    assert sum(len(n) > 1 for k, n in got if k == "drive") >= 10  # the boundaries' frames
+    # a learner round
+    pilot = SupervisedPilot(agent, InterventionSettings(), transition_margin_m=1.0)
+    pilot.start(SimpleNamespace(layout=lay), {})
+    agent.got = []
+    z = lay.zones[0]
+    info = {"s_m": z.s_approach - 0.5, "state": S, "teacher_correction_deg": 0.0,
+            "teacher_speed_mps": 0.4}  # fmt: skip
+    pilot.command(record[0].image, info, S)
+    assert agent.got == [("correction", frozenset({S, A}))]
+
+
 def test_teach_refuses_recovery_frames_for_a_stateless_learner():
     from shoslif_sim.experiments.teach import teach
     from shoslif_sim.registry import make_agent
@@ -214,6 +274,8 @@ def test_teach_refuses_recovery_frames_for_a_stateless_learner():
     agent = make_agent("shoslif-incremental", {})
     with pytest.raises(ValueError, match="recover_every_m"):
         teach(agent, "eb2_corner", {"rounds": 1, "recover_every_m": 5.0})
+    with pytest.raises(ValueError, match="transition_margin_m"):
+        teach(agent, "eb2_corner", {"rounds": 1, "transition_margin_m": 1.0})
     assert not hasattr(agent, "tree_")  # refused before learning anything
 
 
@@ -370,8 +432,8 @@ def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_f
 class _Logged(StateAgent):
     """A StateAgent that logs every sample presented to learn()."""
 
-    def learn(self, image, prev_state, state, heading_correction_deg):
-        kept = super().learn(image, prev_state, state, heading_correction_deg)
+    def learn(self, image, prev_state, state, heading_correction_deg, near_states=()):
+        kept = super().learn(image, prev_state, state, heading_correction_deg, near_states)
         self.log.append(
             (
                 np.array(image, copy=True),

@@ -372,3 +372,17 @@ def test_a_corrupt_texture_cache_is_rebuilt_and_an_unwritable_one_avoided(tmp_pa
     with pytest.warns(UserWarning, match="not writable"):
         elsewhere = atlas_files(lay)
     assert elsewhere["walls"][1].read_bytes() == good
+
+
+@pytest.mark.parametrize("name", ["eb3_loop", "eb2_corner", "random:98"])
+def test_states_near_are_the_states_the_route_has_within_the_margin(name):
+    """Against the states sampled every 1.5 mm over the window (across a loop's seam too)."""
+    lay = load_layout(name)
+    rng = np.random.default_rng(0)
+    for s, m in zip(rng.uniform(-3, lay.length_m + 3, 200), rng.uniform(0, 3, 200)):
+        want = {lay.state_at(x) for x in np.linspace(s - m, s + m, 4001)}
+        assert lay.states_near(s, m) == want, (s, m)
+    assert all(lay.states_near(s, 0.0) == {lay.state_at(s)} for s in (0.0, 5.0, 11.3))
+    z = next(z for z in lay.zones if z.turns)  # just before A: S and A; in the middle: A
+    assert lay.states_near(z.s_approach - 0.2, 0.5) == {S, A}
+    assert lay.states_near((z.s_approach + z.s_enter) / 2, 0.01) == {A}

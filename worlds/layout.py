@@ -153,6 +153,21 @@ class Layout:
             return states[k]
         return S
 
+    def states_near(self, s: float, margin_m: float) -> frozenset[int]:
+        """The teacher's state labels within ``margin_m`` of arc length ``s`` (its own
+        included): the states a frame's label could as well have been, had the zone's
+        boundary been drawn that much earlier or later (teaching's ``transition_margin_m``)."""
+        starts, ends, _ = self._state_intervals
+        lo, hi = s - margin_m, s + margin_m
+        out = {self.state_at(lo)}
+        L = self.length_m
+        shifts = (-L, 0.0, L) if self.closed else (0.0,)
+        for p in (*starts, *ends):  # the state is constant between these breakpoints
+            for shift in shifts:
+                if lo < p + shift <= hi:
+                    out.add(self.state_at(p + shift))
+        return frozenset(out)
+
     def next_zone(self, s: float) -> tuple[JunctionZone | None, float]:
         """The junction being approached or passed at ``s`` and the distance to its entry."""
         best, best_d = None, math.inf
