@@ -78,7 +78,7 @@ def drive(
 
         bar = tqdm(total=laps, unit="lap", desc=f"drive {world}", leave=False)
     pilot = _TimedPilot(agent)
-    meter = _LapMeter(pilot, lay.closed)
+    meter = _LapMeter(pilot, lay.closed, bar)
     shown: list = []
     t0 = time.perf_counter()
     try:
@@ -98,7 +98,7 @@ def drive(
                 seed=env_seed,
                 trace=trace,
                 views=views if first else 0,
-                on_step=meter.on_step(_lap_counter(lay, bar)),
+                on_step=meter.on_step(),
             ).run()
             meter.end_episode(r.outcome)
             if first and views:
@@ -250,8 +250,8 @@ class _LapMeter:
     """A row per lap of a drive (see the module docstring).  A lap of a loop closes when the
     env's lap count goes up; a failed lap, or a lap of an open route, when its episode ends."""
 
-    def __init__(self, pilot: _TimedPilot, closed: bool):
-        self.pilot, self.closed = pilot, closed
+    def __init__(self, pilot: _TimedPilot, closed: bool, bar=None):
+        self.pilot, self.closed, self.bar = pilot, closed, bar
         self.rows: list[dict[str, Any]] = []
         self._open()
 
@@ -278,9 +278,9 @@ class _LapMeter:
         )
         self._open()
 
-    def on_step(self, then):
-        """An ``on_step`` that counts the lap's steps, closes a lap of a loop when the env's
-        lap count goes up, then calls ``then`` (the progress bar's, or None)."""
+    def on_step(self):
+        """An ``on_step`` that counts the lap's steps and closes a lap of a loop (ticking the
+        progress bar, if any) when the env's lap count goes up."""
         ep_laps = [0]
 
         def on_step(info: dict) -> None:
@@ -288,8 +288,8 @@ class _LapMeter:
             if self.closed and info.get("lap", 0) > ep_laps[0]:
                 ep_laps[0] = info["lap"]
                 self._close("goal")
-            if then is not None:
-                then(info)
+                if self.bar is not None:
+                    self.bar.update(1)
 
         return on_step
 
@@ -317,20 +317,6 @@ class _LapMeter:
                 round(float(np.mean(rates[half:]) / np.mean(rates[:half])), 4) if half else None
             ),
         }
-
-
-def _lap_counter(lay, bar):
-    """An ``on_step`` that ticks the progress bar when a lap of a loop is completed."""
-    if bar is None or not lay.closed:
-        return None
-    done = [0]
-
-    def on_step(info: dict) -> None:
-        if info["lap"] > done[0]:
-            done[0] = info["lap"]
-            bar.update(1)
-
-    return on_step
 
 
 def _draw_trajectories(ax, traj) -> None:

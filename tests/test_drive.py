@@ -22,7 +22,7 @@ class _Agent:
 
 def _steps(meter, laps):
     """An episode whose env reports the lap counts ``laps`` after its steps."""
-    pilot, step = meter.pilot, meter.on_step(None)
+    pilot, step = meter.pilot, meter.on_step()
     for lap in laps:
         pilot.command(None, {}, 0)
         step({"lap": lap})
