@@ -216,7 +216,7 @@ def summarise(config: ClosedLoopConfig, outcomes: list[dict]) -> dict[str, Any]:
                 for r in mine:
                     for f in r["drives"][cond]["failures"]:
                         key = (cond, world, agent, int(f.get("corner") or 0),
-                               f.get("junction_type") or "none", f["kind"])  # fmt: skip
+                               failure_key(f), f["kind"])  # fmt: skip
                         failures[key] = failures.get(key, 0) + 1
     out: dict[str, Any] = {"table": table}
     if config.drive_seeds:
@@ -237,6 +237,19 @@ def summarise(config: ClosedLoopConfig, outcomes: list[dict]) -> dict[str, Any]:
     }
 
 
+PLACE_NOTE = (
+    "A junction type (LZ) counts the failures inside that junction's zone, from 3 m "
+    "before its entry to where it is clear; S>LZ those on the straight before it."
+)
+
+
+def failure_key(f: dict) -> str:
+    """A failure's group in the tables by junction type: the type (``LZ``) at the junction,
+    ``S>LZ`` on the straight before it (``none`` without a junction)."""
+    t = f.get("junction_type") or "none"
+    return f"S>{t}" if f.get("place") == "straight" else t
+
+
 def _by_drive_seed(config: ClosedLoopConfig, done: list[dict]) -> list[dict[str, Any]]:
     """Per condition, world, agent and learning seed: what learning kept, and the laps of
     each drive seed (of ``config.laps``), how many drives completed every lap, and the
@@ -250,7 +263,7 @@ def _by_drive_seed(config: ClosedLoopConfig, done: list[dict]) -> list[dict[str,
                     d = r["drives"][cond]
                     by_type: dict[str, int] = {}
                     for f in d["failures"]:
-                        t = f.get("junction_type") or "none"
+                        t = failure_key(f)
                         by_type[t] = by_type.get(t, 0) + 1
                     by = d["by_drive_seed"]
                     laps = {s: v["laps_completed"] for s, v in by.items()}
@@ -302,11 +315,13 @@ def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
         run / "failures",
         ["condition", "world", "agent", "corner", "junction type", "kind", "count"], frows,
         title="Failures by corner (over all seeds; the corner being approached or passed)",
+        note=PLACE_NOTE,
     )  # fmt: skip
     files["failures_by_type"] = write_table(
         run / "failures_by_type", ["condition", "agent", "junction type", "failures"],
         [[c, a, j, n] for (c, a, j), n in sorted(by_type.items())],
         title="Failures by junction type (over all worlds and seeds)",
+        note=PLACE_NOTE,
     )  # fmt: skip
     if figures.get("drive_seeds"):
         files["drive_seeds"] = write_table(
@@ -327,7 +342,7 @@ def write_outputs(run: Path, config: ClosedLoopConfig, outcomes: list[dict],
             "teaching laps: the teacher's lap and the learner rounds (agents that train: -); "
             "memory growth: the process's resident memory from the end of the first lap to the "
             "end of the last; retrieval rate ratio: the agent's retrievals per second of its "
-            "own time, second half of the laps over the first (- with one lap).",
+            "own time, second half of the laps over the first (- with one lap). " + PLACE_NOTE,
         )  # fmt: skip
     if config.outputs.trajectories:
         done = [o["result"] for o in outcomes if o["status"] == "done"]

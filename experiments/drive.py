@@ -123,7 +123,7 @@ def drive(
             if r.outcome != "goal":
                 collisions += r.outcome == "collision"
                 novelty += r.outcome == "novelty_stop"
-                failures.append(r.failure(lap))
+                failures.append({**r.failure(lap), "place": failure_place(lay, r.info)})
                 lap += 1
                 if bar is not None:
                     bar.update(1)
@@ -213,6 +213,18 @@ def supervised_lap(
         else None,
         "steps": r.steps,
     }
+
+
+def failure_place(lay, info: dict) -> str:
+    """Where on the route a failure happened: ``"junction"`` inside the zone of the junction
+    it is attributed to (from 3 m before its entry, the teacher's A, to where it is clear),
+    else ``"straight"``: on the corridor before it.  The failure's ``corner`` and
+    ``junction_type`` are always the *next* junction's, so without this a collision on the
+    straight that leads to a Z counts as a Z's."""
+    s = info.get("s_m")
+    if s is None or not np.isfinite(s):
+        return "unknown"
+    return "junction" if lay.zone_at(float(s)) is not None else "straight"
 
 
 def rss_mib() -> float | None:

@@ -6,8 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shoslif_sim.experiments.drive import _LapMeter, _TimedPilot, rss_mib
+from shoslif_sim.experiments.closed_loop import failure_key
+from shoslif_sim.experiments.drive import _LapMeter, _TimedPilot, failure_place, rss_mib
 from shoslif_sim.vocabulary import Command
+from shoslif_sim.worlds import load_layout
 
 
 class _Agent:
@@ -63,3 +65,20 @@ def test_rss_is_the_resident_memory_the_kernel_reports():
     with open("/proc/self/status") as f:
         vm = next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
     assert got == pytest.approx(vm / 1024, rel=0.05)
+
+
+def test_a_failure_is_placed_at_its_junction_only_inside_the_junctions_zone():
+    """The env attributes a failure to the *next* junction; its place says whether it was in
+    that junction's zone (approach to clear) or on the straight before it."""
+    lay = load_layout("eb3_loop")
+    z = next(z for z in lay.zones if z.type == "LZ")
+    inside = [z.s_approach + 0.01, (z.s_enter + z.s_exit) / 2, z.s_clear - 0.01]
+    before = [z.s_approach - 0.5, z.s_approach - 3.0]
+    assert [failure_place(lay, {"s_m": s}) for s in inside] == ["junction"] * 3
+    for s in before:
+        assert lay.next_zone(s)[0] is z  # the env names the LZ for these too
+        assert failure_place(lay, {"s_m": s}) == "straight"
+    assert failure_place(lay, {}) == "unknown"
+    assert failure_key({"junction_type": "LZ", "place": "straight"}) == "S>LZ"
+    assert failure_key({"junction_type": "LZ", "place": "junction"}) == "LZ"
+    assert failure_key({"junction_type": "LZ"}) == "LZ"  # results written before places
