@@ -245,9 +245,9 @@ PLACE_NOTE = (
 
 def failure_key(f: dict) -> str:
     """A failure's group in the tables by junction type: the type (``LZ``) at the junction,
-    ``S>LZ`` on the straight before it (``none`` without a junction)."""
+    ``S>LZ`` on the straight before it (``none`` with no junction ahead)."""
     t = f.get("junction_type") or "none"
-    return f"S>{t}" if f.get("place") == "straight" else t
+    return f"S>{t}" if f.get("place") == "straight" and t != "none" else t
 
 
 def _by_drive_seed(config: ClosedLoopConfig, done: list[dict]) -> list[dict[str, Any]]:

@@ -217,10 +217,12 @@ def supervised_lap(
 
 def failure_place(lay, info: dict) -> str:
     """Where on the route a failure happened: ``"junction"`` inside the zone of the junction
-    it is attributed to (from 3 m before its entry, the teacher's A, to where it is clear),
-    else ``"straight"``: on the corridor before it.  The failure's ``corner`` and
-    ``junction_type`` are always the *next* junction's, so without this a collision on the
-    straight that leads to a Z counts as a Z's."""
+    it is attributed to (from the teacher's A, the route's ``approach_m`` before the entry of
+    a junction where it turns, or from the entry of one passed straight, to where it is
+    clear), ``"straight"`` on the corridor before it, ``"unknown"`` without an arc length (a
+    backend with no pose).  The failure's ``corner`` and ``junction_type`` are always the
+    *next* junction's, so without this a collision on the straight that leads to a Z counts
+    as a Z's."""
     s = info.get("s_m")
     if s is None or not np.isfinite(s):
         return "unknown"

@@ -82,3 +82,9 @@ def test_a_failure_is_placed_at_its_junction_only_inside_the_junctions_zone():
     assert failure_key({"junction_type": "LZ", "place": "straight"}) == "S>LZ"
     assert failure_key({"junction_type": "LZ", "place": "junction"}) == "LZ"
     assert failure_key({"junction_type": "LZ"}) == "LZ"  # results written before places
+    assert failure_key({"junction_type": "", "place": "straight"}) == "none"  # none ahead
+    # a junction passed straight (random:135's T, turn S) has no A: its zone starts at its entry
+    gen = load_layout("random:135")
+    t = next(z for z in gen.zones if z.type == "T" and not z.turns)
+    assert failure_place(gen, {"s_m": t.s_enter - 0.5}) == "straight"
+    assert failure_place(gen, {"s_m": t.s_enter + 0.1}) == "junction"
