@@ -238,8 +238,9 @@ def summarise(config: ClosedLoopConfig, outcomes: list[dict]) -> dict[str, Any]:
 
 
 PLACE_NOTE = (
-    "A junction type (LZ) counts the failures inside that junction's zone, from 3 m "
-    "before its entry to where it is clear; S>LZ those on the straight before it."
+    "A junction type (LZ) counts the failures inside that junction's zone, from the "
+    "teacher's A before a turn (the entry of a junction passed straight) to where it is "
+    "clear; S>LZ those on the straight before it."
 )
 
 

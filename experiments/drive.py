@@ -15,6 +15,7 @@ shows whether retrieval slows down or memory grows as the laps go by: ``memory_g
 
 from __future__ import annotations
 
+import os
 import time
 from array import array
 from pathlib import Path
@@ -123,7 +124,7 @@ def drive(
             if r.outcome != "goal":
                 collisions += r.outcome == "collision"
                 novelty += r.outcome == "novelty_stop"
-                failures.append({**r.failure(lap), "place": failure_place(lay, r.info)})
+                failures.append(r.failure(lap, lay))
                 lap += 1
                 if bar is not None:
                     bar.update(1)
@@ -215,20 +216,6 @@ def supervised_lap(
     }
 
 
-def failure_place(lay, info: dict) -> str:
-    """Where on the route a failure happened: ``"junction"`` inside the zone of the junction
-    it is attributed to (from the teacher's A, the route's ``approach_m`` before the entry of
-    a junction where it turns, or from the entry of one passed straight, to where it is
-    clear), ``"straight"`` on the corridor before it, ``"unknown"`` without an arc length (a
-    backend with no pose).  The failure's ``corner`` and ``junction_type`` are always the
-    *next* junction's, so without this a collision on the straight that leads to a Z counts
-    as a Z's."""
-    s = info.get("s_m")
-    if s is None or not np.isfinite(s):
-        return "unknown"
-    return "junction" if lay.zone_at(float(s)) is not None else "straight"
-
-
 def rss_mib() -> float | None:
     """The process's resident memory now, in MiB (Linux's ``/proc/self/statm``); None where
     the system does not say."""
@@ -237,8 +224,6 @@ def rss_mib() -> float | None:
             pages = int(f.read().split()[1])
     except (OSError, ValueError, IndexError):
         return None
-    import os
-
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 

@@ -289,6 +289,20 @@ TRACE_COLUMNS = (
 )
 
 
+def failure_place(lay, info: dict) -> str:
+    """Where on the route a failure happened: ``"junction"`` inside the zone of the junction
+    it is attributed to (from the teacher's A, the route's ``approach_m`` before the entry of
+    a junction where it turns, or from the entry of one passed straight, to where it is
+    clear), ``"straight"`` on the corridor before it, ``"unknown"`` without an arc length (a
+    backend with no pose).  The failure's ``corner`` and ``junction_type`` are always the
+    *next* junction's, so without this a collision on the straight that leads to a Z counts
+    as a Z's."""
+    s = info.get("s_m")
+    if s is None or not np.isfinite(s):
+        return "unknown"
+    return "junction" if lay.zone_at(float(s)) is not None else "straight"
+
+
 @dataclass
 class EpisodeResult:
     """What happened in one episode.
@@ -322,10 +336,12 @@ class EpisodeResult:
         """Laps of a loop completed in the episode."""
         return int(self.info.get("lap", 0))
 
-    def failure(self, lap: int) -> dict[str, Any]:
+    def failure(self, lap: int, layout=None) -> dict[str, Any]:
         """Where the episode went wrong: the corner and junction being approached or passed,
-        the arc length and the pose."""
+        the arc length and the pose; with the route's ``layout``, also the ``place``
+        (:func:`failure_place`)."""
         i = self.info
+        place = {} if layout is None else {"place": failure_place(layout, i)}
         return {
             "lap": lap,
             "kind": self.outcome,
@@ -338,6 +354,7 @@ class EpisodeResult:
                 round(float(i.get("y_m", math.nan)), 3),
                 round(float(i.get("yaw_rad", math.nan)), 4),
             ],
+            **place,
         }
 
 

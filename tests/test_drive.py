@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from shoslif_sim.experiments.closed_loop import failure_key
-from shoslif_sim.experiments.drive import _LapMeter, _TimedPilot, failure_place, rss_mib
+from shoslif_sim.experiments.drive import _LapMeter, _TimedPilot, rss_mib
+from shoslif_sim.experiments.rollout import failure_place
 from shoslif_sim.vocabulary import Command
 from shoslif_sim.worlds import load_layout
 
