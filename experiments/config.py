@@ -227,6 +227,28 @@ class ClosedLoopConfig(_Teaches, _Base):
             raise ValueError(f"agents {dup} appear twice; give them labels")
         return v
 
+    @model_validator(mode="after")
+    def _new_conditions(self):
+        """A drive seed must not repeat what learning drew: with a seed of ``seeds``, the
+        teaching rounds (or the agents' collection) draw their episodes as a drive with that
+        seed does, and teaching's check drives use ``teach.learning_draws``'s others."""
+        from .teach import learning_draws
+
+        if not self.drive_seeds:
+            return self
+        rounds = max((self.teaching_for(a).rounds for a in self.agents if a.how == "teach"),
+                     default=-1)  # fmt: skip
+        for seed in self.seeds:
+            used = learning_draws(seed, rounds) if rounds >= 0 else {seed}
+            clash = sorted(used & set(self.drive_seeds))
+            if clash:
+                raise ValueError(
+                    f"drive seeds {clash} repeat the draws of learning with seed {seed} "
+                    f"(its start, lighting and passers-by); choose drive seeds apart from "
+                    f"{sorted(used)}"
+                )
+        return self
+
 
 class ArtefactsConfig(_Base):
     """Tables and figures of one chapter (``shoslif-sim reproduce`` runs these configs):

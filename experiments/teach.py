@@ -43,6 +43,17 @@ from .rollout import (
     fan_shots,
 )
 
+CHECK_SEED_OFFSET = 100  # the learner's drive alone after round r: drive seed seed + 100 + r
+
+
+def learning_draws(seed: int, rounds: int) -> set[int]:
+    """The drive seeds whose draws (start pose, lighting, passers-by) teaching with ``seed``
+    and at most ``rounds`` learner rounds uses: ``seed`` itself, since the teaching rounds'
+    episodes are drawn from it as a drive with that seed draws its laps (a drive with
+    ``seed`` repeats the teacher's lap), and the check drives after each round.  An
+    evaluation drive with one of them is not a drive in new conditions."""
+    return {int(seed)} | {int(seed) + CHECK_SEED_OFFSET + r for r in range(int(rounds) + 1)}
+
 
 class _Settings(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -316,7 +327,7 @@ def teach(
                 agent,
                 world,
                 1,
-                seed=seed + 100 + rnd,
+                seed=seed + CHECK_SEED_OFFSET + rnd,
                 env_config=check_env_config if check_env_config is not None else env_config,
             )
             history.append(

@@ -207,6 +207,28 @@ def test_drive_seeds_drive_each_learned_agent_once_per_seed(worlds, tmp_path):
         load_config(cfg, ["drive_seeds=[1, 1]"])
 
 
+def test_a_drive_seed_that_repeats_what_learning_drew_is_refused():
+    """Teaching with seed s draws its rounds' episodes as a drive with seed s draws its laps,
+    so that drive would start as the teacher's lap did, in its lighting and passers-by; the
+    check drives after each round use s + 100 + round.  A config whose drive seeds include
+    one of them is refused, naming the seeds; the shipped yardstick's are apart."""
+    from shoslif_sim.experiments.rollout import episode_seeds
+    from shoslif_sim.experiments.teach import learning_draws
+
+    assert episode_seeds(1, 4)[0][0] == episode_seeds(1, 5)[0][0]  # the teacher's lap's draw
+    assert learning_draws(1, 3) == {1, 101, 102, 103, 104}
+    path = Path(shipped_configs()[0]).parent / "any_floor.yaml"
+    base = load_config(path)
+    assert not set(base.drive_seeds) & learning_draws(base.seeds[0], base.teaching.rounds)
+    with pytest.raises(ConfigFileError, match=r"drive seeds \[1\] repeat the draws of learning "
+                       r"with seed 1"):  # fmt: skip
+        load_config(path, ["seeds=[0, 1]"])
+    rounds = base.teaching.rounds
+    with pytest.raises(ConfigFileError, match=r"repeat the draws of learning with seed 0"):
+        load_config(path, [f"drive_seeds=[7, {100 + rounds}]"])
+    assert load_config(path, ["seeds=[0, 1]", "drive_seeds=[11, 12]"]).drive_seeds == [11, 12]
+
+
 def test_ray_gives_the_figures_of_local_workers(worlds, tmp_path):
     tiny, _ = worlds
     cfg = _tiny_config(tmp_path, tiny, "[3]")
