@@ -219,10 +219,11 @@ def test_a_drive_seed_that_repeats_what_learning_drew_is_refused():
     assert learning_draws(1, 3) == {1, 101, 102, 103, 104}
     path = Path(shipped_configs()[0]).parent / "any_floor.yaml"
     base = load_config(path)
-    assert not set(base.drive_seeds) & learning_draws(base.seeds[0], base.teaching.rounds)
+    for seed in base.seeds:
+        assert not set(base.drive_seeds) & learning_draws(seed, base.teaching.rounds)
     with pytest.raises(ConfigFileError, match=r"drive seeds \[1\] repeat the draws of learning "
                        r"with seed 1"):  # fmt: skip
-        load_config(path, ["seeds=[0, 1]"])
+        load_config(path, ["drive_seeds=[1, 5]"])
     rounds = base.teaching.rounds
     with pytest.raises(ConfigFileError, match=r"repeat the draws of learning with seed 0"):
         load_config(path, [f"drive_seeds=[7, {100 + rounds}]"])

@@ -14,7 +14,8 @@
 experiment: any_floor
 kind: closed_loop
 description: shoslif-state with teach's defaults on shipped and generated loops, 5 drive seeds
-seeds: [0]                   # the teaching seed (and the stateless agent's collection)
+seeds: [0, 1, 2]             # the teaching seeds (and the stateless agent's collections):
+                             # one teaching seed cannot rank teaching procedures (any_floor.md)
 worlds: [square_road, "random:21", "random:135", "random:54", "random:98", "random:109",
          "random:16"]
 agents:
@@ -31,6 +32,6 @@ conditions:
   randomised: {randomize.lighting: true, randomize.passers_by: true}
 data: {protocol: continuous, laps: 2, spacing_m: 0.2}
 laps: 5
-drive_seeds: [1, 2, 3, 4, 5]
+drive_seeds: [6, 7, 8, 9, 10]  # apart from what teaching draws (teach.learning_draws)
 supervised: false
 outputs: {trajectories: true, gif_steps: 0}
