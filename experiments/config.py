@@ -181,7 +181,8 @@ class ClosedLoopConfig(_Teaches, _Base):
     each env settings on top of ``env`` (e.g. ``randomised: {randomize.lighting: true}``);
     ``laps``: consecutive laps per drive; ``drive_seeds``: the drives of each learned agent
     under each condition, one per seed (each its own start, lighting and passers-by; default:
-    one drive, with the cell's seed + 1); ``supervised``: also one supervised lap per
+    one drive, with the cell's seed + 1; none may repeat what learning drew, see
+    ``_new_conditions``); ``supervised``: also one supervised lap per
     condition, the teacher taking over when the robot strays, for the autonomy figure."""
 
     kind: Literal["closed_loop"]
