@@ -237,10 +237,9 @@ class ClosedLoopConfig(_Teaches, _Base):
 
         if not self.drive_seeds:
             return self
-        rounds = max((self.teaching_for(a).rounds for a in self.agents if a.how == "teach"),
-                     default=-1)  # fmt: skip
+        rounds = [self.teaching_for(a).rounds for a in self.agents if a.how == "teach"]
         for seed in self.seeds:
-            used = learning_draws(seed, rounds) if rounds >= 0 else {seed}
+            used = {seed}.union(*(learning_draws(seed, r) for r in rounds))
             clash = sorted(used & set(self.drive_seeds))
             if clash:
                 raise ValueError(
