@@ -74,6 +74,46 @@ def global_view(images) -> np.ndarray:
     return block_average(images, 2)
 
 
+def bearing_strip(images) -> np.ndarray:
+    """Rows averaged in pairs, every column kept: (n, r, c) -> (n, r // 2, c).  The view that
+    alignment compares (:func:`column_shift`): a change of heading moves an equidistant
+    fish-eye's image sideways, by ``fov_deg / c`` degrees a column along its horizon."""
+    a = _as_stack(images).astype(np.float32)
+    r2 = a.shape[1] // 2
+    return 0.5 * (a[:, 0 : 2 * r2 : 2] + a[:, 1 : 2 * r2 : 2])
+
+
+def column_shift(a: np.ndarray, b: np.ndarray, max_shift: int) -> float:
+    """The sideways shift ``k`` (in columns) at which column ``c + k`` of view ``a`` best shows
+    what column ``c`` of view ``b`` shows, for ``|k| <= max_shift``: the mean squared difference
+    of the overlapping columns, each overlap z-scored (so lighting's gain and offset do not
+    count), least at ``k``; refined to a fraction of a column by the parabola through the best
+    shift and its neighbours.  ``a`` and ``b`` are (rows, cols) views of one shape."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    if a.shape != b.shape or a.ndim != 2:
+        raise ValueError(f"views of shapes {a.shape} and {b.shape}; expected one 2-d shape")
+    w = a.shape[1]
+    m = int(min(max(max_shift, 0), w - 2))
+    cost = np.empty(2 * m + 1)
+    for i, k in enumerate(range(-m, m + 1)):
+        x, y = (a[:, k:], b[:, : w - k]) if k >= 0 else (a[:, : w + k], b[:, -k:])
+        x = x - x.mean()
+        y = y - y.mean()
+        sx, sy = x.std(), y.std()
+        cost[i] = ((x / sx - y / sy) ** 2).mean() if sx > 0 and sy > 0 else np.inf
+    if not np.isfinite(cost).any():
+        return 0.0
+    j = int(np.argmin(cost))
+    off = 0.0
+    if 0 < j < 2 * m and np.isfinite(cost[j - 1 : j + 2]).all():
+        c0, c1, c2 = cost[j - 1], cost[j], cost[j + 1]
+        den = c0 - 2 * c1 + c2
+        if den > 0:
+            off = 0.5 * (c0 - c2) / den
+    return float(j - m + off)
+
+
 def window(images, centre: tuple[int, int], shape: tuple[int, int] = WINDOW_SHAPE) -> np.ndarray:
     """A ``shape`` sub-image of each raw image, centred at ``centre`` = (row, col)."""
     a = _as_stack(images)

@@ -20,6 +20,18 @@ Input vector (Fig. 4.5), ``2 x 30 x 40 + 6`` long:
   the default 20, about the image distance of views some metres apart), so that retrieval keeps
   to samples of the same previous state.
 
+Alignment (``align_fov_deg`` > 0; a departure from the thesis, off by default): the retrieved
+sample says where on the route the robot is and what the teacher did there, but not how the
+robot's heading differs from the sample's, and a command is a change of heading, so an error
+the answer does not undo grows (``docs/experiments/any_floor.md``, "drift on a straight").  With
+alignment each learned sample keeps its image's :func:`~shoslif_sim.preprocess.bearing_strip`,
+and the answer's heading is the sample's minus the sideways shift of the current strip against
+the sample's (:func:`~shoslif_sim.preprocess.column_shift`, at most ``ALIGN_MAX_DEG``), in
+degrees of an equidistant fish-eye of ``align_fov_deg`` across: a view turned left by a few
+degrees of the sample's pose is answered with as many degrees more to the right, as bearing-only
+teach-and-repeat steers.  Learning uses the aligned answer too, so a view is kept only where
+the aligned answer is wrong.
+
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
@@ -42,7 +54,14 @@ from .agent import OnlineTreeAgent
 from .base import not_fitted
 from .data import SampleBatch
 from .io import state_array
-from .preprocess import GLOBAL_SHAPE, attention_windows, global_view, normalise
+from .preprocess import (
+    GLOBAL_SHAPE,
+    attention_windows,
+    bearing_strip,
+    column_shift,
+    global_view,
+    normalise,
+)
 from .protocols import Introspection
 from .srpt import SRPTRegressor
 from .vocabulary import (
@@ -55,6 +74,8 @@ from .vocabulary import (
     S,
     speed_for,
 )
+
+ALIGN_MAX_DEG = 18.0  # the largest heading difference alignment looks for
 
 
 @lru_cache(maxsize=8)
@@ -118,6 +139,7 @@ class StateAgent(OnlineTreeAgent):
         discard_by: str = "nearest",
         global_taper: float = 0.0,
         turn_taper: float | None = None,
+        align_fov_deg: float = 0.0,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -138,6 +160,7 @@ class StateAgent(OnlineTreeAgent):
         self.normalize = normalize
         self.global_taper = global_taper
         self.turn_taper = turn_taper
+        self.align_fov_deg = align_fov_deg
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
@@ -198,15 +221,35 @@ class StateAgent(OnlineTreeAgent):
         return float(self.tolerance_deg)
 
     def _answer(
-        self, x: np.ndarray, k: int | None = None
+        self, x: np.ndarray, k: int | None = None, strip: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, int, float]:
         """The tree's answer to ``x``: the nearest found over ``k`` competitive paths (default
         the agent's ``k``, as driving uses it; indices and distances, nearest first), its state
-        and heading."""
+        and heading; with alignment on, the heading aligned by the image's ``strip``."""
         idx, dist = self.tree_.retrieve(x, k=self.k if k is None else k)
         state = self.tree_.y_[idx[0], 0]
-        heading = self.tree_.output(idx, dist)[1]  # the nearest's: the tree's
-        return idx, dist, int(state), float(heading)  # interpolation is "nearest"
+        heading = float(self.tree_.output(idx, dist)[1])  # the nearest's: the tree's
+        if strip is not None and self._aligning():
+            heading -= self._shift_deg(strip, int(idx[0]))
+        return idx, dist, int(state), heading  # interpolation is "nearest"
+
+    def _aligning(self) -> bool:
+        """Alignment is on (``align_fov_deg`` > 0); the value checked."""
+        v = self.align_fov_deg
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 360:
+            raise ValueError(f"align_fov_deg must be in [0, 360] (0: off); got {v!r}")
+        return float(v) > 0
+
+    def _strip(self, image) -> np.ndarray | None:
+        """The image's bearing strip when alignment is on, else None."""
+        return bearing_strip(image)[0] if self._aligning() else None
+
+    def _shift_deg(self, strip: np.ndarray, idx: int) -> float:
+        """How many degrees to the left of learned sample ``idx``'s pose the view of ``strip``
+        looks: its sideways shift against the sample's strip, in the fish-eye's degrees."""
+        deg_per_col = float(self.align_fov_deg) / strip.shape[1]
+        max_cols = int(round(ALIGN_MAX_DEG / deg_per_col))
+        return deg_per_col * column_shift(strip, self.strips_[idx], max_cols)
 
     def answer(self, images, prev_states, return_index: bool = False):
         """The observation-driven model (4.3) as a mapping: for each (I_t, s_{t-1}), the
@@ -223,7 +266,8 @@ class StateAgent(OnlineTreeAgent):
         headings = np.empty(len(prev), np.float64)
         index = np.empty(len(prev), np.int64)
         for i, (img, ps) in enumerate(zip(images, prev)):
-            idx, _, states[i], headings[i] = self._answer(self.input_vector(img, int(ps)))
+            x = self.input_vector(img, int(ps))
+            idx, _, states[i], headings[i] = self._answer(x, strip=self._strip(img))
             index[i] = idx[0]
         return (states, headings, index) if return_index else (states, headings)
 
@@ -250,20 +294,29 @@ class StateAgent(OnlineTreeAgent):
         if self.discard_by not in ("nearest", "output"):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
         x = self.input_vector(image, prev_state)
+        strip = self._strip(image)
         c = np.array([float(state), float(heading_correction_deg)])
         if not hasattr(self, "tree_"):
             self._start_tree(self._tree(), image, len(x))
             self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
+            self.strips_ = []
         t = self.tree_
         if t.n_ > 0:
-            _, _, r_state, r_head = self._answer(x, None if self.discard_by == "output" else 1)
+            k = None if self.discard_by == "output" else 1
+            _, _, r_state, r_head = self._answer(x, k, strip)
             same = int(r_state) == int(state) or int(r_state) in near_states
             if same and abs(r_head - heading_correction_deg) <= self.tolerance_for(state):
                 t.skip_one()  # seen, and discarded
                 return False
-        t.learn_one(x, c, force=True)  # counts it as seen
-        self.transitions_[int(prev_state), int(state)] += 1
+        self._learn_sample(x, c, strip, int(prev_state), int(state))
         return True
+
+    def _learn_sample(self, x, c, strip, prev_state: int, state: int) -> None:
+        """Add one sample to the tree (and its strip, with alignment on)."""
+        self.tree_.learn_one(x, c, force=True)  # counts it as seen
+        self.transitions_[prev_state, state] += 1
+        if strip is not None:
+            self.strips_.append(np.asarray(strip, np.float32))
 
     def learn_drive_frame(
         self,
@@ -374,7 +427,7 @@ class StateAgent(OnlineTreeAgent):
         """A tree of every sample given, none discarded: the tree "trained with" a set of
         (I_t, s_{t-1}, s_t, c_t) in section 4.6 (Set 1's ~500 samples), where teaching keeps
         only the samples it answers wrongly (:meth:`learn`)."""
-        for a in ("tree_", "transitions_", "image_shape_"):
+        for a in ("tree_", "transitions_", "image_shape_", "strips_"):
             self.__dict__.pop(a, None)
         self._learned_images(samples)
         for img, ps, st, h in zip(
@@ -384,12 +437,13 @@ class StateAgent(OnlineTreeAgent):
             if not hasattr(self, "tree_"):
                 self._start_tree(self._tree(), img, len(x))
                 self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
-            self.tree_.learn_one(x, np.array([float(st), float(h)]), force=True)
-            self.transitions_[int(ps), int(st)] += 1
+                self.strips_ = []
+            c = np.array([float(st), float(h)])
+            self._learn_sample(x, c, self._strip(img), int(ps), int(st))
         return self
 
     def fit(self, samples: SampleBatch) -> StateAgent:
-        for a in ("tree_", "transitions_", "image_shape_"):
+        for a in ("tree_", "transitions_", "image_shape_", "strips_"):
             self.__dict__.pop(a, None)
         return self.partial_fit(samples)
 
@@ -436,7 +490,7 @@ class StateAgent(OnlineTreeAgent):
         if not hasattr(self, "_history"):
             self.reset_state()
         x = self.input_vector(image, self._state)
-        idx, dist, predicted, heading = self._answer(x)
+        idx, dist, predicted, heading = self._answer(x, strip=self._strip(image))
         corr = self.correlation(x, int(idx[0]))
         self._novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
         self._history.append(int(predicted))
@@ -466,13 +520,25 @@ class StateAgent(OnlineTreeAgent):
         return SRPTRegressor
 
     def _extra_arrays(self) -> dict[str, np.ndarray]:
-        return {"transitions": self.transitions_}
+        out = {"transitions": self.transitions_}
+        if self._aligning():
+            out["strips"] = np.asarray(self.strips_, np.float32).reshape(
+                (len(self.strips_), *self._strip_shape())
+            )
+        return out
+
+    def _strip_shape(self) -> tuple[int, int]:
+        rows, cols = self.image_shape_[:2]
+        return rows // 2, cols
 
     def _load_extra(self, arrays: dict[str, np.ndarray]) -> None:
         t = state_array(arrays, "transitions", (N_STATES, N_STATES), kinds="iu")
         if np.any(t < 0):
             raise ValueError(f"transitions: expected {N_STATES} x {N_STATES} counts")
         self.transitions_ = t
+        if self._aligning():  # a strip for every sample, as the image's
+            shape = (int(self.tree_.n_), *self._strip_shape())
+            self.strips_ = list(state_array(arrays, "strips", shape).astype(np.float32))
 
     def _input_size(self) -> int:
         return len(self.input_vector(np.zeros(self.image_shape_, np.uint8), 0))

@@ -645,3 +645,77 @@ def test_a_learner_round_presents_every_frame_or_only_those_the_teacher_takes(le
     assert all(f[3] == -10.0 * f[0] and f[4] == "correction" for f in agent.frames)
     assert pilot.accepted == len(presented) and pilot.interventions == 2
     assert [c.heading_correction_deg for c in cmds] == [0.0, -10.0, -20.0, 0.0, 0.0]
+
+
+# ------------------------------------------------------------------ alignment
+def _panorama(seed: int = 0, width: int = 140) -> np.ndarray:
+    """A smooth random scene wider than one view: a view is 80 of its columns."""
+    from scipy.ndimage import gaussian_filter
+
+    g = gaussian_filter(np.random.default_rng(seed).random((60, width)), (1.5, 2.0))
+    return (255 * (g - g.min()) / (g.max() - g.min())).astype(np.uint8)
+
+
+@pytest.mark.parametrize("k", [-9, -4, 0, 3, 7])
+def test_column_shift_finds_a_known_sideways_shift_under_gain_and_offset(k):
+    from shoslif_sim.preprocess import bearing_strip, column_shift
+
+    pano = _panorama().astype(np.float64)
+    b = pano[:, 30:110]
+    a = 0.6 * pano[:, 30 - k : 110 - k] + 40  # column c + k of a shows column c of b
+    got = column_shift(bearing_strip(a)[0], bearing_strip(b)[0], 12)
+    assert got == pytest.approx(k, abs=0.05)
+    # beyond the search: the answer stays within it
+    assert abs(column_shift(bearing_strip(a)[0], bearing_strip(b)[0], 2)) <= 2
+
+
+def test_alignment_answers_the_samples_heading_less_the_views_turn():
+    from shoslif_sim.state_agent import ALIGN_MAX_DEG
+
+    pano = _panorama(1)
+    view = pano[:, 30:110]
+    plain, aligned = StateAgent(), StateAgent(align_fov_deg=120.0)
+    for ag in (plain, aligned):
+        ag.learn(view, S, S, 5.0)
+    deg_per_col = 120.0 / 80
+    for k in (-6, -2, 3, 8):
+        # the scene moved k columns to the right: the robot looks k * 1.5 degrees to the left
+        turned = pano[:, 30 - k : 110 - k]
+        _, h_plain = plain.answer(turned[None], [S])
+        _, h_al = aligned.answer(turned[None], [S])
+        assert h_plain[0] == 5.0
+        assert h_al[0] == pytest.approx(5.0 - k * deg_per_col, abs=0.15)
+    assert ALIGN_MAX_DEG / deg_per_col < 40  # the search fits in the view
+    with pytest.raises(ValueError, match="align_fov_deg"):
+        StateAgent(align_fov_deg=-1.0).learn(view, S, S, 0.0)
+
+
+def test_alignment_decides_what_is_learned_and_round_trips(tmp_path):
+    from shoslif_sim.io import ModelFormatError, load_model, save_model
+    from shoslif_sim.registry import load_agent
+
+    pano = _panorama(2)
+    view = pano[:, 30:110]
+    turned = pano[:, 24:104]  # 6 columns: 9 degrees to the left of the first view's pose
+    plain = StateAgent(tolerance_deg=3.0)
+    aligned = StateAgent(tolerance_deg=3.0, align_fov_deg=120.0)
+    for ag in (plain, aligned):
+        ag.learn(view, S, S, 0.0)
+        ag.learn(turned, S, S, -9.0)  # the teacher's answer there
+    # the plain agent answers 0 (9 degrees off: learned); the aligned one answers -9 (known)
+    assert plain.tree_.n_ == 2 and aligned.tree_.n_ == 1
+    aligned.learn(pano[:, 50:130], S, S, -20.0)  # answered about +18: learned, with its strip
+    assert aligned.tree_.n_ == len(aligned.strips_) == 2
+    path = tmp_path / "a.shoslif"
+    aligned.save(path)
+    again = load_agent(path)
+    imgs = np.stack([pano[:, c : c + 80] for c in (20, 28, 33, 45, 52)])
+    prev = [S] * len(imgs)
+    assert np.array_equal(again.answer(imgs, prev)[1], aligned.answer(imgs, prev)[1])
+    # a file whose strips do not match its samples is refused with one line
+    header, arrays = load_model(path, aligned.kind())
+    bad = tmp_path / "bad.shoslif"
+    arrays = {**arrays, "strips": arrays["strips"][:1]}
+    save_model(bad, aligned.kind(), header["params"], arrays, header["meta"])
+    with pytest.raises(ModelFormatError, match="strips"):
+        load_agent(bad)
