@@ -242,7 +242,14 @@ class StateAgent(OnlineTreeAgent):
 
     def _strip(self, image) -> np.ndarray | None:
         """The image's bearing strip when alignment is on, else None."""
-        return bearing_strip(image)[0] if self._aligning() else None
+        if not self._aligning():
+            return None
+        if hasattr(self, "tree_") and len(getattr(self, "strips_", ())) != self.tree_.n_:
+            raise ValueError(
+                f"align_fov_deg={self.align_fov_deg}: this model's {self.tree_.n_} samples were "
+                "learned without alignment (no image strips); learn it again with alignment on"
+            )
+        return bearing_strip(self.check_image(image))[0]
 
     def _shift_deg(self, strip: np.ndarray, idx: int) -> float:
         """How many degrees to the left of learned sample ``idx``'s pose the view of ``strip``

@@ -712,6 +712,10 @@ def test_alignment_decides_what_is_learned_and_round_trips(tmp_path):
     imgs = np.stack([pano[:, c : c + 80] for c in (20, 28, 33, 45, 52)])
     prev = [S] * len(imgs)
     assert np.array_equal(again.answer(imgs, prev)[1], aligned.answer(imgs, prev)[1])
+    # alignment switched on for a model learned without it: a clear error, not a wrong answer
+    plain.set_params(align_fov_deg=120.0)
+    with pytest.raises(ValueError, match="learned without alignment"):
+        plain.answer(imgs, prev)
     # a file whose strips do not match its samples is refused with one line
     header, arrays = load_model(path, aligned.kind())
     bad = tmp_path / "bad.shoslif"
