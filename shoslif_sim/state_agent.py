@@ -229,7 +229,7 @@ class StateAgent(OnlineTreeAgent):
         idx, dist = self.tree_.retrieve(x, k=self.k if k is None else k)
         state = self.tree_.y_[idx[0], 0]
         heading = float(self.tree_.output(idx, dist)[1])  # the nearest's: the tree's
-        if strip is not None and self._aligning():
+        if strip is not None:  # only with alignment on (``_strip``)
             heading -= self._shift_deg(strip, int(idx[0]))
         return idx, dist, int(state), heading  # interpolation is "nearest"
 

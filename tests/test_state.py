@@ -685,7 +685,9 @@ def test_alignment_answers_the_samples_heading_less_the_views_turn():
         _, h_al = aligned.answer(turned[None], [S])
         assert h_plain[0] == 5.0
         assert h_al[0] == pytest.approx(5.0 - k * deg_per_col, abs=0.15)
-    assert ALIGN_MAX_DEG / deg_per_col < 40  # the search fits in the view
+    # a turn beyond the search is answered at most ALIGN_MAX_DEG from the sample's heading
+    _, h_far = aligned.answer(pano[:, 5:85][None], [S])  # 25 columns: 37.5 degrees
+    assert abs(h_far[0] - 5.0) <= ALIGN_MAX_DEG + 1e-9
     with pytest.raises(ValueError, match="align_fov_deg"):
         StateAgent(align_fov_deg=-1.0).learn(view, S, S, 0.0)
 
