@@ -481,10 +481,16 @@ def reproduce(artefacts, quick, out, seed, as_json):
     help="write every step (CSV): the pose, the command, the teacher's and the agent's state, "
     "and the retrieved sample with its labels",
 )
+@click.option(
+    "--oracle-state",
+    is_flag=True,
+    help="diagnosis: the agent's previous state is the teacher's at every frame (agents "
+    "with states), so the failures left are its headings'",
+)
 @click.option("--set", "sets", multiple=True, help="env config override key=value")
 @common
 def drive(model, world, laps, randomize, backend, port, camera, codec, operator, trajectory,
-          trace, sets, seed, as_json):  # fmt: skip
+          trace, oracle_state, sets, seed, as_json):  # fmt: skip
     """Drive laps with a trained agent; failures by lap, corner and pose."""
     from shoslif_sim.envs.backends.capture import CameraError
     from shoslif_sim.envs.backends.serial_backend import BackendFinalized, LinkError
@@ -521,6 +527,7 @@ def drive(model, world, laps, randomize, backend, port, camera, codec, operator,
             progress=True,
             backend=backend,
             trace=bool(trace),
+            oracle_state=oracle_state,
         )
     except (LinkError, BackendFinalized, CameraError) as exc:  # the robot, not the user
         msg = " ".join(str(exc).split())

@@ -49,12 +49,19 @@ def drive(
     backend: str = "sim",
     views: int = 0,
     trajectories: bool = False,
+    oracle_state: bool = False,
 ) -> dict[str, Any]:
     """Drive ``laps`` laps with ``agent``; returns the figures of the closed-loop drive.
 
     ``views``: also ``result["views"]``, the first so many camera views of the drive with the
     command and the agent's state; ``trajectories``: also ``result["trajectories"]``, each
     episode's (x, y) points (every fifth) and outcome.
+
+    ``oracle_state`` (a diagnosis, for agents with states): at every frame the agent's
+    confirmed state is first set to the teacher's state of the previous frame, so the agent
+    retrieves with the right previous state (and attention) and only its answers' headings
+    and the speed are its own.  The failures that remain are the headings'; those that go
+    away were the states'.
 
     With ``trace``, also ``result["trace"]``: per step the columns of
     :data:`~shoslif_sim.experiments.rollout.TRACE_COLUMNS` (time, pose, arc length, the
@@ -63,6 +70,8 @@ def drive(
     (kept in its model file) unless ``env_config`` overrides it."""
     if laps < 1:
         raise ValueError(f"laps must be at least 1; got {laps}")
+    if oracle_state and not callable(getattr(agent, "force_state", None)):
+        raise ValueError(f"oracle_state: {agent.name} has no states to set")
     cam = agent.learned_camera() if isinstance(agent, CameraAware) else None
     base_cfg = {**{f"camera.{k}": v for k, v in (cam or {}).items()}, **(env_config or {})}
     env = CorridorEnv(world, {**base_cfg, "laps": 1}, backend=backend)
@@ -78,7 +87,7 @@ def drive(
         from tqdm import tqdm
 
         bar = tqdm(total=laps, unit="lap", desc=f"drive {world}", leave=False)
-    pilot = _TimedPilot(agent)
+    pilot = _TimedPilot(agent, oracle_state)
     meter = _LapMeter(pilot, lay.closed, bar)
     shown: list = []
     t0 = time.perf_counter()
@@ -154,6 +163,7 @@ def drive(
         },
         "seconds": round(time.perf_counter() - t0, 2),
         **meter.summary(),
+        **({"oracle_state": True} if oracle_state else {}),
     }
     if hasattr(env.backend, "link_stats"):  # a real robot: what its link went through
         result["link"] = env.backend.link_stats()
@@ -231,11 +241,14 @@ class _TimedPilot(AgentPilot):
     """An :class:`AgentPilot` that keeps the agent's own time per decision and the
     correlations of its retrievals, for :class:`_LapMeter`."""
 
-    def __init__(self, agent):
+    def __init__(self, agent, oracle_state: bool = False):
         super().__init__(agent)
+        self.oracle_state = bool(oracle_state)
         self.agent_s, self.decisions, self.min_corr = 0.0, 0, np.inf
 
     def command(self, obs, info, prev_state):
+        if self.oracle_state:  # the teacher's s_{t-1} (``drive``'s oracle_state)
+            self.agent.force_state(prev_state)
         t = time.perf_counter()
         cmd = super().command(obs, info, prev_state)
         self.agent_s += time.perf_counter() - t
