@@ -108,19 +108,12 @@ class InterventionSettings(_Settings):
     (the thesis's "continue to learn at each location until all presented samples are
     rejected"; DAgger).  ``taken``: only those on which the teacher holds the joystick, as in
     human-gated DAgger (HG-DAgger, Kelly et al. 2019): the learner is taught where its driving
-    needed help, not at every frame where its command merely differs from the teacher's.
-
-    ``wobble_deg``: while the learner holds the joystick, its steering gets a wandering error
-    of this standard deviation (with the teacher's ``wander_tau_s``), drawn from the round's
-    generator; the labels stay the teacher's.  The learner's rounds then visit, and are taught,
-    the poses around its own path that a drive under other lighting and passers-by strays
-    into, not only the one path of each round (DART, Laskey et al. 2017).  0: none."""
+    needed help, not at every frame where its command merely differs from the teacher's."""
 
     mode: Literal["gap", "safety"] = "gap"
     safe_lateral_m: float = Field(0.35, gt=0)
     safe_heading_deg: float = Field(25.0, gt=0)
     learn: Literal["all", "taken"] = "all"
-    wobble_deg: float = Field(0.0, ge=0, le=30)
 
 
 class TeachingSettings(_Settings):
@@ -160,43 +153,17 @@ class SupervisedPilot(Pilot):
     teacher's labels; the teacher takes over as ``intervention`` says."""
 
     def __init__(
-        self,
-        agent,
-        intervention: InterventionSettings,
-        transition_margin_m: float = 0.0,
-        rng: np.random.Generator | None = None,
+        self, agent, intervention: InterventionSettings, transition_margin_m: float = 0.0
     ):
         self.agent, self.settings = agent, intervention
         self.accepted = self.interventions = 0
         self.taking = False
         self.rule = SafetyRule(intervention.safe_lateral_m, intervention.safe_heading_deg)
         self.near = _NearStates(transition_margin_m)
-        if intervention.wobble_deg > 0 and rng is None:
-            raise ValueError("a learner's wobble (intervention.wobble_deg) needs a generator")
-        self.rng = rng
-        self.wobble_deg = 0.0
 
     def start(self, env, info) -> None:
         self.agent.reset_state()
         self.near.layout = getattr(env, "layout", None)  # a route's, to find near states
-        self.wobble_deg = 0.0
-        if self.settings.wobble_deg > 0:  # the teacher's time constant, per control period
-            cfg = env.config
-            self._wobble_a = float(
-                np.exp(-1.0 / (cfg.physics.control_hz * cfg.teacher.wander_tau_s))
-            )
-
-    def _wobble(self) -> float:
-        """The next value of the learner's wandering steering error (an Ornstein-Uhlenbeck
-        process, as the teacher's wobble): 0 unless ``wobble_deg`` is set."""
-        std = float(self.settings.wobble_deg)
-        if std <= 0:
-            return 0.0
-        a = self._wobble_a
-        self.wobble_deg = (
-            a * self.wobble_deg + np.sqrt(1 - a * a) * std * self.rng.standard_normal()
-        )
-        return float(self.wobble_deg)
 
     def command(self, obs, info, prev_state) -> Command:
         agent, st = self.agent, self.settings
@@ -213,12 +180,9 @@ class SupervisedPilot(Pilot):
             self.accepted += agent.learn_frame(
                 obs, prev, info["state"], *c_t, kind="correction", **self.near(info)
             )
-        wobble = self._wobble()  # drawn at every frame, so the draws do not depend on who drives
         if self.taking:  # the teacher takes the joystick
             self.interventions += 1
             return Command(*c_t)
-        if wobble and c_l.speed_mps > 0:  # not while the learner stops
-            return Command(c_l.heading_correction_deg + wobble, c_l.speed_mps)
         return c_l
 
 
@@ -348,9 +312,7 @@ def teach(
             pilot = (
                 TeacherPilot(rng)
                 if teacher
-                else SupervisedPilot(
-                    agent, settings.intervention, settings.transition_margin_m, rng
-                )
+                else SupervisedPilot(agent, settings.intervention, settings.transition_margin_m)
             )
             with agent.teacher_watching():
                 ep = Episode(env, pilot, seed=env_seed)

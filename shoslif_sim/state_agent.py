@@ -140,7 +140,6 @@ class StateAgent(OnlineTreeAgent):
         global_taper: float = 0.0,
         turn_taper: float | None = None,
         align_fov_deg: float = 0.0,
-        align_where: str = "all",
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -162,7 +161,6 @@ class StateAgent(OnlineTreeAgent):
         self.global_taper = global_taper
         self.turn_taper = turn_taper
         self.align_fov_deg = align_fov_deg
-        self.align_where = align_where
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
@@ -231,7 +229,7 @@ class StateAgent(OnlineTreeAgent):
         idx, dist = self.tree_.retrieve(x, k=self.k if k is None else k)
         state = self.tree_.y_[idx[0], 0]
         heading = float(self.tree_.output(idx, dist)[1])  # the nearest's: the tree's
-        if strip is not None and self._aligns(int(np.argmax(x[-N_STATES:])), int(state)):
+        if strip is not None:  # only with alignment on (``_strip``)
             heading -= self._shift_deg(strip, int(idx[0]))
         return idx, dist, int(state), heading  # interpolation is "nearest"
 
@@ -240,18 +238,7 @@ class StateAgent(OnlineTreeAgent):
         v = self.align_fov_deg
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 360:
             raise ValueError(f"align_fov_deg must be in [0, 360] (0: off); got {v!r}")
-        if self.align_where not in ("all", "straights"):
-            raise ValueError(f"align_where must be 'all' or 'straights'; got {self.align_where!r}")
         return float(v) > 0
-
-    def _aligns(self, prev_state: int, state: int) -> bool:
-        """Whether an answer from ``prev_state`` to ``state`` is aligned (``align_where``):
-        ``"all"`` every answer; ``"straights"`` only S -> S, so that the turns and the
-        junctions, where the side corridors opening and closing shift the view as a turn
-        does, keep the sample's heading."""
-        if self.align_where == "all":
-            return True
-        return prev_state == S and state == S
 
     def _strip(self, image) -> np.ndarray | None:
         """The image's bearing strip when alignment is on, else None."""

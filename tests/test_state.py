@@ -647,61 +647,6 @@ def test_a_learner_round_presents_every_frame_or_only_those_the_teacher_takes(le
     assert [c.heading_correction_deg for c in cmds] == [0.0, -10.0, -20.0, 0.0, 0.0]
 
 
-def test_a_learners_wobble_is_the_teachers_kind_of_wander_and_leaves_the_labels():
-    """``intervention.wobble_deg``: the learner's executed heading is its own plus an
-    Ornstein-Uhlenbeck error of that standard deviation and the teacher's time constant
-    (checked against the closed-form stationary variance and lag-1 autocorrelation); the
-    labels presented stay the teacher's, a teacher's takeover is not perturbed, and the same
-    generator seed gives the same commands."""
-    from types import SimpleNamespace
-
-    from shoslif_sim.envs.config import EnvConfig
-    from shoslif_sim.experiments.teach import InterventionSettings, SupervisedPilot
-    from shoslif_sim.vocabulary import Command
-
-    class Fake:
-        def __init__(self):
-            self.labels = []
-
-        def reset_state(self):
-            pass
-
-        def act(self, obs):
-            return Command(2.0, 0.4)
-
-        def learn_frame(self, image, prev, state, heading, speed, kind):
-            self.labels.append(heading)
-            return 0
-
-    cfg = EnvConfig()
-    env = SimpleNamespace(config=cfg)
-    a = np.exp(-1.0 / (cfg.physics.control_hz * cfg.teacher.wander_tau_s))
-    settings = InterventionSettings(mode="safety", wobble_deg=6.0)
-
-    def run(seed, laterals):
-        agent = Fake()
-        pilot = SupervisedPilot(agent, settings, rng=np.random.default_rng(seed))
-        pilot.start(env, {})
-        out = []
-        for i, lateral in enumerate(laterals):
-            info = {"lateral_m": lateral, "heading_error_deg": 0.0, "state": S,
-                    "teacher_correction_deg": -float(i % 7), "teacher_speed_mps": 0.4}  # fmt: skip
-            out.append(pilot.command(None, info, S).heading_correction_deg)
-        return np.array(out), agent.labels
-
-    n = 40000
-    got, labels = run(1, [0.0] * n)
-    assert labels == [-float(i % 7) for i in range(n)]  # the teacher's, unperturbed
-    w = got - 2.0
-    assert w.std() == pytest.approx(6.0, rel=0.08)
-    assert np.corrcoef(w[:-1], w[1:])[0, 1] == pytest.approx(a, abs=0.005)
-    assert np.array_equal(run(1, [0.0] * 50)[0], got[:50])
-    taken, _ = run(2, [0.0, 0.5, 0.5, 0.0])  # the teacher holds the joystick on frames 1-2
-    assert list(taken[1:3]) == [-1.0, -2.0] and taken[0] != 2.0
-    with pytest.raises(ValueError, match="wobble"):
-        SupervisedPilot(Fake(), settings)
-
-
 # ------------------------------------------------------------------ alignment
 def _panorama(seed: int = 0, width: int = 140) -> np.ndarray:
     """A smooth random scene wider than one view: a view is 80 of its columns."""
@@ -745,24 +690,6 @@ def test_alignment_answers_the_samples_heading_less_the_views_turn():
     assert abs(h_far[0] - 5.0) <= ALIGN_MAX_DEG + 1e-9
     with pytest.raises(ValueError, match="align_fov_deg"):
         StateAgent(align_fov_deg=-1.0).learn(view, S, S, 0.0)
-
-
-def test_alignment_on_the_straights_only_keeps_the_turns_headings():
-    pano = _panorama(3)
-    view, turned = pano[:, 30:110], pano[:, 26:106]  # 4 columns: 6 degrees to the left
-    ag = StateAgent(align_fov_deg=120.0, align_where="straights")
-    ag.learn(view, S, S, 2.0)
-    ag.learn(view, A, R, -30.0)
-    ag.learn(view, R, R, -40.0)
-    states, heads = ag.answer(np.stack([turned] * 3), [S, A, R])
-    assert list(states) == [S, R, R]
-    assert heads[0] == pytest.approx(2.0 - 4 * 1.5, abs=0.15)  # S -> S: aligned
-    assert heads[1] == -30.0 and heads[2] == -40.0  # the turns: the samples' own
-    everywhere = StateAgent(align_fov_deg=120.0)
-    everywhere.learn(view, A, R, -30.0)
-    assert everywhere.answer(turned[None], [A])[1][0] == pytest.approx(-36.0, abs=0.15)
-    with pytest.raises(ValueError, match="align_where"):
-        StateAgent(align_fov_deg=120.0, align_where="S").learn(view, S, S, 0.0)
 
 
 def test_an_oracle_state_drive_retrieves_with_the_teachers_previous_state():
