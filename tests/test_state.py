@@ -709,6 +709,8 @@ def test_an_oracle_state_drive_retrieves_with_the_teachers_previous_state():
         assert cmd.heading_correction_deg == want_heading
     own.start(None, {})  # its own state: S, whatever the teacher's
     assert own.command(view, {}, A).heading_correction_deg == 2.0
+    with pytest.raises(ValueError, match="a state is 0 to 5"):
+        ag.force_state(6)
     with pytest.raises(ValueError, match="has no states"):
         drive(SimpleNamespace(name="flat"), "square_road", oracle_state=True)
 
