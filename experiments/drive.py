@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from shoslif_sim.envs import CorridorEnv
-from shoslif_sim.protocols import CameraAware
+from shoslif_sim.protocols import CameraAware, StateSettable
 
 from .report import pyplot, save_figure
 from .rollout import (
@@ -70,7 +70,7 @@ def drive(
     (kept in its model file) unless ``env_config`` overrides it."""
     if laps < 1:
         raise ValueError(f"laps must be at least 1; got {laps}")
-    if oracle_state and not callable(getattr(agent, "force_state", None)):
+    if oracle_state and not isinstance(agent, StateSettable):
         raise ValueError(f"oracle_state: {agent.name} has no states to set")
     cam = agent.learned_camera() if isinstance(agent, CameraAware) else None
     base_cfg = {**{f"camera.{k}": v for k, v in (cam or {}).items()}, **(env_config or {})}

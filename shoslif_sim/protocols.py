@@ -9,6 +9,8 @@
   driver records it where an agent has it.
 * :class:`CameraAware`: an agent that remembers the camera it learned from;
   :class:`Summarized`: one that reports figures of what it learned.
+* :class:`StateSettable`: an agent with states whose confirmed state can be set from outside
+  (``drive``'s oracle-state diagnosis drives it with the teacher's states).
 * :class:`OnlineLearner`: what on-line teaching (thesis chapter 3, section 4.5) needs of a
   learner: one frame learned or rejected at a time, told what kind of frame it is.
 
@@ -88,6 +90,13 @@ class Introspection:
 class Introspective(Protocol):
     def introspect(self) -> Introspection:
         """What the agent thinks about the frame of its last ``act``."""
+        ...
+
+
+@runtime_checkable
+class StateSettable(Protocol):
+    def force_state(self, state: int) -> None:
+        """Make ``state`` the confirmed state, as if the agent's own decision had made it."""
         ...
 
 
