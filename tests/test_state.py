@@ -432,8 +432,8 @@ def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_f
 class _Logged(StateAgent):
     """A StateAgent that logs every sample presented to learn()."""
 
-    def learn(self, image, prev_state, state, heading_correction_deg, near_states=()):
-        kept = super().learn(image, prev_state, state, heading_correction_deg, near_states)
+    def learn(self, image, prev_state, state, heading_correction_deg, near_states=(), s_m=None):
+        kept = super().learn(image, prev_state, state, heading_correction_deg, near_states, s_m)
         self.log.append(
             (
                 np.array(image, copy=True),
@@ -748,3 +748,160 @@ def test_alignment_decides_what_is_learned_and_round_trips(tmp_path):
     save_model(bad, aligned.kind(), header["params"], arrays, header["meta"])
     with pytest.raises(ModelFormatError, match="strips"):
         load_agent(bad)
+
+
+@pytest.mark.parametrize("gain", [1.0, 0.5, 0.25])
+def test_the_heading_gain_scales_the_commanded_heading_and_not_the_speed(gain):
+    from shoslif_sim.vocabulary import SLOW_SPEED_MPS
+
+    view = _panorama(2)[:, 30:110]
+    ag = StateAgent(heading_gain=gain, novelty_stop=False)
+    ag.learn(view, S, S, -20.0)  # beyond the 10 degrees that slow the robot (section 4.5)
+    cmd = ag.act(view)
+    assert cmd.heading_correction_deg == pytest.approx(gain * -20.0)
+    assert cmd.speed_mps == SLOW_SPEED_MPS  # from the retrieved heading, not the scaled one
+    _, heading = ag.answer(view[None], [S])
+    assert heading[0] == -20.0  # the answer (and so learning) is the sample's own
+    for bad in (0.0, 1.5, -1.0, True, "0.5"):
+        with pytest.raises(ValueError, match="heading_gain"):
+            ag.set_params(heading_gain=bad)
+            ag.act(view)
+    ag.set_params(heading_gain=gain)
+
+
+def test_place_fields_put_nearby_places_near_across_a_loops_seam():
+    ag = StateAgent(place_weight=8.0)
+    assert ag.learn_route(100.0, closed=True)
+    R = 8.0 * 100.0 / (2 * np.pi)
+    for a, b in ((10.0, 11.0), (99.5, 0.5), (20.0, 70.0)):
+        d = np.linalg.norm(ag.place_fields(a) - ag.place_fields(b))
+        ds = min(abs(a - b), 100.0 - abs(a - b))
+        assert d == pytest.approx(2 * R * np.sin(np.pi * ds / 100.0))  # the chord
+    assert np.linalg.norm(ag.place_fields(99.5) - ag.place_fields(0.5)) == pytest.approx(
+        8.0, rel=1e-3
+    )  # about place_weight per metre, across the seam
+    open_ = StateAgent(place_weight=8.0)
+    open_.learn_route(40.0, closed=False)
+    assert np.array_equal(open_.place_fields(12.5), [100.0, 0.0])
+    assert not StateAgent().learn_route(40.0, closed=False)  # places off: not used
+    with pytest.raises(ValueError, match="positive"):
+        StateAgent(place_weight=1.0).learn_route(0.0, True)
+    for bad in ({"place_weight": -1.0}, {"place_weight": float("nan")}, {"place_gain": 0.0},
+                {"place_gain": 1.5}):  # fmt: skip
+        with pytest.raises(ValueError, match="place_"):
+            StateAgent(**bad).learn_route(10.0, True)
+
+
+def test_places_choose_between_like_views_and_are_tracked_by_odometry(tmp_path):
+    from shoslif_sim.registry import load_agent
+    from shoslif_sim.state_agent import PLACE_GATE_M
+    from shoslif_sim.vocabulary import CONTROL_HZ
+
+    view = _panorama(3)[:, 30:110]
+    ag = StateAgent(place_weight=8.0, place_gain=0.25, novelty_stop=False, tolerance_deg=1.0)
+    ag.learn_route(100.0, closed=True)
+    ag.learn(view, S, A, 2.0, s_m=10.0)  # a junction's view (A: approaching it)
+    ag.learn(view, S, A, -2.0, s_m=60.0)  # the same view elsewhere, another heading: learned
+    ag.learn(view, S, A, -1.5, s_m=59.0)  # known there (within 1 degree of -2): discarded
+    assert ag.tree_.n_ == 2
+    assert ag.sample_places([0, 1]) == pytest.approx([10.0, 60.0])
+    _, h = ag.answer(np.stack([view] * 3), [S] * 3, s_m=[12.0, 57.0, 99.0])
+    assert list(h) == [2.0, -2.0, 2.0]  # 99 m is 11 m from 10 m round the loop
+    with pytest.raises(ValueError, match="needs its place"):
+        ag.learn(view, S, S, 0.0)
+    # driving: localised on the first view (a tie: the first sample), then odometry (the
+    # last command's distance) and a pull towards where a junction's view was seen
+    ag.reset_state()
+    cmd = ag.act(view)
+    assert ag.introspect().answer["s_m"] == pytest.approx(10.0)
+    s_pred = 10.0 + cmd.speed_mps / CONTROL_HZ
+    cmd = ag.act(view)
+    s2 = ag.introspect().answer["s_m"]
+    assert s2 == pytest.approx(s_pred + 0.25 * (10.0 - s_pred))
+    # a junction's view seen farther than PLACE_GATE_M away is a look-alike: odometry only
+    far = _panorama(5)[:, 30:110]
+    ag.learn(far, S, A, 7.0, s_m=30.0)
+    s_pred = s2 + cmd.speed_mps / CONTROL_HZ
+    cmd = ag.act(far)
+    s3 = ag.introspect().answer["s_m"]
+    assert 30.0 - s2 > PLACE_GATE_M and s3 == pytest.approx(s_pred)
+    # a straight's view does not pull (a corridor looks alike along its length)
+    near = _panorama(6)[:, 30:110]
+    ag.learn(near, A, S, 0.0, s_m=s3 - 2.0)  # the state is A by now (3 votes)
+    assert ag.introspect().state == A
+    s_pred = s3 + cmd.speed_mps / CONTROL_HZ
+    ag.act(near)
+    assert ag.introspect().answer["s_m"] == pytest.approx(s_pred)
+    path = tmp_path / "p.shoslif"
+    ag.save(path)
+    again = load_agent(path)
+    assert np.array_equal(again.route_, [100.0, 1.0])
+    assert again.sample_places([1, 2, 3]) == pytest.approx([60.0, 30.0, s3 - 2.0])
+    assert again.sample_labels([0, 3])[0].tolist() == [S, A]  # the state fields, not places
+    assert again.correlation(again.input_vector(view, S, 10.0), 0) == pytest.approx(1.0)
+
+
+def test_teaching_gives_a_learner_of_places_the_teachers_arc_length(tiny_world_file):
+    from shoslif_sim.experiments.teach import teach
+    from shoslif_sim.worlds import load_layout
+
+    class Spy(StateAgent):
+        def learn(self, image, prev_state, state, heading, near_states=(), s_m=None):
+            self.got.append(s_m)
+            return super().learn(image, prev_state, state, heading, near_states, s_m)
+
+    agent, record = Spy(place_weight=5.0, tolerance_deg=3.0), []
+    agent.got = []
+    teach(agent, str(tiny_world_file), {"rounds": 0}, seed=1, record=record)
+    lay = load_layout(str(tiny_world_file))
+    assert np.array_equal(agent.route_, [lay.length_m, float(lay.closed)])
+    want = [lay.centre.project(*f.pose[:2]).s_m for f in record]
+    assert len(agent.got) >= len(want) and None not in agent.got
+    got = np.array(agent.got)  # with the lag's repeats: each frame's place, in order
+    gap = np.abs(got[:, None] - np.array(want)[None, :]).min(1)
+    assert gap.max() < 1e-6  # every place given is a frame's arc length
+    assert np.all(np.diff(got[got < lay.length_m / 2]) >= 0)  # in driving order
+    places = agent.sample_places(np.arange(agent.tree_.n_))
+    assert np.all((places >= -1e-9) & (places <= lay.length_m + 1e-9))
+
+
+def test_lessons_repeat_the_stretch_where_the_learner_failed(tiny_world_file, monkeypatch):
+    """lessons: after a check drive failed at s, the learner drives from back_m before s to
+    ahead_m past it, supervised and taught, until it passes with no takeover; the metres
+    count towards the laps taught."""
+    from shoslif_sim.experiments import teach as teach_mod
+    from shoslif_sim.worlds import load_layout
+
+    lay = load_layout(str(tiny_world_file))
+    fails = {"laps_completed": 0, "route_completion": 0.5, "failures": [{"s_m": 9.5}]}
+    monkeypatch.setattr(teach_mod, "drive", lambda *a, **k: fails)  # every check fails
+    agent = StateAgent(tolerance_deg=3.0)
+    settings = {"rounds": 1, "lessons.repeats": 2, "lessons.back_m": 4.0,
+                "lessons.ahead_m": 2.0}  # fmt: skip
+    seen_s = []
+    real_pilot = teach_mod.SupervisedPilot
+
+    class Pilot(real_pilot):
+        def command(self, obs, info, prev_state):
+            seen_s.append(info["s_m"])
+            return super().command(obs, info, prev_state)
+
+    monkeypatch.setattr(teach_mod, "SupervisedPilot", Pilot)
+    res = teach_mod.teach(agent, str(tiny_world_file), settings, seed=3)
+    rows = res["rounds"]
+    assert [len(r["lessons"]) >= 1 for r in rows] == [True, True]  # after both rounds
+    for r in rows:
+        for les in r["lessons"]:
+            assert les["s_m"] == 9.5
+            assert 6.0 <= les["metres"] < 6.0 + 0.1  # the stretch, to within one step
+        assert len(r["lessons"]) <= 2
+        assert all(not x["passed"] for x in r["lessons"][:-1])  # stops once passed
+    metres = sum(les["metres"] for r in rows for les in r["lessons"])
+    assert res["laps_taught"] == pytest.approx(2 + round(metres / lay.length_m, 2))
+    # each lesson's first frame is 4 m before the failure (the learner round's frames start
+    # at the route's start)
+    firsts = [s for i, s in enumerate(seen_s) if i == 0 or abs(s - seen_s[i - 1]) > 1.0]
+    assert any(abs(s - 5.5) < 0.3 for s in firsts)
+    assert sum(abs(s - 5.5) < 0.3 for s in firsts) == sum(len(r["lessons"]) for r in rows)
+    learned = sum(les["accepted"] for r in rows for les in r["lessons"])
+    assert learned + sum(r["accepted"] for r in rows) == agent.n_learned
