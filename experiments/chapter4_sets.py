@@ -99,8 +99,8 @@ class KeptRecorder:
     def __enter__(self):
         learn = type(self.agent).learn
 
-        def recording(image, prev_state, state, heading_correction_deg, *rest, **kw):
-            kept = learn(self.agent, image, prev_state, state, heading_correction_deg, *rest, **kw)
+        def recording(image, prev_state, state, heading_correction_deg, near_states=()):
+            kept = learn(self.agent, image, prev_state, state, heading_correction_deg, near_states)
             if kept:
                 self.frames.append(
                     (np.array(image, copy=True), int(prev_state), int(state),

@@ -27,7 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.envs.backends import require
 from shoslif_sim.envs.config import build_config
-from shoslif_sim.protocols import CameraAware, Introspective, OnlineLearner, PlaceLearner
+from shoslif_sim.protocols import CameraAware, Introspective, OnlineLearner
 from shoslif_sim.registry import AgentSpec, agent_names, spec_of
 from shoslif_sim.vocabulary import A, Command, S
 
@@ -116,18 +116,6 @@ class InterventionSettings(_Settings):
     learn: Literal["all", "taken"] = "all"
 
 
-class LessonSettings(_Settings):
-    """Lessons where the learner failed, as a teacher repeats a hard place: after a round
-    whose check drive (the learner alone) failed at arc length s, the learner drives the
-    stretch from ``back_m`` before s to ``ahead_m`` past it, supervised and taught as in a
-    learner round, at most ``repeats`` times, and stops once it drives the stretch with no
-    takeover.  The lessons' metres count towards the laps taught.  ``repeats`` 0: none."""
-
-    repeats: int = Field(0, ge=0, le=20)
-    back_m: float = Field(8.0, gt=0, le=100)
-    ahead_m: float = Field(3.0, gt=0, le=100)
-
-
 class TeachingSettings(_Settings):
     """How a learner is taught: at most ``rounds`` learner rounds after the teacher's (fewer
     when the learner drives without help, see the module docstring), the fan shots, the
@@ -152,7 +140,6 @@ class TeachingSettings(_Settings):
     intervention: InterventionSettings = InterventionSettings()
     recover_every_m: float | None = Field(None, gt=0)
     transition_margin_m: float = Field(0.0, ge=0, le=10)
-    lessons: LessonSettings = LessonSettings()
 
     @classmethod
     def from_overrides(cls, overrides: dict[str, Any] | None = None) -> TeachingSettings:
@@ -166,17 +153,13 @@ class SupervisedPilot(Pilot):
     teacher's labels; the teacher takes over as ``intervention`` says."""
 
     def __init__(
-        self,
-        agent,
-        intervention: InterventionSettings,
-        transition_margin_m: float = 0.0,
-        places: bool = False,
+        self, agent, intervention: InterventionSettings, transition_margin_m: float = 0.0
     ):
         self.agent, self.settings = agent, intervention
         self.accepted = self.interventions = 0
         self.taking = False
         self.rule = SafetyRule(intervention.safe_lateral_m, intervention.safe_heading_deg)
-        self.near = _NearStates(transition_margin_m, places=places)
+        self.near = _NearStates(transition_margin_m)
 
     def start(self, env, info) -> None:
         self.agent.reset_state()
@@ -203,15 +186,13 @@ class SupervisedPilot(Pilot):
         return c_l
 
 
-def _teacher_round(
-    env, ep: Episode, agent, settings: TeachingSettings, record, places: bool = False
-) -> tuple:
+def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) -> tuple:
     """The teacher drives: every frame is presented (the previous state is the teacher's),
-    with recovery frames and fan shots (and each frame's place, with ``places``); returns
-    (frames, {kind: samples learned}) for the kinds ``drive``, ``recovery`` and ``shot``."""
+    with recovery frames and fan shots; returns (frames, {kind: samples learned}) for the
+    kinds ``drive``, ``recovery`` and ``shot``."""
     fan = settings.fan
     every_recover = settings.recover_every_m
-    near = _NearStates(settings.transition_margin_m, env.layout, places)
+    near = _NearStates(settings.transition_margin_m, env.layout)
     frames = 0
     kept = {"drive": 0, "recovery": 0, "shot": 0}
     last_fan = last_recover = -np.inf
@@ -247,18 +228,16 @@ def _teacher_round(
 
 
 class _NearStates:
-    """The route's keywords for ``learn_frame``: ``{"near_states": ...}``
-    (``transition_margin_m``), the states the route has within the margin of the frame's arc
-    length (none without one); and with ``places``, ``{"s_m": ...}``, that arc length."""
+    """``transition_margin_m``'s keyword for ``learn_frame``: ``{"near_states": ...}``, the
+    states the route has within the margin of the frame's arc length (none without one)."""
 
-    def __init__(self, margin_m: float, layout=None, places: bool = False):
-        self.margin_m, self.layout, self.places = float(margin_m), layout, bool(places)
+    def __init__(self, margin_m: float, layout=None):
+        self.margin_m, self.layout = float(margin_m), layout
 
     def __call__(self, info: dict) -> dict[str, Any]:
-        out: dict[str, Any] = {"s_m": float(info["s_m"])} if self.places else {}
         if not self.margin_m or self.layout is None or "s_m" not in info:
-            return out
-        return {**out, "near_states": self.layout.states_near(info["s_m"], self.margin_m)}
+            return {}
+        return {"near_states": self.layout.states_near(info["s_m"], self.margin_m)}
 
 
 def _present(agent, f: Frame, record: list | None, near: dict | None = None) -> int:
@@ -277,38 +256,6 @@ def _present(agent, f: Frame, record: list | None, near: dict | None = None) -> 
             **(near or {}),
         )
     )
-
-
-LESSON_SEED_KEY = 7  # a lesson's episode: SeedSequence((seed, LESSON_SEED_KEY, round, k))
-
-
-def _lessons(env, agent, settings: TeachingSettings, s_fail_m: float, seed: int, rnd: int,
-             places: bool) -> list[dict[str, Any]]:  # fmt: skip
-    """The lessons (:class:`LessonSettings`) at a check drive's failure at ``s_fail_m``:
-    one row per lesson, with the metres driven, the frames learned and the takeovers."""
-    ls, lay = settings.lessons, env.layout
-    start = s_fail_m - ls.back_m
-    start = start % lay.length_m if lay.closed else max(start, 0.0)
-    stretch = ls.back_m + ls.ahead_m
-    rows = []
-    for k in range(ls.repeats):
-        pilot = SupervisedPilot(agent, settings.intervention, settings.transition_margin_m, places)
-        child = np.random.SeedSequence((int(seed), LESSON_SEED_KEY, int(rnd), k))
-        ep = Episode(env, pilot, seed=int(child.generate_state(1)[0]),
-                     options={"start_s_m": start})  # fmt: skip
-        driven = 0.0
-        for tick in ep:
-            driven = float(tick.info.get("route_progress_m", 0.0))
-            if driven >= stretch:
-                break
-        agent.end_drive()
-        done = driven >= stretch
-        rows.append({"s_m": round(float(s_fail_m), 2), "metres": round(driven, 2),
-                     "accepted": int(pilot.accepted), "interventions": int(pilot.interventions),
-                     "passed": bool(done and pilot.interventions == 0)})  # fmt: skip
-        if rows[-1]["passed"]:
-            break
-    return rows
 
 
 def check_teachable(spec: AgentSpec, settings: TeachingSettings) -> None:
@@ -357,12 +304,7 @@ def teach(
     # the model remembers its camera; the check drives below use it from here on
     if isinstance(agent, CameraAware):
         agent.remember_camera(env.config.camera.model_dump())
-    # a learner of places learns them on this route's arc length (the teacher's)
-    places = isinstance(agent, PlaceLearner) and agent.learn_route(
-        env.layout.length_m, env.layout.closed
-    )
     history = []
-    lesson_m = 0.0
     t0 = time.perf_counter()
     try:
         for rnd, (env_seed, rng) in enumerate(episode_seeds(seed, settings.rounds + 1)):
@@ -370,14 +312,12 @@ def teach(
             pilot = (
                 TeacherPilot(rng)
                 if teacher
-                else SupervisedPilot(
-                    agent, settings.intervention, settings.transition_margin_m, places
-                )
+                else SupervisedPilot(agent, settings.intervention, settings.transition_margin_m)
             )
             with agent.teacher_watching():
                 ep = Episode(env, pilot, seed=env_seed)
                 if teacher:
-                    frames, kept = _teacher_round(env, ep, agent, settings, record, places)
+                    frames, kept = _teacher_round(env, ep, agent, settings, record)
                 else:
                     frames = sum(1 for _ in ep)
                     kept = {"correction": pilot.accepted}
@@ -405,14 +345,6 @@ def teach(
                     "learner_failures": check["failures"],
                 }
             )
-            if settings.lessons.repeats and check["failures"]:
-                with agent.teacher_watching():
-                    lessons = _lessons(
-                        env, agent, settings, check["failures"][0]["s_m"], seed, rnd, places
-                    )
-                history[-1]["lessons"] = lessons
-                history[-1]["accepted_total"] = agent.n_learned
-                lesson_m += sum(r["metres"] for r in lessons)
             if progress:
                 print(
                     f"round {rnd}: {accepted} of {frames} frames learned "
@@ -436,9 +368,6 @@ def teach(
         "converged": final["accepted"] == 0 and final["round"] > 0,
         "tree": agent.learning_stats(),
         "seconds": round(time.perf_counter() - t0, 2),
-        # the rounds' laps, and the lessons' metres in laps
-        "laps_taught": len(history) + round(lesson_m / env.layout.length_m, 2)
-        if lesson_m
-        else len(history),
+        "laps_taught": len(history),
         "teaching": settings.model_dump(mode="json"),
     }

@@ -101,15 +101,6 @@ class StateSettable(Protocol):
 
 
 @runtime_checkable
-class PlaceLearner(Protocol):
-    def learn_route(self, length_m: float, closed: bool) -> bool:
-        """Teaching's route: its length and whether it is a loop.  Returns whether the
-        learner uses places; teaching then gives every frame's arc length (``s_m``) to
-        ``learn_frame``."""
-        ...
-
-
-@runtime_checkable
 class Summarized(Protocol):
     def learning_stats(self) -> dict[str, Any]:
         """Figures of what the agent learned (a tree's nodes and levels, a network's size)."""

@@ -65,7 +65,6 @@ from .preprocess import (
 from .protocols import Introspection
 from .srpt import SRPTRegressor
 from .vocabulary import (
-    CONTROL_HZ,
     N_STATES,
     NOMINAL_SPEED_MPS,
     SLOW_CORRECTION_DEG,
@@ -77,7 +76,6 @@ from .vocabulary import (
 )
 
 ALIGN_MAX_DEG = 18.0  # the largest heading difference alignment looks for
-PLACE_GATE_M = 5.0  # a view seen farther than this from the place estimate is a look-alike
 
 
 @lru_cache(maxsize=8)
@@ -142,9 +140,6 @@ class StateAgent(OnlineTreeAgent):
         global_taper: float = 0.0,
         turn_taper: float | None = None,
         align_fov_deg: float = 0.0,
-        heading_gain: float = 1.0,
-        place_weight: float = 0.0,
-        place_gain: float = 0.1,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -166,17 +161,11 @@ class StateAgent(OnlineTreeAgent):
         self.global_taper = global_taper
         self.turn_taper = turn_taper
         self.align_fov_deg = align_fov_deg
-        self.heading_gain = heading_gain
-        self.place_weight = place_weight
-        self.place_gain = place_gain
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
-    def input_vector(
-        self, image: np.ndarray, prev_state: int, s_m: float | None = None
-    ) -> np.ndarray:
-        """Fig. 4.5: the view chosen by the attention signal, then the previous-state fields;
-        with places on, then the place fields of arc length ``s_m`` (:meth:`place_fields`)."""
+    def input_vector(self, image: np.ndarray, prev_state: int) -> np.ndarray:
+        """Fig. 4.5: the view chosen by the attention signal, then the previous-state fields."""
         img = self.check_image(image)
         if int(prev_state) == A:  # a = 1: the two attention windows
             left, right = attention_windows(img)
@@ -195,100 +184,7 @@ class StateAgent(OnlineTreeAgent):
             part = np.concatenate([g, np.zeros_like(g)])
         fields = np.zeros(N_STATES)
         fields[int(prev_state)] = float(self.state_weight)
-        out = [part.astype(np.float64), fields]
-        if self._placing():
-            out.append(self.place_fields(s_m))
-        return np.concatenate(out)
-
-    # ------------------------------------------------------------------ places
-    def _placing(self) -> bool:
-        """Places are on (``place_weight`` > 0); the values checked."""
-        w, g = self.place_weight, self.place_gain
-        for name, v, lo_open in (("place_weight", w, False), ("place_gain", g, True)):
-            ok = not isinstance(v, bool) and isinstance(v, (int, float)) and np.isfinite(v)
-            if not ok or v < 0 or (lo_open and not 0 < v <= 1):
-                rng = "(0, 1]" if lo_open else ">= 0 (0: off)"
-                raise ValueError(f"{name} must be {rng}; got {v!r}")
-        return float(w) > 0
-
-    def learn_route(self, length_m: float, closed: bool) -> bool:
-        """Teaching says the route's length and whether it is a loop (the frame of the
-        places it then gives with every frame); returns whether this learner uses places."""
-        if not self._placing():
-            return False
-        L = float(length_m)
-        if not np.isfinite(L) or L <= 0:
-            raise ValueError(f"a route's length must be positive; got {length_m!r}")
-        old = getattr(self, "route_", None)
-        new = np.array([L, float(bool(closed))])
-        if old is not None and hasattr(self, "tree_") and not np.allclose(old, new):
-            raise ValueError(
-                f"this model's places are on a route of {old[0]:.2f} m; this one is {L:.2f} m"
-            )
-        self.route_ = new
-        return True
-
-    def place_fields(self, s_m: float | None) -> np.ndarray:
-        """The place part of the input: on a loop of length L, the point of arc length s on a
-        circle of radius ``place_weight * L / (2 pi)`` (so two places ds apart are about
-        ``place_weight * ds`` apart, across the loop's seam too); on an open route,
-        ``[place_weight * s, 0]``."""
-        if s_m is None or not np.isfinite(float(s_m)):
-            raise ValueError(
-                f"place_weight={self.place_weight}: every frame needs its place on the route "
-                f"(s_m); got {s_m!r}"
-            )
-        if getattr(self, "route_", None) is None:
-            raise ValueError("place_weight > 0: no route learned (learn_route; teach gives it)")
-        w, (L, closed) = float(self.place_weight), self.route_
-        if closed:
-            a = 2.0 * np.pi * float(s_m) / L
-            return w * L / (2.0 * np.pi) * np.array([np.cos(a), np.sin(a)])
-        return np.array([w * float(s_m), 0.0])
-
-    def sample_places(self, indices) -> np.ndarray:
-        """The arc lengths of learned samples (in learning order), from their place fields."""
-        X = np.asarray(self.tree_.X_[np.asarray(indices, dtype=np.int64)])[:, -2:]
-        L, closed = self.route_
-        if closed:
-            return np.mod(np.arctan2(X[:, 1], X[:, 0]) * L / (2.0 * np.pi), L)
-        return X[:, 0] / float(self.place_weight)
-
-    def _route_step(self, s_m: float, ds_m: float) -> float:
-        """``s_m + ds_m``, around the loop on a closed route."""
-        L, closed = self.route_
-        return float(np.mod(s_m + ds_m, L)) if closed else float(s_m + ds_m)
-
-    def _route_diff(self, a_m: float, b_m: float) -> float:
-        """``a_m - b_m`` the short way round on a loop."""
-        L, closed = self.route_
-        d = float(a_m) - float(b_m)
-        return float((d + L / 2) % L - L / 2) if closed else d
-
-    def _seen_at(self, image, prev_state: int) -> tuple[float, int]:
-        """Where the view was seen: the arc length (and current state) of the exact nearest
-        sample over the image and state parts alone (the place fields left out, so the
-        estimate does not pull the measurement towards itself)."""
-        x = self.input_vector(image, prev_state, 0.0)[:-2]
-        X = np.asarray(self.tree_.X_[: self.tree_.n_])[:, :-2]
-        j = int(np.argmin(((X - x) ** 2).sum(1)))
-        return float(self.sample_places([j])[0]), int(self.tree_.y_[j, 0])
-
-    def _track_place(self, image) -> float:
-        """The place estimate for this frame: at a drive's start, where the view was seen;
-        then the last estimate moved on by the last command's distance (odometry), and pulled
-        ``place_gain`` of the way towards where the view was seen when that is a junction's
-        (a sample in A or a turn state: a corridor's straight looks alike along its length, so
-        its views would hold the estimate back) within ``PLACE_GATE_M`` (farther, it is taken
-        for a look-alike elsewhere and ignored)."""
-        seen, seen_state = self._seen_at(image, self._state)
-        if self._s_est is None:
-            return seen
-        s_pred = self._route_step(self._s_est, self._ds_m)
-        gap = self._route_diff(seen, s_pred)
-        if seen_state == S or abs(gap) > PLACE_GATE_M:
-            return s_pred
-        return self._route_step(s_pred, float(self.place_gain) * gap)
+        return np.concatenate([part.astype(np.float64), fields])
 
     def _taper_for(self, prev_state: int) -> float:
         """The taper of the global view after ``prev_state`` (see ``_taper_weights``):
@@ -362,26 +258,22 @@ class StateAgent(OnlineTreeAgent):
         max_cols = int(round(ALIGN_MAX_DEG / deg_per_col))
         return deg_per_col * column_shift(strip, self.strips_[idx], max_cols)
 
-    def answer(self, images, prev_states, return_index: bool = False, s_m=None):
+    def answer(self, images, prev_states, return_index: bool = False):
         """The observation-driven model (4.3) as a mapping: for each (I_t, s_{t-1}), the
         current state s_t and the heading the tree retrieves, as driving retrieves them (over
         ``k`` competitive paths) but without the vote or the novelty stop; the state
         prediction of section 4.6.3 (Table 4.1).  With ``return_index``, also the index of
-        each retrieved sample (in learning order).  ``s_m``: each image's place on the route,
-        with places on."""
+        each retrieved sample (in learning order)."""
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         prev = np.asarray(prev_states).reshape(-1)
         if len(prev) != len(images):
             raise ValueError(f"{len(images)} images but {len(prev)} previous states")
-        places = [None] * len(prev) if s_m is None else np.asarray(s_m, np.float64).reshape(-1)
-        if len(places) != len(prev):
-            raise ValueError(f"{len(images)} images but {len(places)} places")
         states = np.empty(len(prev), np.int64)
         headings = np.empty(len(prev), np.float64)
         index = np.empty(len(prev), np.int64)
-        for i, (img, ps, sm) in enumerate(zip(images, prev, places)):
-            x = self.input_vector(img, int(ps), sm)
+        for i, (img, ps) in enumerate(zip(images, prev)):
+            x = self.input_vector(img, int(ps))
             idx, _, states[i], headings[i] = self._answer(x, strip=self._strip(img))
             index[i] = idx[0]
         return (states, headings, index) if return_index else (states, headings)
@@ -393,7 +285,6 @@ class StateAgent(OnlineTreeAgent):
         state: int,
         heading_correction_deg: float,
         near_states: Collection[int] = (),
-        s_m: float | None = None,
     ) -> bool:
         """Section 4.5: discard the sample when the retrieved one has the same current state
         and a heading within tolerance (``tolerance_for(state)``); otherwise learn it.
@@ -406,12 +297,10 @@ class StateAgent(OnlineTreeAgent):
         ``discard_by``: how "the retrieved one" is found.  ``"nearest"``: one path down the
         tree (a near-tie explores both sides).  ``"output"``: as driving finds it, over ``k``
         competitive paths, so that a sample is kept exactly where the driving agent would
-        retrieve a wrong one.
-
-        ``s_m``: the frame's place on the route (the teacher's arc length), with places on."""
+        retrieve a wrong one."""
         if self.discard_by not in ("nearest", "output"):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
-        x = self.input_vector(image, prev_state, s_m)
+        x = self.input_vector(image, prev_state)
         strip = self._strip(image)
         c = np.array([float(state), float(heading_correction_deg)])
         if not hasattr(self, "tree_"):
@@ -443,7 +332,6 @@ class StateAgent(OnlineTreeAgent):
         state: int,
         heading_correction_deg: float,
         near_states: Collection[int] = (),
-        s_m: float | None = None,
     ) -> int:
         """Learn a frame of a teacher drive, in driving order; returns how many were learned.
 
@@ -452,7 +340,7 @@ class StateAgent(OnlineTreeAgent):
         transition as the previous state: a driving agent confirms a transition only after
         the voting's delay, so it must know where to go when it still is in the old state.
         """
-        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states, s_m))
+        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states))
         trace = getattr(self, "_trace", None)
         if int(prev_state) != int(state):
             trace = self._trace = [int(prev_state), int(state), 0]
@@ -460,9 +348,7 @@ class StateAgent(OnlineTreeAgent):
             old, new, age = trace
             if int(state) == new and age < int(self.transition_lag):
                 if age > 0:
-                    n += int(
-                        self.learn(image, old, state, heading_correction_deg, near_states, s_m)
-                    )
+                    n += int(self.learn(image, old, state, heading_correction_deg, near_states))
                 trace[2] += 1
             else:
                 self._trace = None
@@ -475,11 +361,10 @@ class StateAgent(OnlineTreeAgent):
         state: int,
         heading_correction_deg: float,
         near_states: Collection[int] = (),
-        s_m: float | None = None,
     ) -> int:
         """Learn an extra view of the drive's current position (a fan shot): like the drive's
         own frame, it is also presented with the old state while a transition is recent."""
-        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states, s_m))
+        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states))
         trace = getattr(self, "_trace", None)
         # the drive frame of this position has already advanced the trace's age
         if (
@@ -488,7 +373,7 @@ class StateAgent(OnlineTreeAgent):
             and 1 <= trace[2] <= int(self.transition_lag)
             and int(prev_state) != trace[0]
         ):
-            n += int(self.learn(image, trace[0], state, heading_correction_deg, near_states, s_m))
+            n += int(self.learn(image, trace[0], state, heading_correction_deg, near_states))
         return n
 
     def learn_frame(
@@ -500,15 +385,14 @@ class StateAgent(OnlineTreeAgent):
         speed_mps=0.0,
         kind="drive",
         near_states: Collection[int] = (),
-        s_m: float | None = None,
     ) -> int:
         """One frame of teaching (the OnlineLearner protocol): a drive frame as
         :meth:`learn_drive_frame`, a fan shot as :meth:`learn_shot`, a frame of the learner's
-        own drive or a recovery frame as :meth:`learn` (``near_states``, ``s_m``: see there).  The
+        own drive or a recovery frame as :meth:`learn` (``near_states``: see there).  The
         speed is not learned: the navigator's speed follows from its state and heading
         (section 4.5)."""
         kind = self._kind(kind)
-        args = (image, prev_state, state, heading_correction_deg, frozenset(near_states), s_m)
+        args = (image, prev_state, state, heading_correction_deg, frozenset(near_states))
         if kind == "drive":
             return self.learn_drive_frame(*args)
         if kind == "shot":
@@ -577,19 +461,13 @@ class StateAgent(OnlineTreeAgent):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         idx = np.asarray(indices, dtype=np.int64)
         X, y = self.tree_.X_, self.tree_.y_
-        n = self._image_part_size(X.shape[1])
-        prev = np.argmax(np.asarray(X[idx])[:, n : n + N_STATES], axis=1)
+        prev = np.argmax(np.asarray(X[idx])[:, -N_STATES:], axis=1)
         return prev.astype(np.int64), y[idx, 0].astype(np.int64), y[idx, 1].astype(np.float64)
-
-    def _image_part_size(self, input_size: int) -> int:
-        """How much of an input vector of ``input_size`` is its image part (the state fields
-        and, with places on, the two place fields follow it)."""
-        return int(input_size) - N_STATES - (2 if self._placing() else 0)
 
     def correlation(self, x: np.ndarray, idx: int) -> float:
         """Correlation of the image parts of an input and a learned sample: with normalised
         windows, 1 - d^2 / (|x|^2 + |y|^2) over the image part (0 for unrelated images)."""
-        n = self._image_part_size(len(x))
+        n = len(x) - N_STATES
         a, b = x[:n], self.tree_.X_[idx][:n]
         den = float(a @ a + b @ b)
         return 1.0 - float(((a - b) ** 2).sum()) / den if den > 0 else 0.0
@@ -601,8 +479,6 @@ class StateAgent(OnlineTreeAgent):
         self._history = deque(maxlen=int(self.vote_window))
         self._novel = False
         self._last: dict | None = None
-        self._s_est: float | None = None  # the place estimate (places on)
-        self._ds_m = 0.0  # the last command's distance along the route
 
     def force_state(self, state: int) -> None:
         """Set the confirmed state, as if the vote had confirmed it (the votes are kept): a
@@ -629,9 +505,7 @@ class StateAgent(OnlineTreeAgent):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         if not hasattr(self, "_history"):
             self.reset_state()
-        if self._placing():
-            self._s_est = self._track_place(image)
-        x = self.input_vector(image, self._state, self._s_est)
+        x = self.input_vector(image, self._state)
         idx, dist, predicted, heading = self._answer(x, strip=self._strip(image))
         corr = self.correlation(x, int(idx[0]))
         self._novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
@@ -644,9 +518,7 @@ class StateAgent(OnlineTreeAgent):
             "distance": float(dist[0]),
             "correlation": corr,
             "attention": int(self._state == A),
-            **({} if self._s_est is None else {"s_m": self._s_est}),
         }
-        self._ds_m = 0.0
         if self._novel:
             return Command(0.0, 0.0)
         speed = speed_for(
@@ -656,15 +528,7 @@ class StateAgent(OnlineTreeAgent):
             self.slow_speed_mps,
             self.slow_correction_deg,
         )
-        self._ds_m = speed / CONTROL_HZ  # the distance this command drives
-        return Command(self._gain() * float(heading), speed)
-
-    def _gain(self) -> float:
-        """``heading_gain``, checked: a number in (0, 1]."""
-        g = self.heading_gain
-        if isinstance(g, bool) or not isinstance(g, (int, float)) or not 0 < g <= 1:
-            raise ValueError(f"heading_gain must be in (0, 1]; got {g!r}")
-        return float(g)
+        return Command(float(heading), speed)
 
     # ------------------------------------------------------------------ persistence
     @classmethod
@@ -673,8 +537,6 @@ class StateAgent(OnlineTreeAgent):
 
     def _extra_arrays(self) -> dict[str, np.ndarray]:
         out = {"transitions": self.transitions_}
-        if self._placing():
-            out["route"] = self.route_
         if self._aligning():
             out["strips"] = np.asarray(self.strips_, np.float32).reshape(
                 (len(self.strips_), *self._strip_shape())
@@ -690,15 +552,9 @@ class StateAgent(OnlineTreeAgent):
         if np.any(t < 0):
             raise ValueError(f"transitions: expected {N_STATES} x {N_STATES} counts")
         self.transitions_ = t
-        if self._placing():  # the route's length (m) and whether it is a loop
-            r = state_array(arrays, "route", (2,))
-            if not (np.isfinite(r[0]) and r[0] > 0 and r[1] in (0.0, 1.0)):
-                raise ValueError("route: expected [length_m > 0, closed 0 or 1]")
-            self.route_ = r.astype(np.float64)
         if self._aligning():  # a strip for every sample, as the image's
             shape = (int(self.tree_.n_), *self._strip_shape())
             self.strips_ = list(state_array(arrays, "strips", shape).astype(np.float32))
 
     def _input_size(self) -> int:
-        s_m = 0.0 if self._placing() else None
-        return len(self.input_vector(np.zeros(self.image_shape_, np.uint8), 0, s_m))
+        return len(self.input_vector(np.zeros(self.image_shape_, np.uint8), 0))
