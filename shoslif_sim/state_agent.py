@@ -483,10 +483,10 @@ class StateAgent(OnlineTreeAgent):
     def force_state(self, state: int) -> None:
         """Set the confirmed state, as if the vote had confirmed it (the votes are kept): a
         diagnosis that drives with the teacher's states (``drive(oracle_state=True)``)."""
+        if not 0 <= int(state) < N_STATES:  # checked first: a bad state changes nothing
+            raise ValueError(f"a state is 0 to {N_STATES - 1}; got {state!r}")
         if not hasattr(self, "_history"):
             self.reset_state()
-        if not 0 <= int(state) < N_STATES:
-            raise ValueError(f"a state is 0 to {N_STATES - 1}; got {state!r}")
         self._state = int(state)
 
     def introspect(self) -> Introspection:
