@@ -20,7 +20,8 @@ Termination
 Info
     Pose, arc length, lateral offset and heading error to the centre line, the teacher's heading
     correction, speed and state label (and the previous state), the junction and corner being
-    approached, lap and route progress, collision flag and time.
+    approached, lap and route progress, collision flag and time; with a backend that has an
+    odometer, the motion since the last step by it (``odometry_ds_m``, ``odometry_dyaw_rad``).
 Randomness
     ``reset(seed=...)`` draws the start pose, and (when enabled in ``config.randomize``) the
     lighting, the texture variant and the passers-by, plus the sensor noise stream, all from
@@ -264,6 +265,9 @@ class CorridorEnv(gym.Env):
             "rewards": dict(rewards),
             "step": int(getattr(self, "_steps", 0)),
         }
+        odo = reading.detail.get("odometry")
+        if odo is not None:  # the robot's motion since the last reading, by its odometer
+            info.update(odometry_ds_m=float(odo[0]), odometry_dyaw_rad=float(odo[1]))
         if reading.pose is not None:
             info.update(
                 x_m=float(reading.pose.x_m),

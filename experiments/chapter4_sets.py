@@ -99,8 +99,10 @@ class KeptRecorder:
     def __enter__(self):
         learn = type(self.agent).learn
 
-        def recording(image, prev_state, state, heading_correction_deg, near_states=()):
-            kept = learn(self.agent, image, prev_state, state, heading_correction_deg, near_states)
+        def recording(image, prev_state, state, heading_correction_deg, *args, **kwargs):
+            kept = learn(
+                self.agent, image, prev_state, state, heading_correction_deg, *args, **kwargs
+            )
             if kept:
                 self.frames.append(
                     (np.array(image, copy=True), int(prev_state), int(state),

@@ -630,3 +630,20 @@ def test_a_pyserial_url_is_a_link():
     link.write(labmate_frame(0x02))
     assert link.read(6, 1.0) == labmate_frame(0x02)
     link.close()
+
+
+def test_the_reading_has_the_odometers_motion_since_the_last_reading(emulator):
+    b = backend_for(emulator)
+    first = b.reset(None)
+    assert "odometry" not in first.detail  # nothing driven since the reset
+    last = first.pose
+    for cmd in (Command(0.0, 0.4), Command(6.0, 0.3), Command(-6.0, 0.3)):
+        r = b.apply(cmd)
+        ds, dyaw = r.detail["odometry"]
+        # forward: the distance along the mid heading is the displacement's length (to the
+        # codecs' rounding of the pose)
+        moved = np.hypot(r.pose.x_m - last.x_m, r.pose.y_m - last.y_m)
+        assert ds > 0 and ds == pytest.approx(moved, rel=1e-3)
+        assert dyaw == pytest.approx(r.pose.yaw_rad - last.yaw_rad, abs=1e-12)
+        last = r.pose
+    b.close()

@@ -432,8 +432,8 @@ def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_f
 class _Logged(StateAgent):
     """A StateAgent that logs every sample presented to learn()."""
 
-    def learn(self, image, prev_state, state, heading_correction_deg, near_states=()):
-        kept = super().learn(image, prev_state, state, heading_correction_deg, near_states)
+    def learn(self, image, prev_state, state, heading_correction_deg, near_states=(), s_m=None):
+        kept = super().learn(image, prev_state, state, heading_correction_deg, near_states, s_m)
         self.log.append(
             (
                 np.array(image, copy=True),
@@ -748,3 +748,219 @@ def test_alignment_decides_what_is_learned_and_round_trips(tmp_path):
     save_model(bad, aligned.kind(), header["params"], arrays, header["meta"])
     with pytest.raises(ModelFormatError, match="strips"):
         load_agent(bad)
+
+
+# ------------------------------------------------------------------ odometry at junctions
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def test_the_route_heading_is_the_teachers_between_its_poses_across_the_seam():
+    L = 20.0
+    # a circle driven anticlockwise from s = 7 m, one lap: heading 2 pi s / L + pi / 2
+    s = np.mod(7.0 + np.sort(np.random.default_rng(0).uniform(0.0, L + 0.05, 400)), L)
+    true = 2 * np.pi * np.unwrap(s * 2 * np.pi / L) / (2 * np.pi) + np.pi / 2
+    q = np.array([0.0, 0.03, 5.0, 6.99, 7.01, 13.37, 19.95, 20.0, 27.0, -1.0])
+    want = 2 * np.pi * q / L + np.pi / 2
+    # an odometer that turns 19 % too far is calibrated on the lap's whole turn
+    for scale in (1.0, 1.19):
+        ag = StateAgent(odometry_gain=0.5)
+        ag.learn_route(L, True, s, scale * (true - true[0]) + true[0])
+        got = np.array([ag.route_heading(v) for v in q])
+        assert np.abs(_wrap(got - want)).max() < 0.01
+        assert ag.odometry_scale_ == pytest.approx(1.0 / scale, rel=1e-3)
+    assert ag.uses_route() and not StateAgent().uses_route()
+    straight = StateAgent(odometry_gain=0.5)  # an open route heading west
+    straight.learn_route(8.0, False, [0.0, 8.0], [np.pi, -np.pi])  # the same heading, wrapped
+    assert all(abs(_wrap(straight.route_heading(v) - np.pi)) < 1e-9 for v in (0.0, 3.3, 7.9))
+    for n in (200, 370):  # half a lap, and 92 % of one: kept as measured, no calibration
+        part = StateAgent(odometry_gain=0.5)
+        part.learn_route(L, True, s[:n], 1.19 * (true[:n] - true[0]) + true[0])
+        assert part.odometry_scale_ == 1.0
+        assert part.route_heading(s[n // 2]) == pytest.approx(
+            float(_wrap(1.19 * (true[n // 2] - true[0]) + true[0])), abs=0.01
+        )
+    for args, msg in (((0.0, True, s, s), "positive"), ((L, True, s[:3], s[:2]), "two or more"),
+                      ((L, True, [0.0, np.nan], [0.0, 0.0]), "finite")):  # fmt: skip
+        with pytest.raises(ValueError, match=msg):
+            StateAgent(odometry_gain=0.5).learn_route(*args)
+    with pytest.raises(ValueError, match="route is 20.00 m"):
+        ag.learn_route(21.0, True, s, s)
+    for bad in ({"odometry_gain": -0.1}, {"odometry_gain": 1.5}, {"odometry_gain": True},
+                {"place_gain": 0.0}, {"place_gain": float("nan")}):  # fmt: skip
+        with pytest.raises(ValueError, match="_gain"):
+            StateAgent(**bad).uses_route()
+
+
+def test_the_sims_odometer_follows_the_robots_motion(tiny_world_file):
+    from shoslif_sim.envs import CorridorEnv
+
+    env = CorridorEnv(str(tiny_world_file), {"laps": 1})
+    _, info = env.reset(seed=0)
+    assert "odometry_ds_m" not in info  # nothing driven yet
+    poses, odo = [(info["x_m"], info["y_m"], info["yaw_rad"])], []
+    for k in range(40):  # straight, then turning left at 20 degrees/s
+        _, _, _, _, info = env.step([0.0 if k < 20 else 20.0 / 6, 0.3])
+        poses.append((info["x_m"], info["y_m"], info["yaw_rad"]))
+        odo.append((info["odometry_ds_m"], info["odometry_dyaw_rad"]))
+    env.close()
+    p, o = np.array(poses), np.array(odo)
+    moved = np.hypot(*np.diff(p[:, :2], axis=0).T)
+    turned = _wrap(np.diff(p[:, 2]))
+    assert o[:, 0].sum() == pytest.approx(moved.sum(), rel=0.03)
+    assert abs(np.degrees(o[:20, 1].sum() - turned[:20].sum())) < 1.0
+    # turning, the wheels slip: the encoders' turn is the body's to within a third
+    assert o[20:, 1].sum() == pytest.approx(turned[20:].sum(), rel=0.33)
+    assert turned[20:].sum() > np.radians(50)
+
+
+def test_odometry_locks_on_a_junctions_view_and_adds_the_heading_error(tmp_path):
+    from shoslif_sim.io import ModelFormatError, load_model, save_model
+    from shoslif_sim.registry import load_agent
+    from shoslif_sim.state_agent import PLACE_GATE_M
+    from shoslif_sim.vocabulary import CONTROL_HZ
+
+    straight, j1, j2 = (_panorama(k)[:, 30:110] for k in (3, 5, 6))
+    ag = StateAgent(odometry_gain=0.5, place_gain=1.0, novelty_stop=False, tolerance_deg=1.0)
+    # an open route heading 0.3 rad, turning left by 0.5 rad/m from 7 m to 10 m
+    s_m = np.arange(0.0, 20.0, 0.05)
+    ag.learn_route(20.0, False, s_m, 0.3 + 0.5 * np.clip(s_m - 7.0, 0.0, 3.0))
+    assert not ag.route_turns(4.0) and ag.route_turns(8.0) and not ag.route_turns(11.5)
+    with pytest.raises(ValueError, match="needs its place"):
+        ag.learn(straight, S, S, 0.0)
+    ag.learn(straight, S, S, 1.0, s_m=2.0)
+    ag.learn(j1, S, A, 2.0, s_m=4.0)  # a junction's view where the route is straight
+    ag.learn(j2, S, L, 2.0, s_m=8.0)  # one where it turns
+    assert ag.places_ == [2.0, 4.0, 8.0]
+    ag.reset_state()
+    cmd = ag.act(straight)  # a straight's view: no place yet, the retrieved heading
+    assert ag.introspect().answer["s_m"] is None and cmd.heading_correction_deg == 1.0
+    # the first junction's view: the place is its place (the pull is full), where the route
+    # does not turn: held still, the odometer's heading is aligned with the teacher's there
+    for _ in range(2):
+        ag.observe_odometry(0.0, 0.0)
+        assert ag.act(j1).heading_correction_deg == 2.0
+    assert ag.introspect().answer["s_m"] == 4.0
+    # at the second, 4 m on, the route has turned by E = 0.5 rad: each frame adds half of
+    # E less the turns the odometer reports (the commands'), so the command is half the
+    # error left, e_0 = E + 2 degrees, halved each frame
+    heads, last = [], 0.0
+    for _ in range(5):
+        ag.observe_odometry(0.0, np.radians(last))
+        last = ag.act(j2).heading_correction_deg
+        heads.append(last)
+    e0 = np.degrees(0.5) + 2.0 / 0.5  # E plus the retrieved heading over the gain
+    assert heads == pytest.approx([0.5 * e0 * 0.5**n for n in range(5)])
+    assert ag.introspect().answer["s_m"] == 8.0 and ag.introspect().state == L
+    # 3.5 m on by odometry (a straight's view does not pull), the route is straight again:
+    # the retrieved heading
+    ag.observe_odometry(3.5, 0.0)
+    cmd = ag.act(straight)
+    assert ag.introspect().answer["s_m"] == pytest.approx(11.5)
+    assert cmd.heading_correction_deg == 1.0
+    # the place moves on by the odometer's distance; a straight's view does not pull it, nor
+    # a junction's view seen farther than PLACE_GATE_M
+    s0 = ag.introspect().answer["s_m"]
+    ag.observe_odometry(0.05, 0.0)
+    ag.act(straight)
+    assert ag.introspect().answer["s_m"] == pytest.approx(s0 + 0.05)
+    far = _panorama(7)[:, 30:110]
+    ag.learn(far, S, L, 9.0, s_m=19.0)
+    s0 = ag.introspect().answer["s_m"]
+    ag.observe_odometry(0.07, 0.0)
+    ag.act(far)
+    assert 19.0 - s0 > PLACE_GATE_M
+    assert ag.introspect().answer["s_m"] == pytest.approx(s0 + 0.07)
+    with pytest.raises(ValueError, match="finite"):
+        ag.observe_odometry(float("nan"), 0.0)
+    # without an odometer, the motion is the commands' (the distance of the speed)
+    ag.reset_state()
+    ag.act(j1)
+    cmd = ag.act(straight)
+    assert ag.introspect().answer["s_m"] == pytest.approx(4.0 + cmd.speed_mps / CONTROL_HZ)
+    # a model keeps its route and its samples' places; a tampered one is refused
+    path = tmp_path / "o.shoslif"
+    ag.save(path)
+    again = load_agent(path)
+    assert again.places_ == ag.places_ and np.array_equal(again.route_yaw_, ag.route_yaw_)
+    assert again.route_heading(17.0) == pytest.approx(1.8)
+    assert again.odometry_scale_ == 1.0  # an open route: nothing to calibrate on
+    header, arrays = load_model(path, ag.kind())
+    bad = tmp_path / "bad.shoslif"
+    save_model(bad, ag.kind(), header["params"], {**arrays, "places": arrays["places"][:2]},
+               header["meta"])  # fmt: skip
+    with pytest.raises(ModelFormatError, match="places"):
+        load_agent(bad)
+    for name, value, msg in (
+        ("route", np.array([1e13, 1.0]), "route"),  # refused before anything is allocated
+        ("route", np.array([20.0, 0.5]), "route"),
+        ("route_yaw", arrays["route_yaw"][:-1], "route_yaw"),
+        ("odometry_scale", np.array([7.0]), "odometry_scale"),
+        ("odometry_scale", np.array([np.nan]), "odometry_scale"),
+    ):
+        save_model(bad, ag.kind(), header["params"], {**arrays, name: value}, header["meta"])
+        with pytest.raises(ModelFormatError, match=msg):
+            load_agent(bad)
+    # odometry on without a route: a clear error, not a wrong answer
+    bare = StateAgent(odometry_gain=0.5)
+    bare.learn(straight, S, S, 1.0, s_m=2.0)
+    with pytest.raises(ValueError, match="learned no route"):
+        bare.act(straight)
+    with pytest.raises(ValueError, match="a dataset does not hold"):
+        StateAgent(odometry_gain=0.5).fit(None)
+
+
+def test_teaching_gives_a_learner_of_the_route_its_places_and_headings(tiny_world_file):
+    from shoslif_sim.experiments.teach import teach
+    from shoslif_sim.worlds import load_layout
+
+    class Spy(StateAgent):
+        def learn_frame(self, *args, kind="drive", s_m=None, **kwargs):
+            self.got.append((kind, s_m))
+            return super().learn_frame(*args, kind=kind, s_m=s_m, **kwargs)
+
+    agent, record = Spy(odometry_gain=0.5, tolerance_deg=3.0), []
+    agent.got = []
+    settings = {"rounds": 1, "fan.turn_every_m": 1.0, "recover_every_m": 5.0}
+    teach(agent, str(tiny_world_file), settings, seed=1, record=record)
+    lay = load_layout(str(tiny_world_file))
+    assert np.array_equal(agent.route_, [lay.length_m, float(lay.closed)])
+    drives = [f for f in record if f.kind == "drive"]
+    want = np.array([lay.centre.project(*f.pose[:2]).s_m for f in drives])
+    kinds = {k for k, _ in agent.got}
+    assert kinds == {"drive", "shot", "recovery", "correction"}
+    assert all(v is not None and np.isfinite(v) for _, v in agent.got)
+    # the teacher's frames, its shots and recovery frames: each at a drive frame's place
+    taught = np.array([v for k, v in agent.got if k != "correction"])
+    assert np.abs(taught[:, None] - want[None, :]).min(1).max() < 1e-6
+    learner = np.array([v for k, v in agent.got if k == "correction"])
+    assert learner.min() >= 0.0 and learner.max() <= lay.length_m  # the learner's own places
+    assert len(agent.places_) == agent.tree_.n_
+    # the route's heading is the teacher's by the odometer: its true heading at every drive
+    # frame to within the odometer's drift (the wheels slip in turns) and the profile's
+    # spacing (ROUTE_BIN_M, some 1.5 frames, over which the teacher turns up to 11 degrees)
+    err = np.degrees(
+        [abs(_wrap(agent.route_heading(s) - f.pose[2])) for s, f in zip(want, drives)]
+    )
+    assert err.max() < 6.0 and np.median(err) < 2.0
+
+
+def test_a_place_lost_is_found_again_after_junction_views_in_a_row():
+    from shoslif_sim.state_agent import RELOCK_FRAMES
+
+    j1, j2 = _panorama(5)[:, 30:110], _panorama(6)[:, 30:110]
+    ag = StateAgent(odometry_gain=0.5, novelty_stop=False)
+    ag.learn_route(100.0, True, np.arange(0.0, 100.0, 0.5), np.zeros(200))
+    ag.learn(j1, S, L, 0.0, s_m=10.0)
+    ag.learn(j2, S, L, 5.0, s_m=60.0)
+    ag.reset_state()
+    ag.observe_odometry(0.0, 0.0)
+    ag.act(j1)
+    assert ag.introspect().answer["s_m"] == 10.0  # the first fix
+    for k in range(1, RELOCK_FRAMES):  # a junction's view 50 m away: a look-alike, ignored
+        ag.observe_odometry(0.1, 0.0)
+        ag.act(j2)
+        assert ag.introspect().answer["s_m"] == pytest.approx(10.0 + 0.1 * k)
+    ag.observe_odometry(0.1, 0.0)
+    ag.act(j2)  # RELOCK_FRAMES of them in a row: the place was lost; found there
+    assert ag.introspect().answer["s_m"] == 60.0

@@ -160,12 +160,14 @@ class PyBulletBackend:
         proj = self.layout.centre.project(pose.x_m, pose.y_m)
         self._s_hint = proj.s_m
         self.people.reset(self._people_rng, proj.s_m)
+        self._wheels_rad = self._wheel_angles()  # the encoders count from here
         return self._reading(collided=self._contact())
 
     def teleport(self, pose: Pose2D) -> Reading:
         """Place the robot without resetting time or the people (for the fan protocol)."""
         self._place(pose)
         self._hold(0.0, 0.0)
+        self._wheels_rad = self._wheel_angles()  # a teleport is not driven
         return self._reading(collided=False)
 
     def people_positions(self) -> np.ndarray:
@@ -218,7 +220,24 @@ class PyBulletBackend:
             proj = self.layout.centre.project(pose.x_m, pose.y_m, s_hint=self._s_hint)
             self._s_hint = proj.s_m
             self.people.step(self.dt_s, proj.s_m, proj.lateral_m)
-        return Reading(self.render_camera(pos, q), pose, bool(collided), self._t_s, {})
+        detail = {"odometry": self._odometry()}
+        return Reading(self.render_camera(pos, q), pose, bool(collided), self._t_s, detail)
+
+    def _wheel_angles(self) -> tuple[float, float]:
+        """The left and right wheels' angles (rad): the encoders."""
+        cid = self.client
+        return tuple(float(p.getJointState(self.robot, j, physicsClientId=cid)[0])
+                     for j in self.wheels)  # fmt: skip
+
+    def _odometry(self) -> tuple[float, float]:
+        """Wheel odometry since the last reading: (distance m, change of heading rad), from
+        the wheels' turns at the configured radius and base, as the robot's encoders give it
+        (wheel slip included)."""
+        rc = self.robot_cfg
+        (l0, r0), (l1, r1) = self._wheels_rad, self._wheel_angles()
+        self._wheels_rad = (l1, r1)
+        dl, dr = (l1 - l0) * rc.wheel_radius_m, (r1 - r0) * rc.wheel_radius_m
+        return (dl + dr) / 2, (dr - dl) / rc.wheel_base_m
 
     def _contact(self, pose: Pose2D | None = None) -> bool:
         if self.layout.spec.surface == "road":

@@ -388,6 +388,7 @@ class SerialBackend:
         if self.state == "inactive":
             self._guarded(self.activate)
         self._t0 = time.monotonic()
+        self._odo_pose: Pose2D | None = None  # the odometry's pose at the last reading
         time.sleep(self.dt_s)  # a report from after the reset
         self._next_tick = time.monotonic()
         return self._look(time.monotonic() - self.dt_s, collided=False)
@@ -431,13 +432,22 @@ class SerialBackend:
             self._guarded(self._send_stop)
             self.operator.tell("bumper pressed: stopped until the robot is reset")
         image = self._frame(after_s)
+        last = getattr(self, "_odo_pose", None)
+        odometry = {}
+        if state.pose is not None:
+            if last is not None:  # the motion since the last reading with a pose
+                dyaw = (state.pose.yaw_rad - last.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+                mid = last.yaw_rad + dyaw / 2  # signed: along the mid heading, as dead reckoning
+                dx, dy = state.pose.x_m - last.x_m, state.pose.y_m - last.y_m
+                odometry = {"odometry": (dx * math.cos(mid) + dy * math.sin(mid), dyaw)}
+            self._odo_pose = state.pose
         return Reading(
             image,
             state.pose,
             bool(bumped if collided is None else collided),
             time.monotonic() - self._t0,
             {"pose_source": "odometry", "v_mps": state.v_mps, "omega_radps": state.omega_radps,
-             "latched": self._latched, "device_watchdog": state.watchdog_tripped},
+             "latched": self._latched, "device_watchdog": state.watchdog_tripped, **odometry},
         )  # fmt: skip
 
     def _frame(self, after_s: float):
