@@ -27,7 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.envs.backends import require
 from shoslif_sim.envs.config import build_config
-from shoslif_sim.protocols import CameraAware, Introspective, OnlineLearner, RouteLearner
+from shoslif_sim.protocols import CameraAware, Introspective, OnlineLearner
 from shoslif_sim.registry import AgentSpec, agent_names, spec_of
 from shoslif_sim.vocabulary import A, Command, S
 
@@ -41,7 +41,6 @@ from .rollout import (
     drive_frame,
     episode_seeds,
     fan_shots,
-    feed_odometry,
 )
 
 CHECK_SEED_OFFSET = 100  # the learner's drive alone after round r: drive seed seed + 100 + r
@@ -154,17 +153,13 @@ class SupervisedPilot(Pilot):
     teacher's labels; the teacher takes over as ``intervention`` says."""
 
     def __init__(
-        self,
-        agent,
-        intervention: InterventionSettings,
-        transition_margin_m: float = 0.0,
-        places: bool = False,
+        self, agent, intervention: InterventionSettings, transition_margin_m: float = 0.0
     ):
         self.agent, self.settings = agent, intervention
         self.accepted = self.interventions = 0
         self.taking = False
         self.rule = SafetyRule(intervention.safe_lateral_m, intervention.safe_heading_deg)
-        self.near = _NearStates(transition_margin_m, places=places)
+        self.near = _NearStates(transition_margin_m)
 
     def start(self, env, info) -> None:
         self.agent.reset_state()
@@ -176,7 +171,6 @@ class SupervisedPilot(Pilot):
         own = agent.introspect().state if isinstance(agent, Introspective) else None
         prev = prev_state if own is None else own
         c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
-        feed_odometry(agent, info)
         c_l = agent.act(obs)
         if st.mode == "safety":
             self.taking = self.rule(info)
@@ -192,26 +186,18 @@ class SupervisedPilot(Pilot):
         return c_l
 
 
-def _teacher_round(
-    env, ep: Episode, agent, settings: TeachingSettings, record, places: bool = False
-) -> tuple:
+def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) -> tuple:
     """The teacher drives: every frame is presented (the previous state is the teacher's),
-    with recovery frames and fan shots (and each frame's place, with ``places``); returns
-    (frames, {kind: samples learned}, the drive's poses as (arc length, heading) rows) for
-    the kinds ``drive``, ``recovery`` and ``shot``."""
+    with recovery frames and fan shots; returns (frames, {kind: samples learned}) for the
+    kinds ``drive``, ``recovery`` and ``shot``."""
     fan = settings.fan
     every_recover = settings.recover_every_m
-    near = _NearStates(settings.transition_margin_m, env.layout, places)
-    poses = []
-    yaw_odo = None  # the teacher's heading by the odometer, where the backend has one
+    near = _NearStates(settings.transition_margin_m, env.layout)
     frames = 0
     kept = {"drive": 0, "recovery": 0, "shot": 0}
     last_fan = last_recover = -np.inf
     for obs, info, prev, _ in ep:
         frames += 1
-        if "odometry_dyaw_rad" in info:
-            yaw_odo = info["yaw_rad"] if yaw_odo is None else yaw_odo + info["odometry_dyaw_rad"]
-        poses.append((info["s_m"], info["yaw_rad"] if yaw_odo is None else yaw_odo))
         f = drive_frame(obs, info, prev)
         around = near(info)  # the shots below are taken at the same arc length
         kept["drive"] += _present(agent, f, record, around)
@@ -238,22 +224,20 @@ def _teacher_round(
             for s in shots:
                 kept["shot"] += _present(agent, s, record, around)
             last_fan = progress_m
-    return frames, kept, np.asarray(poses, np.float64).reshape(-1, 2)
+    return frames, kept
 
 
 class _NearStates:
-    """The route's keywords for ``learn_frame``: ``{"near_states": ...}``
-    (``transition_margin_m``), the states the route has within the margin of the frame's arc
-    length (none without one); and with ``places``, ``{"s_m": ...}``, that arc length."""
+    """``transition_margin_m``'s keyword for ``learn_frame``: ``{"near_states": ...}``, the
+    states the route has within the margin of the frame's arc length (none without one)."""
 
-    def __init__(self, margin_m: float, layout=None, places: bool = False):
-        self.margin_m, self.layout, self.places = float(margin_m), layout, bool(places)
+    def __init__(self, margin_m: float, layout=None):
+        self.margin_m, self.layout = float(margin_m), layout
 
     def __call__(self, info: dict) -> dict[str, Any]:
-        out: dict[str, Any] = {"s_m": float(info["s_m"])} if self.places else {}
         if not self.margin_m or self.layout is None or "s_m" not in info:
-            return out
-        return {**out, "near_states": self.layout.states_near(info["s_m"], self.margin_m)}
+            return {}
+        return {"near_states": self.layout.states_near(info["s_m"], self.margin_m)}
 
 
 def _present(agent, f: Frame, record: list | None, near: dict | None = None) -> int:
@@ -320,8 +304,6 @@ def teach(
     # the model remembers its camera; the check drives below use it from here on
     if isinstance(agent, CameraAware):
         agent.remember_camera(env.config.camera.model_dump())
-    # a learner of the route gets every frame's place and the teacher's heading along it
-    places = isinstance(agent, RouteLearner) and agent.uses_route()
     history = []
     t0 = time.perf_counter()
     try:
@@ -330,17 +312,12 @@ def teach(
             pilot = (
                 TeacherPilot(rng)
                 if teacher
-                else SupervisedPilot(
-                    agent, settings.intervention, settings.transition_margin_m, places
-                )
+                else SupervisedPilot(agent, settings.intervention, settings.transition_margin_m)
             )
             with agent.teacher_watching():
                 ep = Episode(env, pilot, seed=env_seed)
                 if teacher:
-                    frames, kept, poses = _teacher_round(env, ep, agent, settings, record, places)
-                    if places:
-                        lay = env.layout
-                        agent.learn_route(lay.length_m, lay.closed, poses[:, 0], poses[:, 1])
+                    frames, kept = _teacher_round(env, ep, agent, settings, record)
                 else:
                     frames = sum(1 for _ in ep)
                     kept = {"correction": pilot.accepted}

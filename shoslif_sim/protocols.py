@@ -11,10 +11,6 @@
   :class:`Summarized`: one that reports figures of what it learned.
 * :class:`StateSettable`: an agent with states whose confirmed state can be set from outside
   (``drive``'s oracle-state diagnosis drives it with the teacher's states).
-* :class:`OdometryAware`: an agent that uses the robot's odometer; the closed-loop driver
-  gives it each frame's motion where the backend has one.
-* :class:`RouteLearner`: an on-line learner that also learns the route (every frame's arc
-  length, the teacher's heading along it).
 * :class:`OnlineLearner`: what on-line teaching (thesis chapter 3, section 4.5) needs of a
   learner: one frame learned or rejected at a time, told what kind of frame it is.
 
@@ -101,28 +97,6 @@ class Introspective(Protocol):
 class StateSettable(Protocol):
     def force_state(self, state: int) -> None:
         """Make ``state`` the confirmed state, as if the agent's own decision had made it."""
-        ...
-
-
-@runtime_checkable
-class OdometryAware(Protocol):
-    def observe_odometry(self, ds_m: float, dyaw_rad: float) -> None:
-        """The robot's motion since the last frame by its odometer (distance, change of
-        heading), given before ``act`` when the backend has an odometer."""
-        ...
-
-
-@runtime_checkable
-class RouteLearner(Protocol):
-    """A learner that, where :meth:`uses_route` says so, learns the route as well as the
-    views: teaching then gives every frame's arc length (``learn_frame``'s ``s_m``) and,
-    after the teacher's drive, the teacher's heading along the route."""
-
-    def uses_route(self) -> bool: ...
-
-    def learn_route(self, length_m: float, closed: bool, s_m, yaw_rad) -> None:
-        """The route's length, whether it is a loop, and the teacher's poses along it
-        (arc lengths and headings, e.g. the robot's odometry while the teacher drove)."""
         ...
 
 

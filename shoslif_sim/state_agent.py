@@ -32,19 +32,6 @@ degrees of the sample's pose is answered with as many degrees more to the right,
 teach-and-repeat steers.  Learning uses the aligned answer too, so a view is kept only where
 the aligned answer is wrong.
 
-Odometry at junctions (``odometry_gain`` > 0; a departure from the thesis, off by default):
-a view of a turn's entry from a pose the teacher did not drive is nearer to the teacher's
-straight-ahead views there than to any turning one, so the retrieved heading stops the turn
-(``docs/experiments/any_floor.md``).  With odometry on, each learned sample keeps where on the
-route it was taught (the teacher's arc length), and the model keeps the teacher's heading along
-the route as its odometer measured it (:meth:`StateAgent.learn_route`).  Driving, the agent
-tracks its place by odometry and the places of the junction views it retrieves, keeps its
-odometer's heading aligned with the teacher's on the straights, and where the route turns adds
-``odometry_gain`` times the difference between the teacher's heading there and its own: teach
-and repeat by odometry, at the turns only, with the place found by the views.  The odometer is
-the robot's (:meth:`StateAgent.observe_odometry`; the closed-loop driver gives it where the
-backend has one), else the commands' own motion.
-
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
@@ -78,8 +65,6 @@ from .preprocess import (
 from .protocols import Introspection
 from .srpt import SRPTRegressor
 from .vocabulary import (
-    CONTROL_HZ,
-    MAX_YAW_RATE_DPS,
     N_STATES,
     NOMINAL_SPEED_MPS,
     SLOW_CORRECTION_DEG,
@@ -91,13 +76,6 @@ from .vocabulary import (
 )
 
 ALIGN_MAX_DEG = 18.0  # the largest heading difference alignment looks for
-PLACE_GATE_M = 5.0  # a junction's view seen farther than this from the place estimate: ignored
-ROUTE_BIN_M = 0.1  # the spacing of the teacher's heading profile along the route
-OFFSET_FRAMES = 12  # the frames (2 s) over which odometry's heading is aligned on a straight
-TURN_SPAN_M = 1.0  # the route turns at s when its heading 1 m before and after s differ by
-TURN_MIN_DEG = 15.0  # more than this (the teacher's wobble is a few degrees)
-RELOCK_FRAMES = 12  # junction views in a row seen beyond PLACE_GATE_M: the place is lost
-MAX_ROUTE_M = 1e5  # the longest route a model may hold (a file's claim beyond it is refused)
 
 
 @lru_cache(maxsize=8)
@@ -162,8 +140,6 @@ class StateAgent(OnlineTreeAgent):
         global_taper: float = 0.0,
         turn_taper: float | None = None,
         align_fov_deg: float = 0.0,
-        odometry_gain: float = 0.0,
-        place_gain: float = 0.1,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -185,8 +161,6 @@ class StateAgent(OnlineTreeAgent):
         self.global_taper = global_taper
         self.turn_taper = turn_taper
         self.align_fov_deg = align_fov_deg
-        self.odometry_gain = odometry_gain
-        self.place_gain = place_gain
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
@@ -223,151 +197,6 @@ class StateAgent(OnlineTreeAgent):
         if prev_state not in (S, A) and self.turn_taper is not None:
             return float(self.turn_taper)
         return float(self.global_taper)
-
-    # ------------------------------------------------------------------ odometry at junctions
-    def _odometry(self) -> bool:
-        """Odometry at junctions is on (``odometry_gain`` > 0); the values checked."""
-        g, p = self.odometry_gain, self.place_gain
-        for name, v, lo_open in (("odometry_gain", g, False), ("place_gain", p, True)):
-            ok = not isinstance(v, bool) and isinstance(v, (int, float)) and np.isfinite(v)
-            if not ok or v < 0 or v > 1 or (lo_open and v == 0):
-                rng = "(0, 1]" if lo_open else "[0, 1] (0: off)"
-                raise ValueError(f"{name} must be in {rng}; got {v!r}")
-        return float(g) > 0
-
-    def uses_route(self) -> bool:
-        """Whether teaching must give this learner the route: every frame's arc length
-        (``learn_frame``'s ``s_m``) and the teacher's heading along it (:meth:`learn_route`)."""
-        return self._odometry()
-
-    def learn_route(self, length_m: float, closed: bool, s_m, yaw_rad) -> None:
-        """The teacher's heading along the route, from the poses of its drive in driving
-        order (arc lengths ``s_m``; headings ``yaw_rad`` by the robot's odometer, which
-        drifts as the driving robot's does): kept every ``ROUTE_BIN_M`` as the heading
-        interpolated between the drive's poses (as a unit vector, so across the loop's seam
-        and the heading's wrap alike).  On a loop, the odometer is calibrated on the lap:
-        its turns are scaled so that the lap's net turn is the whole number of turns nearest
-        to it (``odometry_scale_``, which :meth:`observe_odometry` then applies to the
-        robot's); on a loop whose net turn is none (a figure of eight), or with the scale at
-        its bounds, what drift is left is taken out in proportion to the distance driven, as a
-        loop closure.  A drive of less than a lap is kept as measured."""
-        L = float(length_m)
-        if not np.isfinite(L) or not 0 < L <= MAX_ROUTE_M:
-            raise ValueError(f"a route's length must be positive, at most {MAX_ROUTE_M:g} m; "
-                             f"got {length_m!r}")  # fmt: skip
-        s = np.asarray(s_m, np.float64).reshape(-1)
-        yaw = np.asarray(yaw_rad, np.float64).reshape(-1)
-        finite = np.isfinite(s).all() and np.isfinite(yaw).all()
-        if len(s) != len(yaw) or len(s) < 2 or not finite:
-            raise ValueError(
-                f"the route needs two or more finite poses (s_m, yaw_rad); got {len(s)} and "
-                f"{len(yaw)}"
-            )
-        old = getattr(self, "route_", None)
-        new = np.array([L, float(bool(closed))])
-        if old is not None and not np.allclose(old, new):
-            raise ValueError(f"this model's route is {old[0]:.2f} m long; this one is {L:.2f} m")
-        scale = 1.0
-        if closed:
-            driven = np.unwrap(s * (2 * np.pi / L)) * (L / (2 * np.pi))
-            driven -= driven[0]
-            turn = np.unwrap(yaw)
-            net = turn[-1] - turn[0]
-            whole = 2 * np.pi * np.round(net / (2 * np.pi))
-            if driven[-1] >= L - ROUTE_BIN_M:  # a whole lap was driven (a part: no closure)
-                if whole != 0:  # the odometer's turns calibrated on the lap's whole turn
-                    scale = float(np.clip(whole / net, 0.5, 2.0))
-                turn = turn[0] + scale * (turn - turn[0])
-                drift = turn[-1] - turn[0] - whole
-                yaw = turn - drift * driven / driven[-1]
-        grid = np.arange(0.0, L, ROUTE_BIN_M)
-        order = np.argsort(s, kind="stable")
-        period = L if closed else None
-        c = np.interp(grid, s[order], np.cos(yaw[order]), period=period)
-        sn = np.interp(grid, s[order], np.sin(yaw[order]), period=period)
-        self.route_ = new
-        self.route_yaw_ = np.arctan2(sn, c)
-        self.odometry_scale_ = scale
-
-    def route_heading(self, s_m: float) -> float:
-        """The teacher's heading (rad) at arc length ``s_m``, between the profile's points."""
-        L, closed = self.route_
-        n = len(self.route_yaw_)
-        grid = np.arange(n) * ROUTE_BIN_M
-        s = float(np.mod(s_m, L)) if closed else float(s_m)
-        period = L if closed else None
-        c = np.interp(s, grid, np.cos(self.route_yaw_), period=period)
-        sn = np.interp(s, grid, np.sin(self.route_yaw_), period=period)
-        return float(np.arctan2(sn, c))
-
-    def route_turns(self, s_m: float) -> bool:
-        """Whether the route turns at ``s_m``: the teacher's heading ``TURN_SPAN_M`` before
-        and after it differ by more than ``TURN_MIN_DEG``."""
-        a, b = self.route_heading(s_m - TURN_SPAN_M), self.route_heading(s_m + TURN_SPAN_M)
-        return abs(float((b - a + np.pi) % (2 * np.pi) - np.pi)) > np.radians(TURN_MIN_DEG)
-
-    def _route_step(self, s_m: float, ds_m: float) -> float:
-        """``s_m + ds_m``, round the loop on a closed route."""
-        L, closed = self.route_
-        return float(np.mod(s_m + ds_m, L)) if closed else float(s_m + ds_m)
-
-    def _route_diff(self, a_m: float, b_m: float) -> float:
-        """``a_m - b_m``, the short way round on a loop."""
-        L, closed = self.route_
-        d = float(a_m) - float(b_m)
-        return float((d + L / 2) % L - L / 2) if closed else d
-
-    def _track_place(self, idx: int) -> float | None:
-        """The place estimate for this frame, from the retrieved sample ``idx``: none until
-        a junction's view (a sample whose state is not S) is first retrieved, then that
-        view's place; after it, the last estimate moved on by the distance driven since (the
-        odometer's, or the last command's without one) and pulled ``place_gain`` of the way
-        towards where a junction's view was
-        seen, when that is within ``PLACE_GATE_M`` (farther, it is a look-alike elsewhere,
-        unless ``RELOCK_FRAMES`` junction views in a row are: then the place is taken to be
-        lost, and found again at the last one's).  A corridor's straight looks alike along
-        its length, so its views do not pull."""
-        seen, seen_state = float(self.places_[idx]), int(self.tree_.y_[idx, 0])
-        if self._s_est is None:
-            return seen if seen_state != S else None
-        s_pred = self._route_step(self._s_est, self._ds_m)
-        if seen_state == S:
-            return s_pred
-        gap = self._route_diff(seen, s_pred)
-        if abs(gap) > PLACE_GATE_M:
-            self._out_of_gate += 1
-            if self._out_of_gate >= RELOCK_FRAMES:  # lost (a wrong first fix): found again
-                self._out_of_gate, self._yaw_offset = 0, None
-                return seen
-            return s_pred
-        self._out_of_gate = 0
-        return self._route_step(s_pred, float(self.place_gain) * gap)
-
-    def _odometry_term(self) -> float:
-        """The heading to add to the retrieved one (degrees), from odometry: where the route
-        does not turn (:meth:`route_turns`), the robot's heading by odometry is kept in the
-        route's frame by averaging, over ``OFFSET_FRAMES`` frames, its difference from the
-        teacher's heading at the place (the robot wobbles about the corridor's direction as
-        the teacher did); where the route turns, that offset is held and ``odometry_gain``
-        times the difference between the teacher's heading at the place and the robot's is
-        added: the turn the teacher made there, which a view of the turn's entry from a pose
-        the teacher did not drive does not give (``docs/experiments/any_floor.md``)."""
-        self._yaw_odo += self._dyaw_rad
-        if self._s_est is None:
-            return 0.0
-        want = self.route_heading(self._s_est)
-        gap = float((want - self._yaw_odo + np.pi) % (2 * np.pi) - np.pi)
-        if not self.route_turns(self._s_est):
-            if self._yaw_offset is None:
-                self._yaw_offset = gap
-            else:
-                step = (gap - self._yaw_offset + np.pi) % (2 * np.pi) - np.pi
-                self._yaw_offset += float(step) / OFFSET_FRAMES
-            return 0.0
-        if self._yaw_offset is None:  # no straight seen since the place was found
-            return 0.0
-        err = (gap - self._yaw_offset + np.pi) % (2 * np.pi) - np.pi
-        return float(self.odometry_gain) * float(np.degrees(err))
 
     def _tree(self) -> SRPTRegressor:
         # outputs: [state, heading]; learn-or-reject is decided by learn() (same state and a
@@ -456,7 +285,6 @@ class StateAgent(OnlineTreeAgent):
         state: int,
         heading_correction_deg: float,
         near_states: Collection[int] = (),
-        s_m: float | None = None,
     ) -> bool:
         """Section 4.5: discard the sample when the retrieved one has the same current state
         and a heading within tolerance (``tolerance_for(state)``); otherwise learn it.
@@ -469,24 +297,16 @@ class StateAgent(OnlineTreeAgent):
         ``discard_by``: how "the retrieved one" is found.  ``"nearest"``: one path down the
         tree (a near-tie explores both sides).  ``"output"``: as driving finds it, over ``k``
         competitive paths, so that a sample is kept exactly where the driving agent would
-        retrieve a wrong one.
-
-        ``s_m``: the frame's place on the route (the teacher's arc length), which a learned
-        sample keeps with odometry on (:meth:`_track_place`)."""
+        retrieve a wrong one."""
         if self.discard_by not in ("nearest", "output"):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
-        if self._odometry() and (s_m is None or not np.isfinite(float(s_m))):
-            raise ValueError(
-                f"odometry_gain={self.odometry_gain}: every frame needs its place on the route "
-                f"(s_m; teach gives it); got {s_m!r}"
-            )
         x = self.input_vector(image, prev_state)
         strip = self._strip(image)
         c = np.array([float(state), float(heading_correction_deg)])
         if not hasattr(self, "tree_"):
             self._start_tree(self._tree(), image, len(x))
             self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
-            self.strips_, self.places_ = [], []
+            self.strips_ = []
         t = self.tree_
         if t.n_ > 0:
             k = None if self.discard_by == "output" else 1
@@ -495,18 +315,15 @@ class StateAgent(OnlineTreeAgent):
             if same and abs(r_head - heading_correction_deg) <= self.tolerance_for(state):
                 t.skip_one()  # seen, and discarded
                 return False
-        self._learn_sample(x, c, strip, int(prev_state), int(state), s_m)
+        self._learn_sample(x, c, strip, int(prev_state), int(state))
         return True
 
-    def _learn_sample(self, x, c, strip, prev_state: int, state: int, s_m=None) -> None:
-        """Add one sample to the tree (and its strip, with alignment on; its place, with
-        odometry on)."""
+    def _learn_sample(self, x, c, strip, prev_state: int, state: int) -> None:
+        """Add one sample to the tree (and its strip, with alignment on)."""
         self.tree_.learn_one(x, c, force=True)  # counts it as seen
         self.transitions_[prev_state, state] += 1
         if strip is not None:
             self.strips_.append(np.asarray(strip, np.float32))
-        if s_m is not None:
-            self.places_.append(float(s_m))
 
     def learn_drive_frame(
         self,
@@ -515,7 +332,6 @@ class StateAgent(OnlineTreeAgent):
         state: int,
         heading_correction_deg: float,
         near_states: Collection[int] = (),
-        s_m: float | None = None,
     ) -> int:
         """Learn a frame of a teacher drive, in driving order; returns how many were learned.
 
@@ -524,7 +340,7 @@ class StateAgent(OnlineTreeAgent):
         transition as the previous state: a driving agent confirms a transition only after
         the voting's delay, so it must know where to go when it still is in the old state.
         """
-        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states, s_m))
+        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states))
         trace = getattr(self, "_trace", None)
         if int(prev_state) != int(state):
             trace = self._trace = [int(prev_state), int(state), 0]
@@ -532,9 +348,7 @@ class StateAgent(OnlineTreeAgent):
             old, new, age = trace
             if int(state) == new and age < int(self.transition_lag):
                 if age > 0:
-                    n += int(
-                        self.learn(image, old, state, heading_correction_deg, near_states, s_m)
-                    )
+                    n += int(self.learn(image, old, state, heading_correction_deg, near_states))
                 trace[2] += 1
             else:
                 self._trace = None
@@ -547,11 +361,10 @@ class StateAgent(OnlineTreeAgent):
         state: int,
         heading_correction_deg: float,
         near_states: Collection[int] = (),
-        s_m: float | None = None,
     ) -> int:
         """Learn an extra view of the drive's current position (a fan shot): like the drive's
         own frame, it is also presented with the old state while a transition is recent."""
-        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states, s_m))
+        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states))
         trace = getattr(self, "_trace", None)
         # the drive frame of this position has already advanced the trace's age
         if (
@@ -560,7 +373,7 @@ class StateAgent(OnlineTreeAgent):
             and 1 <= trace[2] <= int(self.transition_lag)
             and int(prev_state) != trace[0]
         ):
-            n += int(self.learn(image, trace[0], state, heading_correction_deg, near_states, s_m))
+            n += int(self.learn(image, trace[0], state, heading_correction_deg, near_states))
         return n
 
     def learn_frame(
@@ -572,15 +385,14 @@ class StateAgent(OnlineTreeAgent):
         speed_mps=0.0,
         kind="drive",
         near_states: Collection[int] = (),
-        s_m: float | None = None,
     ) -> int:
         """One frame of teaching (the OnlineLearner protocol): a drive frame as
         :meth:`learn_drive_frame`, a fan shot as :meth:`learn_shot`, a frame of the learner's
-        own drive or a recovery frame as :meth:`learn` (``near_states``, ``s_m``: see there).  The
+        own drive or a recovery frame as :meth:`learn` (``near_states``: see there).  The
         speed is not learned: the navigator's speed follows from its state and heading
         (section 4.5)."""
         kind = self._kind(kind)
-        args = (image, prev_state, state, heading_correction_deg, frozenset(near_states), s_m)
+        args = (image, prev_state, state, heading_correction_deg, frozenset(near_states))
         if kind == "drive":
             return self.learn_drive_frame(*args)
         if kind == "shot":
@@ -600,15 +412,7 @@ class StateAgent(OnlineTreeAgent):
         """The end of a teacher drive (no transition carries over to the next)."""
         self._trace = None
 
-    def _no_places(self) -> None:
-        if self._odometry():
-            raise ValueError(
-                f"odometry_gain={self.odometry_gain} learns each sample's place on the route, "
-                "which a dataset does not hold; teach it (shoslif-sim teach)"
-            )
-
     def partial_fit(self, samples: SampleBatch) -> StateAgent:
-        self._no_places()
         self._learned_images(samples)
         last = None
         for img, ps, st, h, ep, step in zip(
@@ -630,8 +434,7 @@ class StateAgent(OnlineTreeAgent):
         """A tree of every sample given, none discarded: the tree "trained with" a set of
         (I_t, s_{t-1}, s_t, c_t) in section 4.6 (Set 1's ~500 samples), where teaching keeps
         only the samples it answers wrongly (:meth:`learn`)."""
-        self._no_places()
-        for a in ("tree_", "transitions_", "image_shape_", "strips_", "places_"):
+        for a in ("tree_", "transitions_", "image_shape_", "strips_"):
             self.__dict__.pop(a, None)
         self._learned_images(samples)
         for img, ps, st, h in zip(
@@ -641,14 +444,13 @@ class StateAgent(OnlineTreeAgent):
             if not hasattr(self, "tree_"):
                 self._start_tree(self._tree(), img, len(x))
                 self.transitions_ = np.zeros((N_STATES, N_STATES), np.int64)
-                self.strips_, self.places_ = [], []
+                self.strips_ = []
             c = np.array([float(st), float(h)])
             self._learn_sample(x, c, self._strip(img), int(ps), int(st))
         return self
 
     def fit(self, samples: SampleBatch) -> StateAgent:
-        self._no_places()
-        for a in ("tree_", "transitions_", "image_shape_", "strips_", "places_"):
+        for a in ("tree_", "transitions_", "image_shape_", "strips_"):
             self.__dict__.pop(a, None)
         return self.partial_fit(samples)
 
@@ -677,13 +479,6 @@ class StateAgent(OnlineTreeAgent):
         self._history = deque(maxlen=int(self.vote_window))
         self._novel = False
         self._last: dict | None = None
-        self._s_est: float | None = None  # the place estimate (odometry on)
-        self._ds_m = 0.0  # the last command's distance
-        self._yaw_odo = 0.0  # the heading by odometry since the drive's start (rad)
-        self._yaw_offset: float | None = None  # the route's heading less odometry's, on S
-        self._dyaw_rad = 0.0  # the last command's change of heading
-        self._odometer = False  # an odometer gives the motion (observe_odometry)
-        self._out_of_gate = 0  # junction views in a row seen beyond PLACE_GATE_M
 
     def force_state(self, state: int) -> None:
         """Set the confirmed state, as if the vote had confirmed it (the votes are kept): a
@@ -724,23 +519,8 @@ class StateAgent(OnlineTreeAgent):
             "correlation": corr,
             "attention": int(self._state == A),
         }
-        if self._odometry():
-            if getattr(self, "route_yaw_", None) is None:
-                raise not_fitted(
-                    f"odometry_gain={self.odometry_gain}: this agent has learned no route "
-                    "(teach gives it, learn_route)"
-                )
-            self._s_est = self._track_place(int(idx[0]))
-            extra = self._odometry_term()
-            self._last.update(s_m=self._s_est, odometry_deg=extra)
-            heading = float(heading) + extra
-        self._ds_m, self._dyaw_rad = 0.0, 0.0  # the motion is used: until the next
-        by_commands = not self._odometer  # no odometer: the motion is the commands'
         if self._novel:
             return Command(0.0, 0.0)
-        if by_commands:
-            step = MAX_YAW_RATE_DPS / CONTROL_HZ  # the change of heading a command can make
-            self._dyaw_rad = float(np.radians(min(max(float(heading), -step), step)))
         speed = speed_for(
             self._state,
             heading,
@@ -748,24 +528,7 @@ class StateAgent(OnlineTreeAgent):
             self.slow_speed_mps,
             self.slow_correction_deg,
         )
-        if by_commands:
-            self._ds_m = speed / CONTROL_HZ  # the distance this command drives
         return Command(float(heading), speed)
-
-    def observe_odometry(self, ds_m: float, dyaw_rad: float) -> None:
-        """The robot's motion since the last frame by its odometer (the distance driven and
-        the change of heading, e.g. from the wheel encoders), given before :meth:`act`; from
-        the first one on in a drive, it replaces the commands' own motion.  The turn is
-        scaled by the odometer's calibration on the teacher's lap (``odometry_scale_``,
-        :meth:`learn_route`): wheels slip in turns, the same way for the teacher's drive and
-        the robot's."""
-        ds, dy = float(ds_m), float(dyaw_rad)
-        if not (np.isfinite(ds) and np.isfinite(dy)):
-            raise ValueError(f"odometry must be finite; got ds_m={ds_m!r}, dyaw_rad={dyaw_rad!r}")
-        if not hasattr(self, "_history"):
-            self.reset_state()
-        self._odometer = True
-        self._ds_m, self._dyaw_rad = ds, dy * float(getattr(self, "odometry_scale_", 1.0))
 
     # ------------------------------------------------------------------ persistence
     @classmethod
@@ -774,12 +537,6 @@ class StateAgent(OnlineTreeAgent):
 
     def _extra_arrays(self) -> dict[str, np.ndarray]:
         out = {"transitions": self.transitions_}
-        if self._odometry() and getattr(self, "route_yaw_", None) is None:
-            raise not_fitted(f"odometry_gain={self.odometry_gain}: no route learned to save")
-        if self._odometry():
-            out.update(route=self.route_, route_yaw=self.route_yaw_,
-                       places=np.asarray(self.places_, np.float64),
-                       odometry_scale=np.array([self.odometry_scale_]))  # fmt: skip
         if self._aligning():
             out["strips"] = np.asarray(self.strips_, np.float32).reshape(
                 (len(self.strips_), *self._strip_shape())
@@ -795,22 +552,6 @@ class StateAgent(OnlineTreeAgent):
         if np.any(t < 0):
             raise ValueError(f"transitions: expected {N_STATES} x {N_STATES} counts")
         self.transitions_ = t
-        if self._odometry():  # the route, its heading profile and every sample's place
-            r = state_array(arrays, "route", (2,))
-            if not (0 < r[0] <= MAX_ROUTE_M and r[1] in (0.0, 1.0)):
-                raise ValueError(
-                    f"route: expected [0 < length_m <= {MAX_ROUTE_M:g}, closed 0 or 1]"
-                )
-            bins = len(np.arange(0.0, float(r[0]), ROUTE_BIN_M))
-            yaw = state_array(arrays, "route_yaw", (bins,))
-            places = state_array(arrays, "places", (int(self.tree_.n_),))
-            self.route_ = r.astype(np.float64)
-            self.route_yaw_ = yaw.astype(np.float64)
-            self.places_ = [float(v) for v in places]
-            scale = float(state_array(arrays, "odometry_scale", (1,))[0])
-            if not 0.5 <= scale <= 2.0:
-                raise ValueError(f"odometry_scale: expected 0.5 to 2; got {scale}")
-            self.odometry_scale_ = scale
         if self._aligning():  # a strip for every sample, as the image's
             shape = (int(self.tree_.n_), *self._strip_shape())
             self.strips_ = list(state_array(arrays, "strips", shape).astype(np.float32))

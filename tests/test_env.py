@@ -472,3 +472,25 @@ def test_only_an_env_that_renders_keeps_the_path_and_the_drawing_shows_it(render
             assert not np.array_equal(env.render(), before)
     finally:
         env.close()
+
+
+def test_the_sims_odometer_follows_the_robots_motion(tiny_world_file):
+    """info's odometry_ds_m / odometry_dyaw_rad: the wheel encoders' motion since the last
+    step, against the true pose's."""
+    env = CorridorEnv(str(tiny_world_file), {"laps": 1})
+    _, info = env.reset(seed=0)
+    assert "odometry_ds_m" not in info  # nothing driven yet
+    poses, odo = [(info["x_m"], info["y_m"], info["yaw_rad"])], []
+    for k in range(40):  # straight, then turning left at 20 degrees/s
+        _, _, _, _, info = env.step([0.0 if k < 20 else 20.0 / 6, 0.3])
+        poses.append((info["x_m"], info["y_m"], info["yaw_rad"]))
+        odo.append((info["odometry_ds_m"], info["odometry_dyaw_rad"]))
+    env.close()
+    p, o = np.array(poses), np.array(odo)
+    moved = np.hypot(*np.diff(p[:, :2], axis=0).T)
+    turned = (np.diff(p[:, 2]) + np.pi) % (2 * np.pi) - np.pi
+    assert o[:, 0].sum() == pytest.approx(moved.sum(), rel=0.03)
+    assert abs(np.degrees(o[:20, 1].sum() - turned[:20].sum())) < 1.0
+    # turning, the wheels slip: the encoders' turn is the body's to within a third
+    assert o[20:, 1].sum() == pytest.approx(turned[20:].sum(), rel=0.33)
+    assert turned[20:].sum() > np.radians(50)
