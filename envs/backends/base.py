@@ -37,6 +37,8 @@ class Reading:
     pose: Pose2D | None  # ground truth in simulation; None when not known
     collided: bool  # contact with a wall (or off the road) in this period
     t_s: float  # time since the reset
+    # extras by name; "odometry": (distance m, change of heading rad) since the last reading
+    # by the robot's odometer, where the backend has one (the env's info odometry_* keys)
     detail: dict[str, Any] = field(default_factory=dict)
 
 
