@@ -50,6 +50,7 @@ import urllib.request
 from typing import Any
 
 from shoslif_sim.vocabulary import Command, Pose2D, as_command
+from shoslif_sim.worlds.geometry import wrap_angle
 
 from ..config import CameraConfig, RobotConfig, SerialConfig
 from .base import Reading, body_speeds
@@ -228,6 +229,7 @@ class SerialBackend:
         self._sent = (0.0, 0.0)  # the last speeds sent (v, omega)
         self._moving = False
         self._latched = False
+        self._odo_pose: Pose2D | None = None  # the odometry's pose at the last reading
         self._last_send = time.monotonic()
         self._last_frame_t: float | None = None
         self._next_tick = 0.0
@@ -388,7 +390,7 @@ class SerialBackend:
         if self.state == "inactive":
             self._guarded(self.activate)
         self._t0 = time.monotonic()
-        self._odo_pose: Pose2D | None = None  # the odometry's pose at the last reading
+        self._odo_pose = None  # the odometry starts again at the operator's pose
         time.sleep(self.dt_s)  # a report from after the reset
         self._next_tick = time.monotonic()
         return self._look(time.monotonic() - self.dt_s, collided=False)
@@ -432,11 +434,11 @@ class SerialBackend:
             self._guarded(self._send_stop)
             self.operator.tell("bumper pressed: stopped until the robot is reset")
         image = self._frame(after_s)
-        last = getattr(self, "_odo_pose", None)
+        last = self._odo_pose
         odometry = {}
         if state.pose is not None:
             if last is not None:  # the motion since the last reading with a pose
-                dyaw = (state.pose.yaw_rad - last.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+                dyaw = wrap_angle(state.pose.yaw_rad - last.yaw_rad)
                 mid = last.yaw_rad + dyaw / 2  # signed: along the mid heading, as dead reckoning
                 dx, dy = state.pose.x_m - last.x_m, state.pose.y_m - last.y_m
                 odometry = {"odometry": (dx * math.cos(mid) + dy * math.sin(mid), dyaw)}
