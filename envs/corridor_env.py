@@ -21,7 +21,9 @@ Info
     Pose, arc length, lateral offset and heading error to the centre line, the teacher's heading
     correction, speed and state label (and the previous state), the junction and corner being
     approached, lap and route progress, collision flag and time; with a backend that has an
-    odometer, the motion since the last step by it (``odometry_ds_m``, ``odometry_dyaw_rad``).
+    odometer, the motion since the last step by it (``odometry_ds_m``, ``odometry_dyaw_rad``);
+    with one that has a ring of range sensors, their ranges (``sonar_m``, metres from the
+    base's edge, by bearing from ahead, left positive).
 Randomness
     ``reset(seed=...)`` draws the start pose, and (when enabled in ``config.randomize``) the
     lighting, the texture variant and the passers-by, plus the sensor noise stream, all from
@@ -268,6 +270,9 @@ class CorridorEnv(gym.Env):
         odo = reading.detail.get("odometry")
         if odo is not None:  # the robot's motion since the last reading, by its odometer
             info.update(odometry_ds_m=float(odo[0]), odometry_dyaw_rad=float(odo[1]))
+        sonar = reading.detail.get("sonar_m")
+        if sonar is not None:  # the ring of ranges, where the robot has one
+            info["sonar_m"] = tuple(float(r) for r in sonar)
         if reading.pose is not None:
             info.update(
                 x_m=float(reading.pose.x_m),

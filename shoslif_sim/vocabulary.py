@@ -38,6 +38,10 @@ MAX_YAW_RATE_DPS = 45.0
 BASE_WIDTH_M = 0.76  # a square base about 0.76 m wide
 WHEEL_BASE_M = 0.60  # two driven wheels on one axle, plus casters
 WHEEL_RADIUS_M = 0.10
+# the ring of 24 ultrasonic sensors (section 1.6: "placed in a circular pattern", range
+# 10 m): each one's bearing from ahead, left positive, ranges from the base's edge
+SONAR_BEARINGS_DEG = tuple(15.0 * i if i <= 12 else 15.0 * (i - 24) for i in range(24))
+SONAR_MAX_RANGE_M = 10.0
 CONTROL_HZ = 6.0  # the thesis's navigator retrieved at about 6 Hz (section 4.5)
 IMAGE_SHAPE = (60, 80)  # raw camera image, rows x columns, grey
 # a drive's time limit: this many times the time a lap (or the route) takes at the nominal

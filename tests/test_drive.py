@@ -89,3 +89,48 @@ def test_a_failure_is_placed_at_its_junction_only_inside_the_junctions_zone():
     t = next(z for z in gen.zones if z.type == "T" and not z.turns)
     assert failure_place(gen, {"s_m": t.s_enter - 0.5}) == "straight"
     assert failure_place(gen, {"s_m": t.s_enter + 0.1}) == "junction"
+
+
+def test_the_sonar_reflex_pushes_away_from_the_nearer_wall_by_its_closed_form():
+    from shoslif_sim.experiments.rollout import SonarReflex
+    from shoslif_sim.vocabulary import SONAR_BEARINGS_DEG
+
+    b = np.asarray(SONAR_BEARINGS_DEG)
+    rx = SonarReflex()  # front 0.6 m, side 0.25 m, gain 7.5 degrees
+    far = np.full(24, 10.0)
+    cmd = Command(1.5, 0.4)
+    assert rx(cmd, far) == cmd and rx.engaged == 0  # nothing near: unchanged
+    left = far.copy()
+    left[b == 90.0] = 0.1  # a wall 0.1 m to the left: push (0.25 - 0.1) / 0.25 = 0.6
+    assert rx(cmd, left) == pytest.approx(Command(1.5 - 7.5 * 0.6, 0.4))
+    both = left.copy()
+    both[b == -60.0] = 0.2  # and one 0.2 m at -60 deg: d = 0.25 + 0.35 / 4 = 0.3375
+    push_r = (0.3375 - 0.2) / 0.3375
+    assert rx(cmd, both) == pytest.approx(Command(1.5 + 7.5 * (push_r - 0.6), 0.4))
+    ahead = far.copy()
+    ahead[b == 0.0] = 0.3  # a wall ahead, the right side nearer: turn left, half speed
+    ahead[b < 0] = 2.0
+    assert rx(cmd, ahead) == pytest.approx(Command(1.5 + 7.5 * 0.5, 0.4 * 0.5))
+    behind = far.copy()
+    behind[np.abs(b) > 90] = 0.05  # behind the robot: not its business
+    assert rx(cmd, behind) == cmd
+    assert rx.engaged == 3
+    with pytest.raises(ValueError, match="sonar: 23 ranges for 24 bearings"):
+        rx(cmd, far[:-1])
+
+
+class _Drifting(_Agent):
+    """Steers 2 degrees to the left every frame: into the left wall."""
+
+    def act(self, obs):
+        return Command(2.0, 0.4)
+
+
+def test_a_drifting_agent_hits_the_wall_and_with_the_reflex_drives_the_route(tiny_world_file):
+    from shoslif_sim.experiments.drive import drive
+
+    plain = drive(_Drifting(), str(tiny_world_file), 1, seed=0)
+    assert plain["collisions"] == 1 and plain["laps_completed"] == 0
+    kept = drive(_Drifting(), str(tiny_world_file), 1, seed=0, reflex=True)
+    assert kept["collisions"] == 0 and kept["laps_completed"] == 1
+    assert kept["reflex_frames"] > 10

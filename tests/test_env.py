@@ -494,3 +494,39 @@ def test_the_sims_odometer_follows_the_robots_motion(tiny_world_file):
     # turning, the wheels slip: the encoders' turn is the body's to within a third
     assert o[20:, 1].sum() == pytest.approx(turned[20:].sum(), rel=0.33)
     assert turned[20:].sum() > np.radians(50)
+
+
+def test_the_sims_sonar_ranges_are_the_distances_to_the_walls_by_ray_casting(tiny_world_file):
+    """Each sensor's range is the nearest of its cone's three rays (its bearing and +-7.5
+    degrees) from the base's edge to the corridor's walls: checked against the closed-form
+    distance to the straight corridor's side walls (y = +-1.2 m), for the sensors whose rays
+    all meet a side wall within the straight; and in info."""
+    from shoslif_sim.vocabulary import BASE_WIDTH_M, SONAR_BEARINGS_DEG, SONAR_MAX_RANGE_M
+
+    env = CorridorEnv(str(tiny_world_file))
+    env.reset(seed=0)
+    half_w, checked = 1.2, 0
+    for pose in (Pose2D(3.0, 0.0, 0.0), Pose2D(4.0, 0.5, 0.3), Pose2D(3.5, -0.6, -0.5)):
+        ranges = env.backend.teleport(pose).detail["sonar_m"]
+        assert len(ranges) == 24 and all(0 < r <= SONAR_MAX_RANGE_M for r in ranges)
+        for b, got in zip(SONAR_BEARINGS_DEG, ranges, strict=True):
+            br = math.radians(b)
+            edge = (BASE_WIDTH_M / 2) / max(abs(math.cos(br)), abs(math.sin(br)))
+            hits = []
+            for off in (-7.5, 0.0, 7.5):
+                a = pose.yaw_rad + math.radians(b + off)
+                if abs(math.sin(a)) < 1e-6:
+                    break
+                wall = half_w if math.sin(a) > 0 else -half_w
+                t = (wall - pose.y_m) / math.sin(a)  # from the centre to the side wall
+                x = pose.x_m + t * math.cos(a)
+                if not 0.5 < x < 7.0 or t - edge > SONAR_MAX_RANGE_M:
+                    break
+                hits.append(t - edge)
+            else:
+                assert got == pytest.approx(min(hits), abs=0.011), (pose, b)
+                checked += 1
+    assert checked >= 24
+    _, _, _, _, info = env.step(Command(0.0, 0.4))
+    assert len(info["sonar_m"]) == 24 and min(info["sonar_m"]) < 1.2
+    env.close()

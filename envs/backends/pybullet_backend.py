@@ -17,7 +17,14 @@ from importlib import resources
 import numpy as np
 import pybullet as p
 
-from shoslif_sim.vocabulary import Command, Pose2D, as_command
+from shoslif_sim.vocabulary import (
+    BASE_WIDTH_M,
+    SONAR_BEARINGS_DEG,
+    SONAR_MAX_RANGE_M,
+    Command,
+    Pose2D,
+    as_command,
+)
 from shoslif_sim.worlds import Layout, WorldSpec, load_layout
 from shoslif_sim.worlds.builder import World, build, hide_collision_geometry
 
@@ -56,6 +63,15 @@ def load_robot(cid: int, layout: Layout) -> int:
 
 def urdf_path() -> str:
     return str(resources.files("shoslif_sim.envs.backends") / "assets" / "labmate.urdf")
+
+
+SONAR_CONE_DEG = 15.0  # each ultrasonic sensor's cone: the ring's spacing
+SONAR_HEIGHT_M = 0.3  # above the floor: the walls and the passers-by, not the floor
+
+
+def _edge_m(bearing_rad: float) -> float:
+    """Distance from the base's centre to its edge (a BASE_WIDTH_M square) along a bearing."""
+    return (BASE_WIDTH_M / 2) / max(abs(math.cos(bearing_rad)), abs(math.sin(bearing_rad)))
 
 
 class PyBulletBackend:
@@ -220,8 +236,35 @@ class PyBulletBackend:
             proj = self.layout.centre.project(pose.x_m, pose.y_m, s_hint=self._s_hint)
             self._s_hint = proj.s_m
             self.people.step(self.dt_s, proj.s_m, proj.lateral_m)
-        detail = {"odometry": self._odometry()}
+        detail = {"odometry": self._odometry(), "sonar_m": self.sonar(pose)}
         return Reading(self.render_camera(pos, q), pose, bool(collided), self._t_s, detail)
+
+    def sonar(self, pose: Pose2D | None = None) -> tuple[float, ...]:
+        """The ring of ultrasonic sensors (``vocabulary.SONAR_BEARINGS_DEG``): each one's range (m)
+        from the base's edge to the nearest wall or passer-by within its cone (three rays,
+        the middle and +-half the spacing), at most ``SONAR_MAX_RANGE_M``, to the
+        centimetre.  Deterministic: it draws no noise, so the camera's noise and every drive's
+        draws are the same with it or without."""
+        pose = pose or self.pose()
+        starts, ends, edges = [], [], []
+        for b in SONAR_BEARINGS_DEG:
+            edge = _edge_m(math.radians(b))
+            for off in (-SONAR_CONE_DEG / 2, 0.0, SONAR_CONE_DEG / 2):
+                a = pose.yaw_rad + math.radians(b + off)
+                c, s_ = math.cos(a), math.sin(a)
+                r0, r1 = edge + 0.005, edge + SONAR_MAX_RANGE_M
+                starts.append((pose.x_m + r0 * c, pose.y_m + r0 * s_, SONAR_HEIGHT_M))
+                ends.append((pose.x_m + r1 * c, pose.y_m + r1 * s_, SONAR_HEIGHT_M))
+            edges.append(edge)
+        hits = p.rayTestBatch(starts, ends, physicsClientId=self.client)
+        out = []
+        for i in range(len(SONAR_BEARINGS_DEG)):
+            r = min(
+                0.005 + (SONAR_MAX_RANGE_M - 0.005) * h[2] if h[0] >= 0 else SONAR_MAX_RANGE_M
+                for h in hits[3 * i : 3 * i + 3]
+            )
+            out.append(round(min(r, SONAR_MAX_RANGE_M), 2))
+        return tuple(out)
 
     def _wheel_angles(self) -> tuple[float, float]:
         """The left and right wheels' angles (rad): the encoders."""
@@ -297,7 +340,9 @@ class PyBulletBackend:
         return self.camera.form_image(rgba, lt.exposure, self._noise_rng)
 
     def _reading(self, collided: bool) -> Reading:
-        return Reading(self.render_camera(), self.pose(), bool(collided), self._t_s, {})
+        pose = self.pose()
+        detail = {"sonar_m": self.sonar(pose)}
+        return Reading(self.render_camera(), pose, bool(collided), self._t_s, detail)
 
     def close(self) -> None:
         """Disconnect (idempotent); the robot stops with the simulation."""
