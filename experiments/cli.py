@@ -487,16 +487,10 @@ def reproduce(artefacts, quick, out, seed, as_json):
     help="diagnosis: the agent's previous state is the teacher's at every frame (agents "
     "with states), so the failures left are its headings'",
 )
-@click.option(
-    "--reflex",
-    is_flag=True,
-    help="the commands pass through a sonar reflex that keeps the robot off the walls "
-    "(a backend with range sensors; a departure from the thesis)",
-)
 @click.option("--set", "sets", multiple=True, help="env config override key=value")
 @common
 def drive(model, world, laps, randomize, backend, port, camera, codec, operator, trajectory,
-          trace, oracle_state, reflex, sets, seed, as_json):  # fmt: skip
+          trace, oracle_state, sets, seed, as_json):  # fmt: skip
     """Drive laps with a trained agent; failures by lap, corner and pose."""
     from shoslif_sim.envs.backends.capture import CameraError
     from shoslif_sim.envs.backends.serial_backend import BackendFinalized, LinkError
@@ -534,7 +528,6 @@ def drive(model, world, laps, randomize, backend, port, camera, codec, operator,
             backend=backend,
             trace=bool(trace),
             oracle_state=oracle_state,
-            reflex=reflex,
         )
     except (LinkError, BackendFinalized, CameraError) as exc:  # the robot, not the user
         msg = " ".join(str(exc).split())
@@ -626,9 +619,6 @@ TEACH_OPTIONS = (
     ("--fan-turn-shift", "fan.turn_shift_m", dict(callback=_numbers("metres"), help="comma "
      "list, one per turn offset: take each turn view this far left of the centre line "
      "(negative: right) instead of at the robot's position")),
-    ("--fan-turn-lag", "fan.turn_lag_m", dict(callback=_numbers("metres"), help="comma "
-     "list: at each turn fan, also the view of a robot that stopped turning so many metres "
-     "back")),
     ("--fan-shift", "fan.shift_m", dict(callback=_numbers("metres"), help="comma list, one "
      "per straight offset: the same for the straight fans")),
     ("--recover-every", "recover_every_m", dict(type=_POSITIVE, help="state-based learners: "

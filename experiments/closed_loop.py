@@ -102,7 +102,7 @@ def run_cell(cell: dict) -> dict:
         per = {}
         for j, ds in enumerate(drive_seeds):
             per[ds] = drive(agent, world, config.laps, seed=ds, env_config=env,
-                            views=gif if j == 0 else 0, reflex=config.reflex,
+                            views=gif if j == 0 else 0,
                             trajectories=config.outputs.trajectories)  # fmt: skip
         summary = _drives_summary(per)
         if config.supervised:

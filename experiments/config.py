@@ -183,9 +183,7 @@ class ClosedLoopConfig(_Teaches, _Base):
     under each condition, one per seed (each its own start, lighting and passers-by; default:
     one drive, with the cell's seed + 1; none may repeat what learning drew, see
     ``_new_conditions``); ``supervised``: also one supervised lap per
-    condition, the teacher taking over when the robot strays, for the autonomy figure;
-    ``reflex``: the learned agents' drives pass their commands through the sonar reflex
-    (``drive``'s ``reflex``: a departure from the thesis, which steers by the image alone)."""
+    condition, the teacher taking over when the robot strays, for the autonomy figure."""
 
     kind: Literal["closed_loop"]
     worlds: list[str] = Field(min_length=1)
@@ -198,7 +196,6 @@ class ClosedLoopConfig(_Teaches, _Base):
     laps: int = Field(1, ge=1, le=1000)
     drive_seeds: list[Annotated[int, Field(ge=0)]] | None = Field(None, min_length=1)
     supervised: bool = True
-    reflex: bool = False
     outputs: Outputs = Outputs()
 
     _worlds = field_validator("worlds")(_worlds_exist)

@@ -32,7 +32,6 @@ from .rollout import (
     AgentPilot,
     Episode,
     SafetyRule,
-    SonarReflex,
     SupervisedAgentPilot,
     episode_seeds,
 )
@@ -51,7 +50,6 @@ def drive(
     views: int = 0,
     trajectories: bool = False,
     oracle_state: bool = False,
-    reflex: bool = False,
 ) -> dict[str, Any]:
     """Drive ``laps`` laps with ``agent``; returns the figures of the closed-loop drive.
 
@@ -64,9 +62,6 @@ def drive(
     retrieves with the right previous state (and attention) and only its answers' headings
     and the speed are its own.  The failures that remain are the headings'; those that go
     away were the states'.
-
-    ``reflex``: the agent's commands pass through a :class:`~.rollout.SonarReflex`, which
-    keeps the robot off the walls by its range sensors (a backend with a sonar ring).
 
     With ``trace``, also ``result["trace"]``: per step the columns of
     :data:`~shoslif_sim.experiments.rollout.TRACE_COLUMNS` (time, pose, arc length, the
@@ -92,7 +87,7 @@ def drive(
         from tqdm import tqdm
 
         bar = tqdm(total=laps, unit="lap", desc=f"drive {world}", leave=False)
-    pilot = _TimedPilot(agent, oracle_state, SonarReflex() if reflex else None)
+    pilot = _TimedPilot(agent, oracle_state)
     meter = _LapMeter(pilot, lay.closed, bar)
     shown: list = []
     t0 = time.perf_counter()
@@ -169,7 +164,6 @@ def drive(
         "seconds": round(time.perf_counter() - t0, 2),
         **meter.summary(),
         **({"oracle_state": True} if oracle_state else {}),
-        **({"reflex_frames": pilot.reflex.engaged} if reflex else {}),
     }
     if hasattr(env.backend, "link_stats"):  # a real robot: what its link went through
         result["link"] = env.backend.link_stats()
@@ -247,8 +241,8 @@ class _TimedPilot(AgentPilot):
     """An :class:`AgentPilot` that keeps the agent's own time per decision and the
     correlations of its retrievals, for :class:`_LapMeter`."""
 
-    def __init__(self, agent, oracle_state: bool = False, reflex=None):
-        super().__init__(agent, reflex)
+    def __init__(self, agent, oracle_state: bool = False):
+        super().__init__(agent)
         self.oracle_state = bool(oracle_state)
         self.agent_s, self.decisions, self.min_corr = 0.0, 0, np.inf
 

@@ -2,10 +2,9 @@
 
 * :class:`Frame`: one view with the teacher's labels (DESIGN.md, Sample), a drive frame or a
   shot; :func:`frames_to_batch` makes a :class:`~shoslif_sim.data.SampleBatch` of frames.
-* :func:`shot`, :func:`fan_shots` and :func:`late_turn_shots`: views at chosen poses, each
-  labelled by the teacher (section 2.6.1's fan: views of one position at heading offsets from
-  the corridor direction; the poses of a robot that stopped turning); they need a backend
-  that can teleport.
+* :func:`shot` and :func:`fan_shots`: views at chosen poses, each labelled by the teacher
+  (section 2.6.1's fan: views of one position at heading offsets from the corridor
+  direction); they need a backend that can teleport.
 * Pilots, who drive: :class:`TeacherPilot` (the teacher, with the human's wobble or
   without), :class:`AgentPilot` (an agent, which may ask to stop when a view is novel);
   teaching adds its own supervised pilot.
@@ -34,8 +33,7 @@ from shoslif_sim.envs import CorridorEnv, Driver, time_limit_steps
 from shoslif_sim.envs.backends import require
 from shoslif_sim.envs.backends.base import Stoppable
 from shoslif_sim.protocols import Introspection, Introspective
-from shoslif_sim.vocabulary import BASE_WIDTH_M, IMAGE_SHAPE, SONAR_BEARINGS_DEG, Command, Pose2D
-from shoslif_sim.worlds.geometry import wrap_angle
+from shoslif_sim.vocabulary import IMAGE_SHAPE, Command, Pose2D
 
 # ------------------------------------------------------------------------------- frames
 
@@ -154,47 +152,6 @@ def fan_shots(
     return frames
 
 
-def late_turn_shots(
-    env: CorridorEnv,
-    info: dict,
-    prev_state: int,
-    lags_m: Iterable[float],
-    min_turn_deg: float = 5.0,
-    episode: int = 0,
-) -> list[Frame]:
-    """Views of a robot that stopped turning: for each lag d, the pose a robot reaches when it
-    leaves the centre line ``d`` metres before the robot's arc length s and drives straight on
-    (at ``centre(s - d) + d * direction(s - d)``, heading ``yaw(s - d)``), each with the
-    teacher's labels; then the robot is put back where it was.
-
-    A turn that fails is entered from a pose the teacher did not drive, and the robot's view
-    there is nearer to the teacher's views of the turn's start (small corrections) than to any
-    turning one, so it stops turning (``docs/experiments/any_floor.md``).  These are those
-    poses, on the late side of the turn only.  A lag over which the centre line turns by less
-    than ``min_turn_deg`` is skipped (the view would be the centre line's own), and so is a
-    pose whose base (``BASE_WIDTH_M`` square) is not on the floor."""
-    here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
-    centre = env.layout.centre
-    s_m = centre.project(here.x_m, here.y_m, s_hint=info["s_m"]).s_m
-    _, _, yaw_here = centre.at(s_m)
-    half = BASE_WIDTH_M / 2
-    frames = []
-    for d in lags_m:
-        d = float(d)
-        x0, y0, yaw0 = centre.at(s_m - d)
-        if abs(math.degrees(wrap_angle(yaw_here - yaw0))) < min_turn_deg:
-            continue
-        x, y = x0 + d * math.cos(yaw0), y0 + d * math.sin(yaw0)
-        if not all(
-            env.layout.on_floor(x + a, y + b) for a in (-half, half) for b in (-half, half)
-        ):
-            continue
-        frames.append(shot(env, Pose2D(x, y, yaw0), info, prev_state, episode))
-    if frames:
-        env.backend.teleport(here)
-    return frames
-
-
 # ------------------------------------------------------------------------------- pilots
 
 
@@ -236,64 +193,13 @@ class TeacherPilot(Pilot):
         return Command(*(self.driver.command(*c) if self.driver is not None else c))
 
 
-class SonarReflex:
-    """A reflex that keeps the robot off the walls by its ring of range sensors (the env's
-    ``info["sonar_m"]``), under whatever drives it: the layer below the navigator, as in a
-    subsumption architecture.  The thesis's robot had the ring (24 ultrasonic sensors, section
-    1.6), and its closing chapter names range sensors as the means of obstacle avoidance; its
-    navigator steers by the image alone.  This is a departure from it, off unless asked for.
-
-    Each sensor of the front half (bearing b within +-90 degrees of ahead) wants a clearance
-    ``d(b) = side_m + (front_m - side_m) cos^2 b`` from the base's edge; a range r under it
-    pushes ``(d - r) / d`` (0 to 1).  The command's heading change gains ``gain_deg`` times the
-    strongest push from the right less the strongest from the left (away from the nearer
-    wall); the sensor straight ahead pushes towards the side whose ranges (the front half's)
-    are longer.  The speed falls in proportion to the nearest range ahead (within +-30
-    degrees) under ``front_m``, to a quarter at the least.  With every range beyond its
-    clearance the command is unchanged."""
-
-    def __init__(
-        self,
-        bearings_deg=SONAR_BEARINGS_DEG,
-        front_m: float = 0.6,
-        side_m: float = 0.25,
-        gain_deg: float = 7.5,
-    ):
-        b = np.radians(np.asarray(bearings_deg, dtype=float))
-        self.front = np.abs(b) <= np.pi / 2 + 1e-9
-        self.left, self.right = self.front & (b > 1e-9), self.front & (b < -1e-9)
-        self.ahead = np.abs(b) < 1e-9
-        self.near_ahead = np.abs(b) <= np.radians(30.0) + 1e-9
-        self.clearance = side_m + (front_m - side_m) * np.cos(b) ** 2
-        self.front_m, self.gain_deg = float(front_m), float(gain_deg)
-        self.engaged = 0  # frames on which it changed the command
-
-    def __call__(self, command: Command, ranges_m) -> Command:
-        r = np.asarray(ranges_m, dtype=float)
-        if r.shape != self.clearance.shape:
-            raise ValueError(f"sonar: {r.shape[0]} ranges for {self.clearance.size} bearings")
-        push = np.clip((self.clearance - r) / self.clearance, 0.0, 1.0) * self.front
-        if not push.any():
-            return command
-        self.engaged += 1
-        turn = push[self.right].max(initial=0.0) - push[self.left].max(initial=0.0)
-        ahead = push[self.ahead].max(initial=0.0)
-        if ahead > 0:
-            turn += ahead * float(np.sign(r[self.left].sum() - r[self.right].sum()) or 1.0)
-        nearest = float(r[self.near_ahead].min())
-        speed = float(command.speed_mps) * min(1.0, max(0.25, nearest / self.front_m))
-        return Command(float(command.heading_correction_deg) + self.gain_deg * turn, speed)
-
-
 class AgentPilot(Pilot):
-    """An agent drives; an introspective agent that finds the view novel stops the episode.
-    With ``reflex`` (a :class:`SonarReflex`) the agent's command passes through it."""
+    """An agent drives; an introspective agent that finds the view novel stops the episode."""
 
-    def __init__(self, agent, reflex: SonarReflex | None = None):
+    def __init__(self, agent):
         self.agent = agent
         self.introspective = isinstance(agent, Introspective)
         self._status = Introspection()
-        self.reflex = reflex
 
     def start(self, env, info) -> None:
         self.agent.reset_state()
@@ -303,13 +209,7 @@ class AgentPilot(Pilot):
         cmd = self.agent.act(obs)
         if self.introspective:
             self._status = self.agent.introspect()
-        if self._status.novel:
-            return None
-        if self.reflex is not None:
-            if "sonar_m" not in info:
-                raise ValueError("the sonar reflex needs a backend with a ring of range sensors")
-            cmd = self.reflex(cmd, info["sonar_m"])
-        return cmd
+        return None if self._status.novel else cmd
 
     def status(self) -> Introspection:
         return self._status

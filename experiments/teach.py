@@ -41,7 +41,6 @@ from .rollout import (
     drive_frame,
     episode_seeds,
     fan_shots,
-    late_turn_shots,
 )
 
 CHECK_SEED_OFFSET = 100  # the learner's drive alone after round r: drive seed seed + 100 + r
@@ -66,9 +65,7 @@ class FanSettings(_Settings):
     teacher's corrected heading; ``turn_every_m`` and ``turn_offsets_deg`` do the same where
     the state is not S.  ``shift_m`` / ``turn_shift_m`` (one per offset, metres left of the
     centre line) take the views beside the centre line instead of at the robot's position.
-    ``None`` for an interval: no fans there.  ``turn_lag_m`` (with ``turn_every_m``): at each
-    turn fan, also the views of a robot that stopped turning so many metres back
-    (:func:`~.rollout.late_turn_shots`)."""
+    ``None`` for an interval: no fans there."""
 
     every_m: float | None = Field(None, gt=0)
     offsets_deg: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)
@@ -76,19 +73,13 @@ class FanSettings(_Settings):
     turn_every_m: float | None = Field(None, gt=0)
     turn_offsets_deg: tuple[float, ...] = (-20.0, -10.0, 10.0, 20.0)
     turn_shift_m: tuple[float, ...] | None = None
-    turn_lag_m: tuple[float, ...] | None = None
 
     @model_validator(mode="after")
     def _consistent(self):
-        for name in ("offsets_deg", "turn_offsets_deg", "shift_m", "turn_shift_m", "turn_lag_m"):
+        for name in ("offsets_deg", "turn_offsets_deg", "shift_m", "turn_shift_m"):
             v = getattr(self, name)
             if v is not None and not all(np.isfinite(v)):
                 raise ValueError(f"{name} must be finite numbers; got {v}")
-        if self.turn_lag_m is not None:
-            if not all(0 < d <= 5 for d in self.turn_lag_m):
-                raise ValueError(f"turn_lag_m must be in (0, 5] metres; got {self.turn_lag_m}")
-            if self.turn_every_m is None:
-                raise ValueError("turn_lag_m has no effect without turn_every_m")
         for shift, offsets, every in (
             ("shift_m", "offsets_deg", "every_m"),
             ("turn_shift_m", "turn_offsets_deg", "turn_every_m"),
@@ -230,8 +221,6 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
                 fan.turn_offsets_deg if in_turn else fan.offsets_deg,
                 fan.turn_shift_m if in_turn else fan.shift_m,
             )
-            if in_turn and fan.turn_lag_m:
-                shots += late_turn_shots(env, info, prev, fan.turn_lag_m)
             for s in shots:
                 kept["shot"] += _present(agent, s, record, around)
             last_fan = progress_m
