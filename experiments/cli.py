@@ -644,9 +644,9 @@ def teaching_options(fn):
     return fn
 
 
-def _teaching(options: dict[str, Any], teach_sets) -> TeachingSettings:
-    """The teaching settings the options ask for (the rest: the defaults); a bad value is
-    refused naming the options that set it."""
+def _teaching(options: dict[str, Any], teach_sets) -> tuple[TeachingSettings, set[str]]:
+    """The teaching settings the options ask for (the rest: the defaults), and the keys they
+    set; a bad value is refused naming the options that set it."""
     from .teach import TeachingSettings
 
     overrides = {
@@ -654,7 +654,7 @@ def _teaching(options: dict[str, Any], teach_sets) -> TeachingSettings:
     }
     overrides.update(parse_sets(teach_sets, "--teach-set"))
     try:
-        return TeachingSettings.from_overrides(overrides)
+        return TeachingSettings.from_overrides(overrides), set(overrides)
     except ValueError as e:
         named = [o for o, k, _ in TEACH_OPTIONS if re.search(rf"\b{k.split('.')[-1]}\b", str(e))]
         raise click.BadParameter(str(e), param_hint=" / ".join(named) or "--teach-set") from None
@@ -698,9 +698,9 @@ def teach(
     from .teach import teach as run
 
     check_out(out, "--out", "model", overwrite)
-    settings = _teaching(opts, teach_sets)
+    settings, explicit = _teaching(opts, teach_sets)
     try:
-        check_teachable(agent_spec(agent_name), settings)
+        check_teachable(agent_spec(agent_name), settings, explicit)
     except ValueError as e:
         raise click.BadParameter(
             str(e), param_hint="--agent / --recover-every / --transition-margin"

@@ -18,6 +18,7 @@ its defaults here and nowhere else; the CLI, :func:`teach` and the chapters use 
 from __future__ import annotations
 
 import time
+from collections.abc import Collection
 from dataclasses import replace
 from typing import Any, Literal
 
@@ -65,14 +66,19 @@ class FanSettings(_Settings):
     teacher's corrected heading; ``turn_every_m`` and ``turn_offsets_deg`` do the same where
     the state is not S.  ``shift_m`` / ``turn_shift_m`` (one per offset, metres left of the
     centre line) take the views beside the centre line instead of at the robot's position.
-    ``None`` for an interval: no fans there."""
+    ``None`` for an interval: no fans there (and its shifts unused).
 
-    every_m: float | None = Field(None, gt=0)
+    The defaults are chapter 4's fans, which every world of the any-floor yardstick needed
+    (``docs/experiments/any_floor.md``): every 5 m at +-5 and +-10 degrees, and every 0.5 m
+    where the state is not S at +-10 degrees, taken 0.2 m to the side the view turns away
+    from, where a robot that turns early or late finds itself."""
+
+    every_m: float | None = Field(5.0, gt=0)
     offsets_deg: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)
     shift_m: tuple[float, ...] | None = None
-    turn_every_m: float | None = Field(None, gt=0)
-    turn_offsets_deg: tuple[float, ...] = (-20.0, -10.0, 10.0, 20.0)
-    turn_shift_m: tuple[float, ...] | None = None
+    turn_every_m: float | None = Field(0.5, gt=0)
+    turn_offsets_deg: tuple[float, ...] = (10.0, -10.0)
+    turn_shift_m: tuple[float, ...] | None = (0.2, -0.2)
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -85,15 +91,13 @@ class FanSettings(_Settings):
             ("turn_shift_m", "turn_offsets_deg", "turn_every_m"),
         ):
             s = getattr(self, shift)
-            if s is None:
+            if s is None or getattr(self, every) is None:
                 continue
             if len(s) != len(getattr(self, offsets)):
                 raise ValueError(
                     f"{shift} needs one shift per offset of {offsets} "
-                    f"{getattr(self, offsets)}; got {s}"
+                    f"{getattr(self, offsets)}; got {s} (null: views at the robot's position)"
                 )
-            if getattr(self, every) is None:
-                raise ValueError(f"{shift} has no effect without {every}")
         return self
 
 
@@ -110,7 +114,7 @@ class InterventionSettings(_Settings):
     human-gated DAgger (HG-DAgger, Kelly et al. 2019): the learner is taught where its driving
     needed help, not at every frame where its command merely differs from the teacher's."""
 
-    mode: Literal["gap", "safety"] = "gap"
+    mode: Literal["gap", "safety"] = "safety"
     safe_lateral_m: float = Field(0.35, gt=0)
     safe_heading_deg: float = Field(25.0, gt=0)
     learn: Literal["all", "taken"] = "all"
@@ -133,13 +137,21 @@ class TeachingSettings(_Settings):
     nearby zone boundary) and a heading within tolerance is rejected as known.  The teacher's
     zones have sharp boundaries, a convention at the scale of a metre; without a margin, most
     of what the learner rounds keep is answers a few frames early or late at a boundary,
-    which the vote's delay absorbs when driving (``docs/experiments/any_floor.md``)."""
+    which the vote's delay absorbs when driving (``docs/experiments/any_floor.md``).  Both
+    are for learners with states; a learner without states is taught without them.
 
-    rounds: int = Field(8, ge=0, le=1000)
+    The defaults are what the any-floor yardstick measured best on every one of its worlds
+    (``docs/experiments/any_floor.md``): at most 3 learner rounds (4 laps in all, the issue's
+    budget), chapter 4's fans, ``safety`` interventions and recovery frames every 5 m, and the
+    margin 1 m.  The thesis's plain procedure (``gap`` interventions, no fans, no recovery
+    frames, no margin) failed every lap of the yardstick's generated loops.  The thesis's
+    section 4.5 rule is the margin 0."""
+
+    rounds: int = Field(3, ge=0, le=1000)
     fan: FanSettings = FanSettings()
     intervention: InterventionSettings = InterventionSettings()
-    recover_every_m: float | None = Field(None, gt=0)
-    transition_margin_m: float = Field(0.0, ge=0, le=10)
+    recover_every_m: float | None = Field(5.0, gt=0)
+    transition_margin_m: float = Field(1.0, ge=0, le=10)
 
     @classmethod
     def from_overrides(cls, overrides: dict[str, Any] | None = None) -> TeachingSettings:
@@ -258,23 +270,38 @@ def _present(agent, f: Frame, record: list | None, near: dict | None = None) -> 
     )
 
 
-def check_teachable(spec: AgentSpec, settings: TeachingSettings) -> None:
-    """Refuse (``ValueError``) to teach an agent that does not learn on-line, or to give
-    recovery frames or a transition margin to one that does not learn states."""
+STATE_SETTINGS = {
+    "recover_every_m": "recovery frames (recover_every_m) are",
+    "transition_margin_m": "a transition margin (transition_margin_m) is",
+}
+
+
+def check_teachable(
+    spec: AgentSpec, settings: TeachingSettings, explicit: Collection[str] = ()
+) -> None:
+    """Refuse (``ValueError``) to teach an agent that does not learn on-line, or to give one
+    without states the state settings that ``explicit`` (the keys a user set) names: the
+    defaults of those are dropped for it (:func:`settings_for`), a user's request is an
+    error."""
     if "teaching" not in spec.capabilities:
         raise ValueError(
             f"{spec.name} does not learn on-line; teach takes one of "
             f"{', '.join(agent_names('teaching'))}"
         )
-    for key, what in (
-        ("recover_every_m", "recovery frames (recover_every_m) are"),
-        ("transition_margin_m", "a transition margin (transition_margin_m) is"),
-    ):
-        if getattr(settings, key) and "states" not in spec.capabilities:
+    for key, what in STATE_SETTINGS.items():
+        if key in explicit and getattr(settings, key) and "states" not in spec.capabilities:
             raise ValueError(
                 f"{what} for state-based learners "
                 f"({', '.join(agent_names('states'))}), not {spec.name}"
             )
+
+
+def settings_for(spec: AgentSpec, settings: TeachingSettings) -> TeachingSettings:
+    """The settings a learner is taught with: without states, no recovery frames and no
+    transition margin (both are about states)."""
+    if "states" in spec.capabilities:
+        return settings
+    return settings.model_copy(update={"recover_every_m": None, "transition_margin_m": 0.0})
 
 
 def teach(
@@ -293,9 +320,11 @@ def teach(
 
     ``record``: a list that receives every :class:`~.rollout.Frame` the teacher's drive
     presented (drive frames and shots), e.g. to train another agent on the same drive."""
+    explicit = () if isinstance(settings, TeachingSettings) else set(settings or ())
     if not isinstance(settings, TeachingSettings):
         settings = TeachingSettings.from_overrides(settings)
-    check_teachable(spec_of(agent), settings)
+    check_teachable(spec_of(agent), settings, explicit)
+    settings = settings_for(spec_of(agent), settings)
     if not isinstance(agent, OnlineLearner):
         raise ValueError(f"{agent.name} lacks a method of the OnlineLearner protocol")
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})

@@ -17,8 +17,8 @@ Input vector (Fig. 4.5), ``2 x 30 x 40 + 6`` long:
   show the corridor being turned into (``docs/experiments/any_floor.md``);
 * the previous state as six binary fields times ``state_weight``: two samples with different
   previous states are ``state_weight * sqrt(2)`` apart on top of their image distance (with
-  the default 20, about the image distance of views some metres apart), so that retrieval keeps
-  to samples of the same previous state.
+  chapter 4's 40, twice the image distance of views some metres apart), so that retrieval
+  keeps to samples of the same previous state.
 
 Alignment (``align_fov_deg`` > 0; a departure from the thesis, off by default): the retrieved
 sample says where on the route the robot is and what the teacher did there, but not how the
@@ -111,7 +111,12 @@ def vote(history, confirmed: int, min_votes: int = 3) -> int:
 
 
 class StateAgent(OnlineTreeAgent):
-    """``shoslif-state``: state-based SHOSLIF-N, the navigator of chapter 4."""
+    """``shoslif-state``: state-based SHOSLIF-N, the navigator of chapter 4.
+
+    The defaults are chapter 4's navigator (``experiments/configs/chapter4.yaml``: leaf size
+    32, k = 8 paths, 8 degrees' tolerance, state weight 40, the global view tapered) with the
+    turns untapered (``turn_taper=0``), as measured best on the any-floor yardstick
+    (``docs/experiments/any_floor.md``)."""
 
     name = "shoslif-state"
     summary = "state-based SHOSLIF-N: states, attention windows, the stochastic tree (ch. 4)"
@@ -121,11 +126,11 @@ class StateAgent(OnlineTreeAgent):
 
     def __init__(
         self,
-        state_weight: float = 20.0,
-        tolerance_deg: float = 3.0,
-        leaf_size: int = 8,
+        state_weight: float = 40.0,
+        tolerance_deg: float = 8.0,
+        leaf_size: int = 32,
         update: str = "oja",
-        k: int = 1,
+        k: int = 8,
         vote_window: int = 5,
         vote_min: int = 3,
         nominal_speed_mps: float = NOMINAL_SPEED_MPS,
@@ -137,8 +142,8 @@ class StateAgent(OnlineTreeAgent):
         normalize: str = "zscore",
         straight_tolerance_deg: float | None = None,
         discard_by: str = "nearest",
-        global_taper: float = 0.0,
-        turn_taper: float | None = None,
+        global_taper: float = 1.0,
+        turn_taper: float | None = 0.0,
         align_fov_deg: float = 0.0,
         random_state: int = 0,
     ):

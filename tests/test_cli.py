@@ -198,6 +198,14 @@ def test_teach_then_drive(tmp_path, tiny_world_file):
     assert res["rounds"][0]["driver"] == "teacher" and res["rounds"][1]["driver"] == "learner"
     assert 0 < res["rounds"][0]["accepted"] <= res["rounds"][0]["frames"]
     assert res["accepted_samples"] == sum(r["accepted"] for r in res["rounds"])
+    # teach's defaults: chapter 4's fans and safety interventions; no recovery frames or
+    # margin for a learner without states
+    from shoslif_sim.experiments.teach import TeachingSettings
+
+    want = TeachingSettings(rounds=1, recover_every_m=None, transition_margin_m=0.0)
+    assert res["teaching"] == want.model_dump(mode="json")
+    assert res["teaching"]["fan"]["every_m"] == 5.0
+    assert res["teaching"]["intervention"]["mode"] == "safety"
     out = last_json(
         run(
             "drive",

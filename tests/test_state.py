@@ -40,7 +40,7 @@ def test_voting_confirms_a_transition_only_with_more_than_two_votes():
 
 # ------------------------------------------------------------------ attention and the input
 def test_the_input_uses_the_attention_windows_in_state_a():
-    ag = StateAgent(state_weight=20.0, normalize="none")
+    ag = StateAgent(state_weight=20.0, normalize="none", global_taper=0.0)
     img = (np.arange(60 * 80) % 251).reshape(60, 80).astype(np.uint8)
     x_a = ag.input_vector(img, A)
     x_s = ag.input_vector(img, S)
@@ -62,14 +62,15 @@ def test_the_global_taper_weights_the_columns_of_the_global_view():
     g = img.reshape(30, 2, 40, 2).mean(axis=(1, 3))
     z = (g - g.mean()) / g.std()
     hann = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(1, 41) / 41)
+    plain = StateAgent(global_taper=0.0, turn_taper=None)  # untapered
     for t in (0.0, 0.5, 1.0):
         w = z * (1 - t * (1 - hann))[None, :]
         want = (w - w.mean()) / w.std()
         x = StateAgent(global_taper=t).input_vector(img, S)
         assert np.allclose(x[:1200], want.ravel(), atol=1e-5)
-        assert np.array_equal(x[:2400], StateAgent().input_vector(img, S)[:2400]) == (t == 0)
+        assert np.array_equal(x[:2400], plain.input_vector(img, S)[:2400]) == (t == 0)
         assert np.array_equal(
-            StateAgent(global_taper=t).input_vector(img, A), StateAgent().input_vector(img, A)
+            StateAgent(global_taper=t).input_vector(img, A), plain.input_vector(img, A)
         )
     # a dark door passing at the edge moves the tapered input far less than the plain one
     door = img.copy()
@@ -88,7 +89,7 @@ def test_the_global_taper_weights_the_columns_of_the_global_view():
     for turn in (2, 3, 4, 5):
         tt = StateAgent(global_taper=1.0, turn_taper=0.0)
         assert np.array_equal(tt.input_vector(img, turn)[:2400],
-                              StateAgent().input_vector(img, turn)[:2400])  # fmt: skip
+                              plain.input_vector(img, turn)[:2400])  # fmt: skip
         assert np.array_equal(tt.input_vector(img, S), StateAgent(global_taper=1.0)
                               .input_vector(img, S))  # fmt: skip
         half = StateAgent(global_taper=0.0, turn_taper=0.5).input_vector(img, turn)
@@ -152,7 +153,10 @@ def test_agent_learns_drives_and_round_trips(tmp_path):
     with tempfile.TemporaryDirectory() as d:
         collect("eb2_corner", 1, "continuous", f"{d}/ds", seed=3, spacing_m=0.1)
         b = open_dataset(f"{d}/ds").load()
-    ag = StateAgent(tolerance_deg=3.0)
+    # the thesis's navigator (untapered: with chapter 4's taper, the defaults, a noise image
+    # can correlate above the novelty threshold with the nearest of many samples)
+    ag = StateAgent(tolerance_deg=3.0, state_weight=20.0, leaf_size=8, k=1, global_taper=0.0,
+                    turn_taper=None)  # fmt: skip
     ag.fit(b)
     n_trans = int(np.sum(b.prev_state != b.state))
     # every frame is presented, plus up to transition_lag frames again after a transition;
@@ -243,7 +247,7 @@ def test_teaching_gives_the_learner_the_states_near_each_frame(tiny_world_file):
     agent, record = Near(tolerance_deg=3.0), []
     agent.got = []
     settings = {"rounds": 0, "transition_margin_m": 1.0, "fan.turn_every_m": 0.5,
-                "fan.turn_offsets_deg": [10.0]}  # fmt: skip
+                "fan.turn_offsets_deg": [10.0], "fan.turn_shift_m": None}  # fmt: skip
     teach(agent, str(tiny_world_file), settings, seed=2, record=record)
     lay = load_layout(str(tiny_world_file))
     got = [g for g in agent.got if g[0] in ("drive", "shot")]
@@ -257,7 +261,7 @@ def test_teaching_gives_the_learner_the_states_near_each_frame(tiny_world_file):
         assert kind == "shot" or f.state in near
     assert sum(len(n) > 1 for k, n in got if k == "drive") >= 10  # the boundaries' frames
     # a learner round
-    pilot = SupervisedPilot(agent, InterventionSettings(), transition_margin_m=1.0)
+    pilot = SupervisedPilot(agent, InterventionSettings(mode="gap"), transition_margin_m=1.0)
     pilot.start(SimpleNamespace(layout=lay), {})
     agent.got = []
     z = lay.zones[0]
@@ -267,16 +271,28 @@ def test_teaching_gives_the_learner_the_states_near_each_frame(tiny_world_file):
     assert agent.got == [("correction", frozenset({S, A}))]
 
 
-def test_teach_refuses_recovery_frames_for_a_stateless_learner():
-    from shoslif_sim.experiments.teach import teach
+def test_a_stateless_learner_is_taught_without_recovery_frames_or_a_margin(tiny_world_file):
+    """recover_every_m and transition_margin_m are about states: asked for a learner without
+    states they are refused before anything is learned; their defaults are dropped for it
+    (its result says so), while a state-based learner taught alike gets its recovery frames."""
+    from shoslif_sim.experiments.teach import TeachingSettings, teach
     from shoslif_sim.registry import make_agent
 
     agent = make_agent("shoslif-incremental", {})
-    with pytest.raises(ValueError, match="recover_every_m"):
-        teach(agent, "eb2_corner", {"rounds": 1, "recover_every_m": 5.0})
-    with pytest.raises(ValueError, match="transition_margin_m"):
-        teach(agent, "eb2_corner", {"rounds": 1, "transition_margin_m": 1.0})
+    for key, value in (("recover_every_m", 5.0), ("transition_margin_m", 1.0)):
+        with pytest.raises(ValueError, match=key):
+            teach(agent, str(tiny_world_file), {"rounds": 0, key: value})
     assert not hasattr(agent, "tree_")  # refused before learning anything
+    d = TeachingSettings()
+    assert d.recover_every_m and d.transition_margin_m  # the defaults have both
+    plain = teach(agent, str(tiny_world_file), {"rounds": 0}, seed=2)
+    assert plain["teaching"]["recover_every_m"] is None
+    assert plain["teaching"]["transition_margin_m"] == 0.0
+    assert plain["rounds"][0]["accepted_by_kind"]["recovery"] == 0
+    stated = teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file), {"rounds": 0}, seed=2)
+    assert stated["teaching"]["recover_every_m"] == d.recover_every_m
+    assert stated["teaching"]["transition_margin_m"] == d.transition_margin_m
+    assert stated["rounds"][0]["accepted_by_kind"]["recovery"] >= 1
 
 
 def _fanned(world, **settings):
@@ -287,7 +303,7 @@ def _fanned(world, **settings):
 
     record: list = []
     fans = {"rounds": 0, "fan.every_m": 2.0, "fan.offsets_deg": (-10.0, 10.0)}
-    fans["fan.turn_every_m"] = 0.5
+    fans["fan.turn_every_m"], fans["fan.turn_shift_m"] = 0.5, None  # at the robot's position
     res = teach(StateAgent(tolerance_deg=3.0), str(world), {**fans, **settings}, seed=2,
                 record=record)  # fmt: skip
     return record, res
@@ -383,7 +399,6 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
             "fan.offsets_deg": (10.0, -10.0),
             "fan.shift_m": (0.2, np.nan),
         },
-        "turn_shift_m has no effect without turn_every_m": {"fan.turn_shift_m": (0.2, -0.2, 0, 0)},
     }
     for message, settings in refused.items():
         agent = StateAgent()
@@ -459,7 +474,13 @@ def test_recovery_frames_are_straight_views_presented_after_a(tiny_world_file):
         teach(
             agent,
             str(tiny_world_file),
-            {"rounds": 0, "recover_every_m": every_m},
+            {
+                "rounds": 0,
+                "recover_every_m": every_m,
+                "transition_margin_m": 0.0,
+                "fan.every_m": None,
+                "fan.turn_every_m": None,
+            },  # fmt: skip
             seed=2,
             record=record,
         )

@@ -29,6 +29,7 @@ settings:
     tolerance_deg: 8.0
     state_weight: 40.0
     global_taper: 1.0
+    turn_taper: null   # the turns tapered too, as the straights
   stateless:           # shoslif-mdf
     k: 4
   # section 4.6.3: the MLP (ALVINN) and the RBF network (ROBIN), trained on the frames of the
@@ -50,6 +51,7 @@ settings:
     intervention:
       mode: safety     # the teacher takes the joystick when the robot strays
     recover_every_m: 5.0
+    transition_margin_m: 0.0   # section 4.5's rule
   quick:               # --quick: the same loop and states, smaller: one lap each, the
     # teacher's lap alone (no learner round), sparser fans, and the fish-eye made of two
     # yawed renders instead of the reference renderer (as the ann chapter's quick sets)

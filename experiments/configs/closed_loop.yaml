@@ -8,7 +8,8 @@ seeds: [0, 1, 2]
 worlds: [eb2_corner, "random:3", eb3_loop, square_road]   # random:3: right turns, X junctions
 agents:
   - name: shoslif-state                      # chapter 4's navigator and teaching
-    params: {leaf_size: 32, k: 8, tolerance_deg: 8.0, state_weight: 40.0, global_taper: 1.0}
+    params: {leaf_size: 32, k: 8, tolerance_deg: 8.0, state_weight: 40.0, global_taper: 1.0,
+             turn_taper: null}
   - name: shoslif-incremental                # chapter 3: taught on line, one learner round
     params: {k: 4, tolerance_deg: 3.0}
     teaching: {intervention.mode: gap, recover_every_m: null}
@@ -33,6 +34,7 @@ teaching:
   fan: {every_m: 5.0, turn_every_m: 0.5, turn_offsets_deg: [10.0, -10.0], turn_shift_m: [0.2, -0.2]}
   intervention: {mode: safety}
   recover_every_m: 5.0
+  transition_margin_m: 0.0
 data:
   protocol: continuous
   laps: 2

@@ -19,4 +19,9 @@ agents:
     params: {k: 4}
 env: {camera.fisheye: true, camera.fov_deg: 120.0}
 data: {protocol: continuous, laps: 2, spacing_m: 0.3}
-teaching: {rounds: 0}
+teaching:                              # the teacher's lap, plain: no fans, no recovery
+  rounds: 0
+  fan: {every_m: null, turn_every_m: null}
+  intervention: {mode: gap}
+  recover_every_m: null
+  transition_margin_m: 0.0

@@ -11,7 +11,8 @@ seeds: [0]                   # the teaching seed
 worlds: [eb3_loop]
 agents:
   - name: shoslif-state
-    params: {leaf_size: 32, k: 8, tolerance_deg: 8.0, state_weight: 40.0, global_taper: 1.0}
+    params: {leaf_size: 32, k: 8, tolerance_deg: 8.0, state_weight: 40.0, global_taper: 1.0,
+             turn_taper: null}
 env:
   camera.fisheye: true       # the thesis's 3.6 mm fish-eye (appendix B)
   camera.fov_deg: 120.0
@@ -27,6 +28,7 @@ teaching:                    # chapter 4's
         turn_shift_m: [0.2, -0.2]}
   intervention: {mode: safety}
   recover_every_m: 5.0
+  transition_margin_m: 0.0
 laps: 30
 drive_seeds: [8]             # a drive seed that no other eb3_loop figure uses
 supervised: false
