@@ -70,8 +70,9 @@ class FanSettings(_Settings):
 
     The defaults are chapter 4's fans, which every world of the any-floor yardstick needed
     (``docs/experiments/any_floor.md``): every 5 m at +-5 and +-10 degrees, and every 0.5 m
-    where the state is not S at +-10 degrees, taken 0.2 m to the side the view turns away
-    from, where a robot that turns early or late finds itself."""
+    where the state is not S at +-10 degrees, each taken 0.2 m to the side it is turned to
+    (the view turned left, 0.2 m left of the centre line), where a robot that turns early or
+    late finds itself."""
 
     every_m: float | None = Field(5.0, gt=0)
     offsets_deg: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)

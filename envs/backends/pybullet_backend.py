@@ -246,7 +246,7 @@ class PyBulletBackend:
         centimetre.  Deterministic: it draws no noise, so the camera's noise and every drive's
         draws are the same with it or without."""
         pose = pose or self.pose()
-        starts, ends, edges = [], [], []
+        starts, ends = [], []
         for b in SONAR_BEARINGS_DEG:
             edge = _edge_m(math.radians(b))
             for off in (-SONAR_CONE_DEG / 2, 0.0, SONAR_CONE_DEG / 2):
@@ -255,7 +255,6 @@ class PyBulletBackend:
                 r0, r1 = edge + 0.005, edge + SONAR_MAX_RANGE_M
                 starts.append((pose.x_m + r0 * c, pose.y_m + r0 * s_, SONAR_HEIGHT_M))
                 ends.append((pose.x_m + r1 * c, pose.y_m + r1 * s_, SONAR_HEIGHT_M))
-            edges.append(edge)
         hits = p.rayTestBatch(starts, ends, physicsClientId=self.client)
         out = []
         for i in range(len(SONAR_BEARINGS_DEG)):
