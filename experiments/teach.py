@@ -68,8 +68,8 @@ class FanSettings(_Settings):
     centre line) take the views beside the centre line instead of at the robot's position.
     ``None`` for an interval: no fans there (and its shifts unused).
 
-    The defaults are chapter 4's fans, which every world of the any-floor yardstick needed
-    (``docs/experiments/any_floor.md``): every 5 m at +-5 and +-10 degrees, and every 0.5 m
+    The defaults are chapter 4's fans, part of the teaching the any-floor yardstick measured
+    best (``docs/experiments/any_floor.md``): every 5 m at +-5 and +-10 degrees, and every 0.5 m
     where the state is not S at +-10 degrees, each taken 0.2 m to the side it is turned to
     (the view turned left, 0.2 m left of the centre line), where a robot that turns early or
     late finds itself."""
@@ -141,7 +141,7 @@ class TeachingSettings(_Settings):
     which the vote's delay absorbs when driving (``docs/experiments/any_floor.md``).  Both
     are for learners with states; a learner without states is taught without them.
 
-    The defaults are what the any-floor yardstick measured best on every one of its worlds
+    The defaults are the best the any-floor yardstick has measured over its worlds
     (``docs/experiments/any_floor.md``): at most 3 learner rounds (4 laps in all, the issue's
     budget), chapter 4's fans, ``safety`` interventions and recovery frames every 5 m, and the
     margin 1 m.  The thesis's plain procedure (``gap`` interventions, no fans, no recovery

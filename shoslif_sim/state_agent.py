@@ -115,7 +115,7 @@ class StateAgent(OnlineTreeAgent):
 
     The defaults are chapter 4's navigator (``experiments/configs/chapter4.yaml``: leaf size
     32, k = 8 paths, 8 degrees' tolerance, state weight 40, the global view tapered) with the
-    turns untapered (``turn_taper=0``), as measured best on the any-floor yardstick
+    turns untapered (``turn_taper=0``), the best the any-floor yardstick has measured
     (``docs/experiments/any_floor.md``)."""
 
     name = "shoslif-state"
