@@ -271,9 +271,10 @@ def _present(agent, f: Frame, record: list | None, near: dict | None = None) -> 
     )
 
 
+# the settings about states: what each is, and its value when off
 STATE_SETTINGS = {
-    "recover_every_m": "recovery frames (recover_every_m) are",
-    "transition_margin_m": "a transition margin (transition_margin_m) is",
+    "recover_every_m": ("recovery frames (recover_every_m) are", None),
+    "transition_margin_m": ("a transition margin (transition_margin_m) is", 0.0),
 }
 
 
@@ -289,7 +290,7 @@ def check_teachable(
             f"{spec.name} does not learn on-line; teach takes one of "
             f"{', '.join(agent_names('teaching'))}"
         )
-    for key, what in STATE_SETTINGS.items():
+    for key, (what, _) in STATE_SETTINGS.items():
         if key in explicit and getattr(settings, key) and "states" not in spec.capabilities:
             raise ValueError(
                 f"{what} for state-based learners "
@@ -302,7 +303,7 @@ def settings_for(spec: AgentSpec, settings: TeachingSettings) -> TeachingSetting
     transition margin (both are about states)."""
     if "states" in spec.capabilities:
         return settings
-    return settings.model_copy(update={"recover_every_m": None, "transition_margin_m": 0.0})
+    return settings.model_copy(update={k: off for k, (_, off) in STATE_SETTINGS.items()})
 
 
 def teach(

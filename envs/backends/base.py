@@ -38,7 +38,8 @@ class Reading:
     collided: bool  # contact with a wall (or off the road) in this period
     t_s: float  # time since the reset
     # extras by name; "odometry": (distance m, change of heading rad) since the last reading
-    # by the robot's odometer, where the backend has one (the env's info odometry_* keys)
+    # by the robot's odometer, where the backend has one (the env's info odometry_* keys);
+    # "sonar_m": the ring of range sensors' ranges, by vocabulary.SONAR_BEARINGS_DEG
     detail: dict[str, Any] = field(default_factory=dict)
 
 

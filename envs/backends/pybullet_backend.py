@@ -74,6 +74,14 @@ def _edge_m(bearing_rad: float) -> float:
     return (BASE_WIDTH_M / 2) / max(abs(math.cos(bearing_rad)), abs(math.sin(bearing_rad)))
 
 
+# the ring's rays in the body frame, computed once: three per sensor (its bearing and +-half
+# the cone), each from just beyond the base's edge at its sensor's bearing
+_SONAR_RAY_RAD = np.radians(
+    [b + off for b in SONAR_BEARINGS_DEG for off in (-SONAR_CONE_DEG / 2, 0.0, SONAR_CONE_DEG / 2)]
+)
+_SONAR_EDGE_M = np.repeat([_edge_m(math.radians(b)) for b in SONAR_BEARINGS_DEG], 3)
+
+
 class PyBulletBackend:
     """A :class:`~shoslif_sim.envs.backends.base.RobotBackend` in simulation, with every
     optional capability: ``teleport``, ``configure_episode`` and ``people_positions``."""
@@ -246,24 +254,23 @@ class PyBulletBackend:
         centimetre.  Deterministic: it draws no noise, so the camera's noise and every drive's
         draws are the same with it or without."""
         pose = pose or self.pose()
-        starts, ends = [], []
-        for b in SONAR_BEARINGS_DEG:
-            edge = _edge_m(math.radians(b))
-            for off in (-SONAR_CONE_DEG / 2, 0.0, SONAR_CONE_DEG / 2):
-                a = pose.yaw_rad + math.radians(b + off)
-                c, s_ = math.cos(a), math.sin(a)
-                r0, r1 = edge + 0.005, edge + SONAR_MAX_RANGE_M
-                starts.append((pose.x_m + r0 * c, pose.y_m + r0 * s_, SONAR_HEIGHT_M))
-                ends.append((pose.x_m + r1 * c, pose.y_m + r1 * s_, SONAR_HEIGHT_M))
-        hits = p.rayTestBatch(starts, ends, physicsClientId=self.client)
-        out = []
-        for i in range(len(SONAR_BEARINGS_DEG)):
-            r = min(
-                0.005 + (SONAR_MAX_RANGE_M - 0.005) * h[2] if h[0] >= 0 else SONAR_MAX_RANGE_M
-                for h in hits[3 * i : 3 * i + 3]
-            )
-            out.append(round(min(r, SONAR_MAX_RANGE_M), 2))
-        return tuple(out)
+        a = pose.yaw_rad + _SONAR_RAY_RAD
+        c, s_ = np.cos(a), np.sin(a)
+        z = np.full(a.shape, SONAR_HEIGHT_M)
+
+        def points(r):
+            return np.column_stack((pose.x_m + r * c, pose.y_m + r * s_, z)).tolist()
+
+        hits = p.rayTestBatch(
+            points(_SONAR_EDGE_M + 0.005),
+            points(_SONAR_EDGE_M + SONAR_MAX_RANGE_M),
+            physicsClientId=self.client,
+        )
+        ranges = np.array(
+            [0.005 + (SONAR_MAX_RANGE_M - 0.005) * h[2] if h[0] >= 0 else SONAR_MAX_RANGE_M
+             for h in hits]
+        )  # fmt: skip
+        return tuple(round(float(r), 2) for r in ranges.reshape(-1, 3).min(axis=1))
 
     def _wheel_angles(self) -> tuple[float, float]:
         """The left and right wheels' angles (rad): the encoders."""
