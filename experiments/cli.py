@@ -619,6 +619,9 @@ TEACH_OPTIONS = (
     ("--fan-turn-shift", "fan.turn_shift_m", dict(callback=_numbers("metres"), help="comma "
      "list, one per turn offset: take each turn view this far left of the centre line "
      "(negative: right) instead of at the robot's position")),
+    ("--fan-turn-lag", "fan.turn_lag_m", dict(callback=_numbers("metres"), help="comma "
+     "list: at each turn fan, also the view of a robot that stopped turning so many metres "
+     "back")),
     ("--fan-shift", "fan.shift_m", dict(callback=_numbers("metres"), help="comma list, one "
      "per straight offset: the same for the straight fans")),
     ("--recover-every", "recover_every_m", dict(type=_POSITIVE, help="state-based learners: "

@@ -2,9 +2,10 @@
 
 * :class:`Frame`: one view with the teacher's labels (DESIGN.md, Sample), a drive frame or a
   shot; :func:`frames_to_batch` makes a :class:`~shoslif_sim.data.SampleBatch` of frames.
-* :func:`shot` and :func:`fan_shots`: views at chosen poses, each labelled by the teacher
-  (section 2.6.1's fan: views of one position at heading offsets from the corridor
-  direction); they need a backend that can teleport.
+* :func:`shot`, :func:`fan_shots` and :func:`late_turn_shots`: views at chosen poses, each
+  labelled by the teacher (section 2.6.1's fan: views of one position at heading offsets from
+  the corridor direction; the poses of a robot that stopped turning); they need a backend
+  that can teleport.
 * Pilots, who drive: :class:`TeacherPilot` (the teacher, with the human's wobble or
   without), :class:`AgentPilot` (an agent, which may ask to stop when a view is novel);
   teaching adds its own supervised pilot.
@@ -33,7 +34,8 @@ from shoslif_sim.envs import CorridorEnv, Driver, time_limit_steps
 from shoslif_sim.envs.backends import require
 from shoslif_sim.envs.backends.base import Stoppable
 from shoslif_sim.protocols import Introspection, Introspective
-from shoslif_sim.vocabulary import IMAGE_SHAPE, Command, Pose2D
+from shoslif_sim.vocabulary import BASE_WIDTH_M, IMAGE_SHAPE, Command, Pose2D
+from shoslif_sim.worlds.geometry import wrap_angle
 
 # ------------------------------------------------------------------------------- frames
 
@@ -149,6 +151,47 @@ def fan_shots(
         for off, (x_m, y_m) in zip(offsets, places, strict=True)
     ]
     env.backend.teleport(here)
+    return frames
+
+
+def late_turn_shots(
+    env: CorridorEnv,
+    info: dict,
+    prev_state: int,
+    lags_m: Iterable[float],
+    min_turn_deg: float = 5.0,
+    episode: int = 0,
+) -> list[Frame]:
+    """Views of a robot that stopped turning: for each lag d, the pose a robot reaches when it
+    leaves the centre line ``d`` metres before the robot's arc length s and drives straight on
+    (at ``centre(s - d) + d * direction(s - d)``, heading ``yaw(s - d)``), each with the
+    teacher's labels; then the robot is put back where it was.
+
+    A turn that fails is entered from a pose the teacher did not drive, and the robot's view
+    there is nearer to the teacher's views of the turn's start (small corrections) than to any
+    turning one, so it stops turning (``docs/experiments/any_floor.md``).  These are those
+    poses, on the late side of the turn only.  A lag over which the centre line turns by less
+    than ``min_turn_deg`` is skipped (the view would be the centre line's own), and so is a
+    pose whose base (``BASE_WIDTH_M`` square) is not on the floor."""
+    here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
+    centre = env.layout.centre
+    s_m = centre.project(here.x_m, here.y_m, s_hint=info["s_m"]).s_m
+    _, _, yaw_here = centre.at(s_m)
+    half = BASE_WIDTH_M / 2
+    frames = []
+    for d in lags_m:
+        d = float(d)
+        x0, y0, yaw0 = centre.at(s_m - d)
+        if abs(math.degrees(wrap_angle(yaw_here - yaw0))) < min_turn_deg:
+            continue
+        x, y = x0 + d * math.cos(yaw0), y0 + d * math.sin(yaw0)
+        if not all(
+            env.layout.on_floor(x + a, y + b) for a in (-half, half) for b in (-half, half)
+        ):
+            continue
+        frames.append(shot(env, Pose2D(x, y, yaw0), info, prev_state, episode))
+    if frames:
+        env.backend.teleport(here)
     return frames
 
 

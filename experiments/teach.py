@@ -18,6 +18,7 @@ its defaults here and nowhere else; the CLI, :func:`teach` and the chapters use 
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Collection
 from dataclasses import replace
 from typing import Any, Literal
@@ -42,6 +43,7 @@ from .rollout import (
     drive_frame,
     episode_seeds,
     fan_shots,
+    late_turn_shots,
 )
 
 CHECK_SEED_OFFSET = 100  # the learner's drive alone after round r: drive seed seed + 100 + r
@@ -66,7 +68,9 @@ class FanSettings(_Settings):
     teacher's corrected heading; ``turn_every_m`` and ``turn_offsets_deg`` do the same where
     the state is not S.  ``shift_m`` / ``turn_shift_m`` (one per offset, metres left of the
     centre line) take the views beside the centre line instead of at the robot's position.
-    ``None`` for an interval: no fans there (and its shifts unused).
+    ``None`` for an interval: no fans there (and its shifts unused).  ``turn_lag_m`` (with
+    ``turn_every_m``; off by default): at each turn fan, also the views of a robot that stopped
+    turning so many metres back (:func:`~.rollout.late_turn_shots`).
 
     The defaults are chapter 4's fans, part of the teaching the any-floor yardstick measured
     best (``docs/experiments/any_floor.md``): every 5 m at +-5 and +-10 degrees, and every 0.5 m
@@ -80,13 +84,19 @@ class FanSettings(_Settings):
     turn_every_m: float | None = Field(0.5, gt=0)
     turn_offsets_deg: tuple[float, ...] = (10.0, -10.0)
     turn_shift_m: tuple[float, ...] | None = (0.2, -0.2)
+    turn_lag_m: tuple[float, ...] | None = None
 
     @model_validator(mode="after")
     def _consistent(self):
-        for name in ("offsets_deg", "turn_offsets_deg", "shift_m", "turn_shift_m"):
+        for name in ("offsets_deg", "turn_offsets_deg", "shift_m", "turn_shift_m", "turn_lag_m"):
             v = getattr(self, name)
             if v is not None and not all(np.isfinite(v)):
                 raise ValueError(f"{name} must be finite numbers; got {v}")
+        if self.turn_lag_m is not None:
+            if not all(0 < d <= 5 for d in self.turn_lag_m):
+                raise ValueError(f"turn_lag_m must be in (0, 5] metres; got {self.turn_lag_m}")
+            if self.turn_every_m is None:
+                raise ValueError("turn_lag_m has no effect without turn_every_m")
         for shift, offsets, every in (
             ("shift_m", "offsets_deg", "every_m"),
             ("turn_shift_m", "turn_offsets_deg", "turn_every_m"),
@@ -113,12 +123,23 @@ class InterventionSettings(_Settings):
     (the thesis's "continue to learn at each location until all presented samples are
     rejected"; DAgger).  ``taken``: only those on which the teacher holds the joystick, as in
     human-gated DAgger (HG-DAgger, Kelly et al. 2019): the learner is taught where its driving
-    needed help, not at every frame where its command merely differs from the teacher's."""
+    needed help, not at every frame where its command merely differs from the teacher's.
+
+    ``defer``: the frames are presented after the round, in driving order, so the learner
+    drives the whole round with the model it started it with, as DAgger rolls out its current
+    policy.  Without it each frame is learned at once, and the next frame, which looks much
+    like it, retrieves the teacher's label just learned: the learner then follows the teacher
+    through the places where, alone, it fails, and the round neither meets those failures nor
+    teaches the views they lead to (``docs/experiments/any_floor.md``).  ``delay_frames``: each
+    frame is presented so many frames after it was seen (0: at once; the rest at the round's
+    end), so the learner drives that long on its own before the teacher's labels reach it."""
 
     mode: Literal["gap", "safety"] = "safety"
     safe_lateral_m: float = Field(0.35, gt=0)
     safe_heading_deg: float = Field(25.0, gt=0)
     learn: Literal["all", "taken"] = "all"
+    defer: bool = False
+    delay_frames: int = Field(0, ge=0, le=100000)
 
 
 class TeachingSettings(_Settings):
@@ -173,6 +194,7 @@ class SupervisedPilot(Pilot):
         self.taking = False
         self.rule = SafetyRule(intervention.safe_lateral_m, intervention.safe_heading_deg)
         self.near = _NearStates(transition_margin_m)
+        self.pending: deque[tuple] = deque()  # frames not yet presented (defer, delay_frames)
 
     def start(self, env, info) -> None:
         self.agent.reset_state()
@@ -190,13 +212,27 @@ class SupervisedPilot(Pilot):
         else:
             self.taking = agent.correction_needed(c_l, *c_t)
         if st.learn == "all" or self.taking:
-            self.accepted += agent.learn_frame(
-                obs, prev, info["state"], *c_t, kind="correction", **self.near(info)
-            )
+            held = st.defer or st.delay_frames  # kept for later: the frame's own copy
+            frame = (np.array(obs, copy=True) if held else obs, prev, info["state"], *c_t)
+            self.pending.append((*frame, self.near(info)))
+            while not st.defer and len(self.pending) > st.delay_frames:
+                self._present(self.pending.popleft())
         if self.taking:  # the teacher takes the joystick
             self.interventions += 1
             return Command(*c_t)
         return c_l
+
+    def finish(self) -> None:
+        """The end of the round: present the frames not yet presented (``defer``,
+        ``delay_frames``), in driving order."""
+        while self.pending:
+            self._present(self.pending.popleft())
+
+    def _present(self, f: tuple) -> None:
+        obs, prev, state, heading, speed, near = f
+        self.accepted += self.agent.learn_frame(
+            obs, prev, state, heading, speed, kind="correction", **near
+        )
 
 
 def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) -> tuple:
@@ -234,6 +270,8 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
                 fan.turn_offsets_deg if in_turn else fan.offsets_deg,
                 fan.turn_shift_m if in_turn else fan.shift_m,
             )
+            if in_turn and fan.turn_lag_m:
+                shots += late_turn_shots(env, info, prev, fan.turn_lag_m)
             for s in shots:
                 kept["shot"] += _present(agent, s, record, around)
             last_fan = progress_m
@@ -351,6 +389,7 @@ def teach(
                     frames, kept = _teacher_round(env, ep, agent, settings, record)
                 else:
                     frames = sum(1 for _ in ep)
+                    pilot.finish()
                     kept = {"correction": pilot.accepted}
                 accepted = sum(kept.values())
                 agent.end_drive()

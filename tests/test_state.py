@@ -407,6 +407,70 @@ def test_shifted_turn_fans_are_the_views_beside_the_centre_line(tiny_world_file)
         assert agent.n_learned == 0  # refused before learning anything
 
 
+def test_late_turn_shots_are_the_poses_of_a_robot_that_stopped_turning(tiny_world_file):
+    """late_turn_shots: in a turn, for each lag d, the view from the pose a robot reaches when
+    it drives straight on from the centre line d metres back; outside the turn's bend
+    (lateral offset to the outside, heading behind the corridor's by the bend over d), labelled
+    by the teacher with a correction into the turn; none on a straight; the robot is put back.
+    In teaching, turn_lag_m adds them at the turn fans."""
+    from shoslif_sim.envs import CorridorEnv, Teacher
+    from shoslif_sim.experiments.rollout import Episode, TeacherPilot, late_turn_shots
+    from shoslif_sim.experiments.teach import teach
+    from shoslif_sim.vocabulary import Pose2D
+    from shoslif_sim.worlds import load_layout
+    from shoslif_sim.worlds.geometry import wrap_angle
+
+    lay = load_layout(str(tiny_world_file))
+    teacher = Teacher(lay)
+    env = CorridorEnv(str(tiny_world_file))
+    ep = Episode(env, TeacherPilot(None), seed=0)
+    bends = straights = 0
+    for _obs, info, prev, _ in ep:
+        here = (info["x_m"], info["y_m"], info["yaw_rad"])
+        shots = late_turn_shots(env, info, prev, (0.5, 1.0))
+        s_m = lay.centre.project(here[0], here[1], s_hint=info["s_m"]).s_m
+        turned = [
+            float(np.degrees(wrap_angle(lay.centre.at(s_m)[2] - lay.centre.at(s_m - d)[2])))
+            for d in (0.5, 1.0)
+        ]
+        if max(abs(t) for t in turned) < 1e-6:
+            assert shots == []  # a straight: no shot
+            straights += 1
+            continue
+        for f in shots:
+            x, y, yaw = f.pose
+            p = lay.centre.project(x, y, s_hint=s_m)
+            bend = wrap_angle(p.path_yaw_rad - yaw)  # how far the corridor turned past it
+            assert abs(np.degrees(bend)) >= 5.0
+            assert np.sign(p.lateral_m) == -np.sign(bend)  # outside the bend
+            lab = teacher.label(Pose2D(x, y, yaw), s_hint=info["s_m"])
+            assert f.heading_correction_deg == pytest.approx(lab.heading_correction_deg)
+            assert f.state == lab.state and f.prev_state == prev and f.kind == "shot"
+            assert np.sign(f.heading_correction_deg) == np.sign(bend)  # into the turn
+            bends += 1
+        back = env.backend.teleport(Pose2D(*here)).pose  # unchanged by the shots
+        assert back.as_tuple() == pytest.approx(here, abs=1e-6)
+    env.close()
+    assert bends >= 4 and straights >= 20
+    # in teaching: the turn fans' views plus these; refused without turn fans or out of range
+    base = {"fan.turn_offsets_deg": (10.0, -10.0)}
+    without, res0 = _fanned(tiny_world_file, **base)
+    with_lag, res1 = _fanned(tiny_world_file, **base, **{"fan.turn_lag_m": (0.5, 1.0)})
+    extra = len(with_lag) - len(without)
+    assert 4 <= extra <= 2 * sum(f.kind == "drive" and f.state != S for f in without)
+    for message, settings in {
+        "turn_lag_m has no effect without turn_every_m": {
+            "fan.turn_every_m": None,
+            "fan.turn_lag_m": (0.5,),
+        },
+        r"turn_lag_m must be in \(0, 5\]": {"fan.turn_every_m": 0.5, "fan.turn_lag_m": (-1.0,)},
+    }.items():
+        agent = StateAgent()
+        with pytest.raises(ValueError, match=message):
+            teach(agent, str(tiny_world_file), {"rounds": 0, **settings})
+        assert agent.n_learned == 0
+
+
 def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_file):
     """fan_shift_m: straight-fan views beside the centre line (0 m: on it), with the teacher's
     labels at those poses, in S only (the turn fans stay at the robot's position)."""
@@ -666,6 +730,37 @@ def test_a_learner_round_presents_every_frame_or_only_those_the_teacher_takes(le
     assert all(f[3] == -10.0 * f[0] and f[4] == "correction" for f in agent.frames)
     assert pilot.accepted == len(presented) and pilot.interventions == 2
     assert [c.heading_correction_deg for c in cmds] == [0.0, -10.0, -20.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize(
+    "settings, cmds",
+    [({}, [0, 30, 30, 30, 30]), ({"delay_frames": 2}, [0, 0, 0, 30, 30]),
+     ({"defer": True}, [0, 0, 0, 0, 0])],
+)  # fmt: skip
+def test_a_deferred_learner_round_drives_with_the_model_it_started_with(settings, cmds):
+    """``intervention.defer``: the learner's frames are learned after the round, in driving
+    order, so every command of the round is the starting model's (DAgger's roll-out);
+    ``delay_frames``: each frame is learned so many frames after it was seen; without
+    either a frame learned at once is retrieved at the next, alike, frame, and the learner's
+    commands become the teacher's label.  Every way, the round ends with the teacher's label
+    learned once (the repeats discarded as known) and answered."""
+    from shoslif_sim.experiments.teach import InterventionSettings, SupervisedPilot
+
+    rng = np.random.default_rng(3)
+    known, seen = (rng.integers(0, 255, (60, 80)).astype(np.uint8) for _ in range(2))
+    agent = StateAgent()
+    agent.learn(known, S, S, 0.0)  # the starting model: one sample, straight on
+    pilot = SupervisedPilot(agent, InterventionSettings(mode="safety", **settings))
+    pilot.start(None, {})
+    info = {"lateral_m": 0.0, "heading_error_deg": 0.0, "state": S,
+            "teacher_correction_deg": 30.0, "teacher_speed_mps": 0.4}  # fmt: skip
+    got = [pilot.command(seen, info, S).heading_correction_deg for _ in range(5)]
+    assert got == [float(c) for c in cmds]
+    learned_in_round = cmds[-1] == 30
+    assert agent.n_learned == 1 + learned_in_round and pilot.accepted == learned_in_round
+    pilot.finish()
+    assert agent.n_learned == 2 and pilot.accepted == 1 and not pilot.pending
+    assert agent.answer([seen], [S])[1][0] == 30.0
 
 
 # ------------------------------------------------------------------ alignment
