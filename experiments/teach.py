@@ -212,9 +212,8 @@ class SupervisedPilot(Pilot):
         else:
             self.taking = agent.correction_needed(c_l, *c_t)
         if st.learn == "all" or self.taking:
-            held = st.defer or st.delay_frames  # kept for later: the frame's own copy
-            frame = (np.array(obs, copy=True) if held else obs, prev, info["state"], *c_t)
-            self.pending.append((*frame, self.near(info)))
+            kept = np.array(obs, copy=True) if st.defer or st.delay_frames else obs  # for later
+            self.pending.append((kept, prev, info["state"], *c_t, self.near(info)))
             while not st.defer and len(self.pending) > st.delay_frames:
                 self._present(self.pending.popleft())
         if self.taking:  # the teacher takes the joystick
