@@ -627,6 +627,9 @@ TEACH_OPTIONS = (
     ("--recover-every", "recover_every_m", dict(type=_POSITIVE, help="state-based learners: "
      "every so many metres of straight, the frame also with A as the previous state, "
      "labelled S")),
+    ("--recover-junction-every", "recover_junction_every_m", dict(type=_POSITIVE,
+     help="state-based learners: the same this often from the approach to the end of a "
+     "junction passed straight")),
     ("--transition-margin", "transition_margin_m", dict(type=click.FloatRange(min=0),
      help="state-based learners: an answer of a state the route has within so many metres "
      "of the frame is not a mistake")),

@@ -237,9 +237,9 @@ class ClosedLoopConfig(_Teaches, _Base):
 
         if not self.drive_seeds:
             return self
-        rounds = [self.teaching_for(a).rounds for a in self.agents if a.how == "teach"]
+        taught = [self.teaching_for(a) for a in self.agents if a.how == "teach"]
         for seed in self.seeds:
-            used = {seed}.union(*(learning_draws(seed, r) for r in rounds))
+            used = {seed}.union(*(learning_draws(seed, t.rounds, t.check_drives) for t in taught))
             clash = sorted(used & set(self.drive_seeds))
             if clash:
                 raise ValueError(

@@ -9,7 +9,8 @@ learn at each location until all presented samples are rejected", and the DAgger
 aggregating expert labels on the learner's own states.  After each round the learner drives
 the route alone.  Teaching stops, as the thesis's did, once the robot drives without help: after
 a learner round in which the teacher never took the joystick (or nothing was learned) and the
-learner then completed the route alone; else after ``rounds`` learner rounds.
+learner then completed the route alone in each of ``check_drives`` drives; else after
+``rounds`` learner rounds.
 
 Everything a user sets about teaching is one typed object, :class:`TeachingSettings`, with
 its defaults here and nowhere else; the CLI, :func:`teach` and the chapters use it.
@@ -47,15 +48,23 @@ from .rollout import (
 )
 
 CHECK_SEED_OFFSET = 100  # the learner's drive alone after round r: drive seed seed + 100 + r
+CHECK_SEED_STRIDE = 1000  # ... and its j-th drive alone: seed + 100 + r + 1000 j
 
 
-def learning_draws(seed: int, rounds: int) -> set[int]:
-    """The drive seeds whose draws (start pose, lighting, passers-by) teaching with ``seed``
-    and at most ``rounds`` learner rounds uses: ``seed`` itself, since the teaching rounds'
-    episodes are drawn from it as a drive with that seed draws its laps (a drive with
-    ``seed`` repeats the teacher's lap), and the check drives after each round.  An
-    evaluation drive with one of them is not a drive in new conditions."""
-    return {int(seed)} | {int(seed) + CHECK_SEED_OFFSET + r for r in range(int(rounds) + 1)}
+def check_seed(seed: int, rnd: int, j: int = 0) -> int:
+    """The drive seed of the learner's ``j``-th drive alone after round ``rnd``."""
+    return int(seed) + CHECK_SEED_OFFSET + int(rnd) + CHECK_SEED_STRIDE * int(j)
+
+
+def learning_draws(seed: int, rounds: int, check_drives: int = 1) -> set[int]:
+    """The drive seeds whose draws (start pose, lighting, passers-by) teaching with ``seed``,
+    at most ``rounds`` learner rounds and ``check_drives`` drives alone after each round
+    uses: ``seed`` itself, since the teaching rounds' episodes are drawn from it as a drive
+    with that seed draws its laps (a drive with ``seed`` repeats the teacher's lap), and the
+    check drives.  An evaluation drive with one of them is not a drive in new conditions."""
+    return {int(seed)} | {
+        check_seed(seed, r, j) for r in range(int(rounds) + 1) for j in range(int(check_drives))
+    }
 
 
 class _Settings(BaseModel):
@@ -154,6 +163,13 @@ class TeachingSettings(_Settings):
     a false A in a corridor then looks through the attention windows at corridor views that
     say S, and the vote takes it back.
 
+    ``recover_junction_every_m`` (state-based learners only): the same recovery frames, this
+    often, from the route's approach distance before a junction passed straight (an X, a T
+    whose straight branch the route keeps) to the junction's end.  Such a junction's sides
+    open as a turn's do, so its views are near the approach views (A) of the junctions that
+    turn, and a driving agent can confirm a false A there and then the turn; the recovery
+    frames of the place itself take A back to S (section 4.5's transitions again).
+
     ``transition_margin_m`` (state-based learners only): a frame whose retrieved sample has
     one of the states the route has within this distance of the frame (the state across a
     nearby zone boundary) and a heading within tolerance is rejected as known.  The teacher's
@@ -161,6 +177,14 @@ class TeachingSettings(_Settings):
     of what the learner rounds keep is answers a few frames early or late at a boundary,
     which the vote's delay absorbs when driving (``docs/experiments/any_floor.md``).  Both
     are for learners with states; a learner without states is taught without them.
+
+    ``check_drives``: after each round the learner drives one lap alone this many times,
+    each in conditions of its own (start pose, lighting, passers-by drawn from its own
+    seed), and teaching stops early only once every one of them completes.  On a loop the
+    laps of one drive share one episode's draw, and whether a lap fails depends mostly on
+    that draw, so more laps of one drive add little evidence; a learner round without a
+    takeover is weak evidence too, since each frame it is shown is learned at once and the
+    next, alike frame retrieves it.
 
     The defaults are the best the any-floor yardstick has measured over its worlds
     (``docs/experiments/any_floor.md``): at most 3 learner rounds (4 laps in all, the issue's
@@ -173,7 +197,9 @@ class TeachingSettings(_Settings):
     fan: FanSettings = FanSettings()
     intervention: InterventionSettings = InterventionSettings()
     recover_every_m: float | None = Field(5.0, gt=0)
+    recover_junction_every_m: float | None = Field(None, gt=0)
     transition_margin_m: float = Field(1.0, ge=0, le=10)
+    check_drives: int = Field(1, ge=1, le=100)
 
     @classmethod
     def from_overrides(cls, overrides: dict[str, Any] | None = None) -> TeachingSettings:
@@ -240,6 +266,8 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
     kinds ``drive``, ``recovery`` and ``shot``."""
     fan = settings.fan
     every_recover = settings.recover_every_m
+    every_junction = settings.recover_junction_every_m
+    lay = env.layout
     near = _NearStates(settings.transition_margin_m, env.layout)
     frames = 0
     kept = {"drive": 0, "recovery": 0, "shot": 0}
@@ -250,11 +278,10 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
         around = near(info)  # the shots below are taken at the same arc length
         kept["drive"] += _present(agent, f, record, around)
         progress_m = info["route_progress_m"]
-        if (
-            every_recover
-            and info["state"] == S == prev
-            and (progress_m - last_recover >= float(every_recover))
-        ):
+        spacing = every_recover
+        if every_junction and info["state"] == S == prev and _at_straight_junction(lay, info):
+            spacing = every_junction
+        if spacing and info["state"] == S == prev and progress_m - last_recover >= spacing:
             kept["recovery"] += _present(
                 agent, replace(f, prev_state=A, kind="recovery"), None, around
             )
@@ -275,6 +302,15 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
                 kept["shot"] += _present(agent, s, record, around)
             last_fan = progress_m
     return frames, kept
+
+
+def _at_straight_junction(lay, info: dict) -> bool:
+    """Whether the frame is within the route's approach distance before a junction the
+    route passes straight, or in it (``recover_junction_every_m``)."""
+    if lay is None or "s_m" not in info:
+        return False
+    z, d = lay.next_zone(info["s_m"])
+    return z is not None and not z.turns and d <= lay.spec.route.approach_m
 
 
 class _NearStates:
@@ -311,6 +347,10 @@ def _present(agent, f: Frame, record: list | None, near: dict | None = None) -> 
 # the settings about states: what each is, and its value when off
 STATE_SETTINGS = {
     "recover_every_m": ("recovery frames (recover_every_m) are", None),
+    "recover_junction_every_m": (
+        "recovery frames at junctions (recover_junction_every_m) are",
+        None,
+    ),
     "transition_margin_m": ("a transition margin (transition_margin_m) is", 0.0),
 }
 
@@ -392,13 +432,23 @@ def teach(
                     kept = {"correction": pilot.accepted}
                 accepted = sum(kept.values())
                 agent.end_drive()
-            check = drive(
-                agent,
-                world,
-                1,
-                seed=seed + CHECK_SEED_OFFSET + rnd,
-                env_config=check_env_config if check_env_config is not None else env_config,
-            )
+            checks = []
+            for j in range(settings.check_drives):  # until one fails
+                checks.append(
+                    drive(
+                        agent,
+                        world,
+                        1,
+                        seed=check_seed(seed, rnd, j),
+                        env_config=check_env_config
+                        if check_env_config is not None
+                        else env_config,
+                    )
+                )
+                if checks[-1]["laps_completed"] != 1:
+                    break
+            check = checks[-1]
+            alone = check["laps_completed"] == 1  # and so every drive before it
             history.append(
                 {
                     "round": rnd,
@@ -409,7 +459,8 @@ def teach(
                     "interventions": ep.result.interventions,
                     "accepted_total": agent.n_learned,
                     "outcome": ep.result.outcome,
-                    "learner_completed": check["laps_completed"] == 1,
+                    "learner_completed": alone,
+                    "learner_drives": len(checks),
                     "learner_route_completion": check["route_completion"],
                     "learner_failures": check["failures"],
                 }
@@ -418,12 +469,12 @@ def teach(
                 print(
                     f"round {rnd}: {accepted} of {frames} frames learned "
                     f"({agent.n_learned} in all); learner alone: "
-                    f"{'completed' if check['laps_completed'] else 'failed'} "
+                    f"{'completed' if alone else 'failed'} "
                     f"({check['route_completion']:.0%})",
                     flush=True,
                 )
             unaided = ep.result.interventions == 0 or accepted == 0
-            if rnd > 0 and unaided and check["laps_completed"] == 1:
+            if rnd > 0 and unaided and alone:
                 break
     finally:
         env.close()

@@ -217,6 +217,7 @@ def test_a_drive_seed_that_repeats_what_learning_drew_is_refused():
 
     assert episode_seeds(1, 4)[0][0] == episode_seeds(1, 5)[0][0]  # the teacher's lap's draw
     assert learning_draws(1, 3) == {1, 101, 102, 103, 104}
+    assert learning_draws(1, 1, check_drives=2) == {1, 101, 102, 1101, 1102}
     path = Path(shipped_configs()[0]).parent / "any_floor.yaml"
     base = load_config(path)
     for seed in base.seeds:

@@ -295,6 +295,51 @@ def test_a_stateless_learner_is_taught_without_recovery_frames_or_a_margin(tiny_
     assert stated["rounds"][0]["accepted_by_kind"]["recovery"] >= 1
 
 
+def test_recovery_frames_at_a_junction_passed_straight(tmp_path, tiny_world_file):
+    """``recover_junction_every_m``: from the route's approach distance before a junction
+    passed straight to its end, every so many metres, the teacher's frame is also presented
+    with A as the previous state, labelled S; a junction the route turns at has none."""
+    import copy
+
+    from shoslif_sim.experiments.teach import teach
+    from shoslif_sim.worlds import load_layout
+
+    from .conftest import TINY_WORLD, write_world
+
+    class Log(StateAgent):
+        def learn_frame(self, image, prev_state, state, *args, kind="drive", **kw):
+            self.got.append((kind, prev_state, state))
+            return super().learn_frame(image, prev_state, state, *args, kind=kind, **kw)
+
+    def recoveries(world):
+        agent, record = Log(tolerance_deg=3.0), []
+        agent.got = []
+        settings = {"rounds": 0, "recover_every_m": None, "recover_junction_every_m": 0.5,
+                    "fan.every_m": None, "fan.turn_every_m": None}  # fmt: skip
+        teach(agent, str(world), settings, seed=2, record=record)
+        lay = load_layout(str(world))
+        drive_s = iter(lay.centre.project(*f.pose[:2]).s_m for f in record)
+        out, s = [], None
+        for kind, prev, state in agent.got:
+            if kind == "drive":
+                s = next(drive_s)
+            else:
+                assert kind == "recovery" and (prev, state) == (A, S)
+                out.append(s)
+        return lay, np.array(out)
+
+    data = copy.deepcopy(TINY_WORLD)
+    data["route"]["segments"][1]["junction"] = {"type": "X"}
+    lay, got = recoveries(write_world(tmp_path, data))
+    (z,) = lay.zones
+    lo, hi = z.s_enter - lay.spec.route.approach_m, z.s_clear
+    assert not z.turns and got.size and np.all((got >= lo - 0.15) & (got <= hi))
+    steps = np.diff(got)
+    assert np.all(steps >= 0.5 - 1e-9) and np.all(steps < 0.5 + 0.15)  # every 0.5 m
+    assert got[0] < lo + 0.65 and got[-1] > hi - 0.65  # over the whole stretch
+    assert recoveries(tiny_world_file)[1].size == 0  # an L: the route turns there
+
+
 def _fanned(world, **settings):
     """The frames a teacher's lap of ``world`` presents with fan shots (straight fans of
     +-10 deg every 2 m and turn fans every 0.5 m unless ``settings`` say otherwise), and the
@@ -761,6 +806,42 @@ def test_a_deferred_learner_round_drives_with_the_model_it_started_with(settings
     pilot.finish()
     assert agent.n_learned == 2 and pilot.accepted == 1 and not pilot.pending
     assert agent.answer([seen], [S])[1][0] == 30.0
+
+
+@pytest.mark.parametrize("script", [[[0], [1, 0], [1, 1]], [[0], [1, 1], [0]]])
+def test_teaching_stops_only_once_every_drive_alone_completes(tiny_world_file, monkeypatch,
+                                                              script):  # fmt: skip
+    """``check_drives``: after each round the learner drives alone, each drive with a seed
+    of its own (all among ``learning_draws``), until one fails; the round counts as driven
+    alone only when all of them complete, and teaching stops early only after such a round
+    that was also unaided.  The drives' outcomes are scripted: which of them run, and when
+    teaching stops, is what is tested."""
+    from shoslif_sim.experiments import teach as teach_mod
+
+    outcomes, seeds = iter([done for rnd in script for done in rnd]), []
+
+    def scripted(agent, world, laps, seed, env_config=None):
+        seeds.append(seed)
+        done = next(outcomes)
+        return {"laps_completed": done, "route_completion": 1.0 if done else 0.5,
+                "failures": []}  # fmt: skip
+
+    monkeypatch.setattr(teach_mod, "drive", scripted)
+    res = teach_mod.teach(StateAgent(tolerance_deg=3.0), str(tiny_world_file),
+                          {"rounds": 2, "check_drives": 2}, seed=4)  # fmt: skip
+    rounds = res["rounds"]
+    # a round's drives stop at the first failure
+    assert [r["learner_drives"] for r in rounds] == [len(rnd) for rnd in script][: len(rounds)]
+    assert seeds == [teach_mod.check_seed(4, r, j) for r, rnd in enumerate(script[: len(rounds)])
+                     for j in range(len(rnd))]  # fmt: skip
+    assert len(set(seeds)) == len(seeds) and set(seeds) <= teach_mod.learning_draws(4, 2, 2)
+    alone = [all(rnd) and len(rnd) == 2 for rnd in script]
+    assert [r["learner_completed"] for r in rounds] == alone[: len(rounds)]
+    first = rounds[1]
+    unaided = first["interventions"] == 0 or first["accepted"] == 0
+    stop = first["learner_completed"] and unaided
+    assert len(rounds) == (2 if stop else 3)
+    assert res["learner_completed"] == rounds[-1]["learner_completed"]
 
 
 # ------------------------------------------------------------------ alignment
