@@ -175,8 +175,17 @@ class TeachingSettings(_Settings):
     nearby zone boundary) and a heading within tolerance is rejected as known.  The teacher's
     zones have sharp boundaries, a convention at the scale of a metre; without a margin, most
     of what the learner rounds keep is answers a few frames early or late at a boundary,
-    which the vote's delay absorbs when driving (``docs/experiments/any_floor.md``).  Both
-    are for learners with states; a learner without states is taught without them.
+    which the vote's delay absorbs when driving (``docs/experiments/any_floor.md``).
+
+    ``margin_keeps_state`` (state-based learners only): in the learner's rounds, a frame
+    where the learner's state is one of those the route has within the margin, but not the
+    teacher's, is presented with the learner's state: it is learned for its heading only.
+    Without it, the teacher's state goes in with the learner's own previous state, and a
+    learner that left a turn a little early keeps an S -> L sample of the turn's exit, a
+    transition the teacher never makes, which can take a later drive back into the turn
+    after it is done.
+
+    These are for learners with states; a learner without states is taught without them.
 
     ``check_drives``: after each round the learner drives one lap alone this many times,
     each in conditions of its own (start pose, lighting, passers-by drawn from its own
@@ -199,6 +208,7 @@ class TeachingSettings(_Settings):
     recover_every_m: float | None = Field(5.0, gt=0)
     recover_junction_every_m: float | None = Field(None, gt=0)
     transition_margin_m: float = Field(1.0, ge=0, le=10)
+    margin_keeps_state: bool = False
     check_drives: int = Field(1, ge=1, le=100)
 
     @classmethod
@@ -213,9 +223,14 @@ class SupervisedPilot(Pilot):
     teacher's labels; the teacher takes over as ``intervention`` says."""
 
     def __init__(
-        self, agent, intervention: InterventionSettings, transition_margin_m: float = 0.0
+        self,
+        agent,
+        intervention: InterventionSettings,
+        transition_margin_m: float = 0.0,
+        margin_keeps_state: bool = False,
     ):
         self.agent, self.settings = agent, intervention
+        self.keep_state = bool(margin_keeps_state)
         self.accepted = self.interventions = 0
         self.taking = False
         self.rule = SafetyRule(intervention.safe_lateral_m, intervention.safe_heading_deg)
@@ -233,13 +248,18 @@ class SupervisedPilot(Pilot):
         prev = prev_state if own is None else own
         c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
         c_l = agent.act(obs)
+        state, near = info["state"], self.near(info)
+        if self.keep_state and isinstance(agent, Introspective):
+            now = agent.introspect().state  # the learner's state after this frame
+            if now != state and now in near.get("near_states", ()):
+                state = now  # not a mistake (the margin): only the heading is taught
         if st.mode == "safety":
             self.taking = self.rule(info)
         else:
             self.taking = agent.correction_needed(c_l, *c_t)
         if st.learn == "all" or self.taking:
             kept = np.array(obs, copy=True) if st.defer or st.delay_frames else obs  # for later
-            self.pending.append((kept, prev, info["state"], *c_t, self.near(info)))
+            self.pending.append((kept, prev, state, *c_t, near))
             while not st.defer and len(self.pending) > st.delay_frames:
                 self._present(self.pending.popleft())
         if self.taking:  # the teacher takes the joystick
@@ -352,6 +372,7 @@ STATE_SETTINGS = {
         None,
     ),
     "transition_margin_m": ("a transition margin (transition_margin_m) is", 0.0),
+    "margin_keeps_state": ("margin_keeps_state is", False),
 }
 
 
@@ -420,7 +441,12 @@ def teach(
             pilot = (
                 TeacherPilot(rng)
                 if teacher
-                else SupervisedPilot(agent, settings.intervention, settings.transition_margin_m)
+                else SupervisedPilot(
+                    agent,
+                    settings.intervention,
+                    settings.transition_margin_m,
+                    settings.margin_keeps_state,
+                )
             )
             with agent.teacher_watching():
                 ep = Episode(env, pilot, seed=env_seed)

@@ -844,6 +844,35 @@ def test_teaching_stops_only_once_every_drive_alone_completes(tiny_world_file, m
     assert res["learner_completed"] == rounds[-1]["learner_completed"]
 
 
+@pytest.mark.parametrize("keep", [False, True])
+def test_a_learner_state_within_the_margin_is_kept_and_only_the_heading_taught(keep):
+    """``margin_keeps_state``: a learner-round frame where the learner's state (S) is not
+    the teacher's (A) but is one the route has within the margin is learned with the
+    learner's state and the teacher's heading; without it, with the teacher's state."""
+    from shoslif_sim.experiments.teach import InterventionSettings, SupervisedPilot
+
+    rng = np.random.default_rng(4)
+    known = rng.integers(0, 255, (60, 80)).astype(np.uint8)
+    seen = np.clip(known.astype(int) + rng.integers(-3, 4, known.shape), 0, 255)
+    agent = StateAgent()
+    agent.learn(known, S, S, 0.0)
+    pilot = SupervisedPilot(agent, InterventionSettings(mode="safety"), 1.0, keep)
+    pilot.start(None, {})
+    pilot.near = lambda info: {"near_states": frozenset({S, A})}  # the route's, within 1 m
+    info = {"lateral_m": 0.0, "heading_error_deg": 0.0, "state": A,
+            "teacher_correction_deg": 30.0, "teacher_speed_mps": 0.4}  # fmt: skip
+    pilot.command(seen.astype(np.uint8), info, S)
+    assert agent.introspect().state == S and pilot.accepted == 1
+    state, heading = agent.answer([seen.astype(np.uint8)], [S])
+    assert heading[0] == 30.0 and state[0] == (S if keep else A)
+    assert agent.transitions_[S, S if keep else A] == (2 if keep else 1)
+    # a state outside the margin is the teacher's either way
+    pilot.near = lambda info: {"near_states": frozenset({A})}
+    other = rng.integers(0, 255, (60, 80)).astype(np.uint8)
+    pilot.command(other, {**info, "teacher_correction_deg": -30.0}, S)
+    assert agent.answer([other], [S])[0][0] == A
+
+
 # ------------------------------------------------------------------ alignment
 def _panorama(seed: int = 0, width: int = 140) -> np.ndarray:
     """A smooth random scene wider than one view: a view is 80 of its columns."""
