@@ -230,7 +230,7 @@ class SupervisedPilot(Pilot):
         margin_keeps_state: bool = False,
     ):
         self.agent, self.settings = agent, intervention
-        self.keep_state = bool(margin_keeps_state)
+        self.keep_state = bool(margin_keeps_state) and isinstance(agent, Introspective)
         self.accepted = self.interventions = 0
         self.taking = False
         self.rule = SafetyRule(intervention.safe_lateral_m, intervention.safe_heading_deg)
@@ -249,7 +249,7 @@ class SupervisedPilot(Pilot):
         c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
         c_l = agent.act(obs)
         state, near = info["state"], self.near(info)
-        if self.keep_state and isinstance(agent, Introspective):
+        if self.keep_state:
             now = agent.introspect().state  # the learner's state after this frame
             if now != state and now in near.get("near_states", ()):
                 state = now  # not a mistake (the margin): only the heading is taught
@@ -298,14 +298,14 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
         around = near(info)  # the shots below are taken at the same arc length
         kept["drive"] += _present(agent, f, record, around)
         progress_m = info["route_progress_m"]
-        spacing = every_recover
-        if every_junction and info["state"] == S == prev and _at_straight_junction(lay, info):
-            spacing = every_junction
-        if spacing and info["state"] == S == prev and progress_m - last_recover >= spacing:
-            kept["recovery"] += _present(
-                agent, replace(f, prev_state=A, kind="recovery"), None, around
-            )
-            last_recover = progress_m
+        if info["state"] == S == prev:
+            at_junction = every_junction and _at_straight_junction(lay, info)
+            spacing = every_junction if at_junction else every_recover
+            if spacing and progress_m - last_recover >= spacing:
+                kept["recovery"] += _present(
+                    agent, replace(f, prev_state=A, kind="recovery"), None, around
+                )
+                last_recover = progress_m
         in_turn = bool(info["state"] != S and fan.turn_every_m)
         every = fan.turn_every_m if in_turn else fan.every_m
         if every and progress_m - last_fan >= float(every):
@@ -433,6 +433,7 @@ def teach(
     # the model remembers its camera; the check drives below use it from here on
     if isinstance(agent, CameraAware):
         agent.remember_camera(env.config.camera.model_dump())
+    check_env = check_env_config if check_env_config is not None else env_config
     history = []
     t0 = time.perf_counter()
     try:
@@ -461,15 +462,7 @@ def teach(
             checks = []
             for j in range(settings.check_drives):  # until one fails
                 checks.append(
-                    drive(
-                        agent,
-                        world,
-                        1,
-                        seed=check_seed(seed, rnd, j),
-                        env_config=check_env_config
-                        if check_env_config is not None
-                        else env_config,
-                    )
+                    drive(agent, world, 1, seed=check_seed(seed, rnd, j), env_config=check_env)
                 )
                 if checks[-1]["laps_completed"] != 1:
                     break
