@@ -56,6 +56,11 @@ def cells(config: ClosedLoopConfig) -> list[dict]:
 
 
 # ------------------------------------------------------------------------------ one cell
+# what a cell keeps of each teaching round (``teach``'s history has the check drives too)
+TEACHING_RECORD = ("driver", "frames", "accepted", "accepted_by_kind", "interventions",
+                   "learner_completed")  # fmt: skip
+
+
 def learn(entry: AgentEntry, config: ClosedLoopConfig, world: str, seed: int):
     """The agent of ``entry``, learned on ``world`` with ``seed``; and what learning took."""
     from shoslif_sim.envs.config import EnvConfig
@@ -71,7 +76,9 @@ def learn(entry: AgentEntry, config: ClosedLoopConfig, world: str, seed: int):
     if entry.how == "teach":
         settings = config.teaching_for(entry)
         res = teach(agent, world, settings, seed=seed, env_config=env, check_env_config=env)
-        info = {"how": "teach", "samples": res["accepted_samples"], "rounds": res["laps_taught"]}
+        record = [{k: r[k] for k in TEACHING_RECORD} for r in res["rounds"]]
+        info = {"how": "teach", "samples": res["accepted_samples"], "rounds": res["laps_taught"],
+                "teaching": record}  # fmt: skip
     else:
         d = config.data
         ds = cached_collection(world, d.laps, d.protocol, seed, d.spacing_m, False, env)
@@ -93,9 +100,10 @@ def run_cell(cell: dict) -> dict:
     entry = config.agents[cell["agent"]]
     world, seed = cell["world"], cell["seed"]
     agent, learned = learn(entry, config, world, seed)
+    files = {f"models/{cell['id']}.shoslif": _model_bytes(agent)} if config.outputs.models else {}
     first_cell = seed == config.seeds[0]
     drive_seeds = config.drive_seeds or [seed + 1]
-    drives, files = {}, {}
+    drives = {}
     for k, (name, overrides) in enumerate(config.conditions.items()):
         env = {**config.env, **overrides}
         gif = config.outputs.gif_steps if (first_cell and k == 0) else 0
@@ -163,6 +171,16 @@ def _state(code) -> str:
     from shoslif_sim.vocabulary import STATE_NAMES
 
     return STATE_NAMES[code] if code is not None and 0 <= code < len(STATE_NAMES) else "-"
+
+
+def _model_bytes(agent) -> bytes:
+    """The agent's model file (``agent.save``), as bytes for the run's directory."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "model.shoslif"
+        agent.save(path)
+        return path.read_bytes()
 
 
 def _gif_bytes(frames) -> bytes:

@@ -148,10 +148,13 @@ class DataSettings(_Cfg):
 
 class Outputs(_Cfg):
     """What a closed-loop run draws: the trajectories over each floor plan, and a GIF of the
-    first ``gif_steps`` steps of each agent's first drive (0: none)."""
+    first ``gif_steps`` steps of each agent's first drive (0: none).  ``models``: also keep
+    each cell's learned agent, ``models/<cell id>.shoslif`` in the run's directory, so that a
+    failing drive can be replayed (``drive --model ... --trace``) without learning again."""
 
     trajectories: bool = True
     gif_steps: int = Field(48, ge=0, le=2000)
+    models: bool = False
 
 
 def _worlds_exist(worlds: list[str]) -> list[str]:

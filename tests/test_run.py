@@ -199,12 +199,43 @@ def test_drive_seeds_drive_each_learned_agent_once_per_seed(worlds, tmp_path):
     assert row["laps"] == {"1": alone[1]["laps_completed"], "5": alone[5]["laps_completed"]}
     assert row["full_drives"] == full and row["of_laps"] == 2
     assert (Path(two["run_dir"]) / "drive_seeds.md").is_file()
+    assert not (Path(two["run_dir"]) / "models").exists()  # kept only with outputs.models
     one = run_experiment(cfg, ["drive_seeds=[1]", "agents=[shoslif-mdf]"], tmp_path / "one",
                          quiet=True)  # fmt: skip
     default = run_experiment(cfg, ["agents=[shoslif-mdf]"], tmp_path / "default", quiet=True)
     assert one["table"] == default["table"] and "drive_seeds" not in default
     with pytest.raises(ConfigFileError, match="drive seeds must be distinct"):
         load_config(cfg, ["drive_seeds=[1, 1]"])
+
+
+def test_a_run_keeps_each_cells_model_which_drives_as_the_cell_did(worlds, tmp_path):
+    """With ``outputs.models`` each cell's learned agent is in the run's directory: loaded, it
+    drives the cell's drive step for step; a taught cell's has the cell's samples, and the
+    cell records its teaching rounds, whose samples add up to the model's."""
+    from shoslif_sim.experiments.drive import drive
+    from shoslif_sim.registry import load_agent
+
+    tiny, _ = worlds
+    cfg = _tiny_config(tmp_path, tiny, "[0]")
+    agents = ('agents=[{name: shoslif-state, params: {leaf_size: 4}}, '
+              '{name: shoslif-mdf, params: {k: 2}, learn: train}]')  # fmt: skip
+    over = [agents, "drive_seeds=[1]", "teaching.rounds=1"]
+    res = run_experiment(cfg, [*over, "outputs.models=true"], tmp_path / "kept", quiet=True)
+    run = Path(res["run_dir"])
+    cells = {c["id"]: c for c in (json.loads(p.read_text()) for p in run.glob("cells/*.json"))}
+    assert len(cells) == 2
+    for cid, cell in cells.items():
+        learned, by = cell["result"]["learned"], cell["result"]["drives"]["plain"]["by_drive_seed"]
+        agent = load_agent(run / "models" / f"{cid}.shoslif")
+        d = drive(agent, tiny, 1, seed=1)
+        assert d["route_completion"] == by["1"]["route_completion"]
+        assert [r["steps"] for r in d["per_lap"]] == [r["steps"] for r in by["1"]["per_lap"]]
+        if learned["how"] == "teach":
+            assert agent.n_learned == learned["samples"] > 0
+            rounds = learned["teaching"]
+            assert len(rounds) == learned["rounds"] and rounds[0]["driver"] == "teacher"
+            assert sum(r["accepted"] for r in rounds) == learned["samples"]
+            assert all(sum(r["accepted_by_kind"].values()) == r["accepted"] for r in rounds)
 
 
 def test_a_drive_seed_that_repeats_what_learning_drew_is_refused():

@@ -34,4 +34,4 @@ data: {protocol: continuous, laps: 2, spacing_m: 0.2}
 laps: 5
 drive_seeds: [6, 7, 8, 9, 10]  # apart from what teaching draws (teach.learning_draws)
 supervised: false
-outputs: {trajectories: true, gif_steps: 0}
+outputs: {trajectories: true, gif_steps: 0, models: true}  # models: for replays

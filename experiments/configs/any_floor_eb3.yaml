@@ -23,4 +23,4 @@ data: {protocol: continuous, laps: 2, spacing_m: 0.2}
 laps: 10
 drive_seeds: [1, 2, 3, 4, 5, 6, 7]
 supervised: false
-outputs: {trajectories: true, gif_steps: 0}
+outputs: {trajectories: true, gif_steps: 0, models: true}  # models: for replays
