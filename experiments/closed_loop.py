@@ -8,7 +8,8 @@ teacher who takes over when the robot strays (PilotNet's autonomy).
 
 The figures over seeds are the mean, the standard deviation and a 95 % interval (Student's
 t) of each metric, per world, agent and condition; failures are counted by junction type.
-Trajectories are drawn over each floor plan, and a GIF shows each agent's first steps.
+Trajectories are drawn over each floor plan, and a GIF shows each agent's first steps; with
+``outputs.models`` each cell's learned agent is kept, for replays.
 """
 
 from __future__ import annotations

@@ -424,8 +424,13 @@ def resolved(config) -> dict[str, Any]:
 
 
 def config_hash(config) -> str:
-    """A short content hash of the resolved config (runs of the same config share it)."""
-    blob = json.dumps(resolved(config), sort_keys=True).encode()
+    """A short content hash of the resolved config (runs of the same config share it).
+    ``outputs.models`` enters it only when on, so that a run made before the key existed
+    resumes with it off."""
+    data = resolved(config)
+    if not data.get("outputs", {}).get("models", True):
+        del data["outputs"]["models"]
+    blob = json.dumps(data, sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:12]
 
 

@@ -27,6 +27,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
+from shoslif_sim.io import atomic_file
+
 from .config import config_hash, resolved
 from .report import atomic_write_text, write_json
 
@@ -111,12 +113,9 @@ def _record(run: Path, outcome: dict) -> dict:
     """Write a finished cell's log and result (its JSON last: it marks the cell done)."""
     atomic_write_text(run / "logs" / f"{outcome['id']}.log", outcome.pop("log", ""))
     files = outcome["result"].pop("_files", {}) if outcome["status"] == "done" else {}
-    for rel, blob in files.items():  # figures made by the cell (bytes)
-        path = run / rel
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path.with_suffix(path.suffix + ".tmp"), "wb") as f:
+    for rel, blob in files.items():  # files made by the cell (figures, models), as bytes
+        with atomic_file(run / rel) as f:
             f.write(blob)
-        os.replace(path.with_suffix(path.suffix + ".tmp"), path)
     if outcome["status"] == "done":
         write_json(run / "cells" / f"{outcome['id']}.json", outcome)
     return outcome

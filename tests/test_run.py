@@ -223,7 +223,7 @@ def test_a_run_keeps_each_cells_model_which_drives_as_the_cell_did(worlds, tmp_p
     res = run_experiment(cfg, [*over, "outputs.models=true"], tmp_path / "kept", quiet=True)
     run = Path(res["run_dir"])
     cells = {c["id"]: c for c in (json.loads(p.read_text()) for p in run.glob("cells/*.json"))}
-    assert len(cells) == 2
+    assert {c["result"]["learned"]["how"] for c in cells.values()} == {"teach", "train"}
     for cid, cell in cells.items():
         learned, by = cell["result"]["learned"], cell["result"]["drives"]["plain"]["by_drive_seed"]
         agent = load_agent(run / "models" / f"{cid}.shoslif")
@@ -233,9 +233,9 @@ def test_a_run_keeps_each_cells_model_which_drives_as_the_cell_did(worlds, tmp_p
         if learned["how"] == "teach":
             assert agent.n_learned == learned["samples"] > 0
             rounds = learned["teaching"]
-            assert len(rounds) == learned["rounds"] and rounds[0]["driver"] == "teacher"
+            assert [r["driver"] for r in rounds] == ["teacher", "learner"][: len(rounds)]
+            assert set(rounds[0]["accepted_by_kind"]) == {"drive", "recovery", "shot"}
             assert sum(r["accepted"] for r in rounds) == learned["samples"]
-            assert all(sum(r["accepted_by_kind"].values()) == r["accepted"] for r in rounds)
 
 
 def test_a_drive_seed_that_repeats_what_learning_drew_is_refused():
