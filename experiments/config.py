@@ -428,8 +428,9 @@ def config_hash(config) -> str:
     ``outputs.models`` enters it only when on, so that a run made before the key existed
     resumes with it off."""
     data = resolved(config)
-    if not data.get("outputs", {}).get("models", True):
-        del data["outputs"]["models"]
+    outputs = data.get("outputs")  # closed-loop configs only
+    if outputs is not None and not outputs["models"]:
+        del outputs["models"]
     blob = json.dumps(data, sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:12]
 
