@@ -21,6 +21,7 @@ WINDOW_SHAPE = (30, 40)
 LEFT_CENTRE = (15, 22)
 RIGHT_CENTRE = (15, 55)
 NORMALISATIONS = ("zscore", "l2", "none")
+FILTERS = ("none", "gradient")
 
 
 def _as_stack(images) -> np.ndarray:
@@ -112,6 +113,24 @@ def column_shift(a: np.ndarray, b: np.ndarray, max_shift: int) -> float:
         if den > 0:
             off = 0.5 * (c0 - c2) / den
     return float(j - m + off)
+
+
+def gradient_magnitude(images) -> np.ndarray:
+    """The magnitude of each image's intensity gradient, (n, r, c) -> (n, r, c): central
+    differences inside, one-sided at the borders (``numpy.gradient``).  An edge view: a
+    change of lighting scales it (which normalising undoes) but shifts nothing, and its
+    strongest parts are the lines where walls meet the floor and the doors' sides."""
+    a = _as_stack(images).astype(np.float32)
+    gy, gx = np.gradient(a, axis=(1, 2))
+    return np.hypot(gx, gy).astype(np.float32)
+
+
+def view_filter(images, how: str = "none") -> np.ndarray:
+    """A view's filter before normalisation: ``none`` (the intensities, as the thesis) or
+    ``gradient`` (:func:`gradient_magnitude`)."""
+    if how not in FILTERS:
+        raise ValueError(f"input_filter {how!r}; expected one of {FILTERS}")
+    return _as_stack(images) if how == "none" else gradient_magnitude(images)
 
 
 def window(images, centre: tuple[int, int], shape: tuple[int, int] = WINDOW_SHAPE) -> np.ndarray:

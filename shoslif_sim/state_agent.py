@@ -20,6 +20,12 @@ Input vector (Fig. 4.5), ``2 x 30 x 40 + 6`` long:
   chapter 4's 40, twice the image distance of views some metres apart), so that retrieval
   keeps to samples of the same previous state.
 
+Edge views (``input_filter="gradient"``; a departure from the thesis, off by default): each
+view (the global view, or each attention window) is replaced by the magnitude of its
+intensity gradient before it is normalised (:func:`~shoslif_sim.preprocess.gradient_magnitude`),
+so that the nearest sample is the one whose walls' and doors' edges lie where the view's do,
+whatever the lighting (``docs/experiments/any_floor.md``, "Edge views").
+
 Alignment (``align_fov_deg`` > 0; a departure from the thesis, off by default): the retrieved
 sample says where on the route the robot is and what the teacher did there, but not how the
 robot's heading differs from the sample's, and a command is a change of heading, so an error
@@ -61,6 +67,7 @@ from .preprocess import (
     column_shift,
     global_view,
     normalise,
+    view_filter,
 )
 from .protocols import Introspection
 from .srpt import SRPTRegressor
@@ -145,6 +152,7 @@ class StateAgent(OnlineTreeAgent):
         global_taper: float = 1.0,
         turn_taper: float | None = 0.0,
         align_fov_deg: float = 0.0,
+        input_filter: str = "none",
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -166,22 +174,24 @@ class StateAgent(OnlineTreeAgent):
         self.global_taper = global_taper
         self.turn_taper = turn_taper
         self.align_fov_deg = align_fov_deg
+        self.input_filter = input_filter
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
     def input_vector(self, image: np.ndarray, prev_state: int) -> np.ndarray:
         """Fig. 4.5: the view chosen by the attention signal, then the previous-state fields."""
         img = self.check_image(image)
+        f = self.input_filter
         if int(prev_state) == A:  # a = 1: the two attention windows
             left, right = attention_windows(img)
             part = np.concatenate(
                 [
-                    normalise(left.reshape(1, -1), self.normalize)[0],
-                    normalise(right.reshape(1, -1), self.normalize)[0],
+                    normalise(view_filter(left, f).reshape(1, -1), self.normalize)[0],
+                    normalise(view_filter(right, f).reshape(1, -1), self.normalize)[0],
                 ]
             )
         else:  # the global view, then zeros
-            g = normalise(global_view(img).reshape(1, -1), self.normalize)[0]
+            g = normalise(view_filter(global_view(img), f).reshape(1, -1), self.normalize)[0]
             t = self._taper_for(int(prev_state))
             if t:
                 g = normalise((g.reshape(GLOBAL_SHAPE) * _taper_weights(t)).reshape(1, -1),

@@ -53,6 +53,44 @@ def test_the_input_uses_the_attention_windows_in_state_a():
     assert x_s[2400 + S] == 20.0 and x_s[2400:].sum() == 20.0
 
 
+def test_edge_views_are_the_gradient_magnitude_of_each_view():
+    """input_filter="gradient": each view (the global view, each attention window) is the
+    magnitude of its intensity gradient (central differences inside, one-sided at the
+    borders) before normalising; checked against a closed form (a plane's gradient is
+    constant) and against the differences written out by hand; a lighting's gain and offset
+    change nothing; an unknown filter is refused."""
+    from shoslif_sim.preprocess import gradient_magnitude
+
+    r, c = np.mgrid[0:30, 0:40].astype(np.float64)
+    assert np.allclose(gradient_magnitude(3.0 * r + 4.0 * c), 5.0)  # |(3, 4)| everywhere
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (60, 80)).astype(np.uint8)
+    ag = StateAgent(normalize="none", global_taper=0.0, turn_taper=None, input_filter="gradient")
+    g = img.reshape(30, 2, 40, 2).mean(axis=(1, 3))
+
+    def by_hand(v):
+        gx, gy = np.empty_like(v), np.empty_like(v)
+        gx[:, 1:-1] = (v[:, 2:] - v[:, :-2]) / 2
+        gx[:, 0], gx[:, -1] = v[:, 1] - v[:, 0], v[:, -1] - v[:, -2]
+        gy[1:-1] = (v[2:] - v[:-2]) / 2
+        gy[0], gy[-1] = v[1] - v[0], v[-1] - v[-2]
+        return np.sqrt(gx**2 + gy**2)
+
+    x_s, x_a = ag.input_vector(img, S), ag.input_vector(img, A)
+    assert np.allclose(x_s[:1200], by_hand(g).ravel(), atol=1e-4)
+    assert np.all(x_s[1200:2400] == 0) and x_s[2400 + S] == 40.0
+    left, right = img[0:30, 2:42].astype(np.float64), img[0:30, 35:75].astype(np.float64)
+    assert np.allclose(x_a[:1200], by_hand(left).ravel(), atol=1e-4)
+    assert np.allclose(x_a[1200:2400], by_hand(right).ravel(), atol=1e-4)
+    # normalised (the default): a lighting's gain and offset leave the input as it was
+    z = StateAgent(input_filter="gradient")
+    brighter = np.clip(0.5 * img.astype(np.float64) + 40, 0, 255).astype(np.float64)
+    assert np.allclose(z.input_vector(brighter, S), z.input_vector(0.5 * img + 0.0, S), atol=1e-4)
+    assert not np.allclose(z.input_vector(img, S), StateAgent().input_vector(img, S))
+    with pytest.raises(ValueError, match="input_filter"):
+        StateAgent(input_filter="edges").input_vector(img, S)
+
+
 def test_the_global_taper_weights_the_columns_of_the_global_view():
     """global_taper t: the normalised global view times 1 - t (1 - hann) over its columns,
     normalised again (a closed form); the attention windows are untouched; t outside [0, 1]
