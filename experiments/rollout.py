@@ -33,7 +33,7 @@ from shoslif_sim.data import SampleBatch
 from shoslif_sim.envs import CorridorEnv, Driver, time_limit_steps
 from shoslif_sim.envs.backends import require
 from shoslif_sim.envs.backends.base import Stoppable
-from shoslif_sim.protocols import Introspection, Introspective
+from shoslif_sim.protocols import Introspection, Introspective, OdometryAware
 from shoslif_sim.vocabulary import BASE_WIDTH_M, IMAGE_SHAPE, Command, Pose2D
 from shoslif_sim.worlds.geometry import wrap_angle
 
@@ -236,8 +236,17 @@ class TeacherPilot(Pilot):
         return Command(*(self.driver.command(*c) if self.driver is not None else c))
 
 
+def feed_odometry(agent, info: dict) -> None:
+    """Give an :class:`~shoslif_sim.protocols.OdometryAware` agent the frame's motion by the
+    robot's odometer, where the backend has one (``info["odometry_ds_m"]``); called before
+    the agent's ``act`` on that frame."""
+    if "odometry_ds_m" in info and isinstance(agent, OdometryAware):
+        agent.observe_odometry(float(info["odometry_ds_m"]), float(info["odometry_dyaw_rad"]))
+
+
 class AgentPilot(Pilot):
-    """An agent drives; an introspective agent that finds the view novel stops the episode."""
+    """An agent drives (given the odometer's motion, :func:`feed_odometry`); an
+    introspective agent that finds the view novel stops the episode."""
 
     def __init__(self, agent):
         self.agent = agent
@@ -249,6 +258,7 @@ class AgentPilot(Pilot):
         self._status = Introspection()
 
     def command(self, obs, info, prev_state) -> Command | None:
+        feed_odometry(self.agent, info)
         cmd = self.agent.act(obs)
         if self.introspective:
             self._status = self.agent.introspect()

@@ -44,6 +44,7 @@ from .rollout import (
     drive_frame,
     episode_seeds,
     fan_shots,
+    feed_odometry,
     late_turn_shots,
 )
 
@@ -247,6 +248,7 @@ class SupervisedPilot(Pilot):
         own = agent.introspect().state if isinstance(agent, Introspective) else None
         prev = prev_state if own is None else own
         c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
+        feed_odometry(agent, info)
         c_l = agent.act(obs)
         state, near = info["state"], self.near(info)
         if self.keep_state:

@@ -11,6 +11,8 @@
   :class:`Summarized`: one that reports figures of what it learned.
 * :class:`StateSettable`: an agent with states whose confirmed state can be set from outside
   (``drive``'s oracle-state diagnosis drives it with the teacher's states).
+* :class:`OdometryAware`: an agent that uses the robot's odometer; the closed-loop driver and
+  teaching's learner rounds give it each frame's motion where the backend has an odometer.
 * :class:`OnlineLearner`: what on-line teaching (thesis chapter 3, section 4.5) needs of a
   learner: one frame learned or rejected at a time, told what kind of frame it is.
 
@@ -97,6 +99,14 @@ class Introspective(Protocol):
 class StateSettable(Protocol):
     def force_state(self, state: int) -> None:
         """Make ``state`` the confirmed state, as if the agent's own decision had made it."""
+        ...
+
+
+@runtime_checkable
+class OdometryAware(Protocol):
+    def observe_odometry(self, ds_m: float, dyaw_rad: float) -> None:
+        """The robot's motion since the last frame by its odometer (distance, change of
+        heading; positive = left), given before ``act`` on the frame."""
         ...
 
 

@@ -38,6 +38,15 @@ degrees of the sample's pose is answered with as many degrees more to the right,
 teach-and-repeat steers.  Learning uses the aligned answer too, so a view is kept only where
 the aligned answer is wrong.
 
+A sample's heading once (``heading_once=True``; a departure from the thesis, off by
+default): a command is a change of heading over the next frame, and in S the robot can turn
+by a small sample's heading frame after frame while its view, turning with it, stays nearest
+to that one sample, until it faces the wall (``docs/experiments/any_floor.md``, "A sample's
+heading once").  With the option, in S a retrieved sample's heading is the turn from the
+heading at which that sample became the nearest: while the same sample stays the nearest, the
+command is its heading less what the robot has turned since, by its odometer
+(:meth:`observe_odometry`).  Without an odometer nothing is taken off (the thesis's command).
+
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
@@ -153,6 +162,7 @@ class StateAgent(OnlineTreeAgent):
         turn_taper: float | None = 0.0,
         align_fov_deg: float = 0.0,
         input_filter: str = "none",
+        heading_once: bool = False,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -175,6 +185,7 @@ class StateAgent(OnlineTreeAgent):
         self.turn_taper = turn_taper
         self.align_fov_deg = align_fov_deg
         self.input_filter = input_filter
+        self.heading_once = heading_once
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
@@ -494,6 +505,16 @@ class StateAgent(OnlineTreeAgent):
         self._history = deque(maxlen=int(self.vote_window))
         self._novel = False
         self._last: dict | None = None
+        self._run = (-1, 0.0)  # the nearest sample of the last frame, and the turn since
+        self._turned_deg = 0.0  # the odometer's turn since the last frame
+
+    def observe_odometry(self, ds_m: float, dyaw_rad: float) -> None:
+        """The odometer's motion since the last frame (``protocols.OdometryAware``): what
+        ``heading_once`` takes off a sample's heading."""
+        if not hasattr(self, "_history"):
+            self.reset_state()
+        d = float(dyaw_rad)
+        self._turned_deg = float(np.degrees(d)) if np.isfinite(d) else 0.0
 
     def force_state(self, state: int) -> None:
         """Set the confirmed state, as if the vote had confirmed it (the votes are kept): a
@@ -526,6 +547,11 @@ class StateAgent(OnlineTreeAgent):
         self._novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
         self._history.append(int(predicted))
         self._state = vote(self._history, self._state, int(self.vote_min))
+        nearest, turned = self._run
+        turned = turned + self._turned_deg if int(idx[0]) == nearest else 0.0
+        self._run, self._turned_deg = (int(idx[0]), turned), 0.0
+        if self.heading_once and self._state == S:
+            heading -= turned  # the sample's turn, less what was turned since it was nearest
         self._last = {
             "predicted_state": int(predicted),
             "index": int(idx[0]),  # the retrieved sample, in learning order

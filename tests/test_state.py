@@ -1012,3 +1012,47 @@ def test_alignment_decides_what_is_learned_and_round_trips(tmp_path):
     save_model(bad, aligned.kind(), header["params"], arrays, header["meta"])
     with pytest.raises(ModelFormatError, match="strips"):
         load_agent(bad)
+
+
+def test_a_samples_heading_is_turned_once_while_it_stays_the_nearest():
+    """heading_once: in S, while the same sample stays the nearest, the command is its heading
+    less what the odometer says was turned since it became the nearest (the pilot gives the
+    odometer's motion from ``info``); another nearest sample starts again; in a turn state,
+    without the option, or without an odometer, the sample's heading is the command."""
+    import math
+
+    from shoslif_sim.experiments.rollout import AgentPilot
+
+    pano = _panorama(2)
+    straight, other = pano[:, 30:110], _panorama(7)[:, 30:110]
+
+    def agent(**kw):
+        ag = StateAgent(**kw)
+        ag.learn(straight, S, S, 5.0)
+        ag.learn(other, S, S, -6.0)  # beyond the tolerance of the first: learned
+        ag.learn(straight, R, R, -20.0)
+        return ag
+
+    def commands(ag, views, turns_deg, odometer=True, state=None):
+        pilot = AgentPilot(ag)
+        pilot.start(None, {})
+        out = []
+        for view, d in zip(views, turns_deg):
+            if state is not None:
+                ag.force_state(state)
+            info = {"odometry_ds_m": 0.07, "odometry_dyaw_rad": math.radians(d)}
+            info = info if odometer else {}
+            out.append(pilot.command(view, info, S).heading_correction_deg)
+        return out
+
+    views = [straight] * 4 + [other, other, straight]
+    turns = [0.0, 5.0, 2.0, -1.0, 4.0, 3.0, 9.0]  # the odometer's turn before each frame
+    want = [5.0, 0.0, -2.0, -1.0, -6.0, -9.0, 5.0]  # 5 - 5, 5 - 7, 5 - 6; -6, -6 - 3; anew
+    assert commands(agent(heading_once=True), views, turns) == pytest.approx(want)
+    assert commands(agent(), views, turns) == [5.0] * 4 + [-6.0, -6.0, 5.0]
+    assert commands(agent(heading_once=True), views, turns, odometer=False) == (
+        [5.0] * 4 + [-6.0, -6.0, 5.0]
+    )
+    # in a turn state (R) the sample's heading is turned as often as it is retrieved
+    in_r = commands(agent(heading_once=True), [straight] * 3, [0.0, 5.0, 5.0], state=R)
+    assert in_r == [-20.0] * 3
