@@ -287,9 +287,9 @@ class StateAgent(OnlineTreeAgent):
     def answer(self, images, prev_states, return_index: bool = False):
         """The observation-driven model (4.3) as a mapping: for each (I_t, s_{t-1}), the
         current state s_t and the heading the tree retrieves, as driving retrieves them (over
-        ``k`` competitive paths) but without the vote or the novelty stop; the state
-        prediction of section 4.6.3 (Table 4.1).  With ``return_index``, also the index of
-        each retrieved sample (in learning order)."""
+        ``k`` competitive paths) but without the vote, the novelty stop or ``heading_once``'s
+        odometer; the state prediction of section 4.6.3 (Table 4.1).  With ``return_index``,
+        also the index of each retrieved sample (in learning order)."""
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         prev = np.asarray(prev_states).reshape(-1)
@@ -539,6 +539,8 @@ class StateAgent(OnlineTreeAgent):
     def act(self, image: np.ndarray) -> Command:
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
+        if not isinstance(self.heading_once, (bool, np.bool_)):
+            raise ValueError(f"heading_once must be true or false; got {self.heading_once!r}")
         if not hasattr(self, "_history"):
             self.reset_state()
         x = self.input_vector(image, self._state)

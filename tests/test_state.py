@@ -84,8 +84,9 @@ def test_edge_views_are_the_gradient_magnitude_of_each_view():
     assert np.allclose(x_a[1200:2400], by_hand(right).ravel(), atol=1e-4)
     # normalised (the default): a lighting's gain and offset leave the input as it was
     z = StateAgent(input_filter="gradient")
-    brighter = np.clip(0.5 * img.astype(np.float64) + 40, 0, 255).astype(np.float64)
-    assert np.allclose(z.input_vector(brighter, S), z.input_vector(0.5 * img + 0.0, S), atol=1e-4)
+    dimmer = 0.5 * img.astype(np.float64) + 40.0  # half the gain, an offset
+    for prev in (S, A):
+        assert np.allclose(z.input_vector(dimmer, prev), z.input_vector(img, prev), atol=1e-4)
     assert not np.allclose(z.input_vector(img, S), StateAgent().input_vector(img, S))
     with pytest.raises(ValueError, match="input_filter"):
         StateAgent(input_filter="edges").input_vector(img, S)
@@ -1056,3 +1057,5 @@ def test_a_samples_heading_is_turned_once_while_it_stays_the_nearest():
     # in a turn state (R) the sample's heading is turned as often as it is retrieved
     in_r = commands(agent(heading_once=True), [straight] * 3, [0.0, 5.0, 5.0], state=R)
     assert in_r == [-20.0] * 3
+    with pytest.raises(ValueError, match="heading_once"):
+        agent(heading_once="yes").act(straight)
