@@ -239,8 +239,9 @@ class TeacherPilot(Pilot):
 def feed_odometry(agent, info: dict) -> None:
     """Give an :class:`~shoslif_sim.protocols.OdometryAware` agent the frame's motion by the
     robot's odometer, where the backend has one (``info["odometry_ds_m"]``); called before
-    the agent's ``act`` on that frame."""
-    if "odometry_ds_m" in info and isinstance(agent, OdometryAware):
+    the agent's ``act`` on that frame.  Callers check ``OdometryAware`` once, not per frame
+    (a runtime protocol check costs about 10 microseconds)."""
+    if "odometry_ds_m" in info:
         agent.observe_odometry(float(info["odometry_ds_m"]), float(info["odometry_dyaw_rad"]))
 
 
@@ -251,6 +252,7 @@ class AgentPilot(Pilot):
     def __init__(self, agent):
         self.agent = agent
         self.introspective = isinstance(agent, Introspective)
+        self.odometry_aware = isinstance(agent, OdometryAware)
         self._status = Introspection()
 
     def start(self, env, info) -> None:
@@ -258,7 +260,8 @@ class AgentPilot(Pilot):
         self._status = Introspection()
 
     def command(self, obs, info, prev_state) -> Command | None:
-        feed_odometry(self.agent, info)
+        if self.odometry_aware:
+            feed_odometry(self.agent, info)
         cmd = self.agent.act(obs)
         if self.introspective:
             self._status = self.agent.introspect()

@@ -30,7 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.envs.backends import require
 from shoslif_sim.envs.config import build_config
-from shoslif_sim.protocols import CameraAware, Introspective, OnlineLearner
+from shoslif_sim.protocols import CameraAware, Introspective, OdometryAware, OnlineLearner
 from shoslif_sim.registry import AgentSpec, agent_names, spec_of
 from shoslif_sim.vocabulary import A, Command, S
 
@@ -232,6 +232,7 @@ class SupervisedPilot(Pilot):
     ):
         self.agent, self.settings = agent, intervention
         self.keep_state = bool(margin_keeps_state) and isinstance(agent, Introspective)
+        self.odometry_aware = isinstance(agent, OdometryAware)
         self.accepted = self.interventions = 0
         self.taking = False
         self.rule = SafetyRule(intervention.safe_lateral_m, intervention.safe_heading_deg)
@@ -248,7 +249,8 @@ class SupervisedPilot(Pilot):
         own = agent.introspect().state if isinstance(agent, Introspective) else None
         prev = prev_state if own is None else own
         c_t = (info["teacher_correction_deg"], info["teacher_speed_mps"])
-        feed_odometry(agent, info)
+        if self.odometry_aware:
+            feed_odometry(agent, info)
         c_l = agent.act(obs)
         state, near = info["state"], self.near(info)
         if self.keep_state:
