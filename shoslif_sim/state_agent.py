@@ -47,6 +47,12 @@ heading at which that sample became the nearest: while the same sample stays the
 command is its heading less what the robot has turned since, by its odometer
 (:meth:`observe_odometry`).  Without an odometer nothing is taken off (the thesis's command).
 
+The lag without the margin (``lag_margin=False``; off by default): teaching's transition
+margin forgives an answer of a neighbouring state near a zone's boundary, also in the lag's
+presentations of a frame with the old state, where that answer is what keeps a driving
+agent in the old state; without the margin there, the first metre of each zone is taught
+from the state before it (:meth:`StateAgent._lag_near`).
+
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
@@ -163,6 +169,7 @@ class StateAgent(OnlineTreeAgent):
         align_fov_deg: float = 0.0,
         input_filter: str = "none",
         heading_once: bool = False,
+        lag_margin: bool = True,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -186,6 +193,7 @@ class StateAgent(OnlineTreeAgent):
         self.align_fov_deg = align_fov_deg
         self.input_filter = input_filter
         self.heading_once = heading_once
+        self.lag_margin = lag_margin
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
@@ -326,6 +334,7 @@ class StateAgent(OnlineTreeAgent):
         retrieve a wrong one."""
         if self.discard_by not in ("nearest", "output"):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
+        self._lag_near((), S)  # lag_margin checked
         x = self.input_vector(image, prev_state)
         strip = self._strip(image)
         c = np.array([float(state), float(heading_correction_deg)])
@@ -365,6 +374,8 @@ class StateAgent(OnlineTreeAgent):
         teacher's state transitions the frame is also presented with the state before the
         transition as the previous state: a driving agent confirms a transition only after
         the voting's delay, so it must know where to go when it still is in the old state.
+        With ``lag_margin=False`` the old state is not among ``near_states`` in these
+        presentations (:meth:`_lag_near`).
         """
         n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states))
         trace = getattr(self, "_trace", None)
@@ -374,7 +385,8 @@ class StateAgent(OnlineTreeAgent):
             old, new, age = trace
             if int(state) == new and age < int(self.transition_lag):
                 if age > 0:
-                    n += int(self.learn(image, old, state, heading_correction_deg, near_states))
+                    near = self._lag_near(near_states, old)
+                    n += int(self.learn(image, old, state, heading_correction_deg, near))
                 trace[2] += 1
             else:
                 self._trace = None
@@ -399,8 +411,27 @@ class StateAgent(OnlineTreeAgent):
             and 1 <= trace[2] <= int(self.transition_lag)
             and int(prev_state) != trace[0]
         ):
-            n += int(self.learn(image, trace[0], state, heading_correction_deg, near_states))
+            near = self._lag_near(near_states, trace[0])
+            n += int(self.learn(image, trace[0], state, heading_correction_deg, near))
         return n
+
+    def _lag_near(self, near_states: Collection[int], old: int) -> Collection[int]:
+        """The near states of a lag presentation (the frame again with the transition's old
+        state ``old`` as the previous state): ``near_states`` less ``old`` with
+        ``lag_margin=False``, so that an answer that keeps the old state is learned there.
+
+        The lag teaches where to go while the vote still holds the old state; the margin
+        forgives that answer within ``transition_margin_m`` of the boundary, which at the
+        slow speed is most of the lag (30 frames at 6 Hz and 0.25 m/s: 1.25 m), and leaves
+        the first metre of each zone untaught from the state before it
+        (``docs/experiments/any_floor.md``, "The lag without the margin").  The margin is
+        itself a departure from the thesis; without it in the lag, those presentations are
+        judged as the thesis judged every frame.  Off by default."""
+        if not isinstance(self.lag_margin, (bool, np.bool_)):
+            raise ValueError(f"lag_margin must be true or false; got {self.lag_margin!r}")
+        if self.lag_margin:
+            return near_states
+        return frozenset(near_states) - {int(old)}
 
     def learn_frame(
         self,

@@ -243,6 +243,46 @@ def test_shots_of_a_recent_transition_are_also_learned_with_the_old_state():
     assert ag.learn_shot(img(), A, A, next(heading)) == 1
 
 
+def test_without_the_lag_margin_an_answer_that_keeps_the_old_state_is_learned():
+    """lag_margin=False: in a lag presentation (the frame again with the transition's old
+    state as the previous state) an answer of the old state is a mistake to learn, though
+    the old state is among the frame's near states; the frame's own presentation, and the
+    other near states, keep the margin.  With the default the answer is forgiven."""
+    rng = np.random.default_rng(7)
+    first = rng.integers(0, 255, (60, 80), dtype=np.uint8)
+    other = rng.integers(0, 255, (60, 80), dtype=np.uint8)
+    again = np.clip(first.astype(int) + rng.integers(-3, 4, first.shape), 0, 255).astype(np.uint8)
+    near = frozenset({S, A})  # within the margin of the S/A boundary
+
+    def teach_three(lag_margin):
+        ag = StateAgent(tolerance_deg=5.0, transition_lag=3, lag_margin=lag_margin)
+        assert ag.learn_drive_frame(first, S, S, 0.0) == 1  # the straight's view, S -> S
+        assert ag.learn_drive_frame(other, S, A, 30.0) == 1  # the transition's frame
+        # the next frame, just past the boundary, looks like the straight's: presented with
+        # A (answered within the margin: discarded) and again with S (the lag), whose
+        # nearest is the straight's S -> S sample at 0 degrees
+        n = ag.learn_drive_frame(again, A, A, 0.0, near_states=near)
+        return n, ag.transitions_.copy(), ag
+
+    n_kept, t_kept, _ = teach_three(True)
+    n_strict, t_strict, ag = teach_three(False)
+    assert (n_kept, n_strict) == (0, 1)
+    assert t_kept[S, A] == 1 and t_strict[S, A] == 2  # the lag's S -> A sample
+    assert np.array_equal(np.delete(t_kept, S, 0), np.delete(t_strict, S, 0))
+    # the lag's sample now answers the straight-looking view from S with A
+    _, _, state, heading = ag._answer(ag.input_vector(again, S))
+    assert (state, heading) == (A, 0.0)
+    # a drive frame's own presentation keeps the margin: S answered near the boundary
+    ag2 = StateAgent(tolerance_deg=5.0, lag_margin=False)
+    assert ag2.learn_drive_frame(first, S, S, 0.0) == 1
+    assert ag2.learn(again, S, A, 0.0, near_states=near) is False
+    # other near states stay near; the old state alone goes
+    assert ag._lag_near(frozenset({S, A, L}), S) == frozenset({A, L})
+    assert StateAgent()._lag_near(near, S) == near
+    with pytest.raises(ValueError, match="lag_margin"):
+        StateAgent(lag_margin="no").learn(first, S, S, 0.0)
+
+
 def test_teach_refuses_an_unknown_intervention_rule():
     from shoslif_sim.experiments.teach import teach
 
