@@ -272,10 +272,11 @@ def test_without_the_lag_margin_an_answer_that_keeps_the_old_state_is_learned():
     # the lag's sample now answers the straight-looking view from S with A
     _, _, state, heading = ag._answer(ag.input_vector(again, S))
     assert (state, heading) == (A, 0.0)
-    # a drive frame's own presentation keeps the margin: S answered near the boundary
+    # a drive frame's own presentation keeps the margin: the transition's frame, answered S
+    # near the boundary, is discarded
     ag2 = StateAgent(tolerance_deg=5.0, lag_margin=False)
     assert ag2.learn_drive_frame(first, S, S, 0.0) == 1
-    assert ag2.learn(again, S, A, 0.0, near_states=near) is False
+    assert ag2.learn_drive_frame(again, S, A, 0.0, near_states=near) == 0
     # other near states stay near; the old state alone goes
     assert ag._lag_near(frozenset({S, A, L}), S) == frozenset({A, L})
     assert StateAgent()._lag_near(near, S) == near
