@@ -632,6 +632,52 @@ def test_a_pyserial_url_is_a_link():
     link.close()
 
 
+def test_a_close_waits_for_the_read_in_progress_on_another_thread():
+    """The host watchdog's stop reads its ack on one thread while a recovery closes the link
+    on another: the close waits for the read, which ends as a read (not as pyserial's error
+    for a descriptor gone), and what comes after the close finds the link not open."""
+
+    class BlockingPort:  # a port whose read waits until released
+        def __init__(self):
+            self.timeout, self.in_waiting = 0, 0
+            self.reading, self.release = threading.Event(), threading.Event()
+            self.events = []
+
+        def read(self, n):
+            self.reading.set()
+            self.release.wait(5.0)
+            self.events.append("read")
+            return b"\x01" * n
+
+        def write(self, data):
+            return len(data)
+
+        def flush(self):
+            pass
+
+        def close(self):
+            self.events.append("close")
+
+    link, port = SerialLink("fake://"), BlockingPort()
+    link.port = port
+    got = []
+    reader = threading.Thread(target=lambda: got.append(link.read(2, 1.0)))
+    reader.start()
+    assert port.reading.wait(5.0)
+    closer = threading.Thread(target=link.close)
+    closer.start()
+    closer.join(0.2)
+    assert closer.is_alive()  # waiting for the read in progress
+    port.release.set()
+    reader.join(5.0)
+    closer.join(5.0)
+    assert not reader.is_alive() and not closer.is_alive()
+    assert got == [b"\x01\x01"] and port.events == ["read", "close"]
+    assert link.port is None
+    with pytest.raises(OSError, match="not open"):  # LinkError
+        link.read(1, 0.1)
+
+
 def test_the_reading_has_the_odometers_motion_since_the_last_reading(emulator):
     b = backend_for(emulator)
     first = b.reset(None)

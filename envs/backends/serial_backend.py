@@ -71,24 +71,33 @@ class BackendFinalized(RuntimeError):
 
 
 class SerialLink:
-    """A pyserial port opened with ``serial_for_url``, its errors as :class:`LinkError`."""
+    """A pyserial port opened with ``serial_for_url``, its errors as :class:`LinkError`.
+
+    Reads, writes and ``close`` hold one lock: the host watchdog's thread sends its stop
+    through the same link that a recovery closes, and a port closed under a read in progress
+    (pyserial's descriptor gone) would fail with an error that is not a link error and end
+    the watchdog's thread.  A ``close`` waits for the read in progress (at most its
+    timeout); what comes after it finds the link not open (:class:`LinkError`)."""
 
     def __init__(self, url: str, baudrate: int = 115200):
         self.url, self.baudrate = str(url), int(baudrate)
         self.port = None
         self.bytes_written = 0
+        self._io = threading.RLock()
 
     def open(self) -> None:
         import serial
 
         try:
-            self.port = serial.serial_for_url(
+            port = serial.serial_for_url(
                 self.url, baudrate=self.baudrate, timeout=0, write_timeout=0.5
             )
         except (serial.SerialException, OSError, ValueError) as exc:
             errno = getattr(exc, "errno", None)
             why = os.strerror(errno) if isinstance(errno, int) else " ".join(str(exc).split())
             raise LinkError(f"{self.url}: cannot open it ({why})") from None
+        with self._io:
+            self.port = port
 
     def _port(self):
         if self.port is None:
@@ -98,47 +107,51 @@ class SerialLink:
     def write(self, data: bytes) -> None:
         import serial
 
-        try:
-            self._port().write(data)
-            self._port().flush()
-            self.bytes_written += len(data)
-        except (serial.SerialException, OSError) as exc:
-            raise LinkError(f"{self.url}: write failed ({exc})") from None
+        with self._io:
+            try:
+                self._port().write(data)
+                self._port().flush()
+                self.bytes_written += len(data)
+            except (serial.SerialException, OSError) as exc:
+                raise LinkError(f"{self.url}: write failed ({exc})") from None
 
     def read(self, n: int, timeout_s: float) -> bytes:
         import serial
 
         out = bytearray()
         deadline = time.monotonic() + max(timeout_s, 0.0)
-        try:
-            port = self._port()
-            while len(out) < n:
-                port.timeout = max(deadline - time.monotonic(), 0.0)
-                chunk = port.read(n - len(out))
-                if chunk:
-                    out += chunk
-                elif time.monotonic() >= deadline:
-                    break
-        except (serial.SerialException, OSError) as exc:
-            raise LinkError(f"{self.url}: read failed ({exc})") from None
+        with self._io:
+            try:
+                port = self._port()
+                while len(out) < n:
+                    port.timeout = max(deadline - time.monotonic(), 0.0)
+                    chunk = port.read(n - len(out))
+                    if chunk:
+                        out += chunk
+                    elif time.monotonic() >= deadline:
+                        break
+            except (serial.SerialException, OSError) as exc:
+                raise LinkError(f"{self.url}: read failed ({exc})") from None
         return bytes(out)
 
     def read_available(self) -> bytes:
         import serial
 
-        try:
-            port = self._port()
-            port.timeout = 0
-            n = port.in_waiting
-            return port.read(n) if n else b""
-        except (serial.SerialException, OSError) as exc:
-            raise LinkError(f"{self.url}: read failed ({exc})") from None
+        with self._io:
+            try:
+                port = self._port()
+                port.timeout = 0
+                n = port.in_waiting
+                return port.read(n) if n else b""
+            except (serial.SerialException, OSError) as exc:
+                raise LinkError(f"{self.url}: read failed ({exc})") from None
 
     def close(self) -> None:
-        if self.port is not None:
-            with contextlib.suppress(Exception):
-                self.port.close()
-            self.port = None
+        with self._io:
+            if self.port is not None:
+                with contextlib.suppress(Exception):
+                    self.port.close()
+                self.port = None
 
 
 class PromptOperator:
