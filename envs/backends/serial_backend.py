@@ -119,8 +119,8 @@ class SerialLink:
         import serial
 
         out = bytearray()
-        deadline = time.monotonic() + max(timeout_s, 0.0)
-        with self._io:
+        with self._io:  # the timeout runs from when the link is free
+            deadline = time.monotonic() + max(timeout_s, 0.0)
             try:
                 port = self._port()
                 while len(out) < n:
