@@ -122,6 +122,14 @@ def _no_novelty_stops(agent):
         agent.novelty_stop = old
 
 
+def _flag(agent, name: str) -> bool:
+    """The agent's on/off parameter ``name``, checked: true or false, nothing else."""
+    v = getattr(agent, name)
+    if not isinstance(v, (bool, np.bool_)):
+        raise ValueError(f"{name} must be true or false; got {v!r}")
+    return bool(v)
+
+
 def vote(history, confirmed: int, min_votes: int = 3) -> int:
     """The confirmed state after a new prediction: the most voted of the recent predictions
     replaces it only with at least ``min_votes`` votes (the thesis: "more than two")."""
@@ -334,7 +342,7 @@ class StateAgent(OnlineTreeAgent):
         retrieve a wrong one."""
         if self.discard_by not in ("nearest", "output"):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
-        self._lag_near((), S)  # lag_margin checked
+        _flag(self, "lag_margin")  # checked before anything is learned
         x = self.input_vector(image, prev_state)
         strip = self._strip(image)
         c = np.array([float(state), float(heading_correction_deg)])
@@ -427,9 +435,7 @@ class StateAgent(OnlineTreeAgent):
         (``docs/experiments/any_floor.md``, "The lag without the margin").  The margin is
         itself a departure from the thesis; without it in the lag, those presentations are
         judged as the thesis judged every frame.  Off by default."""
-        if not isinstance(self.lag_margin, (bool, np.bool_)):
-            raise ValueError(f"lag_margin must be true or false; got {self.lag_margin!r}")
-        if self.lag_margin:
+        if _flag(self, "lag_margin"):
             return near_states
         return frozenset(near_states) - {int(old)}
 
@@ -570,8 +576,7 @@ class StateAgent(OnlineTreeAgent):
     def act(self, image: np.ndarray) -> Command:
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
-        if not isinstance(self.heading_once, (bool, np.bool_)):
-            raise ValueError(f"heading_once must be true or false; got {self.heading_once!r}")
+        heading_once = _flag(self, "heading_once")  # checked before the state changes
         if not hasattr(self, "_history"):
             self.reset_state()
         x = self.input_vector(image, self._state)
@@ -583,7 +588,7 @@ class StateAgent(OnlineTreeAgent):
         nearest, turned = self._run
         turned = turned + self._turned_deg if int(idx[0]) == nearest else 0.0
         self._run, self._turned_deg = (int(idx[0]), turned), 0.0
-        if self.heading_once and self._state == S:
+        if heading_once and self._state == S:
             heading -= turned  # the sample's turn, less what was turned since it was nearest
         self._last = {
             "predicted_state": int(predicted),
