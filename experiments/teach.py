@@ -30,7 +30,13 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.envs.backends import require
 from shoslif_sim.envs.config import build_config
-from shoslif_sim.protocols import CameraAware, Introspective, OdometryAware, OnlineLearner
+from shoslif_sim.protocols import (
+    CameraAware,
+    Introspective,
+    OdometryAware,
+    OnlineLearner,
+    RouteAware,
+)
 from shoslif_sim.registry import AgentSpec, agent_names, spec_of
 from shoslif_sim.vocabulary import A, Command, S
 
@@ -231,7 +237,8 @@ class SupervisedPilot(Pilot):
         margin_keeps_state: bool = False,
     ):
         self.agent, self.settings = agent, intervention
-        self.keep_state = bool(margin_keeps_state) and isinstance(agent, Introspective)
+        self.introspective = isinstance(agent, Introspective)
+        self.keep_state = bool(margin_keeps_state) and self.introspective
         self.odometry_aware = isinstance(agent, OdometryAware)
         self.accepted = self.interventions = 0
         self.taking = False
@@ -253,6 +260,10 @@ class SupervisedPilot(Pilot):
             feed_odometry(agent, info)
         c_l = agent.act(obs)
         state, near = info["state"], self.near(info)
+        if self.introspective:  # the route's context the learner counted (a state learner's)
+            ctx = agent.introspect().answer.get("context")
+            if ctx is not None:
+                near = {**near, "context": ctx}
         if self.keep_state:
             now = agent.introspect().state  # the learner's state after this frame
             if now != state and now in near.get("near_states", ()):
@@ -296,8 +307,11 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
     frames = 0
     kept = {"drive": 0, "recovery": 0, "shot": 0}
     last_fan = last_recover = -np.inf
+    odometry_aware = isinstance(agent, OdometryAware)
     for obs, info, prev, _ in ep:
         frames += 1
+        if odometry_aware:  # as a driving agent is given it (the route's context counts it)
+            feed_odometry(agent, info)
         f = drive_frame(obs, info, prev)
         around = near(info)  # the shots below are taken at the same arc length
         kept["drive"] += _present(agent, f, record, around)
@@ -326,6 +340,14 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
                 kept["shot"] += _present(agent, s, record, around)
             last_fan = progress_m
     return frames, kept
+
+
+def route_start(lay) -> tuple[float, int]:
+    """A route's start for :class:`~shoslif_sim.protocols.RouteAware` learners: the metres
+    it has run at its start since its last turn state, and its turn states per lap (on an
+    open route one more, so that its count never comes round)."""
+    turns = sum(1 for z in lay.zones if z.turns)
+    return lay.run_since_turn(0.0), turns + (0 if lay.closed else 1)
 
 
 def _at_straight_junction(lay, info: dict) -> bool:
@@ -437,6 +459,8 @@ def teach(
     # the model remembers its camera; the check drives below use it from here on
     if isinstance(agent, CameraAware):
         agent.remember_camera(env.config.camera.model_dump())
+    if isinstance(agent, RouteAware):  # every episode starts at the route's start (s = 0)
+        agent.remember_route(*route_start(env.layout))
     check_env = check_env_config if check_env_config is not None else env_config
     history = []
     t0 = time.perf_counter()

@@ -13,6 +13,8 @@
   (``drive``'s oracle-state diagnosis drives it with the teacher's states).
 * :class:`OdometryAware`: an agent that uses the robot's odometer; the closed-loop driver and
   teaching's learner rounds give it each frame's motion where the backend has an odometer.
+* :class:`RouteAware`: an agent that counts where on the route it is from its own states and
+  odometer (the route's context); teaching tells it the route's start.
 * :class:`OnlineLearner`: what on-line teaching (thesis chapter 3, section 4.5) needs of a
   learner: one frame learned or rejected at a time, told what kind of frame it is.
 
@@ -107,6 +109,15 @@ class OdometryAware(Protocol):
     def observe_odometry(self, ds_m: float, dyaw_rad: float) -> None:
         """The robot's motion since the last frame by its odometer (distance, change of
         heading; positive = left), given before ``act`` on the frame."""
+        ...
+
+
+@runtime_checkable
+class RouteAware(Protocol):
+    def remember_route(self, start_run_m: float, turns_per_lap: int) -> None:
+        """The route's start: the metres it has run there since its last turn, and its
+        turns per lap (teaching gives it from the route; the model keeps it; a drive starts
+        counting from it)."""
         ...
 
 

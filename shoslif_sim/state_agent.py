@@ -53,6 +53,26 @@ presentations of a frame with the old state, where that answer is what keeps a d
 agent in the old state; without the margin there, the first metre of each zone is taught
 from the state before it (:meth:`StateAgent._lag_near`).
 
+The route's context (``turn_weight`` > 0, ``run_weight_per_m`` > 0; departures from the
+thesis's image-only input, off by default): junctions that look alike through the windows (a
+T whose branches both open, a Z and a plain turn to the same side) are told apart by where
+on the route they lie, which a robot on a taught loop knows from its own states and odometer:
+
+* ``turn_weight``: how many turn states (L, LZ, R, RZ) have begun since the start, modulo
+  the route's turns per lap n, as two fields (cosine and sine of ``2 pi i / n``), scaled so
+  that the input vectors of consecutive indices are ``turn_weight`` apart (with
+  ``state_weight * sqrt 2``, as far as two previous states): retrieval prefers the samples
+  of the same stretch of the route;
+* ``run_weight_per_m``: in S and A, the metres the odometer has run since the last turn
+  state, times the weight; 0 after a turn state: where along the stretch the robot is.
+
+A driving agent counts both from its own confirmed states and its odometer
+(:meth:`observe_odometry`); teaching's frames count them from the teacher's states; a drive
+starts from the route's start (its turns per lap and the metres it has run there since its
+last turn), which teaching gives (:meth:`remember_route`) and the model keeps
+(``docs/experiments/any_floor.md``, "The route's context").  A drive must start where
+teaching did, as a taught route is repeated.
+
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
@@ -97,7 +117,47 @@ from .vocabulary import (
     speed_for,
 )
 
+TURN_STATES = frozenset(range(N_STATES)) - {S, A}  # L, LZ, R, RZ
+MIN_TURN_M = 1.0  # a turn state shorter than this is not counted (RouteCount)
 ALIGN_MAX_DEG = 18.0  # the largest heading difference alignment looks for
+
+
+class RouteCount:
+    """Where on the route a drive is, by its states and odometer (the route's context): the
+    turn states begun since the start (``turns``) and the metres run since the last one
+    (``run_m``).  ``advance`` is given the state of each frame after it (the teacher's while
+    teaching, the confirmed one while driving), ``move`` the odometer's distance.
+
+    A turn state that ends within ``MIN_TURN_M`` of its beginning was a flicker of the vote,
+    not a turn (a corridor junction's turn is metres long): it is not counted, and the run
+    goes on from the turn before it, so that one flicker does not put the rest of the drive
+    in the wrong stretch (``docs/experiments/any_floor.md``, "The route's context")."""
+
+    def __init__(self, start_run_m: float = 0.0):
+        self.odo_m, self.mark_m, self.turns, self.state = float(start_run_m), 0.0, 0, S
+        self._begun: tuple[float, float] | None = None  # (mark, odometer) at a turn's start
+
+    def move(self, ds_m: float) -> None:
+        self.odo_m += abs(ds_m) if np.isfinite(ds_m) else 0.0  # not finite: no motion
+
+    def context(self) -> tuple[float, int]:
+        """(metres run since the last turn state, turn states begun) now."""
+        return self.odo_m - self.mark_m, self.turns
+
+    def advance(self, state: int) -> None:
+        state = int(state)
+        if state in TURN_STATES:
+            if self.state not in TURN_STATES:  # a turn state begins
+                self.turns += 1
+                self._begun = (self.mark_m, self.odo_m)
+            self.mark_m = self.odo_m
+        elif self.state in TURN_STATES and self._begun is not None:  # a turn state ends
+            mark_m, start_m = self._begun
+            if self.odo_m - start_m < MIN_TURN_M:  # a flicker: as if it had not been
+                self.turns -= 1
+                self.mark_m = mark_m
+            self._begun = None
+        self.state = state
 
 
 @lru_cache(maxsize=8)
@@ -178,6 +238,8 @@ class StateAgent(OnlineTreeAgent):
         input_filter: str = "none",
         heading_once: bool = False,
         lag_margin: bool = True,
+        turn_weight: float = 0.0,
+        run_weight_per_m: float = 0.0,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -202,11 +264,17 @@ class StateAgent(OnlineTreeAgent):
         self.input_filter = input_filter
         self.heading_once = heading_once
         self.lag_margin = lag_margin
+        self.turn_weight = turn_weight
+        self.run_weight_per_m = run_weight_per_m
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
-    def input_vector(self, image: np.ndarray, prev_state: int) -> np.ndarray:
-        """Fig. 4.5: the view chosen by the attention signal, then the previous-state fields."""
+    def input_vector(
+        self, image: np.ndarray, prev_state: int, context: tuple[float, int] = (0.0, 0)
+    ) -> np.ndarray:
+        """Fig. 4.5: the view chosen by the attention signal, then the previous-state fields;
+        with the route's context on, then its fields for ``context`` (metres run since the
+        last turn state, turn states begun; :class:`RouteCount`)."""
         img = self.check_image(image)
         f = self.input_filter
         if int(prev_state) == A:  # a = 1: the two attention windows
@@ -226,7 +294,68 @@ class StateAgent(OnlineTreeAgent):
             part = np.concatenate([g, np.zeros_like(g)])
         fields = np.zeros(N_STATES)
         fields[int(prev_state)] = float(self.state_weight)
-        return np.concatenate([part.astype(np.float64), fields])
+        return np.concatenate(
+            [part.astype(np.float64), fields, self._context_fields(prev_state, context)]
+        )
+
+    # ------------------------------------------------------------------ the route's context
+    def _context_on(self) -> tuple[float, float]:
+        """``turn_weight`` and ``run_weight_per_m``, checked (numbers >= 0; 0: off)."""
+        out = []
+        for name in ("turn_weight", "run_weight_per_m"):
+            w = getattr(self, name)
+            ok = not isinstance(w, bool) and isinstance(w, (int, float, np.floating))
+            if not ok or not np.isfinite(w) or w < 0:
+                raise ValueError(f"{name} must be a number >= 0 (0: off); got {w!r}")
+            out.append(float(w))
+        return out[0], out[1]
+
+    def _context_fields(self, prev_state: int, context: tuple[float, int]) -> np.ndarray:
+        """The route's context fields: the turn index's two (cosine, sine), the run's one."""
+        turn_w, w = self._context_on()
+        run_m, turns = context
+        out = []
+        if turn_w:
+            n = self.route_[1] if hasattr(self, "route_") else 0
+            if n < 1:
+                raise ValueError(
+                    "turn_weight needs the route's turns per lap, which teaching gives "
+                    "(remember_route); a model learned from a dataset has none"
+                )
+            if n == 1:  # one stretch: every index is the same place
+                out += [0.0, 0.0]
+            else:  # consecutive indices turn_weight apart
+                scale = turn_w / (2 * np.sin(np.pi / n))
+                a = 2 * np.pi * (int(turns) % n) / n
+                out += [scale * np.cos(a), scale * np.sin(a)]
+        if w:
+            out.append(w * float(run_m) if int(prev_state) not in TURN_STATES else 0.0)
+        return np.asarray(out, np.float64)
+
+    def _n_fields(self) -> int:
+        """The fields after the image part: the six states', then the context's."""
+        turn_w, w = self._context_on()
+        return N_STATES + 2 * (turn_w > 0) + (w > 0)
+
+    def remember_route(self, start_run_m: float, turns_per_lap: int) -> None:
+        """The route's start, for its context (``protocols.RouteAware``): the metres the route
+        has run there since its last turn state (a loop's start lies on a straight after its
+        last corner), and its turn states per lap (a loop's index repeats with each lap).
+        Teaching gives it; the model keeps it; each drive starts from it."""
+        r, n = float(start_run_m), int(turns_per_lap)
+        if not np.isfinite(r) or r < 0 or n != turns_per_lap or n < 0:
+            raise ValueError(
+                f"a route's start is a run >= 0 m and a count >= 0 of turns; "
+                f"got {start_run_m!r}, {turns_per_lap!r}"
+            )
+        self.route_ = (r, n)
+        self._count = RouteCount(r)
+
+    def _counter(self) -> RouteCount:
+        """The drive's :class:`RouteCount` (a new one at the route's start)."""
+        if not hasattr(self, "_count"):
+            self._count = RouteCount(getattr(self, "route_", (0.0, 0))[0])
+        return self._count
 
     def _taper_for(self, prev_state: int) -> float:
         """The taper of the global view after ``prev_state`` (see ``_taper_weights``):
@@ -305,7 +434,8 @@ class StateAgent(OnlineTreeAgent):
         current state s_t and the heading the tree retrieves, as driving retrieves them (over
         ``k`` competitive paths) but without the vote, the novelty stop or ``heading_once``'s
         odometer; the state prediction of section 4.6.3 (Table 4.1).  With ``return_index``,
-        also the index of each retrieved sample (in learning order)."""
+        also the index of each retrieved sample (in learning order).  With the route's
+        context on, every image is taken as seen at the route's start (no turn, no run)."""
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         prev = np.asarray(prev_states).reshape(-1)
@@ -327,6 +457,7 @@ class StateAgent(OnlineTreeAgent):
         state: int,
         heading_correction_deg: float,
         near_states: Collection[int] = (),
+        context: tuple[float, int] = (0.0, 0),
     ) -> bool:
         """Section 4.5: discard the sample when the retrieved one has the same current state
         and a heading within tolerance (``tolerance_for(state)``); otherwise learn it.
@@ -339,11 +470,13 @@ class StateAgent(OnlineTreeAgent):
         ``discard_by``: how "the retrieved one" is found.  ``"nearest"``: one path down the
         tree (a near-tie explores both sides).  ``"output"``: as driving finds it, over ``k``
         competitive paths, so that a sample is kept exactly where the driving agent would
-        retrieve a wrong one."""
+        retrieve a wrong one.
+
+        ``context``: the route's context of the frame (:meth:`input_vector`)."""
         if self.discard_by not in ("nearest", "output"):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
         _flag(self, "lag_margin")  # checked before anything is learned
-        x = self.input_vector(image, prev_state)
+        x = self.input_vector(image, prev_state, context)
         strip = self._strip(image)
         c = np.array([float(state), float(heading_correction_deg)])
         if not hasattr(self, "tree_"):
@@ -384,21 +517,35 @@ class StateAgent(OnlineTreeAgent):
         the voting's delay, so it must know where to go when it still is in the old state.
         With ``lag_margin=False`` the old state is not among ``near_states`` in these
         presentations (:meth:`_lag_near`).
+
+        The route's context is counted from the teacher's states (:class:`RouteCount`); in
+        the lag's presentations it is the context a driving agent still in the old state
+        has counted.  The frame's shots and recovery frames have the frame's.
         """
-        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states))
+        count = self._counter()
+        ctx = self._frame_ctx = count.context()
+        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states, ctx))
         trace = getattr(self, "_trace", None)
         if int(prev_state) != int(state):
-            trace = self._trace = [int(prev_state), int(state), 0]
+            trace = self._trace = [int(prev_state), int(state), 0, (count.mark_m, count.turns)]
         if trace is not None:
-            old, new, age = trace
+            old, new, age, _ = trace
             if int(state) == new and age < int(self.transition_lag):
                 if age > 0:
                     near = self._lag_near(near_states, old)
-                    n += int(self.learn(image, old, state, heading_correction_deg, near))
+                    lag = self._lag_context()
+                    n += int(self.learn(image, old, state, heading_correction_deg, near, lag))
                 trace[2] += 1
             else:
                 self._trace = None
+        count.advance(state)
         return n
+
+    def _lag_context(self) -> tuple[float, int]:
+        """The route's context of a lag presentation: counted as if the transition of
+        ``_trace`` had not happened yet (the mark and turn count from before it)."""
+        mark_m, turns = self._trace[3]
+        return self._counter().odo_m - mark_m, turns
 
     def learn_shot(
         self,
@@ -410,7 +557,8 @@ class StateAgent(OnlineTreeAgent):
     ) -> int:
         """Learn an extra view of the drive's current position (a fan shot): like the drive's
         own frame, it is also presented with the old state while a transition is recent."""
-        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states))
+        ctx = self._shot_context()
+        n = int(self.learn(image, prev_state, state, heading_correction_deg, near_states, ctx))
         trace = getattr(self, "_trace", None)
         # the drive frame of this position has already advanced the trace's age
         if (
@@ -420,8 +568,13 @@ class StateAgent(OnlineTreeAgent):
             and int(prev_state) != trace[0]
         ):
             near = self._lag_near(near_states, trace[0])
-            n += int(self.learn(image, trace[0], state, heading_correction_deg, near))
+            lag = self._lag_context()
+            n += int(self.learn(image, trace[0], state, heading_correction_deg, near, lag))
         return n
+
+    def _shot_context(self) -> tuple[float, int]:
+        """The route's context of the drive frame a shot or recovery frame is taken at."""
+        return getattr(self, "_frame_ctx", None) or self._counter().context()
 
     def _lag_near(self, near_states: Collection[int], old: int) -> Collection[int]:
         """The near states of a lag presentation (the frame again with the transition's old
@@ -448,19 +601,28 @@ class StateAgent(OnlineTreeAgent):
         speed_mps=0.0,
         kind="drive",
         near_states: Collection[int] = (),
+        context: tuple[float, int] | None = None,
     ) -> int:
         """One frame of teaching (the OnlineLearner protocol): a drive frame as
         :meth:`learn_drive_frame`, a fan shot as :meth:`learn_shot`, a frame of the learner's
         own drive or a recovery frame as :meth:`learn` (``near_states``: see there).  The
         speed is not learned: the navigator's speed follows from its state and heading
-        (section 4.5)."""
+        (section 4.5).
+
+        ``context`` (the route's context): a frame of the learner's own drive goes in with the
+        context the learner counted from its own states, as its previous state is its own (by
+        default that of its last ``act``); a recovery frame with its drive frame's."""
         kind = self._kind(kind)
         args = (image, prev_state, state, heading_correction_deg, frozenset(near_states))
         if kind == "drive":
             return self.learn_drive_frame(*args)
         if kind == "shot":
             return self.learn_shot(*args)
-        return int(self.learn(*args))
+        if context is None:
+            last = getattr(self, "_last", None) or {}
+            own = last.get("context") if kind == "correction" else None
+            context = own or self._shot_context()
+        return int(self.learn(*args, context=tuple(context)))
 
     def correction_needed(self, command, heading_correction_deg, speed_mps) -> bool:
         """The heading differs from the teacher's by more than ``tolerance_deg``."""
@@ -472,10 +634,21 @@ class StateAgent(OnlineTreeAgent):
         return _no_novelty_stops(self)
 
     def end_drive(self) -> None:
-        """The end of a teacher drive (no transition carries over to the next)."""
+        """The end of a teacher drive (no transition carries over to the next, and the next
+        drive's route context starts at the route's start)."""
         self._trace = None
+        self.__dict__.pop("_frame_ctx", None)
+        self.__dict__.pop("_count", None)
+
+    def _no_context_in_datasets(self) -> None:
+        if any(self._context_on()):
+            raise ValueError(
+                "turn_weight and run_weight_per_m count a drive's states and odometer, which a "
+                "dataset's samples do not carry: teach this agent (shoslif-sim teach)"
+            )
 
     def partial_fit(self, samples: SampleBatch) -> StateAgent:
+        self._no_context_in_datasets()
         self._learned_images(samples)
         last = None
         for img, ps, st, h, ep, step in zip(
@@ -499,6 +672,7 @@ class StateAgent(OnlineTreeAgent):
         only the samples it answers wrongly (:meth:`learn`)."""
         for a in ("tree_", "transitions_", "image_shape_", "strips_"):
             self.__dict__.pop(a, None)
+        self._no_context_in_datasets()
         self._learned_images(samples)
         for img, ps, st, h in zip(
             samples.image, samples.prev_state, samples.state, samples.heading_correction_deg
@@ -524,13 +698,14 @@ class StateAgent(OnlineTreeAgent):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         idx = np.asarray(indices, dtype=np.int64)
         X, y = self.tree_.X_, self.tree_.y_
-        prev = np.argmax(np.asarray(X[idx])[:, -N_STATES:], axis=1)
+        n = X.shape[1] - self._n_fields()  # the image part's length
+        prev = np.argmax(np.asarray(X[idx])[:, n : n + N_STATES], axis=1)
         return prev.astype(np.int64), y[idx, 0].astype(np.int64), y[idx, 1].astype(np.float64)
 
     def correlation(self, x: np.ndarray, idx: int) -> float:
         """Correlation of the image parts of an input and a learned sample: with normalised
         windows, 1 - d^2 / (|x|^2 + |y|^2) over the image part (0 for unrelated images)."""
-        n = len(x) - N_STATES
+        n = len(x) - self._n_fields()
         a, b = x[:n], self.tree_.X_[idx][:n]
         den = float(a @ a + b @ b)
         return 1.0 - float(((a - b) ** 2).sum()) / den if den > 0 else 0.0
@@ -544,14 +719,18 @@ class StateAgent(OnlineTreeAgent):
         self._last: dict | None = None
         self._run = (-1, 0.0)  # the nearest sample of the last frame, and the turn since
         self._turned_deg = 0.0  # the odometer's turn since the last frame
+        self.__dict__.pop("_count", None)  # the route's context starts at its start
+        self.__dict__.pop("_forced", None)
 
     def observe_odometry(self, ds_m: float, dyaw_rad: float) -> None:
         """The odometer's motion since the last frame (``protocols.OdometryAware``): what
-        ``heading_once`` takes off a sample's heading."""
+        ``heading_once`` takes off a sample's heading, and the distance the route's context
+        counts (:class:`RouteCount`).  A value that is not finite counts as no motion."""
         if not hasattr(self, "_history"):
             self.reset_state()
         d = float(dyaw_rad)
         self._turned_deg = float(np.degrees(d)) if np.isfinite(d) else 0.0
+        self._counter().move(float(ds_m))
 
     def force_state(self, state: int) -> None:
         """Set the confirmed state, as if the vote had confirmed it (the votes are kept): a
@@ -561,6 +740,8 @@ class StateAgent(OnlineTreeAgent):
         if not hasattr(self, "_history"):
             self.reset_state()
         self._state = int(state)
+        self._counter().advance(self._state)  # the route's context follows the forced states
+        self._forced = True
 
     def introspect(self) -> Introspection:
         if not hasattr(self, "_history"):
@@ -579,12 +760,15 @@ class StateAgent(OnlineTreeAgent):
         heading_once = _flag(self, "heading_once")  # checked before the state changes
         if not hasattr(self, "_history"):
             self.reset_state()
-        x = self.input_vector(image, self._state)
+        ctx = self._counter().context()
+        x = self.input_vector(image, self._state, ctx)
         idx, dist, predicted, heading = self._answer(x, strip=self._strip(image))
         corr = self.correlation(x, int(idx[0]))
         self._novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
         self._history.append(int(predicted))
         self._state = vote(self._history, self._state, int(self.vote_min))
+        if not self.__dict__.pop("_forced", False):  # else the next force_state counts
+            self._counter().advance(self._state)
         nearest, turned = self._run
         turned = turned + self._turned_deg if int(idx[0]) == nearest else 0.0
         self._run, self._turned_deg = (int(idx[0]), turned), 0.0
@@ -598,6 +782,8 @@ class StateAgent(OnlineTreeAgent):
             "correlation": corr,
             "attention": int(self._state == A),
         }
+        if any(self._context_on()):
+            self._last["context"] = ctx
         if self._novel:
             return Command(0.0, 0.0)
         speed = speed_for(
@@ -616,6 +802,8 @@ class StateAgent(OnlineTreeAgent):
 
     def _extra_arrays(self) -> dict[str, np.ndarray]:
         out = {"transitions": self.transitions_}
+        if any(self._context_on()):
+            out["route"] = np.array(getattr(self, "route_", (0.0, 0)), np.float64)
         if self._aligning():
             out["strips"] = np.asarray(self.strips_, np.float32).reshape(
                 (len(self.strips_), *self._strip_shape())
@@ -631,6 +819,11 @@ class StateAgent(OnlineTreeAgent):
         if np.any(t < 0):
             raise ValueError(f"transitions: expected {N_STATES} x {N_STATES} counts")
         self.transitions_ = t
+        if any(self._context_on()):
+            r = state_array(arrays, "route", (2,))
+            if r[0] < 0 or r[1] < 0 or r[1] != int(r[1]):
+                raise ValueError("route: expected a start run >= 0 m and a count of turns >= 0")
+            self.route_ = (float(r[0]), int(r[1]))
         if self._aligning():  # a strip for every sample, as the image's
             shape = (int(self.tree_.n_), *self._strip_shape())
             self.strips_ = list(state_array(arrays, "strips", shape).astype(np.float32))

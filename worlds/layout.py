@@ -168,6 +168,23 @@ class Layout:
                     out.add(self.state_at(p + shift))
         return frozenset(out)
 
+    def run_since_turn(self, s: float) -> float:
+        """The arc length from the end of the last turn state (L, LZ, R, RZ) before ``s`` to
+        ``s``: 0 in a turn state; on a loop counted back over the seam; on an open route
+        without a turn before ``s``, ``s`` (the route's start counts as one)."""
+        starts, ends, states = self._state_intervals
+        L = self.length_m
+        q = s % L if self.closed else s
+        turns = [(a, e) for a, e, st in zip(starts, ends, states) if st not in (S, A)]
+        if any(a <= q < e for a, e in turns):
+            return 0.0
+        before = [e for _, e in turns if e <= q]
+        if before:
+            return float(q - max(before))
+        if self.closed and turns:  # the last turn of the lap, before the seam
+            return float(q + L - max(e for _, e in turns))
+        return float(max(q, 0.0))
+
     def next_zone(self, s: float) -> tuple[JunctionZone | None, float]:
         """The junction being approached or passed at ``s`` and the distance to its entry."""
         best, best_d = None, math.inf
