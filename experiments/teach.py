@@ -342,12 +342,20 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
     return frames, kept
 
 
-def route_start(lay) -> tuple[float, int]:
+def route_start(lay) -> tuple[float, int, int]:
     """A route's start for :class:`~shoslif_sim.protocols.RouteAware` learners: the metres
-    it has run at its start since its last turn state, and its turn states per lap (on an
-    open route one more, so that its count never comes round)."""
-    turns = sum(1 for z in lay.zones if z.turns)
-    return lay.run_since_turn(0.0), turns + (0 if lay.closed else 1)
+    it has run at its start since its last turn state, its turn states per lap as
+    :class:`~shoslif_sim.state_agent.RouteCount` counts the teacher's (on an open route one
+    more, so that its count never comes round), and its state there."""
+    from shoslif_sim.state_agent import RouteCount
+
+    st0 = lay.state_at(0.0)
+    count, at = RouteCount(lay.run_since_turn(0.0), st0), 0.0
+    for p in [p for p in lay.state_changes() if 0.0 < p < lay.length_m] + [lay.length_m]:
+        count.move(p - at)
+        count.advance(lay.state_at(p))
+        at = p
+    return lay.run_since_turn(0.0), count.turns + (0 if lay.closed else 1), st0
 
 
 def _at_straight_junction(lay, info: dict) -> bool:

@@ -114,10 +114,10 @@ class OdometryAware(Protocol):
 
 @runtime_checkable
 class RouteAware(Protocol):
-    def remember_route(self, start_run_m: float, turns_per_lap: int) -> None:
-        """The route's start: the metres it has run there since its last turn, and its
-        turns per lap (teaching gives it from the route; the model keeps it; a drive starts
-        counting from it)."""
+    def remember_route(self, start_run_m: float, turns_per_lap: int, start_state: int) -> None:
+        """The route's start: the metres it has run there since its last turn, its turns per
+        lap and its state there (teaching gives it from the route; the model keeps it; a
+        drive starts counting from it)."""
         ...
 
 

@@ -68,10 +68,10 @@ on the route they lie, which a robot on a taught loop knows from its own states 
 
 A driving agent counts both from its own confirmed states and its odometer
 (:meth:`observe_odometry`); teaching's frames count them from the teacher's states; a drive
-starts from the route's start (its turns per lap and the metres it has run there since its
-last turn), which teaching gives (:meth:`remember_route`) and the model keeps
+starts from the route's start (its turns per lap, the metres it has run there since its last
+turn and its state there), which teaching gives (:meth:`remember_route`) and the model keeps
 (``docs/experiments/any_floor.md``, "The route's context").  A drive must start where
-teaching did, as a taught route is repeated.
+teaching did, as a taught route is repeated, and needs the odometer (:class:`RouteCount`).
 
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
@@ -128,13 +128,25 @@ class RouteCount:
     (``run_m``).  ``advance`` is given the state of each frame after it (the teacher's while
     teaching, the confirmed one while driving), ``move`` the odometer's distance.
 
-    A turn state that ends within ``MIN_TURN_M`` of its beginning was a flicker of the vote,
-    not a turn (a corridor junction's turn is metres long): it is not counted, and the run
-    goes on from the turn before it, so that one flicker does not put the rest of the drive
-    in the wrong stretch (``docs/experiments/any_floor.md``, "The route's context")."""
+    A corridor junction's turn is metres long, so two rules keep the vote's gaps and flickers
+    from moving the rest of the drive into the wrong stretch
+    (``docs/experiments/any_floor.md``, "The route's context"):
 
-    def __init__(self, start_run_m: float = 0.0):
-        self.odo_m, self.mark_m, self.turns, self.state = float(start_run_m), 0.0, 0, S
+    * a turn state that begins within ``MIN_TURN_M`` of the last one's end is that turn
+      resumed (a gap of S or A inside a turn), not a new one;
+    * a turn state that ends within ``MIN_TURN_M`` of its beginning was a flicker, not a
+      turn: it is not counted, and the run goes on from the turn before it.
+
+    ``start_state``: the route's state at its start; a turn state there is the lap's last
+    turn going on (not counted again), as it is for the teacher and for a driving agent,
+    whose vote starts in S.  Without an odometer no turn lasts ``MIN_TURN_M``, and none is
+    counted."""
+
+    def __init__(self, start_run_m: float = 0.0, start_state: int = S):
+        self.state = int(start_state)
+        self.odo_m, self.turns = float(start_run_m), 0
+        # the odometer at the last turn state's frame (the start counts as one)
+        self.mark_m = self.odo_m if self.state in TURN_STATES else 0.0
         self._begun: tuple[float, float] | None = None  # (mark, odometer) at a turn's start
 
     def move(self, ds_m: float) -> None:
@@ -147,7 +159,8 @@ class RouteCount:
     def advance(self, state: int) -> None:
         state = int(state)
         if state in TURN_STATES:
-            if self.state not in TURN_STATES:  # a turn state begins
+            begins = self.state not in TURN_STATES
+            if begins and self.odo_m - self.mark_m >= MIN_TURN_M:  # else the last resumed
                 self.turns += 1
                 self._begun = (self.mark_m, self.odo_m)
             self.mark_m = self.odo_m
@@ -156,7 +169,7 @@ class RouteCount:
             if self.odo_m - start_m < MIN_TURN_M:  # a flicker: as if it had not been
                 self.turns -= 1
                 self.mark_m = mark_m
-            self._begun = None
+                self._begun = None
         self.state = state
 
 
@@ -304,7 +317,7 @@ class StateAgent(OnlineTreeAgent):
         out = []
         for name in ("turn_weight", "run_weight_per_m"):
             w = getattr(self, name)
-            ok = not isinstance(w, bool) and isinstance(w, (int, float, np.floating))
+            ok = not isinstance(w, bool) and isinstance(w, (int, float, np.integer, np.floating))
             if not ok or not np.isfinite(w) or w < 0:
                 raise ValueError(f"{name} must be a number >= 0 (0: off); got {w!r}")
             out.append(float(w))
@@ -316,13 +329,13 @@ class StateAgent(OnlineTreeAgent):
         run_m, turns = context
         out = []
         if turn_w:
-            n = self.route_[1] if hasattr(self, "route_") else 0
-            if n < 1:
+            if not hasattr(self, "route_"):
                 raise ValueError(
                     "turn_weight needs the route's turns per lap, which teaching gives "
                     "(remember_route); a model learned from a dataset has none"
                 )
-            if n == 1:  # one stretch: every index is the same place
+            n = self.route_[1]
+            if n <= 1:  # one stretch (or none): every index is the same place
                 out += [0.0, 0.0]
             else:  # consecutive indices turn_weight apart
                 scale = turn_w / (2 * np.sin(np.pi / n))
@@ -337,24 +350,29 @@ class StateAgent(OnlineTreeAgent):
         turn_w, w = self._context_on()
         return N_STATES + 2 * (turn_w > 0) + (w > 0)
 
-    def remember_route(self, start_run_m: float, turns_per_lap: int) -> None:
+    def remember_route(self, start_run_m: float, turns_per_lap: int, start_state: int = S) -> None:
         """The route's start, for its context (``protocols.RouteAware``): the metres the route
         has run there since its last turn state (a loop's start lies on a straight after its
-        last corner), and its turn states per lap (a loop's index repeats with each lap).
-        Teaching gives it; the model keeps it; each drive starts from it."""
-        r, n = float(start_run_m), int(turns_per_lap)
-        if not np.isfinite(r) or r < 0 or n != turns_per_lap or n < 0:
+        last corner), its turn states per lap as :class:`RouteCount` counts them (a loop's
+        index repeats with each lap), and its state there.  Teaching gives it; the model
+        keeps it; each drive starts from it."""
+        r, n, st = float(start_run_m), int(turns_per_lap), int(start_state)
+        if (
+            not np.isfinite(r) or r < 0 or n != turns_per_lap or n < 0
+            or st != start_state or not 0 <= st < N_STATES
+        ):  # fmt: skip
             raise ValueError(
-                f"a route's start is a run >= 0 m and a count >= 0 of turns; "
-                f"got {start_run_m!r}, {turns_per_lap!r}"
+                f"a route's start is a run >= 0 m, a count >= 0 of turns and a state "
+                f"0-{N_STATES - 1}; got {start_run_m!r}, {turns_per_lap!r}, {start_state!r}"
             )
-        self.route_ = (r, n)
-        self._count = RouteCount(r)
+        self.route_ = (r, n, st)
+        self._count = RouteCount(r, st)
 
     def _counter(self) -> RouteCount:
         """The drive's :class:`RouteCount` (a new one at the route's start)."""
         if not hasattr(self, "_count"):
-            self._count = RouteCount(getattr(self, "route_", (0.0, 0))[0])
+            r, _, st = getattr(self, "route_", (0.0, 0, S))
+            self._count = RouteCount(r, st)
         return self._count
 
     def _taper_for(self, prev_state: int) -> float:
@@ -803,7 +821,7 @@ class StateAgent(OnlineTreeAgent):
     def _extra_arrays(self) -> dict[str, np.ndarray]:
         out = {"transitions": self.transitions_}
         if any(self._context_on()):
-            out["route"] = np.array(getattr(self, "route_", (0.0, 0)), np.float64)
+            out["route"] = np.array(getattr(self, "route_", (0.0, 0, S)), np.float64)
         if self._aligning():
             out["strips"] = np.asarray(self.strips_, np.float32).reshape(
                 (len(self.strips_), *self._strip_shape())
@@ -820,10 +838,15 @@ class StateAgent(OnlineTreeAgent):
             raise ValueError(f"transitions: expected {N_STATES} x {N_STATES} counts")
         self.transitions_ = t
         if any(self._context_on()):
-            r = state_array(arrays, "route", (2,))
-            if r[0] < 0 or r[1] < 0 or r[1] != int(r[1]):
-                raise ValueError("route: expected a start run >= 0 m and a count of turns >= 0")
-            self.route_ = (float(r[0]), int(r[1]))
+            r = state_array(arrays, "route", (3,))
+            if (
+                not np.all(np.isfinite(r)) or r[0] < 0 or r[1] < 0 or r[1] != int(r[1])
+                or r[2] not in range(N_STATES)
+            ):  # fmt: skip
+                raise ValueError(
+                    "route: expected a start run >= 0 m, a count of turns >= 0 and a state"
+                )
+            self.route_ = (float(r[0]), int(r[1]), int(r[2]))
         if self._aligning():  # a strip for every sample, as the image's
             shape = (int(self.tree_.n_), *self._strip_shape())
             self.strips_ = list(state_array(arrays, "strips", shape).astype(np.float32))

@@ -51,6 +51,32 @@ def test_the_route_count_follows_turn_states_and_the_odometer():
             c.advance(state)
         c.move(0.5)
         assert (round(c.context()[0], 9), c.context()[1]) == want_ctx
+    # a gap of S or A shorter than MIN_TURN_M inside a turn is the turn resumed; a longer one
+    # ends it, and the next turn state counts
+    for gap_m, want_turns in ((0.5, 1), (MIN_TURN_M, 2)):
+        c = RouteCount(start_run_m=5.0)
+        for ds, state in [(0.0, L), (1.5, L), (gap_m / 2, S), (gap_m / 2, A), (0.0, L),
+                          (1.0, L), (0.5, S)]:  # fmt: skip
+            c.move(ds)
+            c.advance(state)
+        assert c.context() == (pytest.approx(0.5), want_turns)
+
+
+def test_a_route_that_starts_in_a_turn_is_counted_alike_by_teacher_and_driver():
+    """A route whose start lies in its lap's last turn (``square_road``): the teacher is in
+    the turn from the first frame, a driving agent's vote confirms it frames later or not at
+    all; neither counts it, and both count the next turn as the first."""
+    frames = [R] * 10 + [S] * 80 + [A] * 15 + [R] * 30 + [S] * 10  # the teacher's, 0.1 m each
+    lagged = [S] * 3 + frames[:-3]  # the vote's three frames late
+    short = [S] * 10 + frames[10:]  # the start's turn never confirmed
+    got = []
+    for states in (frames, lagged, short):
+        c = RouteCount(0.0, R)
+        for st in states:
+            c.move(0.1)
+            c.advance(st)
+        got.append(c.turns)
+    assert got == [1, 1, 1]
 
 
 def test_consecutive_turn_counts_are_turn_weight_apart():
@@ -180,7 +206,7 @@ def test_a_route_model_round_trips_and_a_bad_route_is_refused(tmp_path):
     path = tmp_path / "r.shoslif"
     ag.save(path)
     again = load_agent(path)
-    assert again.route_ == (7.5, 9) and again.get_params() == ag.get_params()
+    assert again.route_ == (7.5, 9, S) and again.get_params() == ag.get_params()
     views = [_img(rng) for _ in range(8)]
     cmds = []
     for a in (ag, again):
@@ -192,7 +218,8 @@ def test_a_route_model_round_trips_and_a_bad_route_is_refused(tmp_path):
         cmds.append(out)
     assert cmds[0] == cmds[1]
     header, arrays = load_model(path, ag.kind())
-    for bad_route in ([-1.0, 9.0], [7.5, 2.5], [7.5]):
+    for bad_route in ([-1.0, 9.0, 0.0], [7.5, 2.5, 0.0], [7.5, 9.0], [7.5, 9.0, 6.0],
+                      [float("nan"), 9.0, 0.0]):  # fmt: skip
         bad = tmp_path / "bad.shoslif"
         save_model(bad, ag.kind(), header["params"], {**arrays, "route": np.array(bad_route)},
                    header["meta"])  # fmt: skip
@@ -212,9 +239,11 @@ def test_the_context_needs_a_drive_and_checks_its_settings():
         for bad in (-1.0, float("nan"), True, "5"):
             with pytest.raises(ValueError, match=name):
                 StateAgent(**{name: bad}).learn(view, S, S, 0.0)
-    for start, n in ((-1.0, 3), (float("inf"), 3), (1.0, 2.5), (1.0, -1)):
+    for start, n, st in ((-1.0, 3, S), (float("inf"), 3, S), (1.0, 2.5, S), (1.0, -1, S),
+                         (1.0, 3, 6), (1.0, 3, 1.5)):  # fmt: skip
         with pytest.raises(ValueError, match="route's start"):
-            StateAgent().remember_route(start, n)
+            StateAgent().remember_route(start, n, st)
+    StateAgent(turn_weight=np.int64(20), run_weight_per_m=np.float32(5))._context_on()
 
 
 def test_a_routes_start_is_the_run_since_its_last_turn():
@@ -225,12 +254,12 @@ def test_a_routes_start_is_the_run_since_its_last_turn():
     lay = load_layout("random:21")
     turns = [z for z in lay.zones if z.turns]
     last = max(turns, key=lambda z: z.s_clear)
-    assert route_start(lay) == pytest.approx((lay.length_m - last.s_clear, len(turns)))
+    assert route_start(lay) == pytest.approx((lay.length_m - last.s_clear, len(turns), S))
     z = turns[2]
     assert lay.run_since_turn(z.s_clear + 1.25) == pytest.approx(1.25)
     assert lay.run_since_turn(0.5 * (z.s_enter + z.s_clear)) == 0.0
     sq = load_layout("square_road")  # its start lies in its last corner's turn
-    assert route_start(sq) == (0.0, 4)
+    assert route_start(sq) == (0.0, 4, L)
     assert sq.run_since_turn(sq.zones[0].s_clear + 2.0) == pytest.approx(2.0)
 
 
@@ -244,7 +273,7 @@ def test_teaching_gives_the_learner_the_routes_start(tiny_world_file, tmp_path):
     ag = StateAgent(turn_weight=TW, run_weight_per_m=W)
     teach(ag, str(tiny_world_file), {"rounds": 1}, seed=1)  # a learner round: its own count
     lay = load_layout(str(tiny_world_file))
-    assert ag.route_ == route_start(lay) == (0.0, 2)  # an open route: its one turn, plus one
+    assert ag.route_ == route_start(lay) == (0.0, 2, S)  # an open route: its one turn, plus one
     X = ag.tree_.X_[: ag.tree_.n_]
     got = _decode(ag, X, 2)
     runs = [r for p, r, i in got if p == S and i == 0]

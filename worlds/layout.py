@@ -168,6 +168,12 @@ class Layout:
                     out.add(self.state_at(p + shift))
         return frozenset(out)
 
+    def state_changes(self) -> list[float]:
+        """The arc lengths within a lap (or the route) where the teacher's state changes, in
+        order: every state interval's start and end."""
+        starts, ends, _ = self._state_intervals
+        return sorted({float(p) for p in (*starts, *ends)})
+
     def run_since_turn(self, s: float) -> float:
         """The arc length from the end of the last turn state (L, LZ, R, RZ) before ``s`` to
         ``s``: 0 in a turn state; on a loop counted back over the seam; on an open route
