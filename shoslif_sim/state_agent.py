@@ -111,13 +111,13 @@ from .vocabulary import (
     NOMINAL_SPEED_MPS,
     SLOW_CORRECTION_DEG,
     SLOW_SPEED_MPS,
+    TURN_STATES,
     A,
     Command,
     S,
     speed_for,
 )
 
-TURN_STATES = frozenset(range(N_STATES)) - {S, A}  # L, LZ, R, RZ
 MIN_TURN_M = 1.0  # a turn state shorter than this is not counted (RouteCount)
 ALIGN_MAX_DEG = 18.0  # the largest heading difference alignment looks for
 
@@ -383,7 +383,7 @@ class StateAgent(OnlineTreeAgent):
             v = getattr(self, name)
             if v is not None and not 0.0 <= float(v) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1]; got {v!r}")
-        if prev_state not in (S, A) and self.turn_taper is not None:
+        if prev_state in TURN_STATES and self.turn_taper is not None:
             return float(self.turn_taper)
         return float(self.global_taper)
 

@@ -28,6 +28,7 @@ STATE_NAMES = ("S", "A", "L", "LZ", "R", "RZ")
 S, A, L, LZ, R, RZ = range(6)
 N_STATES = len(STATE_NAMES)
 STATE_CODES = {name: code for code, name in enumerate(STATE_NAMES)}
+TURN_STATES = frozenset((L, LZ, R, RZ))  # the states in which the robot turns at a junction
 
 # ---------------------------------------------------------------------- the robot (nominal)
 NOMINAL_SPEED_MPS = 0.40  # the thesis's robot roamed at 40 cm/s (section 4.5)

@@ -636,15 +636,14 @@ def test_shifted_straight_fans_are_the_views_beside_the_centre_line(tiny_world_f
 class _Logged(StateAgent):
     """A StateAgent that logs every sample presented to learn()."""
 
-    def learn(self, image, prev_state, state, heading_correction_deg, near_states=(), *a, **kw):
-        kept = super().learn(image, prev_state, state, heading_correction_deg, near_states, *a,
-                             **kw)  # fmt: skip
+    def learn(self, image, prev_state, state, heading, near_states=(), context=(0.0, 0)):
+        kept = super().learn(image, prev_state, state, heading, near_states, context)
         self.log.append(
             (
                 np.array(image, copy=True),
                 int(prev_state),
                 int(state),
-                float(heading_correction_deg),
+                float(heading),
                 bool(kept),
             )
         )

@@ -18,7 +18,7 @@ from functools import cached_property
 import numpy as np
 from pydantic import ValidationError
 
-from shoslif_sim.vocabulary import LZ, RZ, A, L, Pose2D, R, S
+from shoslif_sim.vocabulary import LZ, RZ, TURN_STATES, A, L, Pose2D, R, S
 
 from .centerline import CentreLine
 from .geometry import DIRS, EPS, Rect, add, turn_dir
@@ -181,7 +181,7 @@ class Layout:
         starts, ends, states = self._state_intervals
         L = self.length_m
         q = s % L if self.closed else s
-        turns = [(a, e) for a, e, st in zip(starts, ends, states) if st not in (S, A)]
+        turns = [(a, e) for a, e, st in zip(starts, ends, states) if st in TURN_STATES]
         if any(a <= q < e for a, e in turns):
             return 0.0
         before = [e for _, e in turns if e <= q]
