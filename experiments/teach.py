@@ -358,6 +358,68 @@ def route_start(lay) -> tuple[float, int, int]:
     return lay.run_since_turn(0.0), count.turns + (0 if lay.closed else 1), st0
 
 
+def _turn_spans(lay) -> list[tuple[set[int], float, float]]:
+    """Each of a route's turns per lap as :class:`~shoslif_sim.state_agent.RouteCount` counts
+    the teacher's turns: its turn states, and the arc lengths where its first turn state
+    begins and its last one ends (on a loop that starts inside a turn, that turn is last and
+    ends past the lap's length)."""
+    from shoslif_sim.state_agent import RouteCount
+    from shoslif_sim.vocabulary import TURN_STATES
+
+    n, L = route_start(lay)[1], lay.length_m
+    spans: list[list] = [[set(), None, None] for _ in range(n)]
+    st0 = lay.state_at(0.0)
+    count, at, prev = RouteCount(lay.run_since_turn(0.0), st0), 0.0, st0
+    changes = [p for p in lay.state_changes() if 0.0 < p < L]
+    for p in changes + [L]:  # a loop's state at L is its start's
+        count.move(p - at)
+        st = lay.state_at(p)
+        count.advance(st)
+        if st in TURN_STATES and count.turns:
+            span = spans[(count.turns - 1) % n]
+            span[0].add(st)
+            if span[1] is None:
+                span[1] = p
+        if prev in TURN_STATES and st not in TURN_STATES and count.turns:
+            spans[(count.turns - 1) % n][2] = p
+        at, prev = p, st
+    if st0 in TURN_STATES and n:  # the start's turn: the lap's last, ending after the seam
+        spans[-1][0].add(st0)
+        spans[-1][2] = L + next(p for p in changes if lay.state_at(p) not in TURN_STATES)
+    return [(t, b, e) for t, b, e in spans]
+
+
+def route_turns(lay) -> list[frozenset[int]]:
+    """The turn states of each of a route's turns per lap, in order, as
+    :class:`~shoslif_sim.state_agent.RouteCount` counts the teacher's turns (for
+    ``turn_order``): a turn state that goes on from another, or resumes within a metre of its
+    end, joins that turn.  A loop that starts inside a turn has that turn last (its count
+    comes round there); an open route has one more, empty turn (:func:`route_start`)."""
+    return [frozenset(t) for t, _, _ in _turn_spans(lay)]
+
+
+def route_turn_deg(lay) -> list[float]:
+    """How far the route's heading turns (degrees, left positive) over each of its turns per
+    lap (for ``turn_end``): from its approach (``approach_m`` before its first turn state)
+    to the end of its last turn state; 0 for an open route's turn that never comes.  A plain
+    corner turns about 90 degrees; a Z's jog about 0."""
+    out = []
+    a_m = lay.spec.route.approach_m
+    for _, b, e in _turn_spans(lay):
+        if b is None or e is None:
+            out.append(0.0)
+            continue
+        d = lay.centre.at(e)[2] - lay.centre.at(b - a_m)[2]
+        out.append(float(np.degrees(np.arctan2(np.sin(d), np.cos(d)))))
+    return out
+
+
+def route_turn_m(lay) -> list[float]:
+    """How long the route's turn states last at each of its turns per lap (metres, from the
+    first's beginning to the last's end; for ``turn_end``); 0 for a turn that never comes."""
+    return [0.0 if b is None or e is None else float(e - b) for _, b, e in _turn_spans(lay)]
+
+
 def _at_straight_junction(lay, info: dict) -> bool:
     """Whether the frame is within the route's approach distance before a junction the
     route passes straight, or in it (``recover_junction_every_m``)."""
@@ -468,7 +530,13 @@ def teach(
     if isinstance(agent, CameraAware):
         agent.remember_camera(env.config.camera.model_dump())
     if isinstance(agent, RouteAware):  # every episode starts at the route's start (s = 0)
-        agent.remember_route(*route_start(env.layout))
+        lay = env.layout
+        agent.remember_route(
+            *route_start(lay),
+            turn_states=route_turns(lay),
+            turn_deg=route_turn_deg(lay),
+            turn_m=route_turn_m(lay),
+        )
     check_env = check_env_config if check_env_config is not None else env_config
     history = []
     t0 = time.perf_counter()

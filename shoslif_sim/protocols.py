@@ -24,6 +24,7 @@ another package takes part as soon as it has the methods.
 
 from __future__ import annotations
 
+from collections.abc import Collection, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
@@ -114,10 +115,19 @@ class OdometryAware(Protocol):
 
 @runtime_checkable
 class RouteAware(Protocol):
-    def remember_route(self, start_run_m: float, turns_per_lap: int, start_state: int) -> None:
+    def remember_route(
+        self,
+        start_run_m: float,
+        turns_per_lap: int,
+        start_state: int,
+        turn_states: Sequence[Collection[int]] = (),
+        turn_deg: Sequence[float] = (),
+        turn_m: Sequence[float] = (),
+    ) -> None:
         """The route's start: the metres it has run there since its last turn, its turns per
-        lap and its state there (teaching gives it from the route; the model keeps it; a
-        drive starts counting from it)."""
+        lap and its state there, and for each turn of a lap the turn states the route takes
+        in it, how far its heading turns there and for how long (teaching gives it from the
+        route; the model keeps it; a drive starts counting from it)."""
         ...
 
 

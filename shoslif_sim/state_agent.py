@@ -73,6 +73,19 @@ turn and its state there), which teaching gives (:meth:`remember_route`) and the
 (``docs/experiments/any_floor.md``, "The route's context").  A drive must start where
 teaching did, as a taught route is repeated, and needs the odometer (:class:`RouteCount`).
 
+The route's order of turns (``turn_order=True``; a departure from the thesis's image-only
+navigator, off by default): a taught loop is a sequence of turns, and a robot that repeats it
+knows which one comes next.  Teaching gives, for each turn of a lap, the turn states (L, LZ,
+R, RZ) the teacher's route takes there (:meth:`remember_route`; the model keeps them).  An
+answer whose state is a turn state the route's next turn does not take (by the count of
+:class:`RouteCount`, from the robot's own confirmed states and odometer; the teacher's
+while teaching) is passed over for the nearest retrieved sample whose state it takes:
+retrieval is among every sample of the previous state, as the thesis's, so each kind of
+turn's samples stay pooled over the route's alike turns, and the route only vetoes a turn
+of the wrong side or kind (``docs/experiments/any_floor.md``, "The route's order of turns").
+The same veto judges the teacher's frames while teaching, so a frame whose only error is
+one the veto mends is not kept.
+
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
@@ -86,7 +99,7 @@ from __future__ import annotations
 
 import contextlib
 from collections import deque
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
 from functools import lru_cache
 
 import numpy as np
@@ -140,7 +153,8 @@ class RouteCount:
     ``start_state``: the route's state at its start; a turn state there is the lap's last
     turn going on (not counted again), as it is for the teacher and for a driving agent,
     whose vote starts in S.  Without an odometer no turn lasts ``MIN_TURN_M``, and none is
-    counted."""
+    counted.  ``turned_deg``: how far the odometer has turned since the last frame in S
+    (through an approach and a turn), for ``turn_end``."""
 
     def __init__(self, start_run_m: float = 0.0, start_state: int = S):
         self.state = int(start_state)
@@ -148,16 +162,24 @@ class RouteCount:
         # the odometer at the last turn state's frame (the start counts as one)
         self.mark_m = self.odo_m if self.state in TURN_STATES else 0.0
         self._begun: tuple[float, float] | None = None  # (mark, odometer) at a turn's start
+        self.turned_deg = 0.0  # the odometer's turn since the last frame in S (left positive)
 
-    def move(self, ds_m: float) -> None:
+    def move(self, ds_m: float, dyaw_deg: float = 0.0) -> None:
         self.odo_m += abs(ds_m) if np.isfinite(ds_m) else 0.0  # not finite: no motion
+        self.turned_deg += float(dyaw_deg) if np.isfinite(dyaw_deg) else 0.0
 
     def context(self) -> tuple[float, int]:
         """(metres run since the last turn state, turn states begun) now."""
         return self.odo_m - self.mark_m, self.turns
 
+    def in_turn_m(self) -> float:
+        """The metres run since the turn the count is in began (0 before any)."""
+        return self.odo_m - self._begun[1] if self._begun is not None else 0.0
+
     def advance(self, state: int) -> None:
         state = int(state)
+        if state == S:
+            self.turned_deg = 0.0
         if state in TURN_STATES:
             begins = self.state not in TURN_STATES
             if begins and self.odo_m - self.mark_m >= MIN_TURN_M:  # else the last resumed
@@ -253,6 +275,8 @@ class StateAgent(OnlineTreeAgent):
         lag_margin: bool = True,
         turn_weight: float = 0.0,
         run_weight_per_m: float = 0.0,
+        turn_order: bool = False,
+        turn_end: bool = False,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -279,6 +303,8 @@ class StateAgent(OnlineTreeAgent):
         self.lag_margin = lag_margin
         self.turn_weight = turn_weight
         self.run_weight_per_m = run_weight_per_m
+        self.turn_order = turn_order
+        self.turn_end = turn_end
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
@@ -350,12 +376,24 @@ class StateAgent(OnlineTreeAgent):
         turn_w, w = self._context_on()
         return N_STATES + 2 * (turn_w > 0) + (w > 0)
 
-    def remember_route(self, start_run_m: float, turns_per_lap: int, start_state: int = S) -> None:
+    def remember_route(
+        self,
+        start_run_m: float,
+        turns_per_lap: int,
+        start_state: int = S,
+        turn_states: Sequence[Collection[int]] = (),
+        turn_deg: Sequence[float] = (),
+        turn_m: Sequence[float] = (),
+    ) -> None:
         """The route's start, for its context (``protocols.RouteAware``): the metres the route
         has run there since its last turn state (a loop's start lies on a straight after its
         last corner), its turn states per lap as :class:`RouteCount` counts them (a loop's
-        index repeats with each lap), and its state there.  Teaching gives it; the model
-        keeps it; each drive starts from it."""
+        index repeats with each lap), and its state there.  ``turn_states``: for each of the
+        lap's turns in order, the turn states the route takes in it (``turn_order``; none: not
+        given; an open route's last, which never comes, takes none); ``turn_deg``: how far
+        the route's heading turns over each, and ``turn_m`` how long its turn states last
+        there (``turn_end``).  Teaching gives it;
+        the model keeps it; each drive starts from it."""
         r, n, st = float(start_run_m), int(turns_per_lap), int(start_state)
         if (
             not np.isfinite(r) or r < 0 or n != turns_per_lap or n < 0
@@ -365,8 +403,75 @@ class StateAgent(OnlineTreeAgent):
                 f"a route's start is a run >= 0 m, a count >= 0 of turns and a state "
                 f"0-{N_STATES - 1}; got {start_run_m!r}, {turns_per_lap!r}, {start_state!r}"
             )
+        turns = tuple(frozenset(int(q) for q in t) for t in turn_states)
+        if turns and (len(turns) != n or any(not t <= TURN_STATES for t in turns)):
+            raise ValueError(
+                f"a route's turn states are, for each of its {n} turns per lap, some of the "
+                f"turn states {sorted(TURN_STATES)}; got {list(map(sorted, turns))}"
+            )
+        degs = tuple(float(d) for d in turn_deg)
+        if degs and (len(degs) != n or not all(np.isfinite(d) and abs(d) <= 180 for d in degs)):
+            raise ValueError(
+                f"a route's turns are, for each of its {n} turns per lap, a heading change of "
+                f"-180 to 180 degrees; got {list(turn_deg)}"
+            )
         self.route_ = (r, n, st)
+        self.route_turns_ = turns
+        lens = tuple(float(d) for d in turn_m)
+        if lens and (len(lens) != n or not all(np.isfinite(d) and d >= 0 for d in lens)):
+            raise ValueError(
+                f"a route's turns last, for each of its {n} turns per lap, a length >= 0 m; "
+                f"got {list(turn_m)}"
+            )
+        self.route_turn_deg_ = degs
+        self.route_turn_m_ = lens
         self._count = RouteCount(r, st)
+
+    def _allowed(self, prev_state: int, context: tuple[float, int]) -> frozenset[int] | None:
+        """The states an answer may have with ``turn_order`` on (else None): S, A, the
+        previous state, and the turn states of the route's next turn by the count of
+        ``context``; in a turn state, or within ``MIN_TURN_M`` of its end (a turn resumed,
+        as :class:`RouteCount` counts it), also those of the turn the count is in.
+
+        With ``turn_end``, in a turn state of a turn that changes the heading by 45 degrees
+        or more (a corner, not a Z's jog), once the odometer has both turned as far as the
+        route does there since the last frame in S (``RouteCount.turned_deg``) and run as
+        far as the route's turn states last there since the turn began, neither that turn's
+        states nor the previous state: the turn is done, and the answer is S, A or the next
+        turn's."""
+        end = _flag(self, "turn_end")
+        if not _flag(self, "turn_order"):
+            if end:
+                raise ValueError("turn_end needs turn_order (the route's turns) on")
+            return None
+        turns = getattr(self, "route_turns_", ())
+        if not turns:
+            raise ValueError(
+                "turn_order needs the route's turns, which teaching gives (remember_route); "
+                "a model learned from a dataset has none: teach this agent (shoslif-sim teach)"
+            )
+        run_m, i = context
+        n, prev = len(turns), int(prev_state)
+        out = {S, A, prev} | turns[int(i) % n]
+        current = turns[(int(i) - 1) % n]
+        if prev in TURN_STATES or run_m < MIN_TURN_M:
+            out |= current
+        if end and prev in TURN_STATES:
+            degs = getattr(self, "route_turn_deg_", ())
+            lens = getattr(self, "route_turn_m_", ())
+            if len(degs) != n or len(lens) != n:
+                raise ValueError(
+                    "turn_end needs how far the route turns at each turn and how long, which "
+                    "teaching gives (remember_route)"
+                )
+            j, count = (int(i) - 1) % n, self._counter()
+            d = degs[j]
+            if (
+                abs(d) >= 45.0 and np.sign(d) * count.turned_deg >= abs(d)
+                and count.in_turn_m() >= lens[j]
+            ):  # fmt: skip
+                out -= current | {prev}
+        return frozenset(out)
 
     def _counter(self) -> RouteCount:
         """The drive's :class:`RouteCount` (a new one at the route's start)."""
@@ -410,12 +515,33 @@ class StateAgent(OnlineTreeAgent):
         return float(self.tolerance_deg)
 
     def _answer(
-        self, x: np.ndarray, k: int | None = None, strip: np.ndarray | None = None
+        self,
+        x: np.ndarray,
+        k: int | None = None,
+        strip: np.ndarray | None = None,
+        allowed: frozenset[int] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, int, float]:
         """The tree's answer to ``x``: the nearest found over ``k`` competitive paths (default
         the agent's ``k``, as driving uses it; indices and distances, nearest first), its state
-        and heading; with alignment on, the heading aligned by the image's ``strip``."""
+        and heading; with alignment on, the heading aligned by the image's ``strip``.
+
+        ``allowed`` (``turn_order``): the states the answer may have; the nearest found of
+        those answers, the others found are put after it; when none found has one, the
+        nearest of every learned sample with an allowed state (an exact search)."""
         idx, dist = self.tree_.retrieve(x, k=self.k if k is None else k)
+        if allowed is not None:
+            y = self.tree_.y_
+            ok = np.isin(y[idx, 0].astype(np.int64), sorted(allowed))
+            if not ok.any():  # none found: the nearest allowed sample of all
+                n = self.tree_.n_
+                cand = np.flatnonzero(np.isin(y[:n, 0].astype(np.int64), sorted(allowed)))
+                if len(cand):
+                    d = np.sqrt(((self.tree_.X_[cand] - x) ** 2).sum(1))
+                    j = int(np.argmin(d))
+                    idx, dist, ok = np.r_[cand[j], idx], np.r_[d[j], dist], np.r_[True, ok]
+            if not ok[0] and ok.any():
+                order = np.r_[np.flatnonzero(ok), np.flatnonzero(~ok)]
+                idx, dist = idx[order], dist[order]
         state = self.tree_.y_[idx[0], 0]
         heading = float(self.tree_.output(idx, dist)[1])  # the nearest's: the tree's
         if strip is not None:  # only with alignment on (``_strip``)
@@ -453,7 +579,8 @@ class StateAgent(OnlineTreeAgent):
         ``k`` competitive paths) but without the vote, the novelty stop or ``heading_once``'s
         odometer; the state prediction of section 4.6.3 (Table 4.1).  With ``return_index``,
         also the index of each retrieved sample (in learning order).  With the route's
-        context on, every image is taken as seen at the route's start (no turn, no run)."""
+        context on, every image is taken as seen at the route's start (no turn, no run);
+        ``turn_order`` vetoes nothing here, since the images are not in the route's order."""
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing yet")
         prev = np.asarray(prev_states).reshape(-1)
@@ -490,10 +617,12 @@ class StateAgent(OnlineTreeAgent):
         competitive paths, so that a sample is kept exactly where the driving agent would
         retrieve a wrong one.
 
-        ``context``: the route's context of the frame (:meth:`input_vector`)."""
+        ``context``: the route's context of the frame (:meth:`input_vector`), and with
+        ``turn_order`` the count that says which states the answer may have."""
         if self.discard_by not in ("nearest", "output"):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
         _flag(self, "lag_margin")  # checked before anything is learned
+        allowed = self._allowed(prev_state, context)
         x = self.input_vector(image, prev_state, context)
         strip = self._strip(image)
         c = np.array([float(state), float(heading_correction_deg)])
@@ -504,7 +633,7 @@ class StateAgent(OnlineTreeAgent):
         t = self.tree_
         if t.n_ > 0:
             k = None if self.discard_by == "output" else 1
-            _, _, r_state, r_head = self._answer(x, k, strip)
+            _, _, r_state, r_head = self._answer(x, k, strip, allowed)
             same = int(r_state) == int(state) or int(r_state) in near_states
             if same and abs(r_head - heading_correction_deg) <= self.tolerance_for(state):
                 t.skip_one()  # seen, and discarded
@@ -658,11 +787,16 @@ class StateAgent(OnlineTreeAgent):
         self.__dict__.pop("_frame_ctx", None)
         self.__dict__.pop("_count", None)
 
+    def _counting(self) -> bool:
+        """The route is counted (:class:`RouteCount`): its context is on, or ``turn_order``."""
+        return any(self._context_on()) or _flag(self, "turn_order")
+
     def _no_context_in_datasets(self) -> None:
-        if any(self._context_on()):
+        if self._counting():
             raise ValueError(
-                "turn_weight and run_weight_per_m count a drive's states and odometer, which a "
-                "dataset's samples do not carry: teach this agent (shoslif-sim teach)"
+                "turn_weight, run_weight_per_m and turn_order count a drive's states and "
+                "odometer, which a dataset's samples do not carry: teach this agent "
+                "(shoslif-sim teach)"
             )
 
     def partial_fit(self, samples: SampleBatch) -> StateAgent:
@@ -748,7 +882,7 @@ class StateAgent(OnlineTreeAgent):
             self.reset_state()
         d = float(dyaw_rad)
         self._turned_deg = float(np.degrees(d)) if np.isfinite(d) else 0.0
-        self._counter().move(float(ds_m))
+        self._counter().move(float(ds_m), self._turned_deg)
 
     def force_state(self, state: int) -> None:
         """Set the confirmed state, as if the vote had confirmed it (the votes are kept): a
@@ -780,7 +914,8 @@ class StateAgent(OnlineTreeAgent):
             self.reset_state()
         ctx = self._counter().context()
         x = self.input_vector(image, self._state, ctx)
-        idx, dist, predicted, heading = self._answer(x, strip=self._strip(image))
+        allowed = self._allowed(self._state, ctx)
+        idx, dist, predicted, heading = self._answer(x, strip=self._strip(image), allowed=allowed)
         corr = self.correlation(x, int(idx[0]))
         self._novel = bool(self.novelty_stop) and corr < float(self.novelty_correlation)
         self._history.append(int(predicted))
@@ -800,7 +935,7 @@ class StateAgent(OnlineTreeAgent):
             "correlation": corr,
             "attention": int(self._state == A),
         }
-        if any(self._context_on()):
+        if self._counting():
             self._last["context"] = ctx
         if self._novel:
             return Command(0.0, 0.0)
@@ -820,8 +955,17 @@ class StateAgent(OnlineTreeAgent):
 
     def _extra_arrays(self) -> dict[str, np.ndarray]:
         out = {"transitions": self.transitions_}
-        if any(self._context_on()):
+        if self._counting():
             out["route"] = np.array(getattr(self, "route_", (0.0, 0, S)), np.float64)
+        if _flag(self, "turn_order"):  # a row per turn of a lap: its turn states
+            turns = getattr(self, "route_turns_", ())
+            mask = np.zeros((len(turns), N_STATES), np.int8)
+            for row, t in zip(mask, turns):
+                row[sorted(t)] = 1
+            out["route_turns"] = mask
+            if _flag(self, "turn_end"):
+                out["route_turn_deg"] = np.array(getattr(self, "route_turn_deg_", ()), np.float64)
+                out["route_turn_m"] = np.array(getattr(self, "route_turn_m_", ()), np.float64)
         if self._aligning():
             out["strips"] = np.asarray(self.strips_, np.float32).reshape(
                 (len(self.strips_), *self._strip_shape())
@@ -837,7 +981,7 @@ class StateAgent(OnlineTreeAgent):
         if np.any(t < 0):
             raise ValueError(f"transitions: expected {N_STATES} x {N_STATES} counts")
         self.transitions_ = t
-        if any(self._context_on()):
+        if self._counting():
             r = state_array(arrays, "route", (3,))
             if (
                 not np.all(np.isfinite(r)) or r[0] < 0 or r[1] < 0 or r[1] != int(r[1])
@@ -847,6 +991,18 @@ class StateAgent(OnlineTreeAgent):
                     "route: expected a start run >= 0 m, a count of turns >= 0 and a state"
                 )
             self.route_ = (float(r[0]), int(r[1]), int(r[2]))
+        if _flag(self, "turn_order"):
+            m = state_array(arrays, "route_turns", (self.route_[1], N_STATES), kinds="iu")
+            if not np.isin(m, (0, 1)).all():
+                raise ValueError("route_turns: expected 0 or 1 for each turn and state")
+            turns = [np.flatnonzero(row).tolist() for row in m]
+            degs = lens = ()
+            if _flag(self, "turn_end"):
+                degs = state_array(arrays, "route_turn_deg", (self.route_[1],)).tolist()
+                lens = state_array(arrays, "route_turn_m", (self.route_[1],)).tolist()
+            self.remember_route(
+                *self.route_, turn_states=turns, turn_deg=degs, turn_m=lens
+            )  # checked
         if self._aligning():  # a strip for every sample, as the image's
             shape = (int(self.tree_.n_), *self._strip_shape())
             self.strips_ = list(state_array(arrays, "strips", shape).astype(np.float32))
