@@ -169,28 +169,40 @@ def test_the_turn_order_needs_the_routes_turns_and_checks_them(tmp_path):
     assert TURN_STATES == {L, LZ, R, RZ}
 
 
-def test_a_turn_order_model_round_trips_and_bad_turns_are_refused(tmp_path):
+def _round_trip(tmp_path, ag: StateAgent, bad_arrays, match: str) -> StateAgent:
+    """Teach ``ag`` a few frames, save and load it; each of ``bad_arrays`` (name, array) put
+    in the saved file instead is refused with a ``ModelFormatError`` matching ``match``."""
     from shoslif_sim.io import ModelFormatError, load_model, save_model
     from shoslif_sim.registry import load_agent
 
     rng = np.random.default_rng(4)
-    ag = _agent([{L}, {R, RZ}, {LZ}])
-    for i in range(12):
-        ag.observe_odometry(0.4, 0.0)
-        ag.learn_drive_frame(_img(rng), S, S if i < 6 else A, float(i))
+    for i in range(10):
+        ag.observe_odometry(0.4, 0.01)
+        ag.learn_drive_frame(_img(rng), S, S if i < 5 else A, float(i))
     path = tmp_path / "t.shoslif"
     ag.save(path)
     again = load_agent(path)
-    assert again.route_turns_ == ag.route_turns_ == (frozenset({L}), frozenset({R, RZ}),
-                                                     frozenset({LZ}))  # fmt: skip
-    assert again.route_ == ag.route_
+    assert again.route_ == ag.route_ and again.get_params() == ag.get_params()
     header, arrays = load_model(path, ag.kind())
-    mask = arrays["route_turns"]
-    for bad in (mask[:2], mask * 2, np.eye(3, 6, dtype=np.int8), mask.astype(np.float64) + 0.5):
+    for name, bad in bad_arrays(arrays):
         p = tmp_path / "bad.shoslif"
-        save_model(p, ag.kind(), header["params"], {**arrays, "route_turns": bad}, header["meta"])
-        with pytest.raises(ModelFormatError, match="route_turns|turn states"):
+        save_model(p, ag.kind(), header["params"], {**arrays, name: bad}, header["meta"])
+        with pytest.raises(ModelFormatError, match=match):
             load_agent(p)
+    return again
+
+
+def test_a_turn_order_model_round_trips_and_bad_turns_are_refused(tmp_path):
+    def bad(arrays):
+        mask = arrays["route_turns"]
+        for m in (mask[:2], mask * 2, np.eye(3, 6, dtype=np.int8), mask.astype(float) + 0.5):
+            yield "route_turns", m
+
+    ag = _agent([{L}, {R, RZ}, {LZ}])
+    again = _round_trip(tmp_path, ag, bad, "route_turns|turn states")
+    assert again.route_turns_ == ag.route_turns_ == (
+        frozenset({L}), frozenset({R, RZ}), frozenset({LZ})
+    )  # fmt: skip
 
 
 def test_teaching_gives_the_learner_the_routes_turns(tiny_world_file):
@@ -269,29 +281,13 @@ def test_a_done_turn_is_not_answered():
 
 
 def test_a_turn_end_model_round_trips_and_bad_turns_are_refused(tmp_path):
-    from shoslif_sim.io import ModelFormatError, load_model, save_model
-    from shoslif_sim.registry import load_agent
+    def bad(arrays):
+        yield "route_turn_deg", np.array([90.0])
+        yield "route_turn_deg", np.array([90.0, 500.0])
+        yield "route_turn_m", np.array([3.0, -2.0])
+        yield "route_turn_m", np.array([3.0, np.inf])
 
-    rng = np.random.default_rng(5)
     ag = StateAgent(turn_order=True, turn_end=True, novelty_stop=False)
     ag.remember_route(4.0, 2, S, [{L}, {R}], [90.0, -90.0], [3.2, 3.4])
-    for i in range(8):
-        ag.observe_odometry(0.4, 0.01)
-        ag.learn_drive_frame(_img(rng), S, S if i < 4 else A, float(i))
-    path = tmp_path / "e.shoslif"
-    ag.save(path)
-    again = load_agent(path)
+    again = _round_trip(tmp_path, ag, bad, "route_turn|route's turns")
     assert again.route_turn_deg_ == (90.0, -90.0) and again.route_turn_m_ == (3.2, 3.4)
-    header, arrays = load_model(path, ag.kind())
-    bad_arrays = [
-        ("route_turn_deg", [90.0]),
-        ("route_turn_deg", [90.0, 500.0]),
-        ("route_turn_m", [3.0, -2.0]),
-        ("route_turn_m", [3.0, np.inf]),
-    ]
-    for name, values in bad_arrays:
-        bad = np.array(values)
-        p = tmp_path / "bad.shoslif"
-        save_model(p, ag.kind(), header["params"], {**arrays, name: bad}, header["meta"])
-        with pytest.raises(ModelFormatError, match="route_turn|route's turns"):
-            load_agent(p)
