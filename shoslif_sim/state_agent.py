@@ -84,7 +84,10 @@ retrieval is among every sample of the previous state, as the thesis's, so each 
 turn's samples stay pooled over the route's alike turns, and the route only vetoes a turn
 of the wrong side or kind (``docs/experiments/any_floor.md``, "The route's order of turns").
 The same veto judges the teacher's frames while teaching, so a frame whose only error is
-one the veto mends is not kept.
+one the veto mends is not kept.  With ``turn_end`` as well, a corner's turn state is vetoed
+once the odometer has both turned and run as far as the route's turn does there, so that a
+turn state cannot outlast its turn.  Both measured on the any-floor yardstick, not the
+defaults.
 
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
@@ -392,8 +395,8 @@ class StateAgent(OnlineTreeAgent):
         lap's turns in order, the turn states the route takes in it (``turn_order``; none: not
         given; an open route's last, which never comes, takes none); ``turn_deg``: how far
         the route's heading turns over each, and ``turn_m`` how long its turn states last
-        there (``turn_end``).  Teaching gives it;
-        the model keeps it; each drive starts from it."""
+        there (``turn_end``).  Teaching gives it; the model keeps it; each drive starts from
+        it.  Everything is checked before anything is kept."""
         r, n, st = float(start_run_m), int(turns_per_lap), int(start_state)
         if (
             not np.isfinite(r) or r < 0 or n != turns_per_lap or n < 0
@@ -415,14 +418,14 @@ class StateAgent(OnlineTreeAgent):
                 f"a route's turns are, for each of its {n} turns per lap, a heading change of "
                 f"-180 to 180 degrees; got {list(turn_deg)}"
             )
-        self.route_ = (r, n, st)
-        self.route_turns_ = turns
         lens = tuple(float(d) for d in turn_m)
         if lens and (len(lens) != n or not all(np.isfinite(d) and d >= 0 for d in lens)):
             raise ValueError(
                 f"a route's turns last, for each of its {n} turns per lap, a length >= 0 m; "
                 f"got {list(turn_m)}"
             )
+        self.route_ = (r, n, st)
+        self.route_turns_ = turns
         self.route_turn_deg_ = degs
         self.route_turn_m_ = lens
         self._count = RouteCount(r, st)

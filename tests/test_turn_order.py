@@ -291,3 +291,11 @@ def test_a_turn_end_model_round_trips_and_bad_turns_are_refused(tmp_path):
     ag.remember_route(4.0, 2, S, [{L}, {R}], [90.0, -90.0], [3.2, 3.4])
     again = _round_trip(tmp_path, ag, bad, "route_turn|route's turns")
     assert again.route_turn_deg_ == (90.0, -90.0) and again.route_turn_m_ == (3.2, 3.4)
+
+
+def test_a_bad_route_changes_nothing():
+    ag = _agent([{L}, {R}])
+    before = (ag.route_, ag.route_turns_, ag.route_turn_deg_, ag.route_turn_m_)
+    with pytest.raises(ValueError, match="route's turns last"):
+        ag.remember_route(9.0, 2, S, [{R}, {L}], [90.0, -90.0], [3.0, -1.0])
+    assert (ag.route_, ag.route_turns_, ag.route_turn_deg_, ag.route_turn_m_) == before
