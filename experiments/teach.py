@@ -385,7 +385,7 @@ def _turn_spans(lay) -> list[tuple[set[int], float, float]]:
         at, prev = p, st
     if st0 in TURN_STATES and n:  # the start's turn: the lap's last, ending after the seam
         spans[-1][0].add(st0)
-        spans[-1][2] = L + next(p for p in changes if lay.state_at(p) not in TURN_STATES)
+        spans[-1][2] = L + next((p for p in changes if lay.state_at(p) not in TURN_STATES), 0.0)
     return [(t, b, e) for t, b, e in spans]
 
 
