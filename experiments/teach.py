@@ -38,7 +38,7 @@ from shoslif_sim.protocols import (
     RouteAware,
 )
 from shoslif_sim.registry import AgentSpec, agent_names, spec_of
-from shoslif_sim.vocabulary import A, Command, S
+from shoslif_sim.vocabulary import TURN_STATES, A, Command, S
 
 from .drive import drive
 from .rollout import (
@@ -342,20 +342,30 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
     return frames, kept
 
 
+def _teacher_count(lay):
+    """The teacher's lap as :class:`~shoslif_sim.state_agent.RouteCount` counts it: after
+    each of the layout's state changes within the lap, and at the lap's end (a loop's state
+    there is its start's), the arc length, the state and the count."""
+    from shoslif_sim.state_agent import RouteCount
+
+    count, at = RouteCount(lay.run_since_turn(0.0), lay.state_at(0.0)), 0.0
+    for p in [p for p in lay.state_changes() if 0.0 < p < lay.length_m] + [lay.length_m]:
+        count.move(p - at)
+        st = lay.state_at(p)
+        count.advance(st)
+        at = p
+        yield p, st, count
+
+
 def route_start(lay) -> tuple[float, int, int]:
     """A route's start for :class:`~shoslif_sim.protocols.RouteAware` learners: the metres
     it has run at its start since its last turn state, its turn states per lap as
     :class:`~shoslif_sim.state_agent.RouteCount` counts the teacher's (on an open route one
     more, so that its count never comes round), and its state there."""
-    from shoslif_sim.state_agent import RouteCount
-
-    st0 = lay.state_at(0.0)
-    count, at = RouteCount(lay.run_since_turn(0.0), st0), 0.0
-    for p in [p for p in lay.state_changes() if 0.0 < p < lay.length_m] + [lay.length_m]:
-        count.move(p - at)
-        count.advance(lay.state_at(p))
-        at = p
-    return lay.run_since_turn(0.0), count.turns + (0 if lay.closed else 1), st0
+    turns = 0
+    for _, _, count in _teacher_count(lay):
+        turns = count.turns
+    return lay.run_since_turn(0.0), turns + (0 if lay.closed else 1), lay.state_at(0.0)
 
 
 def _turn_spans(lay) -> list[tuple[set[int], float, float]]:
@@ -363,18 +373,10 @@ def _turn_spans(lay) -> list[tuple[set[int], float, float]]:
     the teacher's turns: its turn states, and the arc lengths where its first turn state
     begins and its last one ends (on a loop that starts inside a turn, that turn is last and
     ends past the lap's length)."""
-    from shoslif_sim.state_agent import RouteCount
-    from shoslif_sim.vocabulary import TURN_STATES
-
-    n, L = route_start(lay)[1], lay.length_m
+    n = route_start(lay)[1]
     spans: list[list] = [[set(), None, None] for _ in range(n)]
-    st0 = lay.state_at(0.0)
-    count, at, prev = RouteCount(lay.run_since_turn(0.0), st0), 0.0, st0
-    changes = [p for p in lay.state_changes() if 0.0 < p < L]
-    for p in changes + [L]:  # a loop's state at L is its start's
-        count.move(p - at)
-        st = lay.state_at(p)
-        count.advance(st)
+    st0 = prev = lay.state_at(0.0)
+    for p, st, count in _teacher_count(lay):
         if st in TURN_STATES and count.turns:
             span = spans[(count.turns - 1) % n]
             span[0].add(st)
@@ -382,10 +384,11 @@ def _turn_spans(lay) -> list[tuple[set[int], float, float]]:
                 span[1] = p
         if prev in TURN_STATES and st not in TURN_STATES and count.turns:
             spans[(count.turns - 1) % n][2] = p
-        at, prev = p, st
+        prev = st
     if st0 in TURN_STATES and n:  # the start's turn: the lap's last, ending after the seam
+        exits = [p for p in lay.state_changes() if 0.0 < p and lay.state_at(p) not in TURN_STATES]
         spans[-1][0].add(st0)
-        spans[-1][2] = L + next((p for p in changes if lay.state_at(p) not in TURN_STATES), 0.0)
+        spans[-1][2] = lay.length_m + (exits[0] if exits else 0.0)
     return [(t, b, e) for t, b, e in spans]
 
 

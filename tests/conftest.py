@@ -80,3 +80,38 @@ def random_samples(seed: int, shape: tuple[int, ...], n: int = 120):
         step=np.arange(n),
         t_s=np.arange(n) / 6.0,
     )
+
+
+def random_view(rng) -> np.ndarray:
+    """A random 60 x 80 grey camera image (the route tests' views)."""
+    return rng.integers(0, 255, (60, 80)).astype(np.uint8)
+
+
+def refuses_bad_arrays(tmp_path: Path, agent, path: Path, bad_arrays, match: str) -> None:
+    """Each (name, array) of ``bad_arrays`` put into ``agent``'s saved model at ``path``
+    instead of its own is refused on load with a ``ModelFormatError`` matching ``match``."""
+    from shoslif_sim.io import ModelFormatError, load_model, save_model
+    from shoslif_sim.registry import load_agent
+
+    header, arrays = load_model(path, agent.kind())
+    for name, bad in bad_arrays:
+        p = tmp_path / "bad.shoslif"
+        save_model(p, agent.kind(), header["params"], {**arrays, name: bad}, header["meta"])
+        with pytest.raises(ModelFormatError, match=match):
+            load_agent(p)
+
+
+def learn_and_reload(tmp_path: Path, agent, frames: int, dyaw_rad: float = 0.0):
+    """Teach a route-aware ``agent`` ``frames`` random drive frames (S, then A; the odometer
+    0.4 m and ``dyaw_rad`` per frame), save it and load it again: (the model's path, the
+    loaded agent)."""
+    from shoslif_sim.registry import load_agent
+    from shoslif_sim.vocabulary import A, S
+
+    rng = np.random.default_rng(4)
+    for i in range(frames):
+        agent.observe_odometry(0.4, dyaw_rad)
+        agent.learn_drive_frame(random_view(rng), S, S if i < frames // 2 else A, float(i))
+    path = tmp_path / "route.shoslif"
+    agent.save(path)
+    return path, load_agent(path)

@@ -10,13 +10,10 @@ import pytest
 
 from shoslif_sim.state_agent import MIN_TURN_M, RouteCount, StateAgent
 from shoslif_sim.vocabulary import LZ, A, L, R, S
+from tests.conftest import random_view as _img
 
 W = 5.0  # run_weight_per_m in these tests
 TW = 40.0 * math.sqrt(2)  # turn_weight: stretches as far apart as two previous states
-
-
-def _img(rng):
-    return rng.integers(0, 255, (60, 80)).astype(np.uint8)
 
 
 def _decode(ag: StateAgent, X: np.ndarray, n: int) -> list[tuple[int, float, int]]:
@@ -194,18 +191,12 @@ def test_a_driving_agent_counts_its_own_confirmed_states():
 
 
 def test_a_route_model_round_trips_and_a_bad_route_is_refused(tmp_path):
-    from shoslif_sim.io import ModelFormatError, load_model, save_model
-    from shoslif_sim.registry import load_agent
+    from tests.conftest import learn_and_reload, refuses_bad_arrays
 
     rng = np.random.default_rng(4)
     ag = StateAgent(turn_weight=TW, run_weight_per_m=W, novelty_stop=False)
     ag.remember_route(7.5, 9)
-    for i in range(12):
-        ag.observe_odometry(0.4, 0.0)
-        ag.learn_drive_frame(_img(rng), S, S if i < 6 else A, float(i))
-    path = tmp_path / "r.shoslif"
-    ag.save(path)
-    again = load_agent(path)
+    path, again = learn_and_reload(tmp_path, ag, 12)
     assert again.route_ == (7.5, 9, S) and again.get_params() == ag.get_params()
     views = [_img(rng) for _ in range(8)]
     cmds = []
@@ -217,14 +208,9 @@ def test_a_route_model_round_trips_and_a_bad_route_is_refused(tmp_path):
             out.append((a.act(v), a.introspect().answer["context"]))
         cmds.append(out)
     assert cmds[0] == cmds[1]
-    header, arrays = load_model(path, ag.kind())
-    for bad_route in ([-1.0, 9.0, 0.0], [7.5, 2.5, 0.0], [7.5, 9.0], [7.5, 9.0, 6.0],
-                      [float("nan"), 9.0, 0.0]):  # fmt: skip
-        bad = tmp_path / "bad.shoslif"
-        save_model(bad, ag.kind(), header["params"], {**arrays, "route": np.array(bad_route)},
-                   header["meta"])  # fmt: skip
-        with pytest.raises(ModelFormatError, match="route"):
-            load_agent(bad)
+    bad_routes = ([-1.0, 9.0, 0.0], [7.5, 2.5, 0.0], [7.5, 9.0], [7.5, 9.0, 6.0],
+                  [float("nan"), 9.0, 0.0])  # fmt: skip
+    refuses_bad_arrays(tmp_path, ag, path, [("route", np.array(r)) for r in bad_routes], "route")
 
 
 def test_the_context_needs_a_drive_and_checks_its_settings():

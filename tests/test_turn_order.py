@@ -8,10 +8,7 @@ import pytest
 
 from shoslif_sim.state_agent import MIN_TURN_M, StateAgent
 from shoslif_sim.vocabulary import LZ, RZ, TURN_STATES, A, L, R, S
-
-
-def _img(rng):
-    return rng.integers(0, 255, (60, 80)).astype(np.uint8)
+from tests.conftest import random_view as _img
 
 
 def _put(ag: StateAgent, view, prev: int, state: int, heading: float) -> None:
@@ -172,23 +169,13 @@ def test_the_turn_order_needs_the_routes_turns_and_checks_them(tmp_path):
 def _round_trip(tmp_path, ag: StateAgent, bad_arrays, match: str) -> StateAgent:
     """Teach ``ag`` a few frames, save and load it; each of ``bad_arrays`` (name, array) put
     in the saved file instead is refused with a ``ModelFormatError`` matching ``match``."""
-    from shoslif_sim.io import ModelFormatError, load_model, save_model
-    from shoslif_sim.registry import load_agent
+    from shoslif_sim.io import load_model
+    from tests.conftest import learn_and_reload, refuses_bad_arrays
 
-    rng = np.random.default_rng(4)
-    for i in range(10):
-        ag.observe_odometry(0.4, 0.01)
-        ag.learn_drive_frame(_img(rng), S, S if i < 5 else A, float(i))
-    path = tmp_path / "t.shoslif"
-    ag.save(path)
-    again = load_agent(path)
+    path, again = learn_and_reload(tmp_path, ag, 10, dyaw_rad=0.01)
     assert again.route_ == ag.route_ and again.get_params() == ag.get_params()
-    header, arrays = load_model(path, ag.kind())
-    for name, bad in bad_arrays(arrays):
-        p = tmp_path / "bad.shoslif"
-        save_model(p, ag.kind(), header["params"], {**arrays, name: bad}, header["meta"])
-        with pytest.raises(ModelFormatError, match=match):
-            load_agent(p)
+    _, arrays = load_model(path, ag.kind())
+    refuses_bad_arrays(tmp_path, ag, path, bad_arrays(arrays), match)
     return again
 
 
