@@ -280,6 +280,7 @@ class StateAgent(OnlineTreeAgent):
         run_weight_per_m: float = 0.0,
         turn_order: bool = False,
         turn_end: bool = False,
+        state_margin: float = 0.0,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -308,6 +309,7 @@ class StateAgent(OnlineTreeAgent):
         self.run_weight_per_m = run_weight_per_m
         self.turn_order = turn_order
         self.turn_end = turn_end
+        self.state_margin = state_margin
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
@@ -625,6 +627,7 @@ class StateAgent(OnlineTreeAgent):
         if self.discard_by not in ("nearest", "output"):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
         _flag(self, "lag_margin")  # checked before anything is learned
+        self._margin()
         allowed = self._allowed(prev_state, context)
         x = self.input_vector(image, prev_state, context)
         strip = self._strip(image)
@@ -638,11 +641,53 @@ class StateAgent(OnlineTreeAgent):
             k = None if self.discard_by == "output" else 1
             _, _, r_state, r_head = self._answer(x, k, strip, allowed)
             same = int(r_state) == int(state) or int(r_state) in near_states
-            if same and abs(r_head - heading_correction_deg) <= self.tolerance_for(state):
+            if (
+                same and abs(r_head - heading_correction_deg) <= self.tolerance_for(state)
+                and not self._close_call(x, state, near_states, allowed)
+            ):  # fmt: skip
                 t.skip_one()  # seen, and discarded
                 return False
         self._learn_sample(x, c, strip, int(prev_state), int(state))
         return True
+
+    def _margin(self) -> float:
+        """``state_margin``, checked (a number in [0, 1]; 0: off)."""
+        m = self.state_margin
+        ok = not isinstance(m, bool) and isinstance(m, (int, float, np.integer, np.floating))
+        if not ok or not np.isfinite(m) or not 0 <= m <= 1:
+            raise ValueError(f"state_margin must be a number in [0, 1] (0: off); got {m!r}")
+        return float(m)
+
+    def _close_call(
+        self,
+        x: np.ndarray,
+        state: int,
+        near_states: Collection[int],
+        allowed: frozenset[int] | None,
+    ) -> bool:
+        """With ``state_margin`` m > 0: whether a frame whose answer is right is a close call,
+        kept although the thesis's rule (section 4.5) would discard it.  Among the ``k``
+        samples the driving agent retrieves for ``x`` (those ``allowed`` with ``turn_order``),
+        it is one where the nearest of another state (neither ``state`` nor one of
+        ``near_states``) lies within ``1 + m`` times the distance of the nearest of a right
+        one: a view where the answer's state holds by a hair, which another lighting or a
+        pose a little off the teacher's turns into the wrong one.  Keeping the teacher's
+        frame there moves the boundary between the states away from the route, as a
+        condensed nearest-neighbour set with a margin does
+        (``docs/experiments/any_floor.md``, "Close calls kept").  A departure from the
+        thesis; off by default."""
+        m = self._margin()
+        if not m:
+            return False
+        idx, dist = self.tree_.retrieve(x, k=self.k)
+        st = self.tree_.y_[idx, 0].astype(np.int64)
+        if allowed is not None:
+            keep = np.isin(st, sorted(allowed))
+            idx, dist, st = idx[keep], dist[keep], st[keep]
+        right = np.isin(st, sorted({int(state)} | {int(q) for q in near_states}))
+        if not right.any() or right.all():
+            return False  # the answer is not among them, or no other state is
+        return bool(dist[~right].min() <= (1.0 + m) * dist[right].min())
 
     def _learn_sample(self, x, c, strip, prev_state: int, state: int) -> None:
         """Add one sample to the tree (and its strip, with alignment on)."""
