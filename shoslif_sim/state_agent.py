@@ -89,6 +89,12 @@ once the odometer has both turned and run as far as the route's turn does there,
 turn state cannot outlast its turn.  Both measured on the any-floor yardstick, not the
 defaults.
 
+Close calls kept (``state_margin`` m > 0; a departure from the thesis's learn-or-reject rule,
+off by default): a teaching frame whose answer is right is learned too when the nearest
+retrieved candidate of another state lies within ``1 + m`` times the distance of the nearest
+of a right one, so that a place answered right by a hair is not left to the lighting
+(:meth:`StateAgent._close_call`; ``docs/experiments/any_floor.md``, "Close calls kept").
+
 Driving (section 4.5): the state is smoothed by voting over the last five predictions (a
 transition needs more than two votes); the speed is the nominal 0.40 m/s, slower when the
 correction exceeds 10 degrees or the state is not S; and when the input is farther from every
