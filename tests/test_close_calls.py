@@ -63,6 +63,7 @@ def test_teaching_keeps_a_frame_the_thesis_discards_only_within_the_margin():
     is within 1 + margin times the S one's distance (exact distances computed here)."""
     rng = np.random.default_rng(4)
     v_s, v_l = _img(rng), _img(rng)
+    outcomes = set()
     for w in (0.40, 0.45, 0.48):  # nearer the S view: the answer is right
         frame = (w * v_l + (1 - w) * v_s).astype(np.uint8)
         ratios = []
@@ -76,6 +77,7 @@ def test_teaching_keeps_a_frame_the_thesis_discards_only_within_the_margin():
             ratios.append(d_l / d_s)
             learned = ag.learn(frame, S, S, 0.0)
             assert learned == (d_l <= (1 + m) * d_s)
+            outcomes.add(learned)
             assert ag.tree_.n_ == 2 + learned
         assert m == 0.5 and len(set(np.round(ratios, 9))) == 1
         # a near state (the transition margin's) is not another state
@@ -83,6 +85,7 @@ def test_teaching_keeps_a_frame_the_thesis_discards_only_within_the_margin():
         _put(ag, v_s, S, S, 0.0)
         _put(ag, v_l, S, L, 0.0)
         assert not ag.learn(frame, S, S, 0.0, near_states=frozenset({L}))
+    assert outcomes == {True, False}  # both sides of the margin exercised
 
 
 def test_the_margin_off_learns_as_the_thesis():
