@@ -234,6 +234,17 @@ def _flag(agent, name: str) -> bool:
     return bool(v)
 
 
+def _number(agent, name: str, upper: float | None = None) -> float:
+    """The agent's numeric parameter ``name``, checked: a finite number >= 0 (and <= ``upper``
+    when given), not a bool; 0 is off."""
+    v = getattr(agent, name)
+    ok = not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating))
+    if not ok or not np.isfinite(v) or v < 0 or (upper is not None and v > upper):
+        span = ">= 0" if upper is None else f"in [0, {upper:g}]"
+        raise ValueError(f"{name} must be a number {span} (0: off); got {v!r}")
+    return float(v)
+
+
 def vote(history, confirmed: int, min_votes: int = 3) -> int:
     """The confirmed state after a new prediction: the most voted of the recent predictions
     replaces it only with at least ``min_votes`` votes (the thesis: "more than two")."""
@@ -351,14 +362,7 @@ class StateAgent(OnlineTreeAgent):
     # ------------------------------------------------------------------ the route's context
     def _context_on(self) -> tuple[float, float]:
         """``turn_weight`` and ``run_weight_per_m``, checked (numbers >= 0; 0: off)."""
-        out = []
-        for name in ("turn_weight", "run_weight_per_m"):
-            w = getattr(self, name)
-            ok = not isinstance(w, bool) and isinstance(w, (int, float, np.integer, np.floating))
-            if not ok or not np.isfinite(w) or w < 0:
-                raise ValueError(f"{name} must be a number >= 0 (0: off); got {w!r}")
-            out.append(float(w))
-        return out[0], out[1]
+        return _number(self, "turn_weight"), _number(self, "run_weight_per_m")
 
     def _context_fields(self, prev_state: int, context: tuple[float, int]) -> np.ndarray:
         """The route's context fields: the turn index's two (cosine, sine), the run's one."""
@@ -658,11 +662,7 @@ class StateAgent(OnlineTreeAgent):
 
     def _margin(self) -> float:
         """``state_margin``, checked (a number in [0, 1]; 0: off)."""
-        m = self.state_margin
-        ok = not isinstance(m, bool) and isinstance(m, (int, float, np.integer, np.floating))
-        if not ok or not np.isfinite(m) or not 0 <= m <= 1:
-            raise ValueError(f"state_margin must be a number in [0, 1] (0: off); got {m!r}")
-        return float(m)
+        return _number(self, "state_margin", 1.0)
 
     def _close_call(
         self,
@@ -689,7 +689,7 @@ class StateAgent(OnlineTreeAgent):
         st = self.tree_.y_[idx, 0].astype(np.int64)
         if allowed is not None:
             keep = np.isin(st, sorted(allowed))
-            idx, dist, st = idx[keep], dist[keep], st[keep]
+            dist, st = dist[keep], st[keep]
         right = np.isin(st, sorted({int(state)} | {int(q) for q in near_states}))
         if not right.any() or right.all():
             return False  # the answer is not among them, or no other state is

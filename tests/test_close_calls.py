@@ -79,7 +79,7 @@ def test_teaching_keeps_a_frame_the_thesis_discards_only_within_the_margin():
             assert learned == (d_l <= (1 + m) * d_s)
             outcomes.add(learned)
             assert ag.tree_.n_ == 2 + learned
-        assert m == 0.5 and len(set(np.round(ratios, 9))) == 1
+        assert len(set(np.round(ratios, 9))) == 1  # the premise does not depend on m
         # a near state (the transition margin's) is not another state
         ag = StateAgent(leaf_size=1, k=8, novelty_stop=False, state_margin=0.5)
         _put(ag, v_s, S, S, 0.0)
@@ -89,16 +89,29 @@ def test_teaching_keeps_a_frame_the_thesis_discards_only_within_the_margin():
 
 
 def test_the_margin_off_learns_as_the_thesis():
-    """``state_margin=0`` (the default) learns the same samples as before the option: a stream
-    of frames learned by an agent with it and by one whose close-call test is bypassed."""
+    """``state_margin=0`` (the default) is section 4.5's rule, checked against it by exact
+    search (one leaf: the tree's one path finds the exact nearest): a frame is learned exactly
+    when the nearest learned sample has another state or a heading more than the tolerance
+    away."""
     rng = np.random.default_rng(5)
-    frames = [(_img(rng), int(rng.choice([S, A])), int(rng.choice([S, A, L])), rng.normal(0, 9))
-              for _ in range(80)]  # fmt: skip
-    a, b = StateAgent(leaf_size=4), StateAgent(leaf_size=4)
-    b._close_call = lambda *args: False
-    for img, prev, st, h in frames:
-        assert a.learn(img, prev, st, h) == b.learn(img, prev, st, h)
-    assert a.tree_.n_ == b.tree_.n_ and np.array_equal(a.tree_.X_, b.tree_.X_)
+    base = [_img(rng) for _ in range(3)]
+    ag = StateAgent(leaf_size=10_000)
+    learned = 0
+    for _ in range(80):  # noisy copies of three places, so that some frames are discarded
+        v = np.clip(base[int(rng.integers(3))].astype(int) + rng.integers(-40, 40, (60, 80)),
+                    0, 255).astype(np.uint8)  # fmt: skip
+        prev, st, h = int(rng.choice([S, A])), int(rng.choice([S, S, A])), rng.normal(0, 6)
+        want = True
+        if hasattr(ag, "tree_"):
+            n = ag.tree_.n_
+            d = ((ag.tree_.X_[:n] - ag.input_vector(v, prev)) ** 2).sum(1)
+            j = int(np.argmin(d))
+            y = ag.tree_.y_[j]
+            want = int(y[0]) != st or abs(y[1] - h) > ag.tolerance_deg
+        got = ag.learn(v, prev, st, h)
+        assert got == want
+        learned += got
+    assert 5 < learned < 75  # both outcomes exercised
 
 
 @pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan"), True, "0.1", None])
