@@ -152,13 +152,17 @@ class CorridorEnv(gym.Env):
         return Pose2D(x - math.sin(yaw) * lat, y + math.cos(yaw) * lat, yaw + dyaw)
 
     def _lighting(self) -> Lighting | None:
-        """An indoor lighting change: the lights brighter or dimmer (ambient and diffuse
-        scaled together), the overall light direction tilted by up to 20 degrees from the
-        world's, and the camera's exposure (gain, offset, gamma) drifting as an auto-iris
-        would, between daytime and night-time conditions (thesis section 3.5)."""
+        """The episode's lighting: a draw (:meth:`draw_lighting`) from the episode's stream
+        with ``randomize.lighting``, else ``None`` (the world's)."""
         if not self.config.randomize.lighting:
             return None
-        rng = self.np_random
+        return self.draw_lighting(self.np_random)
+
+    def draw_lighting(self, rng: np.random.Generator) -> Lighting:
+        """An indoor lighting change drawn from ``rng``: the lights brighter or dimmer (ambient
+        and diffuse scaled together), the overall light direction tilted by up to 20 degrees
+        from the world's, and the camera's exposure (gain, offset, gamma) drifting as an
+        auto-iris would, between daytime and night-time conditions (thesis section 3.5)."""
         lit = self.layout.spec.lighting
         base = np.array(lit.direction, dtype=np.float64)
         base /= np.linalg.norm(base)

@@ -32,7 +32,7 @@ import numpy as np
 from shoslif_sim.data import SampleBatch
 from shoslif_sim.envs import CorridorEnv, Driver, time_limit_steps
 from shoslif_sim.envs.backends import require
-from shoslif_sim.envs.backends.base import Stoppable
+from shoslif_sim.envs.backends.base import Lighting, Stoppable
 from shoslif_sim.protocols import Introspection, Introspective, OdometryAware
 from shoslif_sim.vocabulary import BASE_WIDTH_M, IMAGE_SHAPE, Command, Pose2D
 from shoslif_sim.worlds.geometry import wrap_angle
@@ -96,12 +96,28 @@ def frames_to_batch(
     )
 
 
-def shot(env: CorridorEnv, pose: Pose2D, info: dict, prev_state: int, episode: int = 0) -> Frame:
+def shot(
+    env: CorridorEnv,
+    pose: Pose2D,
+    info: dict,
+    prev_state: int,
+    episode: int = 0,
+    lighting: Lighting | None = None,
+) -> Frame:
     """The view from ``pose``, labelled by the teacher (the robot is left there; time and the
     passers-by do not move).  ``info`` is the drive's current frame: its arc length guides
-    the teacher on a loop, its step and time are the shot's."""
+    the teacher on a loop, its step and time are the shot's.  ``lighting``: the view is taken
+    under it, and the episode's light is back afterwards (a backend with relighting)."""
     require(env.backend, "teleport", "a view from a chosen pose (fan shots, the image bank)")
-    reading = env.backend.teleport(pose)
+    if lighting is None:
+        reading = env.backend.teleport(pose)
+    else:
+        require(env.backend, "relighting", "a view under a lighting of its own")
+        env.backend.relight(lighting)
+        try:
+            reading = env.backend.teleport(pose)
+        finally:
+            env.backend.relight(None)
     lab = env.teacher.label(pose, s_hint=info.get("s_m"))
     return Frame(
         np.array(reading.image, copy=True),
@@ -124,6 +140,7 @@ def fan_shots(
     offsets_deg: Iterable[float],
     shifts_m: Iterable[float] | None = None,
     episode: int = 0,
+    lightings: Callable[[], Lighting] | None = None,
 ) -> list[Frame]:
     """Section 2.6.1's fan: views at ``offsets_deg`` from the corridor direction, each with
     the teacher's labels; then the robot is put back where it was.
@@ -131,7 +148,8 @@ def fan_shots(
     The views are taken at the robot's position, or with ``shifts_m`` (one per offset, left
     of the corridor direction positive) from the centre-line point beside the robot moved that
     far sideways: the fan then also shows the robot off the centre line, where it finds itself
-    when it turns early or late."""
+    when it turns early or late.  ``lightings``: each view under a lighting of its own, one
+    call per view (else under the episode's)."""
     offsets = [float(o) for o in offsets_deg]
     here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
     proj = env.layout.centre.project(here.x_m, here.y_m, s_hint=info["s_m"])
@@ -147,6 +165,7 @@ def fan_shots(
             info,
             prev_state,
             episode,
+            None if lightings is None else lightings(),
         )
         for off, (x_m, y_m) in zip(offsets, places, strict=True)
     ]
@@ -161,6 +180,7 @@ def late_turn_shots(
     lags_m: Iterable[float],
     min_turn_deg: float = 5.0,
     episode: int = 0,
+    lightings: Callable[[], Lighting] | None = None,
 ) -> list[Frame]:
     """Views of a robot that stopped turning: for each lag d, the pose a robot reaches when it
     leaves the centre line ``d`` metres before the robot's arc length s and drives straight on
@@ -172,7 +192,8 @@ def late_turn_shots(
     turning one, so it stops turning (``docs/experiments/any_floor.md``).  These are those
     poses, on the late side of the turn only.  A lag over which the centre line turns by less
     than ``min_turn_deg`` is skipped (the view would be the centre line's own), and so is a
-    pose whose base (``BASE_WIDTH_M`` square) is not on the floor."""
+    pose whose base (``BASE_WIDTH_M`` square) is not on the floor.  ``lightings``: as for
+    :func:`fan_shots`."""
     here = Pose2D(info["x_m"], info["y_m"], info["yaw_rad"])
     centre = env.layout.centre
     s_m = centre.project(here.x_m, here.y_m, s_hint=info["s_m"]).s_m
@@ -189,7 +210,8 @@ def late_turn_shots(
             env.layout.on_floor(x + a, y + b) for a in (-half, half) for b in (-half, half)
         ):
             continue
-        frames.append(shot(env, Pose2D(x, y, yaw0), info, prev_state, episode))
+        light = None if lightings is None else lightings()
+        frames.append(shot(env, Pose2D(x, y, yaw0), info, prev_state, episode, light))
     if frames:
         env.backend.teleport(here)
     return frames

@@ -22,6 +22,7 @@ import time
 from collections import deque
 from collections.abc import Collection
 from dataclasses import replace
+from functools import partial
 from typing import Any, Literal
 
 import numpy as np
@@ -86,7 +87,11 @@ class FanSettings(_Settings):
     centre line) take the views beside the centre line instead of at the robot's position.
     ``None`` for an interval: no fans there (and its shifts unused).  ``turn_lag_m`` (with
     ``turn_every_m``; off by default): at each turn fan, also the views of a robot that stopped
-    turning so many metres back (:func:`~.rollout.late_turn_shots`).
+    turning so many metres back (:func:`~.rollout.late_turn_shots`).  ``lighting``: ``lap``
+    (the default), every shot under the lap's lighting; ``each``, every shot under a lighting
+    of its own, drawn as an episode's is (:meth:`CorridorEnv.draw_lighting`) from a stream of
+    the teacher's lap (a simulation's backend, with relighting; off by default, measured in
+    ``docs/experiments/any_floor.md``, "Fan shots under lightings of their own").
 
     The defaults are chapter 4's fans, part of the teaching the any-floor yardstick measured
     best (``docs/experiments/any_floor.md``): every 5 m at +-5 and +-10 degrees, and every 0.5 m
@@ -101,6 +106,7 @@ class FanSettings(_Settings):
     turn_offsets_deg: tuple[float, ...] = (10.0, -10.0)
     turn_shift_m: tuple[float, ...] | None = (0.2, -0.2)
     turn_lag_m: tuple[float, ...] | None = None
+    lighting: Literal["lap", "each"] = "lap"
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -295,11 +301,23 @@ class SupervisedPilot(Pilot):
         )
 
 
-def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) -> tuple:
+FAN_LIGHTING_KEY = 7  # the spawn key of the fan shots' lighting stream (fan.lighting="each")
+
+
+def _teacher_round(
+    env, ep: Episode, agent, settings: TeachingSettings, record, env_seed: int = 0
+) -> tuple:
     """The teacher drives: every frame is presented (the previous state is the teacher's),
     with recovery frames and fan shots; returns (frames, {kind: samples learned}) for the
-    kinds ``drive``, ``recovery`` and ``shot``."""
+    kinds ``drive``, ``recovery`` and ``shot``.  With ``fan.lighting="each"`` the shots'
+    lightings are drawn from a stream of ``env_seed`` apart from the episode's own."""
     fan = settings.fan
+    lightings = None
+    if fan.lighting == "each":
+        stream = np.random.default_rng(
+            np.random.SeedSequence(int(env_seed), spawn_key=(FAN_LIGHTING_KEY,))
+        )
+        lightings = partial(env.draw_lighting, stream)
     every_recover = settings.recover_every_m
     every_junction = settings.recover_junction_every_m
     lay = env.layout
@@ -333,9 +351,10 @@ def _teacher_round(env, ep: Episode, agent, settings: TeachingSettings, record) 
                 prev,
                 fan.turn_offsets_deg if in_turn else fan.offsets_deg,
                 fan.turn_shift_m if in_turn else fan.shift_m,
+                lightings=lightings,
             )
             if in_turn and fan.turn_lag_m:
-                shots += late_turn_shots(env, info, prev, fan.turn_lag_m)
+                shots += late_turn_shots(env, info, prev, fan.turn_lag_m, lightings=lightings)
             for s in shots:
                 kept["shot"] += _present(agent, s, record, around)
             last_fan = progress_m
@@ -529,6 +548,8 @@ def teach(
     env = CorridorEnv(world, {**(env_config or {}), "laps": 1})
     if settings.fan.every_m or settings.fan.turn_every_m:
         require(env.backend, "teleport", "fan shots")
+        if settings.fan.lighting == "each":
+            require(env.backend, "relighting", 'fan shots under lightings of their own ("each")')
     # the model remembers its camera; the check drives below use it from here on
     if isinstance(agent, CameraAware):
         agent.remember_camera(env.config.camera.model_dump())
@@ -559,7 +580,7 @@ def teach(
             with agent.teacher_watching():
                 ep = Episode(env, pilot, seed=env_seed)
                 if teacher:
-                    frames, kept = _teacher_round(env, ep, agent, settings, record)
+                    frames, kept = _teacher_round(env, ep, agent, settings, record, env_seed)
                 else:
                     frames = sum(1 for _ in ep)
                     pilot.finish()

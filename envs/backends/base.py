@@ -111,6 +111,17 @@ class EpisodeRandomizing(Protocol):
 
 
 @runtime_checkable
+class Relighting(Protocol):
+    """A backend whose light can change between two views of one episode (a simulation):
+    teaching's fan shots can then each be taken under a lighting of their own."""
+
+    def relight(self, lighting: Lighting | None) -> None:
+        """The light of the views taken from now on; ``None``: the episode's own again.  The
+        sensor noise's and the passers-by's streams are not touched."""
+        ...
+
+
+@runtime_checkable
 class WithPassersBy(Protocol):
     """A backend with people walking its corridors."""
 
@@ -130,6 +141,7 @@ class Stoppable(Protocol):
 CAPABILITIES = {
     "teleport": Teleporting,
     "per-episode randomisation": EpisodeRandomizing,
+    "relighting": Relighting,
     "passers-by": WithPassersBy,
     "stop with a reason": Stoppable,
 }

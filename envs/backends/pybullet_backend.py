@@ -156,7 +156,7 @@ class PyBulletBackend:
         self._people_rng: np.random.Generator | None = None
         self._t_s = 0.0
         self._s_hint = 0.0
-        self._base_lighting = self.lighting
+        self._base_lighting = self._episode_lighting = self.lighting
 
     # ------------------------------------------------------------------ episode
     def configure_episode(
@@ -168,10 +168,15 @@ class PyBulletBackend:
         passers_by: bool = False,
     ) -> None:
         """Appearance of the next episode; ``rng`` drives the sensor noise and the people."""
-        self.lighting = lighting or self._base_lighting
+        self.lighting = self._episode_lighting = lighting or self._base_lighting
         self.world.set_texture_variant(int(texture_variant))
         self._noise_rng = rng
         self._people_rng = rng if passers_by else None
+
+    def relight(self, lighting: Lighting | None) -> None:
+        """The light of the next views (``None``: the episode's, as ``configure_episode`` set
+        it); noise and passers-by go on as they were."""
+        self.lighting = lighting or self._episode_lighting
 
     def reset(self, pose: Pose2D | None = None) -> Reading:
         """Put the robot at ``pose`` (default: the route's start), at rest, and look."""
