@@ -24,7 +24,11 @@ Edge views (``input_filter="gradient"``; a departure from the thesis, off by def
 view (the global view, or each attention window) is replaced by the magnitude of its
 intensity gradient before it is normalised (:func:`~shoslif_sim.preprocess.gradient_magnitude`),
 so that the nearest sample is the one whose walls' and doors' edges lie where the view's do,
-whatever the lighting (``docs/experiments/any_floor.md``, "Edge views").
+whatever the lighting (``docs/experiments/any_floor.md``, "Edge views").  ``window_filter``
+(``None``: ``input_filter``'s) filters the attention windows alone, so that the global view
+can stay the intensities while the A state's windows are edge views (off by default:
+measured closed loop, it lost laps; ``docs/experiments/any_floor.md``, "Edge views of the A
+windows alone").
 
 Alignment (``align_fov_deg`` > 0; a departure from the thesis, off by default): the retrieved
 sample says where on the route the robot is and what the teacher did there, but not how the
@@ -118,6 +122,7 @@ from .base import not_fitted
 from .data import SampleBatch
 from .io import state_array
 from .preprocess import (
+    FILTERS,
     GLOBAL_SHAPE,
     attention_windows,
     bearing_strip,
@@ -291,6 +296,7 @@ class StateAgent(OnlineTreeAgent):
         turn_taper: float | None = 0.0,
         align_fov_deg: float = 0.0,
         input_filter: str = "none",
+        window_filter: str | None = None,
         heading_once: bool = False,
         lag_margin: bool = True,
         turn_weight: float = 0.0,
@@ -320,6 +326,7 @@ class StateAgent(OnlineTreeAgent):
         self.turn_taper = turn_taper
         self.align_fov_deg = align_fov_deg
         self.input_filter = input_filter
+        self.window_filter = window_filter
         self.heading_once = heading_once
         self.lag_margin = lag_margin
         self.turn_weight = turn_weight
@@ -337,13 +344,13 @@ class StateAgent(OnlineTreeAgent):
         with the route's context on, then its fields for ``context`` (metres run since the
         last turn state, turn states begun; :class:`RouteCount`)."""
         img = self.check_image(image)
-        f = self.input_filter
+        f, wf = self._filters()
         if int(prev_state) == A:  # a = 1: the two attention windows
             left, right = attention_windows(img)
             part = np.concatenate(
                 [
-                    normalise(view_filter(left, f).reshape(1, -1), self.normalize)[0],
-                    normalise(view_filter(right, f).reshape(1, -1), self.normalize)[0],
+                    normalise(view_filter(left, wf).reshape(1, -1), self.normalize)[0],
+                    normalise(view_filter(right, wf).reshape(1, -1), self.normalize)[0],
                 ]
             )
         else:  # the global view, then zeros
@@ -358,6 +365,16 @@ class StateAgent(OnlineTreeAgent):
         return np.concatenate(
             [part.astype(np.float64), fields, self._context_fields(prev_state, context)]
         )
+
+    def _filters(self) -> tuple[str, str]:
+        """The global view's filter and the windows' (``input_filter``, ``window_filter``),
+        both checked, whichever view this input uses."""
+        f = self.input_filter
+        wf = f if self.window_filter is None else self.window_filter
+        for name, v in (("input_filter", f), ("window_filter", wf)):
+            if not isinstance(v, str) or v not in FILTERS:
+                raise ValueError(f"{name} {v!r}; expected one of {FILTERS}")
+        return f, wf
 
     # ------------------------------------------------------------------ the route's context
     def _context_on(self) -> tuple[float, float]:

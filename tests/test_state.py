@@ -92,6 +92,55 @@ def test_edge_views_are_the_gradient_magnitude_of_each_view():
         StateAgent(input_filter="edges").input_vector(img, S)
 
 
+def test_a_window_filter_filters_the_attention_windows_alone():
+    """window_filter="gradient": the windows (state A) are the edge views, by the closed form
+    of each window's gradient magnitude, while the global view stays the intensities; None
+    takes input_filter's; an unknown value is refused whichever view an input uses, and
+    the setting survives saving the model."""
+    from shoslif_sim.preprocess import gradient_magnitude, normalise
+
+    rng = np.random.default_rng(8)
+    img = rng.integers(0, 256, (60, 80)).astype(np.uint8)
+    ag = StateAgent(window_filter="gradient")
+    assert np.array_equal(ag.input_vector(img, S), StateAgent().input_vector(img, S))
+    x_a = ag.input_vector(img, A)
+    for part, cols in ((x_a[:1200], slice(2, 42)), (x_a[1200:2400], slice(35, 75))):
+        w = img[0:30, cols].astype(np.float32)
+        want = normalise(gradient_magnitude(w).reshape(1, -1))[0]
+        assert np.allclose(part, want, atol=1e-5)
+    assert not np.allclose(x_a, StateAgent().input_vector(img, A))
+    both = StateAgent(input_filter="gradient")
+    assert np.array_equal(StateAgent(input_filter="gradient", window_filter=None).input_vector(
+        img, A), both.input_vector(img, A))  # fmt: skip
+    plain_windows = StateAgent(input_filter="gradient", window_filter="none")
+    assert np.array_equal(plain_windows.input_vector(img, A), StateAgent().input_vector(img, A))
+    for bad in ("edges", 3, ""):
+        for prev in (S, A):
+            with pytest.raises(ValueError, match="window_filter"):
+                StateAgent(window_filter=bad).input_vector(img, prev)
+
+
+def test_a_window_filter_survives_saving_the_model(tmp_path):
+    from shoslif_sim.data import SampleBatch
+    from shoslif_sim.registry import load_agent
+
+    rng = np.random.default_rng(2)
+    n = 24
+    states = np.array([S, A] * (n // 2))
+    b = SampleBatch(
+        image=rng.integers(0, 256, (n, 60, 80)).astype(np.uint8),
+        prev_state=states, state=states, heading_correction_deg=rng.uniform(-5, 5, n),
+        speed_mps=np.full(n, 0.3), pose=np.zeros((n, 3)), world=np.full(n, "w"),
+        episode=np.zeros(n, int), step=np.arange(n), t_s=np.arange(n) / 6.0,
+    )  # fmt: skip
+    ag = StateAgent(window_filter="gradient", leaf_size=4).fit(b)
+    ag.save(tmp_path / "w.shoslif")
+    again = load_agent(tmp_path / "w.shoslif")
+    assert again.window_filter == "gradient"
+    img = b.image[3]
+    assert np.array_equal(again.input_vector(img, A), ag.input_vector(img, A))
+
+
 def test_the_global_taper_weights_the_columns_of_the_global_view():
     """global_taper t: the normalised global view times 1 - t (1 - hann) over its columns,
     normalised again (a closed form); the attention windows are untouched; t outside [0, 1]
