@@ -95,8 +95,7 @@ def test_edge_views_are_the_gradient_magnitude_of_each_view():
 def test_a_window_filter_filters_the_attention_windows_alone():
     """window_filter="gradient": the windows (state A) are the edge views, by the closed form
     of each window's gradient magnitude, while the global view stays the intensities; None
-    takes input_filter's; an unknown value is refused whichever view an input uses, and
-    the setting survives saving the model."""
+    takes input_filter's; an unknown value is refused whichever view an input uses."""
     from shoslif_sim.preprocess import gradient_magnitude, normalise
 
     rng = np.random.default_rng(8)
