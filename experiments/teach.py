@@ -305,7 +305,7 @@ FAN_LIGHTING_KEY = 7  # the spawn key of the fan shots' lighting stream (fan.lig
 
 
 def _teacher_round(
-    env, ep: Episode, agent, settings: TeachingSettings, record, env_seed: int = 0
+    env, ep: Episode, agent, settings: TeachingSettings, record, env_seed: int
 ) -> tuple:
     """The teacher drives: every frame is presented (the previous state is the teacher's),
     with recovery frames and fan shots; returns (frames, {kind: samples learned}) for the
