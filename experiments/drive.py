@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from shoslif_sim.envs import CorridorEnv
-from shoslif_sim.protocols import CameraAware, StateSettable
+from shoslif_sim.protocols import PLACE_COLUMNS, CameraAware, StateSettable
 
 from .report import pyplot, save_figure
 from .rollout import (
@@ -348,8 +348,12 @@ def write_trace(path: str | Path, trace: dict[str, np.ndarray], agent=None) -> s
     """A drive's ``trace`` as CSV, written atomically: one row a step, the columns of
     :data:`~.rollout.TRACE_COLUMNS`, then, for an agent that can say what it learned
     (``sample_labels``), the retrieved sample's previous state, state and heading (the
-    diagnosis of a missed junction: what was retrieved, from which state, and what it said).
-    States are codes (0-5: S A L LZ R RZ; -1: none)."""
+    diagnosis of a missed junction: what was retrieved, from which state, and what it said),
+    and for one that knows where its samples were taught (``sample_places``), where the
+    retrieved one was: ``retrieved_`` and the columns of
+    :data:`~shoslif_sim.protocols.PLACE_COLUMNS` (its round, its kind's index into
+    ``FRAME_KINDS``, its pose, its arc length).  States are codes (0-5: S A L LZ R RZ; -1:
+    none)."""
     from .report import atomic_write_text
 
     cols = {c: trace[c] for c in TRACE_COLUMNS}
@@ -359,8 +363,14 @@ def write_trace(path: str | Path, trace: dict[str, np.ndarray], agent=None) -> s
         got = labels(np.maximum(idx, 0))
         for name, v in zip(TRACE_LABELS, got):
             cols[name] = np.where(idx >= 0, v, np.nan if name.endswith("_deg") else -1)
+    places = getattr(agent, "sample_places", None)
+    where = None if places is None else places(np.maximum(cols["retrieved"], 0).astype(np.int64))
+    if where is not None:  # where the retrieved sample was taught
+        for name, v in zip(PLACE_COLUMNS, where.T):
+            cols[f"retrieved_{name}"] = np.where(cols["retrieved"] >= 0, v, np.nan)
     ints = {"teacher_state", "agent_state", "corner", "predicted_state", "retrieved",
-            "retrieved_prev_state", "retrieved_state"}  # fmt: skip
+            "retrieved_prev_state", "retrieved_state", "retrieved_round",
+            "retrieved_kind"}  # fmt: skip
     lines = [",".join(cols)]
     for row in zip(*cols.values()):
         lines.append(",".join(

@@ -32,10 +32,12 @@ from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.envs.backends import require
 from shoslif_sim.envs.config import build_config
 from shoslif_sim.protocols import (
+    FRAME_KINDS,
     CameraAware,
     Introspective,
     OdometryAware,
     OnlineLearner,
+    PlaceAware,
     RouteAware,
 )
 from shoslif_sim.registry import AgentSpec, agent_names, spec_of
@@ -241,8 +243,9 @@ class SupervisedPilot(Pilot):
         intervention: InterventionSettings,
         transition_margin_m: float = 0.0,
         margin_keeps_state: bool = False,
+        places: _Places | None = None,
     ):
-        self.agent, self.settings = agent, intervention
+        self.agent, self.settings, self.places = agent, intervention, places
         self.introspective = isinstance(agent, Introspective)
         self.keep_state = bool(margin_keeps_state) and self.introspective
         self.odometry_aware = isinstance(agent, OdometryAware)
@@ -280,7 +283,8 @@ class SupervisedPilot(Pilot):
             self.taking = agent.correction_needed(c_l, *c_t)
         if st.learn == "all" or self.taking:
             kept = np.array(obs, copy=True) if st.defer or st.delay_frames else obs  # for later
-            self.pending.append((kept, prev, state, *c_t, near))
+            where = (_pose_of(info), info.get("s_m"))  # where the frame was taken
+            self.pending.append((kept, prev, state, *c_t, near, where))
             while not st.defer and len(self.pending) > st.delay_frames:
                 self._present(self.pending.popleft())
         if self.taking:  # the teacher takes the joystick
@@ -295,22 +299,70 @@ class SupervisedPilot(Pilot):
             self._present(self.pending.popleft())
 
     def _present(self, f: tuple) -> None:
-        obs, prev, state, heading, speed, near = f
-        self.accepted += self.agent.learn_frame(
-            obs, prev, state, heading, speed, kind="correction", **near
-        )
+        obs, prev, state, heading, speed, near, (pose, s_m) = f
+        learn = self.agent.learn_frame
+        n = int(learn(obs, prev, state, heading, speed, kind="correction", **near))
+        self.accepted += n
+        if self.places is not None:
+            self.places.add(n, "correction", pose, s_m)
+
+
+def _pose_of(info: dict) -> tuple[float, float, float] | None:
+    """The frame's pose (x, y, yaw in radians), None from a backend without one."""
+    if not all(k in info for k in ("x_m", "y_m", "yaw_rad")):
+        return None
+    return float(info["x_m"]), float(info["y_m"]), float(info["yaw_rad"])
+
+
+class _Places:
+    """Where each sample teaching makes an agent learn was taught: rows of
+    :data:`~shoslif_sim.protocols.PLACE_COLUMNS` in learning order, given to a
+    :class:`~shoslif_sim.protocols.PlaceAware` agent at the end (:meth:`finish`).  They are
+    kept only while they cover every sample: an agent taught before without places, or a
+    frame without a pose (a backend with none), ends the record."""
+
+    def __init__(self, agent):
+        self.round = 0
+        self.rows: list | None = None
+        if isinstance(agent, PlaceAware):
+            n = agent.n_learned
+            known = agent.sample_places(np.arange(n)) if n else np.zeros((0, 6))
+            self.rows = None if known is None else [tuple(r) for r in known]
+
+    def add(self, n: int, kind: str, pose, s_m) -> None:
+        """``n`` samples learned from one frame of ``kind`` taken from ``pose`` at the
+        route's arc length ``s_m`` (a fan shot: its drive frame's)."""
+        if self.rows is None or not n:
+            return
+        if pose is None or s_m is None or not np.isfinite([*pose, s_m]).all():
+            self.rows = None
+            return
+        x, y, yaw = pose
+        row = (self.round, FRAME_KINDS.index(kind), x, y, float(np.degrees(yaw)), float(s_m))
+        self.rows += [row] * n
+
+    def finish(self, agent) -> None:
+        if self.rows is not None and len(self.rows) == agent.n_learned:
+            agent.remember_places(np.array(self.rows, np.float64).reshape(-1, 6))
 
 
 FAN_LIGHTING_KEY = 7  # the spawn key of the fan shots' lighting stream (fan.lighting="each")
 
 
 def _teacher_round(
-    env, ep: Episode, agent, settings: TeachingSettings, record, env_seed: int
+    env,
+    ep: Episode,
+    agent,
+    settings: TeachingSettings,
+    record,
+    env_seed: int,
+    places: _Places | None = None,
 ) -> tuple:
     """The teacher drives: every frame is presented (the previous state is the teacher's),
     with recovery frames and fan shots; returns (frames, {kind: samples learned}) for the
     kinds ``drive``, ``recovery`` and ``shot``.  With ``fan.lighting="each"`` the shots'
-    lightings are drawn from a stream of ``env_seed`` apart from the episode's own."""
+    lightings are drawn from a stream of ``env_seed`` apart from the episode's own.
+    ``places`` records where each sample learned was taught."""
     fan = settings.fan
     lightings = None
     if fan.lighting == "each":
@@ -332,14 +384,15 @@ def _teacher_round(
             feed_odometry(agent, info)
         f = drive_frame(obs, info, prev)
         around = near(info)  # the shots below are taken at the same arc length
-        kept["drive"] += _present(agent, f, record, around)
+        at = (places, info.get("s_m"))
+        kept["drive"] += _present(agent, f, record, around, *at)
         progress_m = info["route_progress_m"]
         if info["state"] == S == prev:
             at_junction = every_junction and _at_straight_junction(lay, info)
             spacing = every_junction if at_junction else every_recover
             if spacing and progress_m - last_recover >= spacing:
                 kept["recovery"] += _present(
-                    agent, replace(f, prev_state=A, kind="recovery"), None, around
+                    agent, replace(f, prev_state=A, kind="recovery"), None, around, *at
                 )
                 last_recover = progress_m
         in_turn = bool(info["state"] != S and fan.turn_every_m)
@@ -356,7 +409,7 @@ def _teacher_round(
             if in_turn and fan.turn_lag_m:
                 shots += late_turn_shots(env, info, prev, fan.turn_lag_m, lightings=lightings)
             for s in shots:
-                kept["shot"] += _present(agent, s, record, around)
+                kept["shot"] += _present(agent, s, record, around, *at)
             last_fan = progress_m
     return frames, kept
 
@@ -464,12 +517,20 @@ class _NearStates:
         return {"near_states": self.layout.states_near(info["s_m"], self.margin_m)}
 
 
-def _present(agent, f: Frame, record: list | None, near: dict | None = None) -> int:
+def _present(
+    agent,
+    f: Frame,
+    record: list | None,
+    near: dict | None = None,
+    places: _Places | None = None,
+    s_m: float | None = None,
+) -> int:
     """Present a frame to the learner as its kind says (and to ``record``); how many samples
-    it learned.  ``near``: :class:`_NearStates`' keyword."""
+    it learned.  ``near``: :class:`_NearStates`' keyword; ``places`` records the samples'
+    place (the frame's pose, the arc length ``s_m`` it was presented at)."""
     if record is not None:
         record.append(f)
-    return int(
+    n = int(
         agent.learn_frame(
             f.image,
             f.prev_state,
@@ -480,6 +541,9 @@ def _present(agent, f: Frame, record: list | None, near: dict | None = None) -> 
             **(near or {}),
         )
     )
+    if places is not None:
+        places.add(n, f.kind, f.pose, s_m)
+    return n
 
 
 # the settings about states: what each is, and its value when off
@@ -537,7 +601,11 @@ def teach(
     round the learner drives alone under ``check_env_config`` (default: ``env_config``).
 
     ``record``: a list that receives every :class:`~.rollout.Frame` the teacher's drive
-    presented (drive frames and shots), e.g. to train another agent on the same drive."""
+    presented (drive frames and shots), e.g. to train another agent on the same drive.
+
+    A :class:`~shoslif_sim.protocols.PlaceAware` agent is told where each sample it learned
+    was taught (its round, kind, pose and arc length); its model keeps it, and a drive's
+    trace then says where each retrieved sample came from."""
     explicit = () if isinstance(settings, TeachingSettings) else set(settings or ())
     if not isinstance(settings, TeachingSettings):
         settings = TeachingSettings.from_overrides(settings)
@@ -563,10 +631,12 @@ def teach(
         )
     check_env = check_env_config if check_env_config is not None else env_config
     history = []
+    places = _Places(agent)
     t0 = time.perf_counter()
     try:
         for rnd, (env_seed, rng) in enumerate(episode_seeds(seed, settings.rounds + 1)):
             teacher = rnd == 0 or agent.n_learned == 0
+            places.round = rnd
             pilot = (
                 TeacherPilot(rng)
                 if teacher
@@ -575,18 +645,22 @@ def teach(
                     settings.intervention,
                     settings.transition_margin_m,
                     settings.margin_keeps_state,
+                    places,
                 )
             )
             with agent.teacher_watching():
                 ep = Episode(env, pilot, seed=env_seed)
                 if teacher:
-                    frames, kept = _teacher_round(env, ep, agent, settings, record, env_seed)
+                    frames, kept = _teacher_round(
+                        env, ep, agent, settings, record, env_seed, places
+                    )
                 else:
                     frames = sum(1 for _ in ep)
                     pilot.finish()
                     kept = {"correction": pilot.accepted}
                 accepted = sum(kept.values())
                 agent.end_drive()
+            places.finish(agent)  # the places so far (a later round adds its own)
             checks = []
             for j in range(settings.check_drives):  # until one fails
                 checks.append(

@@ -35,7 +35,7 @@ from .io import (
     save_model,
 )
 from .preprocess import Preprocessor
-from .protocols import FRAME_KINDS, Agent, Introspection
+from .protocols import FRAME_KINDS, PLACE_COLUMNS, Agent, Introspection
 from .registry import KIND_PREFIX
 from .rpt import RPTRegressor
 from .vocabulary import Command, S
@@ -372,6 +372,7 @@ class OnlineTreeAgent(ImageAgent):
         self.image_shape_ = tuple(int(v) for v in img.shape)
         tree.start(n_features, 2)
         self.tree_ = tree
+        self.__dict__.pop("places_", None)  # a new tree's samples have no places yet
 
     @staticmethod
     def _kind(kind: str) -> str:
@@ -385,6 +386,21 @@ class OnlineTreeAgent(ImageAgent):
     @property
     def n_learned(self) -> int:
         return int(self.tree_.n_) if hasattr(self, "tree_") else 0
+
+    def remember_places(self, places) -> None:
+        """Where each learned sample was taught (:class:`~.protocols.PlaceAware`): one row of
+        :data:`~.protocols.PLACE_COLUMNS` per sample, in learning order.  Teaching gives it;
+        the model file keeps it while it covers every sample."""
+        self.places_ = _checked_places(places, self.n_learned)
+
+    def sample_places(self, indices) -> np.ndarray | None:
+        """The places of learned samples ``indices`` (rows of
+        :data:`~.protocols.PLACE_COLUMNS`); None when they are not known for every sample
+        (never taught, or learned since from a dataset)."""
+        p = getattr(self, "places_", None)
+        if p is None or len(p) != self.n_learned:
+            return None
+        return p[np.asarray(indices, dtype=np.int64)]
 
     @property
     def n_seen(self) -> int:
@@ -402,9 +418,11 @@ class OnlineTreeAgent(ImageAgent):
         if not hasattr(self, "tree_"):
             raise not_fitted(f"{self.name} agent has learned nothing; nothing to save")
         t = self.tree_
+        p = self.sample_places(np.arange(self.n_learned))
+        places = {} if p is None else {"places": p}
         self._save(
             path,
-            {**t.state_arrays(), **self._extra_arrays()},
+            {**t.state_arrays(), **self._extra_arrays(), **places},
             {"tree_params": t.json_params(), "seen": int(t.n_seen_), "single_output": False},
         )
 
@@ -414,7 +432,32 @@ class OnlineTreeAgent(ImageAgent):
         agent._load_tree(path, cls._tree_class(), header, arrays)
         agent._load_extra(arrays)
         agent._check_input_size(path)
+        if "places" in arrays:
+            try:
+                agent.remember_places(arrays["places"])
+            except ValueError as exc:
+                raise ModelFormatError(f"{path}: places refused ({exc})") from None
         return agent
+
+
+def _checked_places(places, n: int) -> np.ndarray:
+    """``places`` as a float64 ``(n, 6)`` array of :data:`~.protocols.PLACE_COLUMNS`, every
+    row checked: finite, a round that is a count, a kind that indexes FRAME_KINDS."""
+    p = np.asarray(places)
+    if p.dtype.kind not in "fiu" or p.shape != (n, len(PLACE_COLUMNS)):
+        raise ValueError(
+            f"expected {n} rows of {len(PLACE_COLUMNS)} numbers {PLACE_COLUMNS}; "
+            f"got {p.dtype.str} {list(p.shape)}"
+        )
+    p = p.astype(np.float64)
+    rnd, kind = p[:, 0], p[:, 1]
+    if not np.isfinite(p).all():
+        raise ValueError("a place is not finite")
+    if np.any(rnd < 0) or np.any(rnd != np.round(rnd)):
+        raise ValueError("a round is not a count (0, 1, ...)")
+    if np.any(kind != np.round(kind)) or np.any(kind < 0) or np.any(kind >= len(FRAME_KINDS)):
+        raise ValueError(f"a kind is not an index into {FRAME_KINDS}")
+    return p
 
 
 class IncrementalAgent(OnlineTreeAgent):

@@ -15,6 +15,8 @@
   teaching's learner rounds give it each frame's motion where the backend has an odometer.
 * :class:`RouteAware`: an agent that counts where on the route it is from its own states and
   odometer (the route's context); teaching tells it the route's start.
+* :class:`PlaceAware`: an agent that keeps where each of its samples was taught (teaching
+  tells it; the model keeps it; a drive's trace says where the retrieved sample came from).
 * :class:`OnlineLearner`: what on-line teaching (thesis chapter 3, section 4.5) needs of a
   learner: one frame learned or rejected at a time, told what kind of frame it is.
 
@@ -135,6 +137,29 @@ class RouteAware(Protocol):
 class Summarized(Protocol):
     def learning_stats(self) -> dict[str, Any]:
         """Figures of what the agent learned (a tree's nodes and levels, a network's size)."""
+        ...
+
+
+# where a learned sample was taught, one row per sample in learning order (PlaceAware):
+#   round    the teaching round (0: the teacher's lap; 1, 2, ...: learner rounds)
+#   kind     the frame's kind, an index into FRAME_KINDS
+#   x_m, y_m, yaw_deg   the pose the view was taken from (a fan shot's own pose)
+#   s_m      the route's arc length of the drive frame the sample was presented at
+PLACE_COLUMNS = ("round", "kind", "x_m", "y_m", "yaw_deg", "s_m")
+
+
+@runtime_checkable
+class PlaceAware(Protocol):
+    """An agent that keeps, with its model, where each learned sample was taught (one row of
+    :data:`PLACE_COLUMNS` per sample): what a diagnosis needs to tell whether a retrieved
+    sample comes from the place the robot is at or from a place that looks alike."""
+
+    def remember_places(self, places: np.ndarray) -> None:
+        """The places of the samples learned so far (``(n_learned, 6)``, in learning order)."""
+        ...
+
+    def sample_places(self, indices) -> np.ndarray | None:
+        """The rows of learned samples ``indices`` (None: the places are not known)."""
         ...
 
 
