@@ -93,6 +93,19 @@ once the odometer has both turned and run as far as the route's turn does there,
 turn state cannot outlast its turn.  Both measured on the any-floor yardstick, not the
 defaults.
 
+The straight held (``straight_hold_deg`` h > 0; a departure from the thesis's image-only
+command, off by default): S is a straight corridor (on every world the centre line's heading
+is constant over each S run), so a robot that has been in S for a while knows the
+corridor's direction from its own odometer: the mean of its heading over the run, from
+``HOLD_SETTLE_M`` after the run began (the turn before it is over) to the last
+``HOLD_WINDOW_M``.  Once that covers a metre, an S answer in S (the confirmed state and the
+retrieved one) is limited so that the heading it asks for stays within h of that direction.
+The answers on a straight come mostly from samples taught on other straights, whose heading
+follows the robot's well on a lap that completes, but a view turned further than the fans'
++-10 degrees finds none of its pose and the answers stop correcting it
+(``docs/experiments/any_floor.md``, "Where the retrieved samples were taught").  Without an
+odometer nothing is held.
+
 Close calls kept (``state_margin`` m > 0; a departure from the thesis's learn-or-reject rule,
 off by default): a teaching frame whose answer is right is learned too when the nearest
 retrieved candidate of another state lies within ``1 + m`` times the distance of the nearest
@@ -147,6 +160,9 @@ from .vocabulary import (
 
 MIN_TURN_M = 1.0  # a turn state shorter than this is not counted (RouteCount)
 ALIGN_MAX_DEG = 18.0  # the largest heading difference alignment looks for
+HOLD_SETTLE_M = 1.0  # straight_hold_deg: the first metre of an S run is the turn's end
+HOLD_WINDOW_M = 4.0  # straight_hold_deg: the corridor's direction from the last 4 m in S
+HOLD_MIN_M = 1.0  # straight_hold_deg: held once the direction is measured over 1 m
 
 
 class RouteCount:
@@ -304,6 +320,7 @@ class StateAgent(OnlineTreeAgent):
         turn_order: bool = False,
         turn_end: bool = False,
         state_margin: float = 0.0,
+        straight_hold_deg: float = 0.0,
         random_state: int = 0,
     ):
         self.state_weight = state_weight
@@ -334,6 +351,7 @@ class StateAgent(OnlineTreeAgent):
         self.turn_order = turn_order
         self.turn_end = turn_end
         self.state_margin = state_margin
+        self.straight_hold_deg = straight_hold_deg
         self.random_state = random_state
 
     # ------------------------------------------------------------------ the input vector
@@ -655,6 +673,7 @@ class StateAgent(OnlineTreeAgent):
             raise ValueError(f"discard_by must be 'nearest' or 'output'; got {self.discard_by!r}")
         _flag(self, "lag_margin")  # checked before anything is learned
         self._margin()
+        _number(self, "straight_hold_deg", 90.0)
         allowed = self._allowed(prev_state, context)
         x = self.input_vector(image, prev_state, context)
         strip = self._strip(image)
@@ -944,6 +963,8 @@ class StateAgent(OnlineTreeAgent):
         self._turned_deg = 0.0  # the odometer's turn since the last frame
         self.__dict__.pop("_count", None)  # the route's context starts at its start
         self.__dict__.pop("_forced", None)
+        self._odo_m = self._yaw_deg = 0.0  # the odometer's run and heading since the start
+        self._straight: deque | None = None  # (odometer m, heading) over this S run
 
     def observe_odometry(self, ds_m: float, dyaw_rad: float) -> None:
         """The odometer's motion since the last frame (``protocols.OdometryAware``): what
@@ -951,9 +972,34 @@ class StateAgent(OnlineTreeAgent):
         counts (:class:`RouteCount`).  A value that is not finite counts as no motion."""
         if not hasattr(self, "_history"):
             self.reset_state()
-        d = float(dyaw_rad)
+        d, ds = float(dyaw_rad), float(ds_m)
         self._turned_deg = float(np.degrees(d)) if np.isfinite(d) else 0.0
-        self._counter().move(float(ds_m), self._turned_deg)
+        self._counter().move(ds, self._turned_deg)
+        self._odo_m += abs(ds) if np.isfinite(ds) else 0.0
+        self._yaw_deg += self._turned_deg
+
+    def _held(self, heading: float, predicted: int) -> float:
+        """``straight_hold_deg``: ``heading`` limited so that the robot's heading after it
+        stays within the hold of the corridor's direction measured over this S run (the
+        class docstring); unchanged outside S, for an answer of another state, or before
+        the direction is measured."""
+        hold = _number(self, "straight_hold_deg", 90.0)
+        if self._state != S:
+            self._straight = None
+            return heading
+        if self._straight is None:
+            self._straight = deque()
+            self._straight_from_m = self._odo_m + HOLD_SETTLE_M
+        run = self._straight
+        if self._odo_m >= self._straight_from_m:
+            run.append((self._odo_m, self._yaw_deg))
+            while run and run[0][0] < self._odo_m - HOLD_WINDOW_M:
+                run.popleft()
+        if not hold or predicted != S or not run or run[-1][0] - run[0][0] < HOLD_MIN_M:
+            return heading
+        ref = float(np.mean([yaw for _, yaw in run]))
+        lo, hi = ref - hold - self._yaw_deg, ref + hold - self._yaw_deg
+        return float(min(max(heading, lo), hi))
 
     def force_state(self, state: int) -> None:
         """Set the confirmed state, as if the vote had confirmed it (the votes are kept): a
@@ -998,6 +1044,7 @@ class StateAgent(OnlineTreeAgent):
         self._run, self._turned_deg = (int(idx[0]), turned), 0.0
         if heading_once and self._state == S:
             heading -= turned  # the sample's turn, less what was turned since it was nearest
+        heading = self._held(heading, int(predicted))
         self._last = {
             "predicted_state": int(predicted),
             "index": int(idx[0]),  # the retrieved sample, in learning order

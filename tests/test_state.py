@@ -1148,3 +1148,67 @@ def test_a_samples_heading_is_turned_once_while_it_stays_the_nearest():
     assert in_r == [-20.0] * 3
     with pytest.raises(ValueError, match="heading_once"):
         agent(heading_once="yes").act(straight)
+
+
+def test_the_straight_is_held_within_the_hold_of_the_runs_direction():
+    """straight_hold_deg: in S, once the odometer has measured the corridor's direction (the
+    mean heading of the run from 1 m after it began, over the last 4 m, once it covers 1 m),
+    an S answer is limited so that the heading it asks for stays within the hold of it,
+    computed here from the odometer's readings alone; before that, for an answer of another
+    state, in another state, without the option or without an odometer, the sample's heading
+    is the command."""
+    import math
+
+    from shoslif_sim.experiments.rollout import AgentPilot
+    from shoslif_sim.state_agent import HOLD_MIN_M, HOLD_SETTLE_M, HOLD_WINDOW_M
+
+    pano = _panorama(2)
+    straight, turn = pano[:, 30:110], _panorama(7)[:, 30:110]
+
+    def agent(**kw):
+        ag = StateAgent(**kw)
+        ag.learn(straight, S, S, 6.0)  # an answer that turns left frame after frame
+        ag.learn(turn, S, L, 30.0)
+        ag.learn(straight, R, R, 6.0)  # the same answer in a turn state
+        return ag
+
+    ds = 0.1
+    turns = [0.0] * 15 + [2.0, -1.0] * 5 + [6.0] * 10  # the odometer's turn before each frame
+
+    def commands(ag, views, odometer=True, state=None):
+        pilot = AgentPilot(ag)
+        pilot.start(None, {})
+        out = []
+        for view, d in zip(views, turns):
+            if state is not None:
+                ag.force_state(state)
+            info = {"odometry_ds_m": ds, "odometry_dyaw_rad": math.radians(d)}
+            out.append(pilot.command(view, info if odometer else {}, S).heading_correction_deg)
+        return out
+
+    # the reference: the run begins at the first frame (in S from the start)
+    want, run, odo, yaw, start = [], [], 0.0, 0.0, None
+    for d in turns:
+        odo, yaw = odo + ds, yaw + math.degrees(math.radians(d))
+        start = odo if start is None else start
+        if odo >= start + HOLD_SETTLE_M:
+            run = [(m, y) for m, y in run + [(odo, yaw)] if m >= odo - HOLD_WINDOW_M]
+        if run and run[-1][0] - run[0][0] >= HOLD_MIN_M:
+            ref = sum(y for _, y in run) / len(run)
+            want.append(min(max(6.0, ref - 4.0 - yaw), ref + 4.0 - yaw))
+        else:
+            want.append(6.0)
+    got = commands(agent(straight_hold_deg=4.0), [straight] * len(turns))
+    assert got == pytest.approx(want)
+    assert min(got) < 0 < max(got) and got[:20] == [6.0] * 20  # held late, then pulled back
+    views = [straight] * len(turns)
+    assert commands(agent(), views) == [6.0] * len(turns)
+    assert commands(agent(straight_hold_deg=4.0), views, odometer=False) == [6.0] * len(turns)
+    in_r = commands(agent(straight_hold_deg=4.0), views, state=R)
+    assert in_r == [6.0] * len(turns)
+    # an answer of another state (the turn's) is not held
+    mixed = commands(agent(straight_hold_deg=4.0), [straight] * 28 + [turn] * 2)
+    assert mixed[28] == 30.0
+    for bad in (-1.0, "4", 120.0, float("nan")):
+        with pytest.raises(ValueError, match="straight_hold_deg"):
+            agent(straight_hold_deg=bad).act(straight)
