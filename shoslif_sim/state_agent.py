@@ -100,9 +100,11 @@ corridor's direction from its own odometer: the mean of its heading over the run
 ``HOLD_SETTLE_M`` after the run began (the turn before it is over) to the last
 ``HOLD_WINDOW_M``.  Once that covers a metre, an S answer in S (the confirmed state and the
 retrieved one) is limited so that the heading it asks for stays within h of that direction.
-The answers on a straight come mostly from samples taught on other straights, whose heading
-follows the robot's well on a lap that completes, but a view turned further than the fans'
-+-10 degrees finds none of its pose and the answers stop correcting it
+Not while the teacher watches (teaching's rounds): the teacher takes over there, and a
+learner round is to show the poses the learner's own answers reach.  The answers on a
+straight come mostly from samples taught on other straights, whose heading follows the
+robot's well on a lap that completes, but a view turned further than the fans' +-10
+degrees finds none of its pose and the answers stop correcting it
 (``docs/experiments/any_floor.md``, "Where the retrieved samples were taught").  Without an
 odometer nothing is held.
 
@@ -238,13 +240,17 @@ def _taper_weights(t: float) -> np.ndarray:
 
 
 @contextlib.contextmanager
-def _no_novelty_stops(agent):
-    old = agent.novelty_stop
-    agent.novelty_stop = False
+def _teacher_watching(agent):
+    """No novelty stops and no straight held while the teacher watches: the teacher takes
+    over instead, and a learner round is there to show the poses the learner's own answers
+    reach (a hold would hide the drifts it is to teach)."""
+    _number(agent, "straight_hold_deg", 90.0)  # checked before it is set aside
+    old = agent.novelty_stop, agent.straight_hold_deg
+    agent.novelty_stop, agent.straight_hold_deg = False, 0.0
     try:
         yield agent
     finally:
-        agent.novelty_stop = old
+        agent.novelty_stop, agent.straight_hold_deg = old
 
 
 def _flag(agent, name: str) -> bool:
@@ -867,8 +873,9 @@ class StateAgent(OnlineTreeAgent):
         return bool(gap > float(self.tolerance_deg))
 
     def teacher_watching(self):
-        """No novelty stops while the teacher watches (it takes over instead)."""
-        return _no_novelty_stops(self)
+        """No novelty stops and no straight held while the teacher watches (it takes over
+        instead)."""
+        return _teacher_watching(self)
 
     def end_drive(self) -> None:
         """The end of a teacher drive (no transition carries over to the next, and the next

@@ -1212,3 +1212,30 @@ def test_the_straight_is_held_within_the_hold_of_the_runs_direction():
     for bad in (-1.0, "4", 120.0, float("nan")):
         with pytest.raises(ValueError, match="straight_hold_deg"):
             agent(straight_hold_deg=bad).act(straight)
+
+
+def test_the_straight_is_not_held_while_the_teacher_watches():
+    """Teaching's rounds drive the learner without the hold (the teacher takes over), and the
+    hold is back after them; a bad hold is refused before teaching starts."""
+    import math
+
+    from shoslif_sim.experiments.rollout import AgentPilot
+
+    view = _panorama(2)[:, 30:110]
+    ag = StateAgent(straight_hold_deg=2.0)
+    ag.learn(view, S, S, 6.0)
+
+    def drive(n=40):
+        pilot = AgentPilot(ag)
+        pilot.start(None, {})
+        info = {"odometry_ds_m": 0.1, "odometry_dyaw_rad": math.radians(6.0)}
+        return [pilot.command(view, info, S).heading_correction_deg for _ in range(n)]
+
+    with ag.teacher_watching():
+        assert drive() == [6.0] * 40
+    assert ag.straight_hold_deg == 2.0 and min(drive()) < 6.0
+    ag.set_params(straight_hold_deg=-3.0)
+    with pytest.raises(ValueError, match="straight_hold_deg"):
+        with ag.teacher_watching():
+            pass
+    assert ag.straight_hold_deg == -3.0
