@@ -970,7 +970,7 @@ class StateAgent(OnlineTreeAgent):
         self._turned_deg = 0.0  # the odometer's turn since the last frame
         self.__dict__.pop("_count", None)  # the route's context starts at its start
         self.__dict__.pop("_forced", None)
-        self._odo_m = self._yaw_deg = 0.0  # the odometer's run and heading since the start
+        self._yaw_deg = 0.0  # the odometer's heading since the start (its run: the count's)
         self._straight: deque | None = None  # (odometer m, heading) over this S run
 
     def observe_odometry(self, ds_m: float, dyaw_rad: float) -> None:
@@ -982,7 +982,6 @@ class StateAgent(OnlineTreeAgent):
         d, ds = float(dyaw_rad), float(ds_m)
         self._turned_deg = float(np.degrees(d)) if np.isfinite(d) else 0.0
         self._counter().move(ds, self._turned_deg)
-        self._odo_m += abs(ds) if np.isfinite(ds) else 0.0
         self._yaw_deg += self._turned_deg
 
     def _held(self, heading: float, predicted: int) -> float:
@@ -991,18 +990,21 @@ class StateAgent(OnlineTreeAgent):
         class docstring); unchanged outside S, for an answer of another state, or before
         the direction is measured."""
         hold = _number(self, "straight_hold_deg", 90.0)
+        if not hold:  # off (the default): nothing to keep per frame
+            return heading
         if self._state != S:
             self._straight = None
             return heading
+        odo_m = self._counter().odo_m  # the odometer's run, as the route's context counts it
         if self._straight is None:
             self._straight = deque()
-            self._straight_from_m = self._odo_m + HOLD_SETTLE_M
+            self._straight_from_m = odo_m + HOLD_SETTLE_M
         run = self._straight
-        if self._odo_m >= self._straight_from_m:
-            run.append((self._odo_m, self._yaw_deg))
-            while run and run[0][0] < self._odo_m - HOLD_WINDOW_M:
+        if odo_m >= self._straight_from_m:
+            run.append((odo_m, self._yaw_deg))
+            while run and run[0][0] < odo_m - HOLD_WINDOW_M:
                 run.popleft()
-        if not hold or predicted != S or not run or run[-1][0] - run[0][0] < HOLD_MIN_M:
+        if predicted != S or not run or run[-1][0] - run[0][0] < HOLD_MIN_M:
             return heading
         ref = float(np.mean([yaw for _, yaw in run]))
         lo, hi = ref - hold - self._yaw_deg, ref + hold - self._yaw_deg

@@ -66,6 +66,7 @@ def test_the_learner_rounds_corrections_are_placed_on_the_route(taught, tiny_wor
     agent, _, report = taught
     places = agent.sample_places(np.arange(agent.n_learned))
     later = places[places[:, 0] >= 1]
+    assert len(later) > 0  # the learner round kept corrections, so the checks below bite
     assert len(later) == sum(r["accepted"] for r in report["rounds"][1:])
     assert set(later[:, 1].astype(int)) <= {FRAME_KINDS.index("correction")}
     from shoslif_sim.envs import CorridorEnv

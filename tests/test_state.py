@@ -1104,15 +1104,30 @@ def test_alignment_decides_what_is_learned_and_round_trips(tmp_path):
         load_agent(bad)
 
 
+def _pilot_commands(ag, views, turns_deg, ds_m, odometer=True, state=None):
+    """The headings an agent's pilot commands for ``views``, the odometer giving ``ds_m`` and
+    ``turns_deg`` before each frame (none without ``odometer``); with ``state``, the agent's
+    state is forced to it before each frame."""
+    import math
+
+    from shoslif_sim.experiments.rollout import AgentPilot
+
+    pilot = AgentPilot(ag)
+    pilot.start(None, {})
+    out = []
+    for view, d in zip(views, turns_deg):
+        if state is not None:
+            ag.force_state(state)
+        info = {"odometry_ds_m": ds_m, "odometry_dyaw_rad": math.radians(d)}
+        out.append(pilot.command(view, info if odometer else {}, S).heading_correction_deg)
+    return out
+
+
 def test_a_samples_heading_is_turned_once_while_it_stays_the_nearest():
     """heading_once: in S, while the same sample stays the nearest, the command is its heading
     less what the odometer says was turned since it became the nearest (the pilot gives the
     odometer's motion from ``info``); another nearest sample starts again; in a turn state,
     without the option, or without an odometer, the sample's heading is the command."""
-    import math
-
-    from shoslif_sim.experiments.rollout import AgentPilot
-
     pano = _panorama(2)
     straight, other = pano[:, 30:110], _panorama(7)[:, 30:110]
 
@@ -1124,16 +1139,7 @@ def test_a_samples_heading_is_turned_once_while_it_stays_the_nearest():
         return ag
 
     def commands(ag, views, turns_deg, odometer=True, state=None):
-        pilot = AgentPilot(ag)
-        pilot.start(None, {})
-        out = []
-        for view, d in zip(views, turns_deg):
-            if state is not None:
-                ag.force_state(state)
-            info = {"odometry_ds_m": 0.07, "odometry_dyaw_rad": math.radians(d)}
-            info = info if odometer else {}
-            out.append(pilot.command(view, info, S).heading_correction_deg)
-        return out
+        return _pilot_commands(ag, views, turns_deg, 0.07, odometer, state)
 
     views = [straight] * 4 + [other, other, straight]
     turns = [0.0, 5.0, 2.0, -1.0, 4.0, 3.0, 9.0]  # the odometer's turn before each frame
@@ -1159,7 +1165,6 @@ def test_the_straight_is_held_within_the_hold_of_the_runs_direction():
     is the command."""
     import math
 
-    from shoslif_sim.experiments.rollout import AgentPilot
     from shoslif_sim.state_agent import HOLD_MIN_M, HOLD_SETTLE_M, HOLD_WINDOW_M
 
     pano = _panorama(2)
@@ -1176,15 +1181,7 @@ def test_the_straight_is_held_within_the_hold_of_the_runs_direction():
     turns = [0.0] * 15 + [2.0, -1.0] * 5 + [6.0] * 10  # the odometer's turn before each frame
 
     def commands(ag, views, odometer=True, state=None):
-        pilot = AgentPilot(ag)
-        pilot.start(None, {})
-        out = []
-        for view, d in zip(views, turns):
-            if state is not None:
-                ag.force_state(state)
-            info = {"odometry_ds_m": ds, "odometry_dyaw_rad": math.radians(d)}
-            out.append(pilot.command(view, info if odometer else {}, S).heading_correction_deg)
-        return out
+        return _pilot_commands(ag, views, turns, ds, odometer, state)
 
     # the reference: the run begins at the first frame (in S from the start)
     want, run, odo, yaw, start = [], [], 0.0, 0.0, None
@@ -1217,19 +1214,12 @@ def test_the_straight_is_held_within_the_hold_of_the_runs_direction():
 def test_the_straight_is_not_held_while_the_teacher_watches():
     """Teaching's rounds drive the learner without the hold (the teacher takes over), and the
     hold is back after them; a bad hold is refused before teaching starts."""
-    import math
-
-    from shoslif_sim.experiments.rollout import AgentPilot
-
     view = _panorama(2)[:, 30:110]
     ag = StateAgent(straight_hold_deg=2.0)
     ag.learn(view, S, S, 6.0)
 
     def drive(n=40):
-        pilot = AgentPilot(ag)
-        pilot.start(None, {})
-        info = {"odometry_ds_m": 0.1, "odometry_dyaw_rad": math.radians(6.0)}
-        return [pilot.command(view, info, S).heading_correction_deg for _ in range(n)]
+        return _pilot_commands(ag, [view] * n, [6.0] * n, 0.1)
 
     with ag.teacher_watching():
         assert drive() == [6.0] * 40
