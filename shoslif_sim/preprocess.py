@@ -21,7 +21,9 @@ WINDOW_SHAPE = (30, 40)
 LEFT_CENTRE = (15, 22)
 RIGHT_CENTRE = (15, 55)
 NORMALISATIONS = ("zscore", "l2", "none")
-FILTERS = ("none", "gradient")
+FILTERS = ("none", "gradient", "log", "log-shading")
+# the dark level added before the log, in grey levels: near-black pixels' noise is not blown up
+LOG_DARK = 8.0
 
 
 def _as_stack(images) -> np.ndarray:
@@ -125,12 +127,46 @@ def gradient_magnitude(images) -> np.ndarray:
     return np.hypot(gx, gy).astype(np.float32)
 
 
+def log_intensity(images) -> np.ndarray:
+    """The log of each pixel's intensity (plus :data:`LOG_DARK`), (n, r, c) -> (n, r, c).  A
+    camera's gain becomes an offset and its gamma a scale, both of which the z-score of
+    section 3.5 then takes out; a light's shading of a surface becomes an offset on it."""
+    return np.log(np.maximum(_as_stack(images), 0.0) + LOG_DARK).astype(np.float32)
+
+
+def _quadratic_basis(shape: tuple[int, int]) -> np.ndarray:
+    """An orthonormal basis (rows * cols, 6) of the quadratic surfaces over a view's pixels."""
+    r, c = shape
+    y, x = np.meshgrid(np.linspace(-1, 1, r), np.linspace(-1, 1, c), indexing="ij")
+    b = np.stack([m.ravel() for m in (np.ones_like(x), x, y, x * x, x * y, y * y)], 1)
+    return np.linalg.qr(b)[0]
+
+
+def log_shading_removed(images) -> np.ndarray:
+    """:func:`log_intensity` minus its least-squares quadratic surface over the view, (n, r, c)
+    -> (n, r, c).  A light's direction shades the floor, each wall and the ceiling by a
+    factor of its own, a field over the view that is smooth but for the surfaces' edges; in
+    the log it is an added field, and its smooth part is what the quadratic fit takes away.
+    The edges, the texture and the layout's lines stay."""
+    g = log_intensity(images)
+    f = g.reshape(len(g), -1).astype(np.float64)
+    q = _quadratic_basis(g.shape[1:])
+    return (f - (f @ q) @ q.T).reshape(g.shape).astype(np.float32)
+
+
 def view_filter(images, how: str = "none") -> np.ndarray:
-    """A view's filter before normalisation: ``none`` (the intensities, as the thesis) or
-    ``gradient`` (:func:`gradient_magnitude`)."""
+    """A view's filter before normalisation: ``none`` (the intensities, as the thesis),
+    ``gradient`` (:func:`gradient_magnitude`), ``log`` (:func:`log_intensity`) or
+    ``log-shading`` (:func:`log_shading_removed`)."""
     if how not in FILTERS:
         raise ValueError(f"input_filter {how!r}; expected one of {FILTERS}")
-    return _as_stack(images) if how == "none" else gradient_magnitude(images)
+    if how == "gradient":
+        return gradient_magnitude(images)
+    if how == "log":
+        return log_intensity(images)
+    if how == "log-shading":
+        return log_shading_removed(images)
+    return _as_stack(images)
 
 
 def window(images, centre: tuple[int, int], shape: tuple[int, int] = WINDOW_SHAPE) -> np.ndarray:

@@ -28,7 +28,12 @@ whatever the lighting (``docs/experiments/any_floor.md``, "Edge views").  ``wind
 (``None``: ``input_filter``'s) filters the attention windows alone, so that the global view
 can stay the intensities while the A state's windows are edge views (off by default:
 measured closed loop, it lost laps; ``docs/experiments/any_floor.md``, "Edge views of the A
-windows alone").
+windows alone").  Log views (``"log"``: :func:`~shoslif_sim.preprocess.log_intensity`, so
+that a camera's gain and gamma are an offset and a scale the normalisation takes out;
+``"log-shading"``: :func:`~shoslif_sim.preprocess.log_shading_removed`, that log minus its
+quadratic surface, so that a light's smooth shading over the view goes too) are the same
+kind of departure, off by default: on either view they tied the defaults or lost laps
+(``docs/experiments/any_floor.md``, "The log of the views").
 
 Alignment (``align_fov_deg`` > 0; a departure from the thesis, off by default): the retrieved
 sample says where on the route the robot is and what the teacher did there, but not how the

@@ -119,6 +119,59 @@ def test_a_window_filter_filters_the_attention_windows_alone():
                 StateAgent(window_filter=bad).input_vector(img, prev)
 
 
+def test_log_views_take_out_a_gain_a_gamma_and_a_smooth_shading():
+    """input_filter="log" is the z-scored log of the intensities (plus the dark level), so a
+    camera's gain and gamma on (I + dark) leave the input as it was; "log-shading" is that
+    log minus its least-squares quadratic surface, checked against ``numpy.linalg.lstsq``
+    on the six monomials, so a shading field exp(quadratic) over the view changes nothing,
+    while a shading of one half of the view (a surface's edge) does change it."""
+    from shoslif_sim.preprocess import LOG_DARK, log_shading_removed, normalise
+
+    rng = np.random.default_rng(11)
+    img = rng.uniform(20, 230, (60, 80))
+    y, x = np.meshgrid(np.linspace(-1, 1, 30), np.linspace(-1, 1, 40), indexing="ij")
+    m = np.stack([v.ravel() for v in (x**0, x, y, x * x, x * y, y * y)], 1)
+    g = np.log(img[0:30, 2:42] + LOG_DARK).ravel()  # the left attention window
+    want = g - m @ np.linalg.lstsq(m, g, rcond=None)[0]
+    assert np.allclose(log_shading_removed(img[0:30, 2:42]).ravel(), want, atol=1e-4)
+    raw = StateAgent(normalize="none", global_taper=0.0, window_filter="log-shading")
+    assert np.allclose(raw.input_vector(img, A)[:1200], want, atol=1e-4)
+    glob = img.reshape(30, 2, 40, 2).mean(axis=(1, 3))
+    plain_log = StateAgent(normalize="none", global_taper=0.0, turn_taper=None, input_filter="log")
+    assert np.allclose(plain_log.input_vector(img, S)[:1200], np.log(glob + LOG_DARK).ravel(),
+                       atol=1e-4)  # fmt: skip
+
+    def lit(factor):  # the intensities of (I + dark) * factor, back in grey levels
+        return (img + LOG_DARK) * factor - LOG_DARK
+
+    def quadratic(r, c):
+        v, u = np.meshgrid(np.linspace(-1, 1, r), np.linspace(-1, 1, c), indexing="ij")
+        return np.exp(0.2 * u - 0.15 * v * v + 0.1 * u * v)
+
+    # the global view averages 2 x 2 blocks first: a gain and a field constant on each block
+    # commute with it; the windows are raw pixels, which a gamma and any quadratic keep
+    changes = {
+        S: ((img + LOG_DARK) * 1.3 - LOG_DARK, lit(np.kron(quadratic(30, 40), np.ones((2, 2))))),
+        A: ((img + LOG_DARK) ** 0.9 * 1.3 - LOG_DARK, lit(quadratic(60, 80))),
+    }
+    half = np.ones((60, 80))
+    half[:, 40:] = 1.25
+    both = StateAgent(input_filter="log-shading")
+    for prev, (gain_gamma, smooth) in changes.items():
+        for ag in (StateAgent(input_filter="log"), both):
+            assert np.allclose(ag.input_vector(gain_gamma, prev), ag.input_vector(img, prev),
+                               atol=1e-4)  # fmt: skip
+        assert np.allclose(both.input_vector(smooth, prev), both.input_vector(img, prev),
+                           atol=1e-4)  # fmt: skip
+        assert not np.allclose(both.input_vector(lit(half), prev), both.input_vector(img, prev),
+                               atol=1e-2)  # fmt: skip
+        z = StateAgent(input_filter="log")
+        assert not np.allclose(z.input_vector(smooth, prev), z.input_vector(img, prev), atol=1e-2)
+    assert np.allclose(normalise(want.reshape(1, -1))[0],
+                       StateAgent(window_filter="log-shading").input_vector(img, A)[:1200],
+                       atol=1e-4)  # fmt: skip
+
+
 def test_a_window_filter_survives_saving_the_model(tmp_path):
     from shoslif_sim.data import SampleBatch
     from shoslif_sim.registry import load_agent
