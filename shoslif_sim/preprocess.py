@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from sklearn.base import BaseEstimator, TransformerMixin
 
@@ -134,12 +136,16 @@ def log_intensity(images) -> np.ndarray:
     return np.log(np.maximum(_as_stack(images), 0.0) + LOG_DARK).astype(np.float32)
 
 
+@lru_cache(maxsize=8)
 def _quadratic_basis(shape: tuple[int, int]) -> np.ndarray:
-    """An orthonormal basis (rows * cols, 6) of the quadratic surfaces over a view's pixels."""
+    """An orthonormal basis (rows * cols, 6) of the quadratic surfaces over a view's pixels
+    (computed once per shape; read-only)."""
     r, c = shape
     y, x = np.meshgrid(np.linspace(-1, 1, r), np.linspace(-1, 1, c), indexing="ij")
     b = np.stack([m.ravel() for m in (np.ones_like(x), x, y, x * x, x * y, y * y)], 1)
-    return np.linalg.qr(b)[0]
+    q = np.linalg.qr(b)[0]
+    q.flags.writeable = False
+    return q
 
 
 def log_shading_removed(images) -> np.ndarray:
@@ -150,7 +156,7 @@ def log_shading_removed(images) -> np.ndarray:
     The edges, the texture and the layout's lines stay."""
     g = log_intensity(images)
     f = g.reshape(len(g), -1).astype(np.float64)
-    q = _quadratic_basis(g.shape[1:])
+    q = _quadratic_basis(tuple(g.shape[1:]))
     return (f - (f @ q) @ q.T).reshape(g.shape).astype(np.float32)
 
 
