@@ -23,7 +23,6 @@ WINDOW_SHAPE = (30, 40)
 LEFT_CENTRE = (15, 22)
 RIGHT_CENTRE = (15, 55)
 NORMALISATIONS = ("zscore", "l2", "none")
-FILTERS = ("none", "gradient", "log", "log-shading")
 # the dark level added before the log, in grey levels: near-black pixels' noise is not blown up
 LOG_DARK = 8.0
 
@@ -137,42 +136,54 @@ def log_intensity(images) -> np.ndarray:
 
 
 @lru_cache(maxsize=8)
-def _quadratic_basis(shape: tuple[int, int]) -> np.ndarray:
-    """An orthonormal basis (rows * cols, 6) of the quadratic surfaces over a view's pixels
-    (computed once per shape; read-only)."""
+def _polynomial_basis(shape: tuple[int, int], order: int = 2) -> np.ndarray:
+    """An orthonormal basis of the polynomial surfaces of degree <= ``order`` over a view's
+    pixels, (rows * cols, (order + 1) (order + 2) / 2): the monomials 1, x, y, x^2, xy, y^2, ...
+    by degree, orthonormalised (computed once per shape and order; read-only)."""
     r, c = shape
     y, x = np.meshgrid(np.linspace(-1, 1, r), np.linspace(-1, 1, c), indexing="ij")
-    b = np.stack([m.ravel() for m in (np.ones_like(x), x, y, x * x, x * y, y * y)], 1)
-    q = np.linalg.qr(b)[0]
+    monomials = [x**i * y ** (d - i) for d in range(order + 1) for i in range(d, -1, -1)]
+    q = np.linalg.qr(np.stack([m.ravel() for m in monomials], 1))[0]
     q.flags.writeable = False
     return q
 
 
-def log_shading_removed(images) -> np.ndarray:
-    """:func:`log_intensity` minus its least-squares quadratic surface over the view, (n, r, c)
-    -> (n, r, c).  A light's direction shades the floor, each wall and the ceiling by a
-    factor of its own, a field over the view that is smooth but for the surfaces' edges; in
-    the log it is an added field, and its smooth part is what the quadratic fit takes away.
-    The edges, the texture and the layout's lines stay."""
+def log_minus_surface(images, order: int = 2) -> np.ndarray:
+    """:func:`log_intensity` minus its least-squares polynomial surface of degree <= ``order``
+    over the view, (n, r, c) -> (n, r, c)."""
     g = log_intensity(images)
     f = g.reshape(len(g), -1).astype(np.float64)
-    q = _quadratic_basis(tuple(g.shape[1:]))
+    q = _polynomial_basis(tuple(g.shape[1:]), int(order))
     return (f - (f @ q) @ q.T).reshape(g.shape).astype(np.float32)
+
+
+def log_shading_removed(images) -> np.ndarray:
+    """:func:`log_intensity` minus its least-squares quadratic surface over the view
+    (:func:`log_minus_surface` of degree 2), (n, r, c) -> (n, r, c).  A light's direction
+    shades the floor, each wall and the ceiling by a factor of its own, a field over the view
+    that is smooth but for the surfaces' edges; in the log it is an added field, and its
+    smooth part is what the quadratic fit takes away.  The edges, the texture and the
+    layout's lines stay."""
+    return log_minus_surface(images, 2)
+
+
+# a view's filters before normalisation, by name (``input_filter``, ``window_filter``)
+_VIEW_FILTERS = {
+    "none": _as_stack,  # the intensities, as the thesis
+    "gradient": gradient_magnitude,
+    "log": log_intensity,
+    "log-shading": log_shading_removed,
+}
+FILTERS = tuple(_VIEW_FILTERS)
 
 
 def view_filter(images, how: str = "none") -> np.ndarray:
     """A view's filter before normalisation: ``none`` (the intensities, as the thesis),
     ``gradient`` (:func:`gradient_magnitude`), ``log`` (:func:`log_intensity`) or
     ``log-shading`` (:func:`log_shading_removed`)."""
-    if how not in FILTERS:
+    if how not in _VIEW_FILTERS:
         raise ValueError(f"input_filter {how!r}; expected one of {FILTERS}")
-    if how == "gradient":
-        return gradient_magnitude(images)
-    if how == "log":
-        return log_intensity(images)
-    if how == "log-shading":
-        return log_shading_removed(images)
-    return _as_stack(images)
+    return _VIEW_FILTERS[how](images)
 
 
 def window(images, centre: tuple[int, int], shape: tuple[int, int] = WINDOW_SHAPE) -> np.ndarray:

@@ -1216,8 +1216,6 @@ def test_the_straight_is_held_within_the_hold_of_the_runs_direction():
     computed here from the odometer's readings alone; before that, for an answer of another
     state, in another state, without the option or without an odometer, the sample's heading
     is the command."""
-    import math
-
     from shoslif_sim.state_agent import HOLD_MIN_M, HOLD_SETTLE_M, HOLD_WINDOW_M
 
     pano = _panorama(2)
@@ -1239,7 +1237,7 @@ def test_the_straight_is_held_within_the_hold_of_the_runs_direction():
     # the reference: the run begins at the first frame (in S from the start)
     want, run, odo, yaw, start = [], [], 0.0, 0.0, None
     for d in turns:
-        odo, yaw = odo + ds, yaw + math.degrees(math.radians(d))
+        odo, yaw = odo + ds, yaw + d
         start = odo if start is None else start
         if odo >= start + HOLD_SETTLE_M:
             run = [(m, y) for m, y in run + [(odo, yaw)] if m >= odo - HOLD_WINDOW_M]

@@ -22,6 +22,7 @@ from shoslif_sim.preprocess import (
     global_view,
     gradient_magnitude,
     log_intensity,
+    log_minus_surface,
     log_shading_removed,
     normalise,
 )
@@ -46,25 +47,13 @@ def ranks(a):
     return np.argsort(np.argsort(f, axis=1), axis=1).astype(np.float32).reshape(a.shape)
 
 
-def log_minus_poly(a, order):
-    """The log (``log_intensity``) minus its least-squares polynomial surface of ``order``."""
-    g = log_intensity(a)
-    r, c = g.shape[1:]
-    y, x = np.meshgrid(np.linspace(-1, 1, r), np.linspace(-1, 1, c), indexing="ij")
-    powers = [(i, j) for i in range(order + 1) for j in range(order + 1 - i)]
-    b = np.stack([(x**i * y**j).ravel() for i, j in powers], 1)
-    q = np.linalg.qr(b)[0]
-    f = g.reshape(len(g), -1)
-    return (f - (f @ q) @ q.T).reshape(g.shape)
-
-
 FILTERS = {
     "none": lambda a: a,
     "gradient": gradient_magnitude,
     "log": log_intensity,
-    "log-poly1": lambda a: log_minus_poly(a, 1),
+    "log-poly1": lambda a: log_minus_surface(a, 1),
     "log-shading": log_shading_removed,  # the quadratic surface
-    "log-poly3": lambda a: log_minus_poly(a, 3),
+    "log-poly3": lambda a: log_minus_surface(a, 3),
     "log-blur2": lambda a: log_minus_blur(a, 2.0),
     "log-blur4": lambda a: log_minus_blur(a, 4.0),
     "lcn2": lambda a: local_contrast(a, 2.0),
