@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from dataclasses import replace
 from functools import partial
 from typing import Any, Literal
@@ -30,6 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.envs.backends import require
+from shoslif_sim.envs.backends.base import Lighting
 from shoslif_sim.envs.config import build_config
 from shoslif_sim.protocols import (
     FRAME_KINDS,
@@ -156,7 +157,17 @@ class InterventionSettings(_Settings):
     through the places where, alone, it fails, and the round neither meets those failures nor
     teaches the views they lead to (``docs/experiments/any_floor.md``).  ``delay_frames``: each
     frame is presented so many frames after it was seen (0: at once; the rest at the round's
-    end), so the learner drives that long on its own before the teacher's labels reach it."""
+    end), so the learner drives that long on its own before the teacher's labels reach it.
+
+    ``relit_views`` (off by default; a simulation's backend, with relighting): each frame
+    presented is also presented as so many views from the same pose under lightings of
+    their own, drawn as an episode's is (:meth:`CorridorEnv.draw_lighting`) from a stream of
+    the round, with the frame's labels and previous state.  The thesis's rule learns a view
+    only where the answer is wrong, so a place the learner answers right under the round's
+    one lighting is left alone, while a drive under another lighting can answer it wrong;
+    here the rule is applied under the other lightings as well, and a view is learned
+    wherever one of them tips the answer (``docs/experiments/any_floor.md``, "A learner's
+    frames judged under other lightings")."""
 
     mode: Literal["gap", "safety"] = "safety"
     safe_lateral_m: float = Field(0.35, gt=0)
@@ -164,6 +175,7 @@ class InterventionSettings(_Settings):
     learn: Literal["all", "taken"] = "all"
     defer: bool = False
     delay_frames: int = Field(0, ge=0, le=100000)
+    relit_views: int = Field(0, ge=0, le=16)
 
 
 class TeachingSettings(_Settings):
@@ -244,8 +256,11 @@ class SupervisedPilot(Pilot):
         transition_margin_m: float = 0.0,
         margin_keeps_state: bool = False,
         places: _Places | None = None,
+        lightings: Callable[[], Lighting] | None = None,
     ):
         self.agent, self.settings, self.places = agent, intervention, places
+        self.lightings = lightings  # relit_views' draws
+        self.env = None
         self.introspective = isinstance(agent, Introspective)
         self.keep_state = bool(margin_keeps_state) and self.introspective
         self.odometry_aware = isinstance(agent, OdometryAware)
@@ -257,6 +272,7 @@ class SupervisedPilot(Pilot):
 
     def start(self, env, info) -> None:
         self.agent.reset_state()
+        self.env = env
         self.near.layout = getattr(env, "layout", None)  # a route's, to find near states
 
     def command(self, obs, info, prev_state) -> Command:
@@ -285,12 +301,29 @@ class SupervisedPilot(Pilot):
             kept = np.array(obs, copy=True) if st.defer or st.delay_frames else obs  # for later
             where = (_pose_of(info), info.get("s_m"))  # where the frame was taken
             self.pending.append((kept, prev, state, *c_t, near, where))
+            for view in self._relit_views():  # the same frame under other lightings
+                self.pending.append((view, prev, state, *c_t, near, where))
             while not st.defer and len(self.pending) > st.delay_frames:
                 self._present(self.pending.popleft())
         if self.taking:  # the teacher takes the joystick
             self.interventions += 1
             return Command(*c_t)
         return c_l
+
+    def _relit_views(self) -> list[np.ndarray]:
+        """``relit_views`` views from the robot's pose now, each under a lighting drawn from
+        the round's stream; the episode's light is back afterwards."""
+        n = self.settings.relit_views
+        if not n:
+            return []
+        backend, views = self.env.backend, []
+        try:
+            for _ in range(n):
+                backend.relight(self.lightings())
+                views.append(np.array(backend.look(), copy=True))
+        finally:
+            backend.relight(None)
+        return views
 
     def finish(self) -> None:
         """The end of the round: present the frames not yet presented (``defer``,
@@ -347,6 +380,15 @@ class _Places:
 
 
 FAN_LIGHTING_KEY = 7  # the spawn key of the fan shots' lighting stream (fan.lighting="each")
+RELIT_KEY = 8  # the spawn key of a learner round's relit views' lighting stream
+
+
+def _lighting_stream(env, env_seed: int, key: int) -> Callable[[], Lighting]:
+    """Lightings drawn as an episode's (:meth:`CorridorEnv.draw_lighting`), from a stream of
+    ``env_seed`` apart from the episode's own (spawn key ``key``), so that the episode's
+    draws are as without it."""
+    stream = np.random.default_rng(np.random.SeedSequence(int(env_seed), spawn_key=(key,)))
+    return partial(env.draw_lighting, stream)
 
 
 def _teacher_round(
@@ -366,10 +408,7 @@ def _teacher_round(
     fan = settings.fan
     lightings = None
     if fan.lighting == "each":
-        stream = np.random.default_rng(
-            np.random.SeedSequence(int(env_seed), spawn_key=(FAN_LIGHTING_KEY,))
-        )
-        lightings = partial(env.draw_lighting, stream)
+        lightings = _lighting_stream(env, env_seed, FAN_LIGHTING_KEY)
     every_recover = settings.recover_every_m
     every_junction = settings.recover_junction_every_m
     lay = env.layout
@@ -618,6 +657,8 @@ def teach(
         require(env.backend, "teleport", "fan shots")
         if settings.fan.lighting == "each":
             require(env.backend, "relighting", 'fan shots under lightings of their own ("each")')
+    if settings.intervention.relit_views:
+        require(env.backend, "relighting", "learner frames under other lightings (relit_views)")
     # the model remembers its camera; the check drives below use it from here on
     if isinstance(agent, CameraAware):
         agent.remember_camera(env.config.camera.model_dump())
@@ -646,6 +687,7 @@ def teach(
                     settings.transition_margin_m,
                     settings.margin_keeps_state,
                     places,
+                    _lighting_stream(env, env_seed, RELIT_KEY),
                 )
             )
             with agent.teacher_watching():

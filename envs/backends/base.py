@@ -113,11 +113,18 @@ class EpisodeRandomizing(Protocol):
 @runtime_checkable
 class Relighting(Protocol):
     """A backend whose light can change between two views of one episode (a simulation):
-    teaching's fan shots can then each be taken under a lighting of their own."""
+    teaching's fan shots can then each be taken under a lighting of their own, and a learner
+    round's frames seen under other lightings too."""
 
     def relight(self, lighting: Lighting | None) -> None:
         """The light of the views taken from now on; ``None``: the episode's own again.  The
         sensor noise's and the passers-by's streams are not touched."""
+        ...
+
+    def look(self) -> np.ndarray:
+        """The camera's image from where the robot is now, under the light ``relight`` set,
+        without moving the robot, the passers-by or the time (a learner round's frame seen
+        under another lighting).  The sensor noise is drawn as for any view."""
         ...
 
 

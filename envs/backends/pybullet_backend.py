@@ -178,6 +178,11 @@ class PyBulletBackend:
         it); noise and passers-by go on as they were."""
         self.lighting = lighting or self._episode_lighting
 
+    def look(self) -> np.ndarray:
+        """The camera's image from the robot's pose now, under the current light; nothing
+        moves (the physics is not stepped, the robot not placed)."""
+        return self.render_camera()
+
     def reset(self, pose: Pose2D | None = None) -> Reading:
         """Put the robot at ``pose`` (default: the route's start), at rest, and look."""
         pose = pose or self.layout.start
