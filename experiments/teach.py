@@ -166,8 +166,9 @@ class InterventionSettings(_Settings):
     only where the answer is wrong, so a place the learner answers right under the round's
     one lighting is left alone, while a drive under another lighting can answer it wrong;
     here the rule is applied under the other lightings as well, and a view is learned
-    wherever one of them tips the answer (``docs/experiments/any_floor.md``, "A learner's
-    frames judged under other lightings")."""
+    wherever one of them tips the answer.  Measured on the any-floor yardstick and not kept:
+    it kept few more samples and moved the failures (``docs/experiments/any_floor.md``, "A
+    learner's frames judged under other lightings")."""
 
     mode: Literal["gap", "safety"] = "safety"
     safe_lateral_m: float = Field(0.35, gt=0)
@@ -271,6 +272,8 @@ class SupervisedPilot(Pilot):
         self.pending: deque[tuple] = deque()  # frames not yet presented (defer, delay_frames)
 
     def start(self, env, info) -> None:
+        if self.settings.relit_views and self.lightings is None:
+            raise ValueError("relit_views needs the round's lightings to draw from")
         self.agent.reset_state()
         self.env = env
         self.near.layout = getattr(env, "layout", None)  # a route's, to find near states

@@ -81,6 +81,8 @@ def test_the_relit_views_are_the_pose_under_each_drawn_lighting_and_the_light_co
     off = SupervisedPilot(_Agent(), TeachingSettings().intervention)
     off.start(env, {})
     assert off._relit_views() == []
+    with pytest.raises(ValueError, match="relit_views needs"):
+        SupervisedPilot(_Agent(), settings).start(env, {})  # no lightings to draw from
 
 
 def _learner_round(world, relit: int):
