@@ -45,6 +45,16 @@ def tiny_world_file(tmp_path_factory) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def tiny_env(tiny_world_file):
+    """A CorridorEnv of the tiny world, shared by one test module (closed after it)."""
+    from shoslif_sim.envs import CorridorEnv
+
+    e = CorridorEnv(str(tiny_world_file))
+    yield e
+    e.close()
+
+
 def write_world(tmp_path: Path, data: dict, name: str = "w.yaml") -> Path:
     path = tmp_path / name
     path.write_text(yaml.safe_dump(data, sort_keys=False))

@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.envs.backends import MissingCapability
 from shoslif_sim.envs.backends.base import Lighting
 from shoslif_sim.envs.config import ConfigError
@@ -17,10 +16,8 @@ from shoslif_sim.vocabulary import Pose2D
 
 
 @pytest.fixture(scope="module")
-def env(tiny_world_file):
-    e = CorridorEnv(str(tiny_world_file))
-    yield e
-    e.close()
+def env(tiny_env):
+    return tiny_env
 
 
 def _start(env) -> tuple[Pose2D, dict]:

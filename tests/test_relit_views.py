@@ -5,7 +5,6 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from shoslif_sim.envs import CorridorEnv
 from shoslif_sim.envs.backends import MissingCapability
 from shoslif_sim.envs.config import ConfigError
 from shoslif_sim.experiments.teach import SupervisedPilot, TeachingSettings, teach
@@ -14,10 +13,8 @@ from shoslif_sim.vocabulary import Pose2D
 
 
 @pytest.fixture(scope="module")
-def env(tiny_world_file):
-    e = CorridorEnv(str(tiny_world_file))
-    yield e
-    e.close()
+def env(tiny_env):
+    return tiny_env
 
 
 def test_look_shows_the_view_from_where_the_robot_is_and_moves_nothing(env):
