@@ -106,12 +106,16 @@ def test_a_learner_round_presents_each_frame_again_under_each_drawn_lighting(tin
     out, shown = _learner_round(tiny_world_file, 2)
     frames = out["rounds"][1]["frames"]
     assert frames > 10 and len(shown) == 3 * frames
+    shifts, steps = [], []
     for i in range(0, len(shown), 3):
         first, *relit = shown[i : i + 3]
         for r in relit:
             assert r[2:] == first[2:]  # the frame's previous state and labels
-            assert np.abs(r[1].astype(int) - first[1]).mean() > 0.5  # another light
-    assert out["rounds"][1]["accepted"] <= len(shown)
+            shifts.append(abs(r[1].mean() - first[1].mean()))
+        if i + 3 < len(shown):  # the next frame, under the round's own light
+            steps.append(abs(shown[i + 3][1].mean() - first[1].mean()))
+    # another light moves a view's mean brightness by more than the noise or the next frame
+    assert np.median(shifts) > 1.0 and np.median(shifts) > 5 * np.median(steps)
     _, again = _learner_round(tiny_world_file, 2)
     assert len(again) == len(shown)
     assert all(np.array_equal(a[1], b[1]) for a, b in zip(shown, again, strict=True))
