@@ -690,7 +690,9 @@ def teach(
                     settings.transition_margin_m,
                     settings.margin_keeps_state,
                     places,
-                    _lighting_stream(env, env_seed, RELIT_KEY),
+                    _lighting_stream(env, env_seed, RELIT_KEY)
+                    if settings.intervention.relit_views
+                    else None,
                 )
             )
             with agent.teacher_watching():
